@@ -1,0 +1,182 @@
+"""``planner-svc``: command-line entry points (an adapter: it reads files and the clock)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from planner_svc import __version__
+from planner_svc.errors import PlannerError
+from planner_svc.model.mapfile import load_map
+from planner_svc.model.ugraph import UGraph
+from planner_svc.planning.base import BudgetExceeded, Task
+from planner_svc.planning.plantree import plan_tree, render_text
+from planner_svc.planning.registry import PLANNERS, get_planner
+
+FORMATS = ("json", "yaml", "ctp")
+SUFFIX = {"json": ".json", "yaml": ".yaml", "ctp": ".graph"}
+
+
+def example_path(name: str) -> Path:
+    """Path of a bundled example map (``planner_svc/examples/NAME.json``)."""
+    return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
+
+
+def _load(path: str, fmt: str | None) -> UGraph:
+    if fmt is None:
+        return load_map(path)
+    from planner_svc.model.mapfile import loads_map
+
+    return loads_map(Path(path).read_bytes(), fmt, source=path)
+
+
+def plan_report(
+    graph: UGraph, start: str, goal: str, planner: str, budget: int | None, max_nodes: int
+) -> dict[str, Any]:
+    """Plan and return the report printed by ``plan`` (the ``--json`` object)."""
+    task = Task.by_ids(graph, start, goal)
+    p = get_planner(planner)
+    t0 = time.perf_counter()
+    outcome = p.plan(task, budget)
+    seconds = time.perf_counter() - t0
+    base: dict[str, Any] = {
+        "map": graph.spec.name,
+        "map_sha256": graph.digest,
+        "start": start,
+        "goal": goal,
+        "vertices": graph.n_vertices,
+        "switches": graph.n_switches,
+        "planner": outcome.planner,
+        "states_expanded": outcome.states_expanded,
+        "seconds": round(seconds, 6),
+    }
+    if isinstance(outcome, BudgetExceeded):
+        base.update(
+            status="budget_exceeded",
+            budget=outcome.budget,
+            expected_cost=None,
+            p_success=None,
+            optimal=False,
+            plan=None,
+        )
+        return base
+    base.update(
+        status="solved",
+        objective="A",
+        expected_cost=outcome.expected_cost,
+        p_success=outcome.p_success,
+        optimal=outcome.optimal,
+        plan=plan_tree(outcome, max_nodes),
+    )
+    return base
+
+
+def _print_report(r: dict[str, Any]) -> None:
+    print(f"map:             {r['map'] or '-'} ({r['vertices']} vertices, {r['switches']} switches)")
+    print(f"task:            {r['start']} -> {r['goal']}")
+    print(f"planner:         {r['planner']}")
+    if r["status"] == "budget_exceeded":
+        print(f"outcome:         budget exceeded after {r['states_expanded']} states (budget {r['budget']})")
+        print(f"seconds:         {r['seconds']:.3f}")
+        return
+    print(
+        f"expected cost:   {r['expected_cost']:.4f}"
+        "  (objective A: until the goal is reached or proven unreachable)"
+    )
+    print(f"P(success):      {r['p_success']:.4f}")
+    print(f"proven optimal:  {'yes' if r['optimal'] else 'no'}")
+    print(f"states expanded: {r['states_expanded']}")
+    print(f"seconds:         {r['seconds']:.3f}")
+    print("plan:")
+    for line in render_text(r["plan"]).splitlines():
+        print("  " + line)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    graph = _load(args.map, args.format)
+    start, goal = args.start, args.goal
+    if args.format == "ctp" or (args.format is None and args.map.endswith(".graph")):
+        start = start or "1"
+        goal = goal or graph.vertex_ids[-1]
+    if start is None or goal is None:
+        raise _Usage("--from and --to are required (they default to 1 and N only for CTP maps)")
+    report = plan_report(graph, start, goal, args.planner, args.budget, args.max_nodes)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print_report(report)
+    return 0 if report["status"] == "solved" else 3
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    path = example_path("office")
+    graph = load_map(path)
+    print(f"planner-svc {__version__} demo: planning the bundled map {path.name}\n")
+    report = plan_report(graph, "lobby", "lab", "exact", None, args.max_nodes)
+    _print_report(report)
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    graph = _load(args.map, args.format)
+    print(
+        f"{args.map}: ok ({graph.n_vertices} vertices, {len(graph.spec.edges)} edges,"
+        f" {graph.n_switches} switches)"
+    )
+    return 0
+
+
+class _Usage(Exception):
+    pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="planner-svc", description=__doc__)
+    ap.add_argument("--version", action="version", version=f"planner-svc {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("plan", help="plan a task on a map file and print the conditional plan")
+    p.add_argument("map", help="map file: .json, .yaml/.yml, or .graph (CTP format)")
+    p.add_argument("--from", dest="start", help="start vertex id (CTP maps: default 1)")
+    p.add_argument("--to", dest="goal", help="goal vertex id (CTP maps: default N)")
+    p.add_argument("--format", choices=FORMATS, help="map format (default: from the file suffix)")
+    p.add_argument("--planner", default="exact", choices=sorted(PLANNERS))
+    p.add_argument("--budget", type=int, default=None, help="work budget in configurations expanded")
+    p.add_argument("--max-nodes", type=int, default=40, help="decision nodes of the plan to print")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_plan)
+
+    d = sub.add_parser("demo", help="the main job on an embedded default: plan the bundled office map")
+    d.add_argument("--max-nodes", type=int, default=40)
+    d.set_defaults(func=cmd_demo)
+
+    v = sub.add_parser("validate", help="validate a map file and report every problem")
+    v.add_argument("map")
+    v.add_argument("--format", choices=FORMATS)
+    v.set_defaults(func=cmd_validate)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    except _Usage as exc:
+        ap.error(str(exc))
+    except OSError as exc:
+        print(f"error [io]: {exc}", file=sys.stderr)
+        return 2
+    return 0  # pragma: no cover
+
+
+if __name__ == "__main__":
+    sys.exit(main())

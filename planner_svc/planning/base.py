@@ -1,0 +1,138 @@
+"""What every planner takes and returns: tasks, decisions, plans and budget outcomes.
+
+A planner turns a :class:`Task` into either a :class:`Plan` (a *policy*: an answer for every
+configuration the agent can reach by following it) or a :class:`BudgetExceeded` outcome.  The
+planning core is pure: no clock, no threads, no I/O; budgets are counted in work units
+(configurations expanded), so the same call gives the same outcome on every machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+from planner_svc.errors import InvalidRequest
+from planner_svc.model.knowledge import Config, Knowledge
+from planner_svc.model.ugraph import UGraph
+
+NO_KNOWLEDGE = Knowledge()
+
+DecisionKind = Literal["explore", "goal", "arrived", "unreachable"]
+
+
+@dataclass(frozen=True, slots=True)
+class Task:
+    """Go from ``start`` to ``goal`` (vertex indices) in ``graph``, knowing ``knowledge`` already."""
+
+    graph: UGraph
+    start: int
+    goal: int
+    knowledge: Knowledge = NO_KNOWLEDGE
+
+    @classmethod
+    def by_ids(cls, graph: UGraph, start: str, goal: str, knowledge: Knowledge = NO_KNOWLEDGE) -> Task:
+        return cls(graph, graph.vertex(start, "start"), graph.vertex(goal, "goal"), knowledge)
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """The policy's answer in one configuration.
+
+    - ``kind``: ``explore`` (walk ``path`` to a vertex whose switches are unknown and observe
+      them there), ``goal`` (walk ``path`` to the goal: nothing left to learn can shorten it),
+      ``arrived`` (already at the goal) or ``unreachable`` (stop: no path to the goal exists).
+    - ``path``: vertex indices from the current vertex to the next decision point, inclusive.
+    - ``cost``: the cost of ``path``.
+    - ``expected_cost``: expected remaining cost from here under the policy (objective A: cost
+      until the goal is reached or proven unreachable).
+    - ``p_success``: probability, from here, that the goal is reached.
+    """
+
+    kind: DecisionKind
+    path: tuple[int, ...]
+    cost: float
+    expected_cost: float
+    p_success: float
+
+    @property
+    def target(self) -> int:
+        return self.path[-1]
+
+
+class Policy(Protocol):
+    """A policy answers every configuration reachable by following it."""
+
+    def decide(self, config: Config) -> Decision:
+        """The decision at ``config``; its position's incident switches must be known."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """A solved task: the policy, its value and provenance.
+
+    ``expected_cost`` is objective A (the paper's) from the initial configuration, before the
+    start's switches are observed; ``optimal`` says whether it is proven optimal.
+    """
+
+    task: Task
+    policy: Policy
+    expected_cost: float
+    p_success: float
+    planner: str
+    optimal: bool
+    states_expanded: int
+    objective: str = "A"
+
+
+@dataclass(frozen=True, slots=True)
+class BudgetExceeded:
+    """The planner stopped after ``states_expanded`` work units without a proven answer."""
+
+    task: Task
+    planner: str
+    budget: int
+    states_expanded: int
+    lower_bound: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+
+PlanOutcome = Plan | BudgetExceeded
+
+
+class Planner(Protocol):
+    name: str
+
+    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome: ...
+
+
+def require_observed(graph: UGraph, config: Config) -> None:
+    """Raise :class:`InvalidRequest` unless every switch at ``config.pos`` is known."""
+    missing = graph.incident[config.pos] & ~config.known
+    if missing:
+        names = [graph.switches[i].id for i in range(graph.n_switches) if missing >> i & 1]
+        raise InvalidRequest(
+            f"the status of switches {names} at {graph.vertex_ids[config.pos]!r} must be observed first"
+        )
+
+
+def start_outcomes(graph: UGraph, start: int, knowledge: Knowledge) -> list[tuple[float, Knowledge]]:
+    """The possible knowledge after observing at ``start``, with probabilities (zero-probability
+    outcomes omitted), in a fixed order: subsets of the newly observed switches by bit value."""
+    return outcome_list(graph, graph.incident[start] & ~knowledge.known, knowledge)
+
+
+def outcome_list(graph: UGraph, mask: int, knowledge: Knowledge) -> list[tuple[float, Knowledge]]:
+    """Every status combination of the switches in ``mask`` with its probability (> 0)."""
+    bits = [i for i in range(graph.n_switches) if mask >> i & 1]
+    outcomes: list[tuple[float, Knowledge]] = [(1.0, knowledge)]
+    for i in bits:
+        p = graph.switches[i].p_open
+        nxt: list[tuple[float, Knowledge]] = []
+        for q, k in outcomes:
+            if p < 1.0:
+                nxt.append((q * (1.0 - p), Knowledge(k.known | 1 << i, k.on)))
+            if p > 0.0:
+                nxt.append((q * p, Knowledge(k.known | 1 << i, k.on | 1 << i)))
+        outcomes = nxt
+    return outcomes
