@@ -38,6 +38,7 @@ class UGraph:
 
     __slots__ = (
         "certain_out",
+        "_csr",
         "digest",
         "incident",
         "index",
@@ -74,6 +75,21 @@ class UGraph:
         self.switches = tuple(infos)
         self.incident = tuple(incident)
         self.digest = hashlib.sha256(MAP_ENCODER.encode(spec)).hexdigest()
+        self._csr: tuple[list[int], list[int], list[float]] | None = None
+
+    def certain_csr(self) -> tuple[list[int], list[int], list[float]]:
+        """The certain connections in compressed sparse row form: ``(ptr, to, weight)``."""
+        if self._csr is None:
+            ptr = [0]
+            to: list[int] = []
+            wt: list[float] = []
+            for out in self.certain_out:
+                for w, c in out:
+                    to.append(w)
+                    wt.append(c)
+                ptr.append(len(to))
+            self._csr = (ptr, to, wt)
+        return self._csr
 
     @property
     def n_vertices(self) -> int:

@@ -1,41 +1,66 @@
-"""The exact planner: Qi & Poole's Algorithm A1 as a memoised recursion over configurations.
+"""The exact planner: Qi & Poole's optimal policy, found by bounded best-first search.
 
 Theory of operation
 -------------------
 A *controlled configuration* is a position whose incident switches are all known, plus the
-knowledge ``(known, on)``.  Its value ``V`` (objective A) is:
+knowledge ``(known, on)``.  Its value ``V`` (objective A, Algorithm A1's equation (4)) is:
 
 - ``0`` if the goal is unreachable in the optimistic graph (a *bad terminal*: stop, proven);
 - ``SD_pess(pos, goal)`` if that equals ``SD_opt(pos, goal)`` (a *good terminal*);
-- otherwise the minimum over the actions of ``cost + E[V(next)]``, where the actions are
-  *commit* (walk the pessimistic shortest path to the goal: cost ``SD_pess``, if finite) and
-  *explore u* for every key vertex ``u`` with unknown incident switches that the pessimistic
-  graph reaches: walk there (cost ``SD_pess(pos, u)``), observe, and continue from each
-  outcome with its probability.
+- otherwise the minimum over the actions of ``cost + E[V(next)]``: *commit* (walk the
+  pessimistic shortest path to the goal, if there is one) or *explore u* for a key vertex
+  ``u`` with unknown incident switches that the pessimistic graph reaches (walk there at cost
+  ``SD_pess(pos, u)``, observe, continue from each outcome with its probability).
 
-Every explore action reveals at least one switch, so the recursion is a DAG of depth at most
-the number of switches (the paper's observation that nature transitions always lead to new
-states).  Exploring only *at the end* of a shortest path loses nothing: a path that passes a
-vertex with unknown switches costs the same as stopping there first and continuing, and the
-continuation may use what was seen (the paper's generic transitions stop at the first such
-vertex; the optimum is the same).  The initial configuration may be uncontrolled: its value is
-the expectation over the start's switches.
+As in the paper's generic transitions, an action's path never passes through a vertex with
+unknown switches (an agent passing it would learn them, which can change what it must do):
+such a vertex is a target, not a waypoint.  Every explore action reveals at least one switch,
+so the configurations form a DAG of depth <= #switches.
 
-Distances come from the :class:`~planner_svc.planning.keygraph.KeyGraph`, so the work per
-configuration depends on the number of key vertices, not on the map's size.
+Instead of evaluating that whole DAG (Algorithm A1), :func:`solve` (compiled, in
+:mod:`~planner_svc.planning.kernels`; :class:`PySolver` is the same algorithm in Python) is a
+depth-first branch and bound over it, in the style of AO* with caching:
 
-Tie-breaking (documented contract): among actions whose values differ by at most
-``1e-9 * max(1, |value|)`` the planner prefers *commit*, then the explore action towards the
-lowest map-order vertex.  Outcomes are enumerated in a fixed order, so values and decisions are
-bit-for-bit reproducible for any ``PYTHONHASHSEED``.
+1. **Lower bounds** ``h`` (on trap-free maps, see :func:`trap_free`; else ``h = 0``): 0 at bad terminals, the value at good terminals, ``SD_opt`` when a
+   pessimistic path exists (every world is then solvable and costs at least ``SD_opt``), else
+   ``SD_opt * P(most reliable path open)`` (a lower bound on ``P(solvable) * SD_opt``).
+   Admissible: ``h <= V`` everywhere.
+2. **Upper bounds**: the commit value ``SD_pess``, then the best action found so far.
+3. **Pruning**: actions are tried in order of their lower bound ``cost + sum q*h(child)``; one
+   whose bound is not below the best value so far (or the caller's bound) is never expanded.
+   A child is searched with the bound that would still let its action win; a child that
+   cannot beat it returns a lower bound, which is cached and re-used.
+4. **Caching**: each configuration's exact value or best known lower bound is memoised.
+5. **Irrelevant switches** are dropped before the search (on trap-free maps): a switch that lies on no simple
+   start-goal path of the optimistic graph (it is in another biconnected block than the
+   start-goal connection) can never shorten or enable a route, and observing it is free.
+
+The result is exactly the optimum of Algorithm A1 (proven: every pruned action's lower bound
+is at least the chosen value); tests check it against a brute-force DP and a world-by-world
+evaluation of the policy.
+
+Tie-breaking (documented contract): *commit* wins unless an explore action is better by more
+than ``1e-12`` relative; among explore actions the first found wins, in the order of (lower
+bound, map order of the vertex).  Everything is enumerated in fixed orders, so values and
+decisions are reproducible bit for bit, for any ``PYTHONHASHSEED``.
+
+Budget: ``states_expanded`` counts expansions (re-expansions included); a search that reaches
+the budget stops and returns :class:`~planner_svc.planning.base.BudgetExceeded`.
 """
 
 from __future__ import annotations
 
 import math
+import os
+
+import networkx as nx
+import numpy as np
+from numba.typed import Dict
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
+from planner_svc.model.ugraph import UGraph
+from planner_svc.planning import kernels
 from planner_svc.planning.base import (
     BudgetExceeded,
     Decision,
@@ -48,106 +73,303 @@ from planner_svc.planning.base import (
 )
 from planner_svc.planning.keygraph import INF, KeyGraph
 
-REL_TOL = 1e-9
+COMMIT = kernels.COMMIT
+STOP = kernels.STOP
+REL_TOL = kernels.REL_TOL
+MAX_JIT_SWITCHES = 62
+Entry = tuple[float, bool, float, int]
 
-# Action codes in the memo: COMMIT walks to the goal, STOP is a bad terminal, k >= 0 explores key k.
-COMMIT = -1
-STOP = -2
+
+def trap_free(graph: UGraph) -> bool:
+    """True if no agent can strand itself: every one-way connection ``u -> v`` (certain or not)
+    has a certain way back from ``v`` to ``u``, so reachability is symmetric in every world.
+
+    Undirected maps are always trap-free.  Only on trap-free maps are the lower bounds of the
+    search admissible (objective A charges nothing once the goal is proven unreachable, so an
+    agent that can trap itself may "give up" cheaply) and may irrelevant switches be dropped.
+    """
+    idx = graph.index
+    one_way = [(idx[e.source], idx[e.target]) for e in graph.spec.edges if e.directed]
+    one_way += [(s.u, s.v) for s in graph.switches if s.directed]
+    if not one_way:
+        return True
+    g = nx.DiGraph()
+    g.add_nodes_from(range(graph.n_vertices))
+    for v, out in enumerate(graph.certain_out):
+        for w, _ in out:
+            g.add_edge(v, w)
+    comp: dict[int, int] = {}
+    for i, members in enumerate(nx.strongly_connected_components(g)):
+        for v in members:
+            comp[v] = i
+    return all(comp[u] == comp[v] for u, v in one_way)
 
 
-def _better(a: float, b: float) -> bool:
-    """``a`` is better than ``b`` by more than the tie tolerance."""
-    if b == INF:
-        return a < INF
-    return a < b - REL_TOL * max(1.0, abs(b))
+def relevant_switches(graph: UGraph, start: int, goal: int) -> list[int]:
+    """The switches that lie on some simple start-goal path of the optimistic graph.
+
+    In the undirected optimistic graph plus a virtual start-goal edge, the edges on simple
+    start-goal paths are exactly those in the virtual edge's biconnected component.  Directed
+    connections are treated as undirected here, which can only keep more switches.
+    """
+    if start == goal:
+        return []
+    g = nx.Graph()
+    g.add_nodes_from(range(graph.n_vertices))
+    for v, out in enumerate(graph.certain_out):
+        for w, _ in out:
+            g.add_edge(v, w)
+    for s in graph.switches:
+        g.add_edge(s.u, s.v)
+    if not nx.has_path(g, start, goal):
+        return []
+    g.add_edge(start, goal)
+    block: set[tuple[int, int]] = set()
+    for comp in nx.biconnected_component_edges(g):
+        edges = {(min(a, b), max(a, b)) for a, b in comp}
+        if (min(start, goal), max(start, goal)) in edges:
+            block = edges
+            break
+    return [s.index for s in graph.switches if (min(s.u, s.v), max(s.u, s.v)) in block]
 
 
 class _Budget(Exception):
     pass
 
 
-class ExactSolver:
-    """Memoised optimal values for one task.  Not thread-safe; pure (no clock, no I/O)."""
+class PySolver:
+    """The search of :func:`kernels.solve` in plain Python (reference, and maps with > 62 switches)."""
 
-    def __init__(self, task: Task, budget: int | None = None) -> None:
-        self.task = task
-        self.graph = task.graph
-        self.kg = KeyGraph(task.graph, task.start, task.goal)
-        self.all_mask = (1 << task.graph.n_switches) - 1
+    def __init__(self, kg: KeyGraph, budget: int | None, safe: bool = True) -> None:
+        self.kg = kg
+        self.safe = safe
         self.budget = budget
         self.expanded = 0
-        # (pos_key, known, on) -> (value, p_success, action)
-        self.memo: dict[tuple[int, int, int], tuple[float, float, int]] = {}
+        self.all_mask = (1 << kg.n_switches) - 1
+        self.memo: dict[tuple[int, int, int], Entry] = {}
+        self.logp = [(-math.log(p) if p > 0 else INF) for p in kg.p_open]
 
-    def value(self, pos: int, known: int, on: int) -> tuple[float, float, int]:
-        """``(V, P(success), action)`` of the controlled configuration at key ``pos``."""
+    def _reliability(self, src: int, usable: int, on: int) -> float:
+        kg = self.kg
+        n = kg.n
+        dist = [INF] * n
+        done = [False] * n
+        dist[src] = 0.0
+        for _ in range(n):
+            u, du = -1, INF
+            for j in range(n):
+                if not done[j] and dist[j] < du:
+                    du, u = dist[j], j
+            if u < 0 or u == kg.goal:
+                break
+            done[u] = True
+            row = kg.certain[u]
+            for j in range(n):
+                if row[j] < INF and du < dist[j]:
+                    dist[j] = du
+            for j, _w, s in kg.switch_adj[u]:
+                if usable >> s & 1:
+                    nd = du + (0.0 if on >> s & 1 else self.logp[s])
+                    if nd < dist[j]:
+                        dist[j] = nd
+        d = dist[kg.goal]
+        return 0.0 if d == INF else math.exp(-d)
+
+    def heuristic(self, pos: int, known: int, on: int) -> Entry:
         key = (pos, known, on)
-        hit = self.memo.get(key)
-        if hit is not None:
-            return hit
+        e = self.memo.get(key)
+        if e is not None:
+            return e
+        kg = self.kg
+        opt_usable = self.all_mask & ~(known & ~on)
+        d_opt = kg.shortest(pos, opt_usable)[0][kg.goal]
+        if d_opt == INF:
+            e = (0.0, True, 0.0, STOP)
+        else:
+            d_pess = kg.shortest(pos, on)[0][kg.goal]
+            if d_pess <= d_opt * (1.0 + REL_TOL):
+                e = (d_pess, True, 1.0, COMMIT)
+            elif not self.safe:
+                e = (0.0, False, 0.0, 0)
+            elif d_pess < INF:
+                e = (d_opt, False, 0.0, 0)
+            else:
+                e = (d_opt * self._reliability(pos, opt_usable, on), False, 0.0, 0)
+        self.memo[key] = e
+        return e
+
+    def _outcomes(self, unk: int, known: int, on: int) -> list[tuple[float, int, int]]:
+        bits = [s for s in range(self.kg.n_switches) if unk >> s & 1]
+        out: list[tuple[float, int, int]] = []
+        for sub in range(1 << len(bits)):
+            q = 1.0
+            add = 0
+            for b, s in enumerate(bits):
+                if sub >> b & 1:
+                    q *= self.kg.p_open[s]
+                    add |= 1 << s
+                else:
+                    q *= 1.0 - self.kg.p_open[s]
+            if q > 0.0:
+                out.append((q, known | unk, on | add))
+        return out
+
+    def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
+        e = self.heuristic(pos, known, on)
+        if e[1] or e[0] >= bound:
+            return e
         if self.budget is not None and self.expanded >= self.budget:
             raise _Budget
         self.expanded += 1
         kg = self.kg
-        goal = kg.goal
-        opt_usable = self.all_mask & ~(known & ~on)
-        d_opt = kg.shortest(pos, opt_usable)[0][goal]
-        if d_opt == INF:
-            result = (0.0, 0.0, STOP)
-        else:
-            d_pess = kg.shortest(pos, on)[0]
-            dg = d_pess[goal]
-            if dg <= d_opt * (1.0 + REL_TOL):
-                result = (dg, 1.0, COMMIT)
+        dist = kg.shortest(pos, on, known)[0]
+        dg = dist[kg.goal]
+        best, best_ps, best_act = (dg, 1.0, COMMIT) if dg < INF else (INF, 0.0, STOP)
+        cands: list[tuple[float, int]] = []
+        for u in range(kg.n):
+            unk = kg.incident[u] & ~known
+            if dist[u] == INF or not unk:
+                continue
+            lb = sum(q * self.heuristic(u, k, o)[0] for q, k, o in self._outcomes(unk, known, on))
+            cands.append((dist[u] + lb, u))
+        cands.sort(key=lambda c: c[0])  # stable: ties keep map order
+        pending = INF
+        for lba, u in cands:
+            du = dist[u]
+            limit = min(best, bound)
+            if lba >= limit:
+                pending = min(pending, lba)
+                break
+            outs = self._outcomes(kg.incident[u] & ~known, known, on)
+            lbs = [self.heuristic(u, k, o)[0] for _, k, o in outs]
+            total = sum(q * lb for (q, _, _), lb in zip(outs, lbs, strict=True))
+            ok = True
+            ps = 0.0
+            for i in sorted(range(len(outs)), key=lambda i: -outs[i][0]):
+                q, k, o = outs[i]
+                rest = total - q * lbs[i]
+                r = self.solve(u, k, o, (limit - du - rest) / q)
+                total = rest + q * r[0]
+                lbs[i] = r[0]
+                if not r[1]:
+                    ok = False
+                    break
+                ps += q * r[2]
+            val = du + total
+            if ok and val < limit:
+                if best == INF or val < best - REL_TOL * max(1.0, abs(best)):
+                    best, best_ps, best_act = val, ps, u
             else:
-                best = (dg, 1.0, COMMIT) if dg < INF else (INF, 0.0, STOP)
-                for u in range(kg.n):
-                    du = d_pess[u]
-                    unknown = kg.incident[u] & ~known
-                    if du == INF or not unknown or u == pos:
-                        continue
-                    if not _better(du, best[0]):
-                        continue  # even a free continuation could not beat the best so far
-                    ev = 0.0
-                    ps = 0.0
-                    for q, k in outcome_list(self.graph, unknown, Knowledge(known, on)):
-                        v, p, _ = self.value(u, k.known, k.on)
-                        ev += q * v
-                        ps += q * p
-                    if _better(du + ev, best[0]):
-                        best = (du + ev, ps, u)
-                result = best
-        self.memo[key] = result
-        return result
+                pending = min(pending, val)
+        if best < bound:
+            e = (best, True, best_ps, best_act)
+        else:
+            e = (max(min(best, pending), e[0]), False, 0.0, 0)
+        self.memo[(pos, known, on)] = e
+        return e
 
-    def decision(self, pos: int, known: int, on: int) -> Decision:
-        """The :class:`Decision` at key ``pos`` with paths expanded to map vertices."""
-        kg = self.kg
-        v, p, act = self.value(pos, known, on)
-        here = kg.keys[pos]
-        if act == STOP:
-            return Decision("unreachable", (here,), 0.0, v, p)
-        if act == COMMIT and pos == kg.goal:
-            return Decision("arrived", (here,), 0.0, 0.0, 1.0)
-        dist, pred = kg.shortest(pos, on)
-        target = kg.goal if act == COMMIT else act
-        path, _ = kg.expand(pred, pos, target)
-        return Decision("goal" if act == COMMIT else "explore", tuple(path), dist[target], v, p)
+
+class JitSolver:
+    """The compiled search (:func:`kernels.solve`) behind the same interface as :class:`PySolver`."""
+
+    def __init__(self, kg: KeyGraph, budget: int | None, safe: bool = True) -> None:
+        self.kg = kg
+        k = kg.n_switches
+        ap = [0]
+        aj: list[int] = []
+        aw: list[float] = []
+        asw: list[int] = []
+        for row in kg.switch_adj:
+            for j, w, s in row:
+                aj.append(j)
+                aw.append(w)
+                asw.append(s)
+            ap.append(len(aj))
+        p = np.asarray(kg.p_open, dtype=np.float64).reshape(k)
+        with np.errstate(divide="ignore"):
+            lp = -np.log(p) if k else np.empty(0)
+        self.g = (
+            np.ascontiguousarray(kg.certain_matrix),
+            np.asarray(ap, dtype=np.int64),
+            np.asarray(aj, dtype=np.int64),
+            np.asarray(aw, dtype=np.float64),
+            np.asarray(asw, dtype=np.int64),
+            p,
+            lp,
+            np.asarray(kg.incident, dtype=np.int64),
+            kg.goal,
+            (1 << k) - 1,
+            np.empty(kg.n),
+            np.empty(kg.n, dtype=np.bool_),
+            1 if safe else 0,
+        )
+        self.memo = Dict.empty(kernels.KEY_TYPE, kernels.VALUE_TYPE)
+        self.stats = np.array([0, -1 if budget is None else budget, 0], dtype=np.int64)
+
+    @property
+    def expanded(self) -> int:
+        return int(self.stats[0])
+
+    @property
+    def budget(self) -> int | None:
+        return None if self.stats[1] < 0 else int(self.stats[1])
+
+    @budget.setter
+    def budget(self, value: int | None) -> None:
+        self.stats[1] = -1 if value is None else value
+
+    def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
+        r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats)
+        if self.stats[2]:
+            self.stats[2] = 0
+            raise _Budget
+        return (float(r[0]), bool(r[1]), float(r[2]), int(r[3]))
+
+
+Solver = PySolver | JitSolver
+
+
+def make_solver(kg: KeyGraph, budget: int | None, safe: bool = True) -> Solver:
+    """The compiled solver when the switches fit in 62-bit masks, else the Python one.
+
+    ``PLANNER_SVC_NO_JIT=1`` forces the Python solver (used by tests to compare the two).
+    """
+    if kg.n_switches <= MAX_JIT_SWITCHES and os.environ.get("PLANNER_SVC_NO_JIT") != "1":
+        return JitSolver(kg, budget, safe)
+    return PySolver(kg, budget, safe)
 
 
 class ExactPolicy:
     """The optimal policy of a solved task; answers any configuration (solving on demand)."""
 
-    def __init__(self, solver: ExactSolver) -> None:
+    def __init__(self, kg: KeyGraph, solver: Solver) -> None:
+        self.kg = kg
         self.solver = solver
 
     def decide(self, config: Config) -> Decision:
-        s = self.solver
-        require_observed(s.graph, config)
-        pos = s.kg.key_of.get(config.pos)
+        kg = self.kg
+        require_observed(kg.graph, config)
+        pos = kg.key_of.get(config.pos)
         if pos is None:
-            raise InvalidRequest(f"{s.graph.vertex_ids[config.pos]!r} is not a decision point of this plan")
-        return s.decision(pos, config.known, config.on)
+            raise InvalidRequest(f"{kg.graph.vertex_ids[config.pos]!r} is not a decision point of this plan")
+        known, on = kg.to_local(config.known), kg.to_local(config.on)
+        v, exact, p, act = self.solver.solve(pos, known, on, INF)
+        if not exact:
+            raise AssertionError("an unbounded search is always exact")
+        here = kg.keys[pos]
+        if act == STOP:
+            return Decision("unreachable", (here,), 0.0, v, p)
+        if act == COMMIT and pos == kg.goal:
+            return Decision("arrived", (here,), 0.0, 0.0, 1.0)
+        restrict: int | None = known
+        if act == COMMIT:
+            d_opt = kg.shortest(pos, (1 << kg.n_switches) - 1 & ~(known & ~on))[0][kg.goal]
+            if kg.shortest(pos, on)[0][kg.goal] <= d_opt * (1.0 + REL_TOL):
+                restrict = None  # a good terminal: any pessimistic shortest path will do
+        dist, pred = kg.shortest(pos, on, restrict)
+        target = kg.goal if act == COMMIT else act
+        path, _ = kg.expand(pred, pos, target)
+        return Decision("goal" if act == COMMIT else "explore", tuple(path), dist[target], v, p)
 
 
 class ExactPlanner:
@@ -156,17 +378,24 @@ class ExactPlanner:
     name = "exact"
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
-        solver = ExactSolver(task, budget)
+        g = task.graph
+        safe = trap_free(g)
+        used = relevant_switches(g, task.start, task.goal) if safe else None
+        kg = KeyGraph(g, task.start, task.goal, switches=used)
+        solver = make_solver(kg, budget, safe)
         ev = 0.0
         ps = 0.0
         try:
-            for q, k in start_outcomes(task.graph, task.start, task.knowledge):
-                v, p, _ = solver.value(solver.kg.start, k.known, k.on)
+            for q, k in start_outcomes(g, task.start, task.knowledge):
+                v, exact, p, _ = solver.solve(kg.start, kg.to_local(k.known), kg.to_local(k.on), INF)
+                if not exact:
+                    raise AssertionError("an unbounded search is always exact")
                 ev += q * v
                 ps += q * p
         except _Budget:
             return BudgetExceeded(task, self.name, budget or 0, solver.expanded)
-        if not math.isfinite(ev):
-            raise AssertionError("objective A is always finite")
-        solver.budget = None  # the plan is proven; later on-demand answers are not budgeted
-        return Plan(task, ExactPolicy(solver), ev, ps, self.name, True, solver.expanded)
+        solver.budget = None  # the plan is proven; on-demand answers later are not budgeted
+        return Plan(task, ExactPolicy(kg, solver), ev, ps, self.name, True, solver.expanded)
+
+
+__all__ = ["ExactPlanner", "ExactPolicy", "Knowledge", "outcome_list", "relevant_switches"]

@@ -3,58 +3,58 @@
 Only the start, the goal and the switch endpoints ("key vertices") can be decision points.  A
 path between two key vertices is a sequence of *certain segments* (shortest paths over certain
 edges only, possibly through other vertices) and switch traversals, so the map reduces to a
-dense graph on the key vertices: ``certain[i][j]`` is the certain-only distance from key ``i``
-to key ``j`` (a Dijkstra per key vertex over the full map, once per task), plus the switches.
-Every belief-space computation then touches only this small graph, whatever the map's size.
+dense graph on the key vertices: ``certain[i][j]`` is the length of the shortest *direct*
+certain segment from key ``i`` to key ``j`` (certain edges only, no other key vertex inside;
+one Dijkstra per key vertex over the full map, once per task, compiled), plus the switches.
+Chaining segments through key vertices gives every certain distance; a search that must not
+pass a key vertex (an agent passing it would observe its switches) simply does not chain
+through it.  Every belief-space computation then touches only this small graph, whatever
+the map's size.
+
+A key graph may use only a subset of the map's switches (``switches=``): the exact planner
+leaves out switches that cannot lie on any start-goal path.  Knowledge masks inside the key
+graph are then *local* (bit ``i`` = ``switches[i]``); :meth:`to_local` and :meth:`to_global`
+convert.  By default every switch is used and local and global masks coincide.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 from collections.abc import Iterable, Sequence
 
+import numpy as np
+
 from planner_svc.model.ugraph import UGraph
+from planner_svc.planning.kernels import map_dijkstra
 
 INF = math.inf
-
-
-def _dijkstra_certain(graph: UGraph, src: int) -> tuple[list[float], list[int]]:
-    """Distances and predecessors from ``src`` over certain edges only (ties: first found)."""
-    n = graph.n_vertices
-    dist = [INF] * n
-    pred = [-1] * n
-    dist[src] = 0.0
-    heap: list[tuple[float, int]] = [(0.0, src)]
-    out = graph.certain_out
-    while heap:
-        d, v = heapq.heappop(heap)
-        if d > dist[v]:
-            continue
-        for w, c in out[v]:
-            nd = d + c
-            if nd < dist[w]:
-                dist[w] = nd
-                pred[w] = v
-                heapq.heappush(heap, (nd, w))
-    return dist, pred
 
 
 class KeyGraph:
     """The map reduced to its key vertices for one task.
 
-    Attributes (``n`` key vertices, numbered in map order):
+    Attributes (``n`` key vertices, numbered in map order; ``k`` switches, local numbering):
 
     - ``keys[i]``: the map vertex index of key ``i``; ``start``, ``goal``: key indices.
-    - ``certain[i][j]``: certain-only shortest distance (``inf`` if none).
-    - ``switch_adj[i]``: ``(j, weight, switch)`` for every switch usable from key ``i``.
-    - ``incident[i]``: bit mask of the switches observed at key ``i``.
+    - ``switches[i]``: the map's index of local switch ``i``.
+    - ``certain[i][j]``: shortest direct certain segment (``inf`` if none).
+    - ``switch_adj[i]``: ``(j, weight, local switch)`` for every switch usable from key ``i``.
+    - ``incident[i]``: local bit mask of the switches observed at key ``i``.
     """
 
-    def __init__(self, graph: UGraph, start: int, goal: int, extra: Iterable[int] = ()) -> None:
+    def __init__(
+        self,
+        graph: UGraph,
+        start: int,
+        goal: int,
+        extra: Iterable[int] = (),
+        switches: Sequence[int] | None = None,
+    ) -> None:
         self.graph = graph
+        self.switches: tuple[int, ...] = tuple(range(graph.n_switches) if switches is None else switches)
+        infos = [graph.switches[i] for i in self.switches]
         wanted = {start, goal, *extra}
-        for s in graph.switches:
+        for s in infos:
             wanted.add(s.u)
             wanted.add(s.v)
         self.keys: tuple[int, ...] = tuple(sorted(wanted))
@@ -63,28 +63,67 @@ class KeyGraph:
         self.goal = self.key_of[goal]
         n = len(self.keys)
         self.n = n
-        self._preds: list[list[int]] = []
-        certain: list[list[float]] = []
-        for v in self.keys:
-            dist, pred = _dijkstra_certain(graph, v)
-            certain.append([dist[w] for w in self.keys])
-            self._preds.append(pred)
-        self.certain = certain
+        ptr, to, wt = graph.certain_csr()
+        a_ptr = np.asarray(ptr, dtype=np.int64)
+        a_to = np.asarray(to, dtype=np.int64)
+        a_w = np.asarray(wt, dtype=np.float64)
+        dist = np.empty(graph.n_vertices)
+        pred = np.empty(graph.n_vertices, dtype=np.int64)
+        keys = np.asarray(self.keys, dtype=np.int64)
+        blocked = np.zeros(graph.n_vertices, dtype=np.bool_)
+        blocked[keys] = True
+        self._preds: list[np.ndarray] = []
+        certain = np.empty((n, n))
+        for i, v in enumerate(self.keys):
+            map_dijkstra(a_ptr, a_to, a_w, v, dist, pred, blocked)
+            certain[i] = dist[keys]
+            self._preds.append(pred.copy())
+        self.certain_matrix = certain
+        self.certain: list[list[float]] = certain.tolist()
         adj: list[list[tuple[int, float, int]]] = [[] for _ in range(n)]
-        for s in graph.switches:
+        for local, s in enumerate(infos):
             a, b = self.key_of[s.u], self.key_of[s.v]
-            adj[a].append((b, s.weight, s.index))
+            adj[a].append((b, s.weight, local))
             if not s.directed:
-                adj[b].append((a, s.weight, s.index))
+                adj[b].append((a, s.weight, local))
         self.switch_adj = tuple(tuple(x) for x in adj)
-        self.incident = tuple(graph.incident[v] for v in self.keys)
+        radj: list[list[tuple[int, float, int]]] = [[] for _ in range(n)]
+        for i in range(n):
+            for j, w, s_ in adj[i]:
+                radj[j].append((i, w, s_))
+        self.switch_radj = tuple(tuple(x) for x in radj)
+        self.certain_rev = certain.T.tolist()
+        self.incident = tuple(self.to_local(graph.incident[v]) for v in self.keys)
+        self.p_open = tuple(s.p_open for s in infos)
 
-    def shortest(self, src: int, usable: int) -> tuple[list[float], list[tuple[int, int]]]:
-        """Distances from key ``src`` using certain segments and the switches in ``usable``.
+    @property
+    def n_switches(self) -> int:
+        return len(self.switches)
+
+    def to_local(self, mask: int) -> int:
+        """A map-wide switch mask restricted to this key graph's switches, in local bits."""
+        out = 0
+        for i, s in enumerate(self.switches):
+            if mask >> s & 1:
+                out |= 1 << i
+        return out
+
+    def to_global(self, mask: int) -> int:
+        out = 0
+        for i, s in enumerate(self.switches):
+            if mask >> i & 1:
+                out |= 1 << s
+        return out
+
+    def shortest(
+        self, src: int, usable: int, known: int | None = None
+    ) -> tuple[list[float], list[tuple[int, int]]]:
+        """Distances from key ``src`` using certain segments and the (local) switches in ``usable``.
 
         Returns ``(dist, pred)`` where ``pred[j] = (i, s)``: the last hop into ``j`` comes from
-        key ``i`` through switch ``s``, or a certain segment when ``s == -1``.  Dense Dijkstra,
-        O(n^2); ties go to the lowest key index, so results are deterministic.
+        key ``i`` through local switch ``s``, or a certain segment when ``s == -1``.  Dense
+        Dijkstra, O(n^2); ties go to the lowest key index, so results are deterministic.  With
+        ``known`` given, paths never pass through a key with switches outside ``known``.
         """
         n = self.n
         dist = [INF] * n
@@ -101,6 +140,8 @@ class KeyGraph:
             if u < 0:
                 break
             done[u] = True
+            if known is not None and u != src and self.incident[u] & ~known:
+                continue
             row = certain[u]
             for j in range(n):
                 nd = du + row[j]
@@ -115,8 +156,36 @@ class KeyGraph:
                         pred[j] = (u, s)
         return dist, pred
 
+    def shortest_to(self, dst: int, usable: int) -> list[float]:
+        """Distances *to* key ``dst`` from every key, using certain segments and ``usable`` switches."""
+        n = self.n
+        dist = [INF] * n
+        done = [False] * n
+        dist[dst] = 0.0
+        rev = self.certain_rev
+        for _ in range(n):
+            u = -1
+            du = INF
+            for j in range(n):
+                if not done[j] and dist[j] < du:
+                    du, u = dist[j], j
+            if u < 0:
+                break
+            done[u] = True
+            row = rev[u]
+            for j in range(n):
+                nd = du + row[j]
+                if nd < dist[j]:
+                    dist[j] = nd
+            for j, w, s in self.switch_radj[u]:
+                if usable >> s & 1:
+                    nd = du + w
+                    if nd < dist[j]:
+                        dist[j] = nd
+        return dist
+
     def expand(self, pred: Sequence[tuple[int, int]], src: int, dst: int) -> tuple[list[int], list[int]]:
-        """The map path (vertex indices, from ``src`` to ``dst`` inclusive) and the switches used."""
+        """The map path (vertex indices, ``src`` to ``dst`` inclusive) and the local switches used."""
         hops: list[tuple[int, int, int]] = []
         j = dst
         while j != src:
@@ -137,6 +206,6 @@ class KeyGraph:
                 v = self.keys[j]
                 while v != self.keys[i]:
                     seg.append(v)
-                    v = pred_map[v]
+                    v = int(pred_map[v])
                 path.extend(reversed(seg))
         return path, used

@@ -1,0 +1,129 @@
+"""Seeded generators of benchmark maps: grids of corridors with doors, Delaunay graphs.
+
+Both return a :class:`~planner_svc.model.spec.MapSpec`; the same arguments give the same map
+on every machine (``random.Random(seed)``, fixed iteration orders).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+from planner_svc.model.spec import Edge, MapSpec, Switch, Vertex
+
+
+def grid_with_doors(width: int = 100, height: int = 100, doors: int = 20, seed: int = 0) -> MapSpec:
+    """A building of ``height`` corridors, each ``width`` vertices long (weight 1 per segment).
+
+    Corridors are joined at alternate ends into one long certain route (a serpentine), and
+    ``doors`` short-cuts between adjacent corridors at random positions are switches with
+    ``p_open`` uniform in [0.2, 0.9].  Whether a door is open changes the cost by up to a whole
+    corridor, so the doors matter and the plan is conditional.  Vertex ids are ``x,y``; the
+    natural task is ``0,0`` -> ``0,{height-1}`` (see :func:`grid_task`).
+    """
+    rng = random.Random(seed)
+    vertices = [Vertex(id=f"{x},{y}", x=float(x), y=float(y)) for y in range(height) for x in range(width)]
+    edges = [
+        Edge(source=f"{x},{y}", target=f"{x + 1},{y}", weight=1.0)
+        for y in range(height)
+        for x in range(width - 1)
+    ]
+    for y in range(height - 1):
+        x = width - 1 if y % 2 == 0 else 0
+        edges.append(Edge(source=f"{x},{y}", target=f"{x},{y + 1}", weight=1.0))
+    slots = [(x, y) for y in range(height - 1) for x in range(1, width - 1)]
+    switches = []
+    for i, (x, y) in enumerate(sorted(rng.sample(slots, doors), key=lambda xy: (xy[1], xy[0]))):
+        p = round(rng.uniform(0.2, 0.9), 3)
+        switches.append(Switch(id=f"door{i}", source=f"{x},{y}", target=f"{x},{y + 1}", p_open=p, weight=1.0))
+    return MapSpec(
+        vertices=vertices, edges=edges, switches=switches, name=f"corridors{width}x{height}-d{doors}-s{seed}"
+    )
+
+
+def grid_task(width: int = 100, height: int = 100) -> tuple[str, str]:
+    """Start and goal of :func:`grid_with_doors`: the two ends of the first and last corridor."""
+    return "0,0", f"0,{height - 1}"
+
+
+def _delaunay(points: list[tuple[float, float]]) -> list[tuple[int, int]]:
+    """Delaunay triangulation edges by Bowyer-Watson (O(n^2); fine for a few hundred points)."""
+    xs = [p[0] for p in points]
+    ys = [p[1] for p in points]
+    span = max(max(xs) - min(xs), max(ys) - min(ys)) * 10 + 1
+    cx, cy = (max(xs) + min(xs)) / 2, (max(ys) + min(ys)) / 2
+    pts = [*points, (cx - span, cy - span), (cx + span, cy - span), (cx, cy + span)]
+    n = len(points)
+    tris: list[tuple[int, int, int]] = [(n, n + 1, n + 2)]
+
+    def circum(t: tuple[int, int, int]) -> tuple[float, float, float]:
+        (ax, ay), (bx, by), (qx, qy) = pts[t[0]], pts[t[1]], pts[t[2]]
+        d = 2 * (ax * (by - qy) + bx * (qy - ay) + qx * (ay - by))
+        ux = (
+            (ax * ax + ay * ay) * (by - qy)
+            + (bx * bx + by * by) * (qy - ay)
+            + (qx * qx + qy * qy) * (ay - by)
+        ) / d
+        uy = (
+            (ax * ax + ay * ay) * (qx - bx)
+            + (bx * bx + by * by) * (ax - qx)
+            + (qx * qx + qy * qy) * (bx - ax)
+        ) / d
+        return ux, uy, (ax - ux) ** 2 + (ay - uy) ** 2
+
+    cache = {tris[0]: circum(tris[0])}
+    for i in range(n):
+        px, py = pts[i]
+        bad = [t for t in tris if (px - cache[t][0]) ** 2 + (py - cache[t][1]) ** 2 < cache[t][2]]
+        count: dict[tuple[int, int], int] = {}
+        for t in bad:
+            for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+                e = (min(a, b), max(a, b))
+                count[e] = count.get(e, 0) + 1
+        bad_set = set(bad)
+        tris = [t for t in tris if t not in bad_set]
+        for (a, b), c in sorted(count.items()):
+            if c == 1:
+                t = (a, b, i)
+                tris.append(t)
+                cache[t] = circum(t)
+    edges: set[tuple[int, int]] = set()
+    for t in tris:
+        for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+            if a < n and b < n:
+                edges.add((min(a, b), max(a, b)))
+    return sorted(edges)
+
+
+def delaunay_map(
+    n: int = 200, switch_fraction: float = 0.25, seed: int = 0, switches: int | None = None
+) -> tuple[MapSpec, str, str]:
+    """A Delaunay graph on ``n`` random points in the unit square (weights: Euclidean length x 100).
+
+    A ``switch_fraction`` of the edges (or exactly ``switches`` of them) become switches with
+    ``p_open`` uniform in [0, 1).  Returns the map and the two farthest-apart vertices (the task
+    of Aksakalli et al.).
+    """
+    rng = random.Random(seed)
+    pts = [(rng.random(), rng.random()) for _ in range(n)]
+    tri = _delaunay(pts)
+    k = round(len(tri) * switch_fraction) if switches is None else switches
+    chosen = set(rng.sample(range(len(tri)), k))
+    vertices = [Vertex(id=f"v{i}", x=round(x, 6), y=round(y, 6)) for i, (x, y) in enumerate(pts)]
+    edges: list[Edge] = []
+    sws: list[Switch] = []
+    for i, (a, b) in enumerate(tri):
+        w = round(100 * math.dist(pts[a], pts[b]), 6) or 1e-6
+        if i in chosen:
+            sws.append(
+                Switch(
+                    id=f"s{a}-{b}", source=f"v{a}", target=f"v{b}", p_open=round(rng.random(), 6), weight=w
+                )
+            )
+        else:
+            edges.append(Edge(source=f"v{a}", target=f"v{b}", weight=w))
+    far = max(
+        ((a, b) for a in range(n) for b in range(a + 1, n)), key=lambda ab: math.dist(pts[ab[0]], pts[ab[1]])
+    )
+    spec = MapSpec(vertices=vertices, edges=edges, switches=sws, name=f"delaunay{n}-k{k}-s{seed}")
+    return spec, f"v{far[0]}", f"v{far[1]}"

@@ -1,0 +1,282 @@
+"""JIT-compiled inner loops of the exact planner (numba).
+
+Two kinds of work dominate exact planning and are compiled here, nothing else:
+
+- :func:`map_dijkstra`: certain-edge distances over the *whole map* from each key vertex (once
+  per task; a 10,000-vertex map costs milliseconds, not seconds);
+- :func:`solve`: the bounded search over configurations of the key-vertex graph, the same
+  algorithm as :class:`planner_svc.planning.exact.PySolver` (which stays the readable
+  reference and the fallback for maps with more than 62 relevant switches), written with
+  arrays and a typed dict so that one configuration costs microseconds.
+
+Both are pure functions of their arguments.  ``cache=True`` stores the machine code next to
+this file when the directory is writable; otherwise numba compiles in memory.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import numba as nb
+import numpy as np
+from numba import types
+
+KEY_TYPE = types.UniTuple(types.int64, 3)
+# (lower bound or value, exact?, P(success), action): action >= 0 explores that key,
+# COMMIT walks to the goal, STOP is a bad terminal.
+VALUE_TYPE = types.Tuple((types.float64, types.boolean, types.float64, types.int64))
+COMMIT = -1
+STOP = -2
+REL_TOL = 1e-12
+INF = np.inf
+
+_jit = nb.njit(cache=True, nogil=True)
+
+
+@_jit
+def map_dijkstra(ptr, to, w, src, dist, pred, blocked):
+    """Dijkstra over a CSR graph (``ptr``, ``to``, ``w``) from ``src`` into ``dist``/``pred``.
+
+    Vertices with ``blocked[v]`` (other than ``src``) are reached but never passed through.
+    """
+    dist[:] = INF
+    pred[:] = -1
+    dist[src] = 0.0
+    heap = [(0.0, src)]
+    while len(heap) > 0:
+        d, v = heapq.heappop(heap)
+        if d > dist[v]:
+            continue
+        if blocked[v] and v != src:
+            continue
+        for e in range(ptr[v], ptr[v + 1]):
+            x = to[e]
+            nd = d + w[e]
+            if nd < dist[x]:
+                dist[x] = nd
+                pred[x] = v
+                heapq.heappush(heap, (nd, x))
+
+
+@_jit
+def key_dist(src, usable, C, ap, aj, aw, asw, dist, done, target, inc, known):
+    """Dense Dijkstra on the key graph: direct certain segments ``C`` plus the ``usable`` switches.
+
+    Stops early once ``target`` (>= 0) is settled; ``dist`` holds the distances.  With
+    ``known >= 0``, paths do not pass through a key that has unknown incident switches (an
+    agent passing it would observe them): those keys are reached but not left.
+    """
+    n = C.shape[0]
+    for i in range(n):
+        dist[i] = INF
+        done[i] = False
+    dist[src] = 0.0
+    for _ in range(n):
+        u = -1
+        du = INF
+        for j in range(n):
+            if not done[j] and dist[j] < du:
+                du = dist[j]
+                u = j
+        if u < 0 or u == target:
+            break
+        done[u] = True
+        if known >= 0 and u != src and (inc[u] & ~known) != 0:
+            continue
+        for j in range(n):
+            nd = du + C[u, j]
+            if nd < dist[j]:
+                dist[j] = nd
+        for e in range(ap[u], ap[u + 1]):
+            if (usable >> asw[e]) & 1:
+                j = aj[e]
+                nd = du + aw[e]
+                if nd < dist[j]:
+                    dist[j] = nd
+
+
+@_jit
+def key_reliability(src, usable, on, C, ap, aj, asw, lp, dist, done, goal):
+    """Probability that the most reliable ``src``-``goal`` path is open (a lower bound on P(solvable))."""
+    n = C.shape[0]
+    for i in range(n):
+        dist[i] = INF
+        done[i] = False
+    dist[src] = 0.0
+    for _ in range(n):
+        u = -1
+        du = INF
+        for j in range(n):
+            if not done[j] and dist[j] < du:
+                du = dist[j]
+                u = j
+        if u < 0 or u == goal:
+            break
+        done[u] = True
+        for j in range(n):
+            if C[u, j] < INF and du < dist[j]:
+                dist[j] = du
+        for e in range(ap[u], ap[u + 1]):
+            s = asw[e]
+            if (usable >> s) & 1:
+                j = aj[e]
+                nd = du + (0.0 if (on >> s) & 1 else lp[s])
+                if nd < dist[j]:
+                    dist[j] = nd
+    if dist[goal] == INF:
+        return 0.0
+    return np.exp(-dist[goal])
+
+
+@_jit
+def heuristic(pos, known, on, g, memo):
+    """Memo entry of a configuration, or a terminal value, or an admissible lower bound."""
+    key = (pos, known, on)
+    if key in memo:
+        return memo[key]
+    C, ap, aj, aw, asw, _p, lp, inc, goal, all_mask, dist, done, trap_free = g
+    opt_usable = all_mask & ~(known & ~on)
+    key_dist(pos, opt_usable, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+    d_opt = dist[goal]
+    if d_opt == INF:
+        r = (0.0, True, 0.0, STOP)
+        memo[key] = r
+        return r
+    key_dist(pos, on, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+    d_pess = dist[goal]
+    if d_pess <= d_opt * (1.0 + REL_TOL):
+        r = (d_pess, True, 1.0, COMMIT)
+        memo[key] = r
+        return r
+    if trap_free == 0:
+        r = (0.0, False, 0.0, 0)  # an agent may strand itself behind a one-way connection for free
+    elif d_pess < INF:
+        r = (d_opt, False, 0.0, 0)
+    else:
+        r = (
+            d_opt * key_reliability(pos, opt_usable, on, C, ap, aj, asw, lp, dist, done, goal),
+            False,
+            0.0,
+            0,
+        )
+    memo[key] = r
+    return r
+
+
+@_jit
+def _outcomes(unk, known, on, p, bits):
+    """Every status combination of the switches in ``unk`` with probability > 0."""
+    m = 0
+    for s in range(64):
+        if (unk >> s) & 1:
+            bits[m] = s
+            m += 1
+    total = 1 << m
+    qs = np.empty(total)
+    kn = np.empty(total, dtype=np.int64)
+    ons = np.empty(total, dtype=np.int64)
+    c = 0
+    for sub in range(total):
+        q = 1.0
+        add = 0
+        for b in range(m):
+            s = bits[b]
+            if (sub >> b) & 1:
+                q *= p[s]
+                add |= 1 << s
+            else:
+                q *= 1.0 - p[s]
+        if q > 0.0:
+            qs[c] = q
+            kn[c] = known | unk
+            ons[c] = on | add
+            c += 1
+    return qs[:c], kn[:c], ons[:c]
+
+
+@_jit
+def solve(pos, known, on, bound, g, memo, stats):
+    """Bounded search: the exact value of ``(pos, known, on)`` if it is below ``bound``.
+
+    Returns a memo entry; when not exact, its first field is a lower bound >= ``bound``.
+    ``stats[0]`` counts expansions; when it reaches ``stats[1]`` (if >= 0) the search sets
+    ``stats[2] = 1`` and unwinds.
+    """
+    e = heuristic(pos, known, on, g, memo)
+    if e[1] or e[0] >= bound:
+        return e
+    if stats[1] >= 0 and stats[0] >= stats[1]:
+        stats[2] = 1
+        return e
+    stats[0] += 1
+    C, ap, aj, aw, asw, p, _lp, inc, goal, _all, _, _, _ = g
+    n = C.shape[0]
+    dist = np.empty(n)
+    done = np.empty(n, dtype=np.bool_)
+    key_dist(pos, on, C, ap, aj, aw, asw, dist, done, -1, inc, known)
+    bits = np.empty(64, dtype=np.int64)
+    dg = dist[goal]
+    if dg < INF:
+        best, best_ps, best_act = dg, 1.0, COMMIT
+    else:
+        best, best_ps, best_act = INF, 0.0, STOP
+    cand_u = np.empty(n, dtype=np.int64)
+    cand_lb = np.empty(n)
+    nc = 0
+    for u in range(n):
+        du = dist[u]
+        unk = inc[u] & ~known
+        if du == INF or unk == 0:
+            continue
+        qs, kn, ons = _outcomes(unk, known, on, p, bits)
+        lbsum = 0.0
+        for i in range(qs.size):
+            lbsum += qs[i] * heuristic(u, kn[i], ons[i], g, memo)[0]
+        cand_u[nc] = u
+        cand_lb[nc] = du + lbsum
+        nc += 1
+    order = np.argsort(cand_lb[:nc], kind="mergesort")
+    pending = INF
+    for oi in range(nc):
+        ci = order[oi]
+        u = cand_u[ci]
+        du = dist[u]
+        limit = min(best, bound)
+        if cand_lb[ci] >= limit:
+            pending = min(pending, cand_lb[ci])
+            break
+        qs, kn, ons = _outcomes(inc[u] & ~known, known, on, p, bits)
+        m = qs.size
+        lbs = np.empty(m)
+        total = 0.0
+        for i in range(m):
+            lbs[i] = heuristic(u, kn[i], ons[i], g, memo)[0]
+            total += qs[i] * lbs[i]
+        corder = np.argsort(-qs, kind="mergesort")
+        ok = True
+        ps = 0.0
+        for oj in range(m):
+            i = corder[oj]
+            rest = total - qs[i] * lbs[i]
+            r = solve(u, kn[i], ons[i], (limit - du - rest) / qs[i], g, memo, stats)
+            if stats[2]:
+                return r
+            total = rest + qs[i] * r[0]
+            lbs[i] = r[0]
+            if not r[1]:
+                ok = False
+                break
+            ps += qs[i] * r[2]
+        val = du + total
+        if ok and val < limit:
+            if best == INF or val < best - REL_TOL * max(1.0, abs(best)):
+                best, best_ps, best_act = val, ps, u
+        else:
+            pending = min(pending, val)
+    key = (pos, known, on)
+    if best < bound:
+        r = (best, True, best_ps, best_act)
+    else:  # not below the bound: record the best lower bound proven
+        r = (max(min(best, pending), e[0]), False, 0.0, 0)
+    memo[key] = r
+    return r
