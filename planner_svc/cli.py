@@ -12,14 +12,11 @@ from typing import Any
 
 from planner_svc import __version__
 from planner_svc.errors import PlannerError
-from planner_svc.model.mapfile import load_map
+from planner_svc.model.mapfile import FORMATS, load_map
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import BudgetExceeded, Task
 from planner_svc.planning.plantree import plan_tree, render_text
 from planner_svc.planning.registry import PLANNERS, get_planner
-
-FORMATS = ("json", "yaml", "ctp")
-SUFFIX = {"json": ".json", "yaml": ".yaml", "ctp": ".graph"}
 
 
 def example_path(name: str) -> Path:
@@ -141,10 +138,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("plan", help="plan a task on a map file and print the conditional plan")
-    p.add_argument("map", help="map file: .json, .yaml/.yml, or .graph (CTP format)")
+    p.add_argument(
+        "map",
+        help="map file: .json, .yaml/.yml, .graph (CTP), .geojson (Nav2 route graph), Open-RMF nav graph",
+    )
     p.add_argument("--from", dest="start", help="start vertex id (CTP maps: default 1)")
     p.add_argument("--to", dest="goal", help="goal vertex id (CTP maps: default N)")
-    p.add_argument("--format", choices=FORMATS, help="map format (default: from the file suffix)")
+    p.add_argument("--format", choices=FORMATS, help="map format (default: from the file suffix and content)")
     p.add_argument("--planner", default="exact", choices=sorted(PLANNERS))
     p.add_argument("--budget", type=int, default=None, help="work budget in configurations expanded")
     p.add_argument("--max-nodes", type=int, default=40, help="decision nodes of the plan to print")
@@ -172,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except _Usage as exc:
         ap.error(str(exc))
+    except BrokenPipeError:  # e.g. piped into `head`
+        return 0
     except OSError as exc:
         print(f"error [io]: {exc}", file=sys.stderr)
         return 2

@@ -54,8 +54,11 @@ class MapError(InputError):
     def __init__(self, problems: list[Problem], source: str = "map") -> None:
         self.problems = list(problems)
         self.source = source
-        lines = "\n".join(f"  {p}" for p in self.problems)
         n = len(self.problems)
+        shown = self.problems[:50]
+        lines = "\n".join(f"  {p}" for p in shown)
+        if n > len(shown):
+            lines += f"\n  ... and {n - len(shown)} more"
         super().__init__(f"{source}: {n} problem{'s' if n != 1 else ''}\n{lines}")
 
 

@@ -6,17 +6,25 @@
     e U V P COST      undirected edge U-V, P = probability that it is traversable
 
 Start is vertex ``1`` and goal vertex ``N`` by convention.  An edge with ``P == 1`` is a
-certain edge; every other edge becomes a switch with id ``U-V``.  Lines starting with ``c`` or
-``#`` and blank lines are comments.
+certain edge; every other edge becomes a switch; both get the id ``U-V``.  Blank lines, lines
+whose first word is ``c`` and everything after a ``#`` are comments.
+
+Every malformed line is reported with its number (``line 7``): an unknown line type, a wrong
+number of fields, a vertex that is not an integer in 1..N, a self-loop, ``P`` outside [0, 1], a
+``COST`` that is not finite and > 0, an edge given twice (in either orientation), a missing or
+repeated ``p`` line, and an edge count that differs from the header's ``M``.
 """
 
 from __future__ import annotations
 
-import math
+import re
 
 from planner_svc.errors import MapError, Problem
-from planner_svc.model.mapfile import validate
+from planner_svc.model.mapfile import remap_problems, validate
 from planner_svc.model.spec import MapSpec
+
+_INT = re.compile(r"[0-9]+\Z")
+_NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\Z")
 
 
 def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
@@ -25,53 +33,85 @@ def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
     Raises :class:`MapError` listing every malformed line (``line N`` as the path).
     """
     problems: list[Problem] = []
-    n_vertices: int | None = None
-    declared_edges: int | None = None
-    edges: list[dict[str, object]] = []
-    switches: list[dict[str, object]] = []
+    header: tuple[int, int, int] | None = None  # (line, N, M)
+    lines: list[tuple[int, list[str]]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
-        parts = line.split()
-        if not parts or parts[0] in ("c", "#") or parts[0].startswith("#"):
+        parts = line.split("#", 1)[0].split()
+        if not parts or parts[0] == "c":
             continue
         where = f"line {lineno}"
         if parts[0] == "p":
-            if len(parts) != 3 or not (parts[1].isdigit() and parts[2].isdigit()):
-                problems.append(Problem(where, f"expected 'p N M', got {line.strip()!r}"))
-                continue
-            n_vertices, declared_edges = int(parts[1]), int(parts[2])
-            continue
-        if parts[0] != "e":
-            problems.append(Problem(where, f"unknown line type {parts[0]!r}"))
-            continue
-        if len(parts) != 5:
-            problems.append(Problem(where, f"expected 'e U V P COST', got {line.strip()!r}"))
-            continue
-        try:
-            p = float(parts[3])
-            cost = float(parts[4])
-        except ValueError:
-            problems.append(Problem(where, f"P and COST must be numbers, got {parts[3]!r} {parts[4]!r}"))
-            continue
-        u, v = parts[1], parts[2]
-        if not math.isfinite(p) or p < 0 or p > 1:
-            problems.append(Problem(where, f"P must be in [0, 1], got {parts[3]}"))
-            continue
-        if p == 1.0:
-            edges.append({"from": u, "to": v, "weight": cost, "id": f"{u}-{v}"})
+            if len(parts) != 3 or not (_INT.match(parts[1]) and _INT.match(parts[2])):
+                problems.append(Problem(where, f"expected 'p N M' with integers N, M; got {line.strip()!r}"))
+            elif header is not None:
+                problems.append(Problem(where, f"a second 'p' line (the first is line {header[0]})"))
+            else:
+                header = (lineno, int(parts[1]), int(parts[2]))
+                if header[1] == 0:
+                    problems.append(Problem(where, "the map has no vertices (N = 0)"))
+        elif parts[0] == "e":
+            lines.append((lineno, parts))
         else:
-            switches.append({"id": f"{u}-{v}", "from": u, "to": v, "p_open": p, "weight": cost})
-    if n_vertices is None:
+            problems.append(Problem(where, f"unknown line type {parts[0]!r} (expected 'p', 'e' or 'c')"))
+    if header is None:
         problems.append(Problem("line 1", "missing 'p N M' header"))
-    elif declared_edges is not None and declared_edges != len(edges) + len(switches) and not problems:
+    elif header[2] != len(lines):
         problems.append(
-            Problem("header", f"declares {declared_edges} edges, file has {len(edges) + len(switches)}")
+            Problem(f"line {header[0]}", f"the header declares {header[2]} edges, the file has {len(lines)}")
         )
+    n = header[1] if header is not None else None
+
+    edges: list[dict[str, object]] = []
+    switches: list[dict[str, object]] = []
+    origins: dict[str, str] = {}
+    first: dict[tuple[int, int], int] = {}
+    for lineno, parts in lines:
+        where = f"line {lineno}"
+        if len(parts) != 5:
+            problems.append(Problem(where, f"expected 'e U V P COST', got {' '.join(parts)!r}"))
+            continue
+        _, su, sv, sp, sc = parts
+        bad = False
+        ends: list[int] = []
+        for s in (su, sv):
+            if not _INT.match(s) or (n is not None and not 1 <= int(s) <= n):
+                rng = f" in 1..{n}" if n is not None else ""
+                problems.append(Problem(where, f"vertex {s!r} is not an integer{rng}"))
+                bad = True
+            else:
+                ends.append(int(s))
+        if not bad and ends[0] == ends[1]:
+            problems.append(Problem(where, f"edge {su}-{sv} connects vertex {su} to itself"))
+            bad = True
+        if not _NUMBER.match(sp) or not 0.0 <= float(sp) <= 1.0:
+            problems.append(Problem(where, f"P must be a number in [0, 1], got {sp!r}"))
+            bad = True
+        if not _NUMBER.match(sc) or not float(sc) > 0.0 or float(sc) == float("inf"):
+            problems.append(Problem(where, f"COST must be a finite number > 0, got {sc!r}"))
+            bad = True
+        if bad:
+            continue
+        key = (min(ends), max(ends))
+        if key in first:
+            problems.append(Problem(where, f"edge {su}-{sv} is given twice (first at line {first[key]})"))
+            continue
+        first[key] = lineno
+        p, cost = float(sp), float(sc)
+        if p == 1.0:
+            origins[f"$.edges[{len(edges)}]"] = where
+            edges.append({"from": su, "to": sv, "weight": cost, "id": f"{su}-{sv}"})
+        else:
+            origins[f"$.switches[{len(switches)}]"] = where
+            switches.append({"id": f"{su}-{sv}", "from": su, "to": sv, "p_open": p, "weight": cost})
     if problems:
         raise MapError(problems, source)
-    assert n_vertices is not None
+    assert n is not None
     raw = {
-        "vertices": [{"id": str(i)} for i in range(1, n_vertices + 1)],
+        "vertices": [{"id": str(i)} for i in range(1, n + 1)],
         "edges": edges,
         "switches": switches,
     }
-    return validate(raw, source)
+    try:
+        return validate(raw, source)
+    except MapError as exc:  # not expected: every rule is checked above
+        raise remap_problems(exc, origins, source) from None

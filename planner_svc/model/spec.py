@@ -5,23 +5,40 @@ connection is undirected unless ``directed`` is true; an undirected connection i
 connection with one status, usable both ways.  Weights are costs (> 0, finite); ``p_open`` is
 the prior probability that a switch is traversable.
 
+The constraints that a JSON Schema can express (non-empty ids, at least one vertex, weights > 0,
+``p_open`` in [0, 1], the format tag) are declared here with ``msgspec.Meta``, so they appear in
+the generated schema and in every ``msgspec`` decode.  The rest (unknown or duplicate ids,
+finiteness, self-loops, an edge that is also a switch) is checked by
+:func:`planner_svc.model.mapfile.validate`.
+
 The JSON Schema in ``schemas/map.schema.json`` is generated from these Structs
-(``python -m planner_svc.schemas``); a test fails if it is out of date.
+(``python -m planner_svc.schemagen``); a test fails if it is out of date.  It is stricter than
+the loader in one respect: an optional field is written by leaving it out, and the schema
+(shaped for Foxglove, which has no ``null`` type) rejects an explicit ``null`` that the loader
+reads as "absent".
 """
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Final, Literal
 
 import msgspec
 
-MAP_FORMAT = "planner-svc/map@1"
+MAP_FORMAT: Final = "planner-svc/map@1"
+
+Id = Annotated[str, msgspec.Meta(min_length=1)]
+"""A vertex or connection id: any non-empty string."""
+
+Weight = Annotated[float, msgspec.Meta(gt=0.0, description="cost of traversing the connection: finite, > 0")]
+Probability = Annotated[
+    float, msgspec.Meta(ge=0.0, le=1.0, description="prior probability that the switch is open")
+]
 
 
 class Vertex(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
     """A place.  ``id`` is the stable key used everywhere; ``name`` and ``x``/``y`` are optional."""
 
-    id: Annotated[str, msgspec.Meta(min_length=1)]
+    id: Id
     name: str | None = None
     x: float | None = None
     y: float | None = None
@@ -30,11 +47,11 @@ class Vertex(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defau
 class Edge(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
     """A certain connection: always traversable at cost ``weight``."""
 
-    source: str = msgspec.field(name="from")
-    target: str = msgspec.field(name="to")
-    weight: float = 1.0
+    source: Id = msgspec.field(name="from")
+    target: Id = msgspec.field(name="to")
+    weight: Weight = 1.0
     directed: bool = False
-    id: str | None = None
+    id: Id | None = None
 
 
 class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
@@ -43,11 +60,11 @@ class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defau
     Its status is learnt by standing at either end of it, and never changes once learnt.
     """
 
-    id: Annotated[str, msgspec.Meta(min_length=1)]
-    source: str = msgspec.field(name="from")
-    target: str = msgspec.field(name="to")
-    p_open: float = 0.5
-    weight: float = 1.0
+    id: Id
+    source: Id = msgspec.field(name="from")
+    target: Id = msgspec.field(name="to")
+    p_open: Probability = 0.5
+    weight: Weight = 1.0
     directed: bool = False
     name: str | None = None
 
@@ -55,12 +72,12 @@ class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defau
 class MapSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
     """A whole map file."""
 
-    vertices: list[Vertex]
+    vertices: Annotated[list[Vertex], msgspec.Meta(min_length=1)]
     edges: list[Edge] = []
     switches: list[Switch] = []
     name: str | None = None
     version: str | None = None
-    format: str = MAP_FORMAT
+    format: Literal["planner-svc/map@1"] = MAP_FORMAT
 
 
 MAP_ENCODER = msgspec.json.Encoder(order="deterministic")
