@@ -12,38 +12,65 @@ import random
 from planner_svc.model.spec import Edge, MapSpec, Switch, Vertex
 
 
-def grid_with_doors(width: int = 100, height: int = 100, doors: int = 20, seed: int = 0) -> MapSpec:
-    """A building of ``height`` corridors, each ``width`` vertices long (weight 1 per segment).
+def grid_with_doors(
+    width: int = 100, height: int = 100, doors: int = 20, seed: int = 0, rooms: tuple[int, int] = (5, 4)
+) -> MapSpec:
+    """A building: a ``width`` x ``height`` grid of corridors (weight 1 per segment) divided by
+    walls into ``rooms[0]`` x ``rooms[1]`` rooms.
 
-    Corridors are joined at alternate ends into one long certain route (a serpentine), and
-    ``doors`` short-cuts between adjacent corridors at random positions are switches with
-    ``p_open`` uniform in [0.2, 0.9].  Whether a door is open changes the cost by up to a whole
-    corridor, so the doors matter and the plan is conditional.  Vertex ids are ``x,y``; the
-    natural task is ``0,0`` -> ``0,{height-1}`` (see :func:`grid_task`).
+    The walls along a serpentine through the rooms (left to right in even rows of rooms, back
+    in odd ones) each have one certain opening at a random place, so the goal is always
+    reachable, though by a long way; ``doors`` randomly placed doors in any wall are switches
+    with ``p_open`` uniform in [0.2, 0.9], the short cuts worth trying.  Vertex ids are ``x,y``; the natural task is the corner
+    ``0,0`` -> ``{width-1},{height-1}`` (:func:`grid_task`).
     """
     rng = random.Random(seed)
+    rx, ry = rooms
+    wall_x = {width * k // rx for k in range(1, rx)}  # a wall between columns x-1 and x
+    wall_y = {height * k // ry for k in range(1, ry)}
+
+    def room(x: int, y: int) -> tuple[int, int]:
+        return sum(x >= w for w in wall_x), sum(y >= w for w in wall_y)
+
     vertices = [Vertex(id=f"{x},{y}", x=float(x), y=float(y)) for y in range(height) for x in range(width)]
-    edges = [
-        Edge(source=f"{x},{y}", target=f"{x + 1},{y}", weight=1.0)
-        for y in range(height)
-        for x in range(width - 1)
+    inner: list[tuple[str, str]] = []
+    crossings: dict[tuple[tuple[int, int], tuple[int, int]], list[tuple[str, str]]] = {}
+    for y in range(height):
+        for x in range(width):
+            for nx_, ny_ in ((x + 1, y), (x, y + 1)):
+                if nx_ >= width or ny_ >= height:
+                    continue
+                a, b = f"{x},{y}", f"{nx_},{ny_}"
+                ra, rb = room(x, y), room(nx_, ny_)
+                if ra == rb:
+                    inner.append((a, b))
+                else:
+                    crossings.setdefault((ra, rb), []).append((a, b))
+    edges = [Edge(source=a, target=b, weight=1.0) for a, b in inner]
+    candidates: list[tuple[str, str]] = []
+    for wall in sorted(crossings):
+        spots = crossings[wall]
+        (ax, ay), (bx, by) = wall
+        along_row = ay == by
+        at_row_end = ax == bx and ax == (rx - 1 if ay % 2 == 0 else 0)
+        if along_row or at_row_end:  # the certain route: a serpentine through the rooms
+            opening = rng.randrange(len(spots))
+            edges.append(Edge(source=spots[opening][0], target=spots[opening][1], weight=1.0))
+            candidates.extend(spot for i, spot in enumerate(spots) if i != opening)
+        else:
+            candidates.extend(spots)
+    switches = [
+        Switch(id=f"door{i}", source=a, target=b, p_open=round(rng.uniform(0.2, 0.9), 3), weight=1.0)
+        for i, (a, b) in enumerate(rng.sample(candidates, doors))
     ]
-    for y in range(height - 1):
-        x = width - 1 if y % 2 == 0 else 0
-        edges.append(Edge(source=f"{x},{y}", target=f"{x},{y + 1}", weight=1.0))
-    slots = [(x, y) for y in range(height - 1) for x in range(1, width - 1)]
-    switches = []
-    for i, (x, y) in enumerate(sorted(rng.sample(slots, doors), key=lambda xy: (xy[1], xy[0]))):
-        p = round(rng.uniform(0.2, 0.9), 3)
-        switches.append(Switch(id=f"door{i}", source=f"{x},{y}", target=f"{x},{y + 1}", p_open=p, weight=1.0))
     return MapSpec(
-        vertices=vertices, edges=edges, switches=switches, name=f"corridors{width}x{height}-d{doors}-s{seed}"
+        vertices=vertices, edges=edges, switches=switches, name=f"building{width}x{height}-d{doors}-s{seed}"
     )
 
 
 def grid_task(width: int = 100, height: int = 100) -> tuple[str, str]:
-    """Start and goal of :func:`grid_with_doors`: the two ends of the first and last corridor."""
-    return "0,0", f"0,{height - 1}"
+    """Start and goal of :func:`grid_with_doors`: opposite corners."""
+    return "0,0", f"{width - 1},{height - 1}"
 
 
 def _delaunay(points: list[tuple[float, float]]) -> list[tuple[int, int]]:

@@ -159,8 +159,7 @@ def heuristic(pos, known, on, g, memo):
             0.0,
             0,
         )
-    memo[key] = r
-    return r
+    return r  # bounds are cheap to recompute; storing them for every child would cost memory
 
 
 @_jit
