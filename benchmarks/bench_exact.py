@@ -149,9 +149,8 @@ def cmd_grid(a: argparse.Namespace) -> None:
             if r is None:
                 rows.append([f"{w}x{w}", str(seed), "", "", "", f"> {a.limit:.0f} s", ""])
                 continue
-            rows.append(
-                [f"{w}x{w}", str(seed), str(r["vertices"]), f"{r['value']:.3f}", str(r["expanded"]), f"{r['seconds']:.3f}", f"{r['rss_mb']:.0f}"]
-            )
+            cells = [f"{w}x{w}", str(seed), str(r["vertices"]), f"{r['value']:.3f}", str(r["expanded"])]
+            rows.append([*cells, f"{r['seconds']:.3f}", f"{r['rss_mb']:.0f}"])
     print("### Buildings: a grid of corridors in 5x4 rooms, 20 doors (switches), corner to corner\n")
     table(rows, ["grid", "seed", "V", "A_opt", "expanded", "seconds (median)", "peak RSS MB"])
 
@@ -168,9 +167,7 @@ def cmd_delaunay(a: argparse.Namespace) -> None:
             best[seed] = k
             rows.append([str(seed), str(k), f"{r['value']:.3f}", str(r["expanded"]), f"{r['seconds']:.3f}"])
             rows[-1].append(f"{r['rss_mb']:.0f}")
-    print(
-        f"### Delaunay, 200 vertices, farthest pair; switches = first k of a seeded sample of edges, limit {a.limit:.0f} s\n"
-    )
+    print(f"### Delaunay, 200 vertices, farthest pair; k random edges are switches; limit {a.limit:.0f} s\n")
     table(rows, ["seed", "switches", "A_opt", "expanded", "seconds", "peak RSS MB"])
     print(
         "largest number of switches solved per seed: " + ", ".join(f"seed {s}: {k}" for s, k in best.items())
