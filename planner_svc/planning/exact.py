@@ -319,7 +319,7 @@ class JitSolver:
         self.stats[1] = -1 if value is None else value
 
     def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
-        r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats)
+        r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats, -1.0)
         if self.stats[2]:
             self.stats[2] = 0
             raise _Budget

@@ -194,14 +194,21 @@ def _outcomes(unk, known, on, p, bits):
 
 
 @_jit
-def solve(pos, known, on, bound, g, memo, stats):
+def solve(pos, known, on, bound, g, memo, stats, hint):
     """Bounded search: the exact value of ``(pos, known, on)`` if it is below ``bound``.
 
     Returns a memo entry; when not exact, its first field is a lower bound >= ``bound``.
-    ``stats[0]`` counts expansions; when it reaches ``stats[1]`` (if >= 0) the search sets
-    ``stats[2] = 1`` and unwinds.
+    ``hint`` >= 0 is the caller's lower bound for a configuration known not to be terminal
+    (it saves recomputing it).  ``stats[0]`` counts expansions; when it reaches ``stats[1]``
+    (if >= 0) the search sets ``stats[2] = 1`` and unwinds.
     """
-    e = heuristic(pos, known, on, g, memo)
+    key = (pos, known, on)
+    if key in memo:
+        e = memo[key]
+    elif hint >= 0.0:
+        e = (hint, False, 0.0, 0)
+    else:
+        e = heuristic(pos, known, on, g, memo)
     if e[1] or e[0] >= bound:
         return e
     if stats[1] >= 0 and stats[0] >= stats[1]:
@@ -219,21 +226,39 @@ def solve(pos, known, on, bound, g, memo, stats):
         best, best_ps, best_act = dg, 1.0, COMMIT
     else:
         best, best_ps, best_act = INF, 0.0, STOP
+    # Candidates and all their children, in flat arrays: candidate c owns [start[c], start[c+1]).
     cand_u = np.empty(n, dtype=np.int64)
     cand_lb = np.empty(n)
-    nc = 0
+    start = np.zeros(n + 1, dtype=np.int64)
+    size = 0
     for u in range(n):
-        du = dist[u]
         unk = inc[u] & ~known
-        if du == INF or unk == 0:
+        if dist[u] < INF and unk != 0:
+            size += 1 << _popcount(unk)
+    cq = np.empty(size)
+    ck = np.empty(size, dtype=np.int64)
+    co = np.empty(size, dtype=np.int64)
+    clb = np.empty(size)
+    nc = 0
+    fill = 0
+    for u in range(n):
+        unk = inc[u] & ~known
+        if dist[u] == INF or unk == 0:
             continue
         qs, kn, ons = _outcomes(unk, known, on, p, bits)
         lbsum = 0.0
         for i in range(qs.size):
-            lbsum += qs[i] * heuristic(u, kn[i], ons[i], g, memo)[0]
+            lb = heuristic(u, kn[i], ons[i], g, memo)[0]
+            cq[fill] = qs[i]
+            ck[fill] = kn[i]
+            co[fill] = ons[i]
+            clb[fill] = lb
+            fill += 1
+            lbsum += qs[i] * lb
         cand_u[nc] = u
-        cand_lb[nc] = du + lbsum
+        cand_lb[nc] = dist[u] + lbsum
         nc += 1
+        start[nc] = fill
     order = np.argsort(cand_lb[:nc], kind="mergesort")
     pending = INF
     for oi in range(nc):
@@ -244,38 +269,44 @@ def solve(pos, known, on, bound, g, memo, stats):
         if cand_lb[ci] >= limit:
             pending = min(pending, cand_lb[ci])
             break
-        qs, kn, ons = _outcomes(inc[u] & ~known, known, on, p, bits)
-        m = qs.size
-        lbs = np.empty(m)
+        lo = start[ci]
+        hi = start[ci + 1]
         total = 0.0
-        for i in range(m):
-            lbs[i] = heuristic(u, kn[i], ons[i], g, memo)[0]
-            total += qs[i] * lbs[i]
-        corder = np.argsort(-qs, kind="mergesort")
+        for i in range(lo, hi):
+            total += cq[i] * clb[i]
+        corder = np.argsort(-cq[lo:hi], kind="mergesort")
         ok = True
         ps = 0.0
-        for oj in range(m):
-            i = corder[oj]
-            rest = total - qs[i] * lbs[i]
-            r = solve(u, kn[i], ons[i], (limit - du - rest) / qs[i], g, memo, stats)
+        for oj in range(hi - lo):
+            i = lo + corder[oj]
+            rest = total - cq[i] * clb[i]
+            r = solve(u, ck[i], co[i], (limit - du - rest) / cq[i], g, memo, stats, clb[i])
             if stats[2]:
                 return r
-            total = rest + qs[i] * r[0]
-            lbs[i] = r[0]
+            total = rest + cq[i] * r[0]
+            clb[i] = r[0]
             if not r[1]:
                 ok = False
                 break
-            ps += qs[i] * r[2]
+            ps += cq[i] * r[2]
         val = du + total
         if ok and val < limit:
             if best == INF or val < best - REL_TOL * max(1.0, abs(best)):
                 best, best_ps, best_act = val, ps, u
         else:
             pending = min(pending, val)
-    key = (pos, known, on)
     if best < bound:
         r = (best, True, best_ps, best_act)
     else:  # not below the bound: record the best lower bound proven
         r = (max(min(best, pending), e[0]), False, 0.0, 0)
     memo[key] = r
     return r
+
+
+@_jit
+def _popcount(x):
+    c = 0
+    while x:
+        x &= x - 1
+        c += 1
+    return c
