@@ -21,10 +21,10 @@ Instead of evaluating that whole DAG (Algorithm A1), :func:`solve` (compiled, in
 :mod:`~planner_svc.planning.kernels`; :class:`PySolver` is the same algorithm in Python) is a
 depth-first branch and bound over it, in the style of AO* with caching:
 
-1. **Lower bounds** ``h`` (on trap-free maps, see :func:`trap_free`; else ``h = 0``): 0 at bad terminals, the value at good terminals, ``SD_opt`` when a
+1. **Lower bounds** ``h``: 0 at bad terminals, the value at good terminals, ``SD_opt`` when a
    pessimistic path exists (every world is then solvable and costs at least ``SD_opt``), else
    ``SD_opt * P(most reliable path open)`` (a lower bound on ``P(solvable) * SD_opt``).
-   Admissible: ``h <= V`` everywhere.
+   Admissible (``h <= V``) on trap-free maps (:func:`trap_free`); elsewhere ``h = 0``.
 2. **Upper bounds**: the commit value ``SD_pess``, then the best action found so far.
 3. **Pruning**: actions are tried in order of their lower bound ``cost + sum q*h(child)``; one
    whose bound is not below the best value so far (or the caller's bound) is never expanded.
