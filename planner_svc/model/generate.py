@@ -21,8 +21,8 @@ def grid_with_doors(
     The walls along a serpentine through the rooms (left to right in even rows of rooms, back
     in odd ones) each have one certain opening at a random place, so the goal is always
     reachable, though by a long way; ``doors`` randomly placed doors in any wall are switches
-    with ``p_open`` uniform in [0.2, 0.9], the short cuts worth trying.  Vertex ids are ``x,y``; the natural task is the corner
-    ``0,0`` -> ``{width-1},{height-1}`` (:func:`grid_task`).
+    with ``p_open`` uniform in [0.2, 0.9], the short cuts worth trying.  Vertex ids are
+    ``x,y``; the natural task is the corner ``0,0`` -> ``{width-1},{height-1}`` (:func:`grid_task`).
     """
     rng = random.Random(seed)
     rx, ry = rooms

@@ -38,7 +38,7 @@ class UGraph:
 
     __slots__ = (
         "certain_out",
-        "_csr",
+
         "digest",
         "incident",
         "index",
