@@ -1,21 +1,120 @@
-"""The one registry of planners: the CLI, the service, benchmarks and tests all look here."""
+"""The one registry of planners: the CLI, the service, benchmarks and tests all look here.
+
+``PLANNERS`` maps a name to a factory taking ``seed`` and the planner's options as keywords::
+
+    get_planner("exact")                                   # Qi & Poole's optimum (objective A)
+    get_planner("exact", objective="worst")                # minimax cost (objectives.py)
+    get_planner("ucto", seed=7, rollouts=5000, condition="solvable")
+    planner_from_spec("ucto:rollouts=5000,condition=solvable", seed=7)
+
+=============  ===========================================================  ==================
+name           what                                                         options
+=============  ===========================================================  ==================
+exact          optimal policy (proven); other objectives on small maps      objective, limit
+optimistic     free-space assumption, replans at every observation          samples, condition
+hop            hindsight optimisation, one-step lookahead                   samples, condition
+oro            optimistic rollout, one-step lookahead                       samples, condition
+ucto           UCT with optimistic rollouts (anytime)                       rollouts, c_explore,
+                                                                            condition
+auto           exact within ``exact_budget`` states, else ``fallback``      exact_budget,
+                                                                            fallback, rollouts,
+                                                                            condition
+=============  ===========================================================  ==================
+
+Every planner is deterministic for a given seed and budget.  Unknown names and options raise
+:class:`~planner_svc.errors.InvalidRequest`.
+"""
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
+from typing import Any
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.planning.base import Planner
 from planner_svc.planning.exact import ExactPlanner
+from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
+from planner_svc.planning.optimistic import OptimisticPlanner
+from planner_svc.planning.uct import UCTPlanner
 
-PLANNERS: dict[str, Callable[[], Planner]] = {
-    "exact": ExactPlanner,
+
+def _exact(seed: int = 0, objective: str = "expected", limit: float | None = None) -> Planner:
+    """``objective``: ``expected`` (A), ``worst`` / ``worst-solvable`` (minimax), ``within`` (``limit``)."""
+    del seed  # the exact planners draw nothing
+    if objective == "expected":
+        if limit is not None:
+            raise InvalidRequest("limit applies only to objective 'within'")
+        return ExactPlanner()
+    from planner_svc.planning.objectives import objective_planner
+
+    return objective_planner(objective, limit)
+
+
+def _auto(
+    seed: int = 0,
+    exact_budget: int = 200_000,
+    fallback: str = "ucto",
+    rollouts: int = 2000,
+    condition: str = "none",
+) -> Planner:
+    from planner_svc.planning.auto import AutoPlanner
+
+    return AutoPlanner(seed, exact_budget, fallback, rollouts, condition)
+
+
+PLANNERS: dict[str, Callable[..., Planner]] = {
+    "exact": _exact,
+    "optimistic": OptimisticPlanner,
+    "hop": HindsightPlanner,
+    "oro": RolloutPlanner,
+    "ucto": UCTPlanner,
+    "auto": _auto,
 }
 
 
-def get_planner(name: str) -> Planner:
-    """A fresh planner called ``name``; raises :class:`InvalidRequest` for an unknown name."""
+def get_planner(name: str, *, seed: int = 0, **options: Any) -> Planner:
+    """A fresh planner called ``name`` with ``options``; raises :class:`InvalidRequest` for an
+    unknown name, an unknown option or a bad option value."""
     try:
-        return PLANNERS[name]()
+        factory = PLANNERS[name]
     except KeyError:
         raise InvalidRequest(f"unknown planner {name!r}; choose one of {sorted(PLANNERS)}") from None
+    try:
+        inspect.signature(factory).bind(seed=seed, **options)
+    except TypeError as exc:
+        raise InvalidRequest(f"bad options for planner {name!r}: {exc}") from None
+    return factory(seed=seed, **options)
+
+
+def parse_value(text: str) -> Any:
+    """An option value from text: int, float, ``none``/``true``/``false``, else the string."""
+    low = text.lower()
+    if low == "none":
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """``"name:key=value,key=value"`` -> ``(name, options)`` (keys in the order written)."""
+    name, _, rest = spec.partition(":")
+    options: dict[str, Any] = {}
+    if rest:
+        for item in rest.split(","):
+            key, eq, value = item.partition("=")
+            if not eq or not key.strip():
+                raise InvalidRequest(f"bad planner option {item!r} in {spec!r}; expected key=value")
+            options[key.strip().replace("-", "_")] = parse_value(value.strip())
+    return name.strip(), options
+
+
+def planner_from_spec(spec: str, *, seed: int = 0) -> Planner:
+    name, options = parse_spec(spec)
+    return get_planner(name, seed=seed, **options)

@@ -1,0 +1,75 @@
+"""Automatic selection: the proven optimum when the budget allows it, else the best approximation.
+
+:class:`AutoPlanner` runs the exact planner with a budget of ``exact_budget`` expanded
+configurations (``plan``'s ``budget`` argument overrides it).  If it finishes, the answer is the
+exact plan (``planner == "exact"``, ``optimal`` True).  Otherwise the fallback planner (UCTO by
+default, the best approximate planner on the CTP benchmarks) plans the task with ``rollouts``
+per decision, and its plan is returned (``planner`` names it, ``optimal`` False).  The answer's
+``planner`` field therefore always names the planner that produced it, never ``auto``.
+``states_expanded`` counts the exact attempt's expansions plus the fallback's work.
+
+With ``condition="solvable"`` the fallback plans for objective B (worlds where the goal is
+reachable); the exact planner always optimises objective A.
+"""
+
+from __future__ import annotations
+
+from planner_svc.errors import InvalidRequest
+from planner_svc.planning.base import BudgetExceeded, Plan, PlanOutcome, Task
+from planner_svc.planning.exact import ExactPlanner
+from planner_svc.planning.rollout import check_condition, check_positive_int
+
+FALLBACKS = ("ucto", "oro", "hop", "optimistic")
+
+
+class AutoPlanner:
+    name = "auto"
+
+    def __init__(
+        self,
+        seed: int = 0,
+        exact_budget: int = 200_000,
+        fallback: str = "ucto",
+        rollouts: int = 2000,
+        condition: str = "none",
+    ) -> None:
+        if fallback not in FALLBACKS:
+            raise InvalidRequest(f"fallback must be one of {list(FALLBACKS)}, got {fallback!r}")
+        self.seed = seed
+        self.exact_budget = check_positive_int("exact_budget", exact_budget)
+        self.fallback = fallback
+        self.rollouts = check_positive_int("rollouts", rollouts)
+        self.condition = check_condition(condition)
+
+    def _fallback(self) -> object:
+        from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
+        from planner_svc.planning.optimistic import OptimisticPlanner
+        from planner_svc.planning.uct import UCTPlanner
+
+        if self.fallback == "ucto":
+            return UCTPlanner(self.seed, self.rollouts, condition=self.condition)
+        if self.fallback == "oro":
+            return RolloutPlanner(self.seed, self.rollouts, self.condition)
+        if self.fallback == "hop":
+            return HindsightPlanner(self.seed, self.rollouts, self.condition)
+        return OptimisticPlanner(self.seed, condition=self.condition)
+
+    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+        limit = check_positive_int("budget", budget) if budget is not None else self.exact_budget
+        exact = ExactPlanner().plan(task, limit)
+        if isinstance(exact, Plan):
+            return exact
+        assert isinstance(exact, BudgetExceeded)
+        planner = self._fallback()
+        out = planner.plan(task)  # type: ignore[attr-defined]
+        assert isinstance(out, Plan)
+        return Plan(
+            out.task,
+            out.policy,
+            out.expected_cost,
+            out.p_success,
+            out.planner,
+            False,
+            exact.states_expanded + out.states_expanded,
+            out.objective,
+        )

@@ -1,0 +1,161 @@
+"""Hindsight optimisation (HOP) and optimistic rollout (ORO): one-step lookahead over sampled worlds.
+
+Both choose, in a controlled configuration, among the actions of
+:func:`~planner_svc.planning.kernels_rollout.actions_at` (commit to the pessimistic path, or walk
+to a key vertex with unknown switches and observe there) by a Monte-Carlo estimate of each
+action's cost over ``samples`` worlds drawn consistently with what is known (the same worlds for
+every action: common random numbers).  They differ in what follows the action:
+
+- **HOP** (Yoon et al.; Eyerich et al.) adds the *clairvoyant* distance from the action's end in
+  each world (0 where the goal is unreachable), i.e. it assumes everything will be known after
+  the action.  Its estimates are optimistic, and it is not optimal even with infinitely many
+  samples (it never pays to gather information).
+- **ORO** adds the cost of the optimistic policy from the action's end in each world.  With the
+  exact expectation this is a policy-improvement step over the optimistic policy, so its value
+  is at most the optimistic policy's; with samples that holds up to sampling error.
+
+``enumerate_up_to=k`` replaces the samples by every world (with its probability) when at most
+``k`` unknown switches are uncertain: the estimates are then exact expectations, and ORO's policy
+is provably no worse than the optimistic one.  ``condition="solvable"`` samples only worlds in
+which the goal is reachable from the agent (the CTP literature's setting, objective B/C); the
+default samples the prior (objective A).
+Decisions are deterministic for a given ``seed``: worlds are seeded by the configuration.
+``plan`` averages the policy's decisions over the start's outcomes; ``optimal`` is False.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner_svc.errors import InvalidRequest
+from planner_svc.planning import kernels_rollout as K
+from planner_svc.planning.base import PlanOutcome, Task
+from planner_svc.planning.rollout import (
+    F64,
+    I8,
+    I64,
+    ActionPolicy,
+    KeyArrays,
+    argmin_first,
+    check_bias,
+    check_condition,
+    check_positive_int,
+    plan_by_decisions,
+)
+
+
+class HindsightPolicy(ActionPolicy):
+    name = "hop"
+
+    def __init__(
+        self, arrays: KeyArrays, seed: int, samples: int, condition: str, enumerate_up_to: int = 0
+    ) -> None:
+        super().__init__(arrays, seed, condition)
+        self.samples = samples
+        self.enumerate_up_to = enumerate_up_to
+
+    def choose(
+        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+    ) -> tuple[int, float, float]:
+        a = self.arrays
+        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to)
+        q = np.empty(len(targets))
+        K.hindsight_q(
+            a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, worlds.rows, worlds.weights, targets, costs, q
+        )
+        commit = targets == a.goal
+        q[commit] = costs[commit]  # committing is deterministic
+        best = argmin_first(q)
+        return best, float(q[best]), worlds.p_reach
+
+
+class RolloutPolicy(ActionPolicy):
+    name = "oro"
+
+    def __init__(
+        self,
+        arrays: KeyArrays,
+        seed: int,
+        samples: int,
+        condition: str,
+        enumerate_up_to: int = 0,
+        rollout_bias: float = 0.0,
+    ) -> None:
+        super().__init__(arrays, seed, condition)
+        self.samples = samples
+        self.enumerate_up_to = enumerate_up_to
+        self.fmul, self.rmul = arrays.bias_multipliers(rollout_bias)
+
+    def choose(
+        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+    ) -> tuple[int, float, float]:
+        a = self.arrays
+        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to)
+        q = np.empty(len(targets))
+        commit = targets == a.goal
+        K.rollout_q(
+            a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
+            status, worlds.rows, worlds.weights, targets, costs, commit, self.fmul, self.rmul, q,
+        )  # fmt: skip
+        best = argmin_first(q)
+        return best, float(q[best]), worlds.p_reach
+
+
+class HindsightPlanner:
+    """HOP with ``samples`` worlds per decision (``budget`` overrides it)."""
+
+    name = "hop"
+    policy_class: type[HindsightPolicy | RolloutPolicy] = HindsightPolicy
+
+    def __init__(
+        self, seed: int = 0, samples: int = 256, condition: str = "none", enumerate_up_to: int = 0
+    ) -> None:
+        self.seed = seed
+        self.samples = check_positive_int("samples", samples)
+        self.condition = check_condition(condition)
+        if (
+            isinstance(enumerate_up_to, bool)
+            or not isinstance(enumerate_up_to, int)
+            or not 0 <= enumerate_up_to <= 20
+        ):
+            raise InvalidRequest(f"enumerate_up_to must be an integer in 0..20, got {enumerate_up_to!r}")
+        self.enumerate_up_to = enumerate_up_to
+
+    def policy(self, task: Task, samples: int | None = None) -> HindsightPolicy | RolloutPolicy:
+        return self.policy_class(
+            KeyArrays(task), self.seed, samples or self.samples, self.condition, self.enumerate_up_to
+        )
+
+    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+        m = check_positive_int("budget", budget) if budget is not None else self.samples
+        return plan_by_decisions(self.name, task, self.policy(task, m), m, self.condition)
+
+
+class RolloutPlanner(HindsightPlanner):
+    """ORO with ``samples`` worlds per decision (``budget`` overrides it).  ``rollout_bias`` > 0
+    makes the rollouts' base policy prefer likely connections (unknown switches weigh
+    ``weight * p_open ** -rollout_bias``); 0 is the optimistic policy."""
+
+    name = "oro"
+    policy_class = RolloutPolicy
+
+    def __init__(
+        self,
+        seed: int = 0,
+        samples: int = 256,
+        condition: str = "none",
+        enumerate_up_to: int = 0,
+        rollout_bias: float = 0.0,
+    ) -> None:
+        super().__init__(seed, samples, condition, enumerate_up_to)
+        self.rollout_bias = check_bias(rollout_bias)
+
+    def policy(self, task: Task, samples: int | None = None) -> RolloutPolicy:
+        return RolloutPolicy(
+            KeyArrays(task),
+            self.seed,
+            samples or self.samples,
+            self.condition,
+            self.enumerate_up_to,
+            self.rollout_bias,
+        )

@@ -1,0 +1,108 @@
+"""The optimistic planner: assume every unknown switch is open, replan at every observation.
+
+This is the free-space assumption of robot navigation (D* Lite and friends) and the "OMT"
+baseline of the Canadian Traveller literature.  In a controlled configuration the policy
+
+- stops (``unreachable``) when the optimistic graph does not reach the goal (a proof);
+- walks the pessimistic shortest path to the goal when it is as short as the optimistic one (a
+  good terminal: ``goal``);
+- otherwise walks the optimistic shortest path up to the first key vertex with unknown switches
+  and observes there (``explore``).  That prefix uses only certain and known-open connections.
+
+It needs no search, so decisions take a few Dijkstra runs on the key graph.  Its value is an upper
+bound on the optimum; the rollouts of ORO and UCTO simulate exactly this policy.
+
+``decide`` also reports an estimate of the policy's remaining cost: the mean of ``samples``
+seeded optimistic rollouts from the configuration (objective A, or B with
+``condition="solvable"``).  ``plan`` reports the same estimate from the initial configuration
+with ``budget`` (default ``plan_samples``) rollouts; ``optimal`` is always False.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner_svc.model.knowledge import Config
+from planner_svc.planning import kernels_rollout as K
+from planner_svc.planning.base import Decision, Plan, PlanOutcome, Task, require_observed
+from planner_svc.planning.keygraph import INF
+from planner_svc.planning.rollout import I8, KeyArrays, check_condition, check_positive_int, rng_for
+
+
+class OptimisticPolicy:
+    """The optimistic policy of one task (deterministic; estimates seeded per configuration)."""
+
+    def __init__(self, arrays: KeyArrays, seed: int, samples: int, condition: str) -> None:
+        self.arrays = arrays
+        self.seed = seed
+        self.samples = samples
+        self.condition = condition
+
+    def decide(self, config: Config) -> Decision:
+        a = self.arrays
+        require_observed(a.graph, config)
+        pos = a.key(config)
+        st = a.status(config.known, config.on)
+        ho = np.empty(a.n)
+        hp = np.empty(a.n)
+        K.dist_to_goal(a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, st, True, ho)
+        here = a.kg.keys[pos]
+        if ho[pos] == INF:
+            return Decision("unreachable", (here,), 0.0, 0.0, 0.0)
+        if pos == a.goal:
+            return Decision("arrived", (here,), 0.0, 0.0, 1.0)
+        expected, p_success = self.estimate(pos, config, st)
+        K.dist_to_goal(a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, st, False, hp)
+        good = hp[pos] <= ho[pos] * (1.0 + K.REL_TOL)
+        arcs = np.empty(a.n + a.k + 2, dtype=np.int64)
+        h = hp if good else ho
+        m = K.walk(a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.iptr, a.isw, st, h, not good, arcs)
+        if m <= 0:
+            raise AssertionError("the optimistic walk made no progress")
+        path, cost = a.arcs_to_path(pos, arcs, m)
+        return Decision("goal" if good else "explore", path, cost, expected, p_success)
+
+    def estimate(self, pos: int, config: Config, status: I8) -> tuple[float, float]:
+        """Mean optimistic-rollout cost and P(goal reachable) from a controlled configuration."""
+        a = self.arrays
+        rng = rng_for("optimistic", self.seed, config.pos, config.known, config.on)
+        worlds = a.sample_worlds(rng, status, self.samples, pos, self.condition)
+        out = np.empty(len(worlds.rows))
+        K.rollouts_from(
+            a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
+            a.iptr, a.isw, status, worlds.rows, out,
+        )  # fmt: skip
+        return float(out.mean()), worlds.p_reach
+
+
+class OptimisticPlanner:
+    """Free-space-assumption planner (see the module docstring); ``seed`` only drives estimates."""
+
+    name = "optimistic"
+
+    def __init__(
+        self, seed: int = 0, samples: int = 64, plan_samples: int = 2000, condition: str = "none"
+    ) -> None:
+        self.seed = seed
+        self.samples = check_positive_int("samples", samples)
+        self.plan_samples = check_positive_int("plan_samples", plan_samples)
+        self.condition = check_condition(condition)
+
+    def policy(self, task: Task) -> OptimisticPolicy:
+        return OptimisticPolicy(KeyArrays(task), self.seed, self.samples, self.condition)
+
+    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+        """The policy with a Monte-Carlo estimate of its value from the initial configuration."""
+        pol = self.policy(task)
+        a = pol.arrays
+        m = check_positive_int("budget", budget) if budget is not None else self.plan_samples
+        st = a.status(task.knowledge.known, task.knowledge.on)
+        rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
+        worlds = a.sample_worlds(rng, st, m, a.start, self.condition)
+        out = np.empty(len(worlds.rows))
+        K.rollouts_from(
+            a.n, a.goal, a.start, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
+            a.iptr, a.isw, st, worlds.rows, out,
+        )  # fmt: skip
+        objective = "B" if worlds.conditioned else "A"
+        return Plan(task, pol, float(out.mean()), worlds.p_reach, self.name, False, m, objective)

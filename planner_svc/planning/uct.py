@@ -1,0 +1,425 @@
+"""UCTO: UCT over the belief MDP with optimistic rollouts (Eyerich, Keller & Helmert 2010).
+
+Theory of operation
+-------------------
+Each decision runs a fresh search from the agent's configuration.  The tree alternates
+*decision nodes* (a controlled configuration: its actions are those of
+:func:`~planner_svc.planning.kernels_rollout.actions_at`, commit or walk to a key vertex with
+unknown switches) and *outcomes* (the statuses revealed on arrival).  Iteration ``i`` draws world
+``i`` (sampled in advance, consistent with what is known) and descends:
+
+1. at a decision node, pick the untried action of lowest index, else the action minimising
+   ``Q(a) - c * |V(node)| * sqrt(ln N / n(a))`` (UCB1 for costs, scaled by the node's mean cost);
+2. walk the action; the world determines what is observed at its end, hence the child;
+3. at a child seen for the first time, create it and estimate its value by one *optimistic
+   rollout* in the same world (the optimistic policy of :mod:`.optimistic`, simulated to the
+   end); terminals have exact values (0 bad, the pessimistic distance good), and *commit* ends
+   the episode with its exact cost.
+
+Costs along the path plus the leaf value are backed up into every action's mean.  The chosen
+action is the most visited root action (ties: lower mean, then lower index).  The root of
+``plan`` is the uncontrolled initial configuration: its children are the start's outcomes, so
+one search estimates objective A (or B) before the first observation.
+
+Work is counted in iterations (one rollout each): ``rollouts`` per decision, ``budget``
+overrides it.  Worlds come from a PCG64 generator seeded by ``(seed, configuration)``, and the
+tree is explored in a fixed order, so decisions are reproducible for any ``PYTHONHASHSEED``.
+With ``condition="solvable"`` only worlds where the goal is reachable are drawn (objective B/C,
+the CTP literature's scoring); the default draws from the prior (objective A).  As the number of
+rollouts grows the choice converges to the optimal one; no finite-rollout guarantee is claimed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from planner_svc.planning import kernels_rollout as K
+from planner_svc.planning.base import Plan, PlanOutcome, Task
+from planner_svc.planning.rollout import (
+    F64,
+    I8,
+    I64,
+    ActionPolicy,
+    KeyArrays,
+    check_bias,
+    check_condition,
+    check_positive_int,
+    rng_for,
+)
+
+
+@K._jit
+def uct_search(
+    n: int,
+    goal: int,
+    fptr: Any,
+    fto: Any,
+    fw: Any,
+    fsw: Any,
+    rptr: Any,
+    rfrom: Any,
+    rw: Any,
+    rsw: Any,
+    iptr: Any,
+    isw: Any,
+    root_pos: int,
+    root_status: Any,
+    worlds: Any,
+    c_explore: float,
+    prune: bool,
+    bellman: bool,
+    widen: float,
+    fmul: Any,
+    rmul: Any,
+) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any]:
+    """Run ``len(worlds)`` UCT iterations from ``(root_pos, root_status)`` (observing there first).
+
+    Actions are stored in order of their optimistic lower bound; with ``widen > 0`` a node visited
+    ``N`` times considers only its first ``1 + floor(N ** widen)`` actions (progressive widening).
+    ``bellman`` selects the backup: False averages the returns (classic UCT: ``Q(a)`` is the mean
+    return of ``a``); True backs up ``Q(a) = cost(a) + sum_o freq(o) V(o)`` with ``V(node) =
+    min_a Q(a)`` over the tried actions (a partial Bellman backup, "MaxUCT" of Keller & Helmert).
+
+    Returns ``(node_act0, node_nact, node_reach, node_term, node_v, act_target, act_cost,
+    act_n, act_q, child_node, child_next, root_head)``: node ``j``'s actions are
+    ``node_act0[j] : node_act0[j] + node_nact[j]``; ``node_v`` is the node's value estimate
+    (exact at terminals); ``root_head`` starts the linked list (through ``child_next``) of the
+    root's outcome children."""
+    iters = worlds.shape[0]
+    cap_nodes = iters + 2
+    cap_acts = cap_nodes * (n + 1) + 1
+    node_act0 = np.empty(cap_nodes, dtype=np.int64)
+    node_nact = np.empty(cap_nodes, dtype=np.int64)
+    node_visits = np.empty(cap_nodes, dtype=np.int64)
+    node_sum = np.empty(cap_nodes, dtype=np.float64)
+    node_reach = np.empty(cap_nodes, dtype=np.int64)
+    node_term = np.empty(cap_nodes, dtype=np.bool_)
+    node_tval = np.empty(cap_nodes, dtype=np.float64)
+    act_target = np.empty(cap_acts, dtype=np.int64)
+    act_cost = np.empty(cap_acts, dtype=np.float64)
+    act_n = np.empty(cap_acts, dtype=np.int64)
+    act_sum = np.empty(cap_acts, dtype=np.float64)
+    act_q = np.empty(cap_acts, dtype=np.float64)
+    act_head = np.empty(cap_acts, dtype=np.int64)
+    act_commit = np.empty(cap_acts, dtype=np.bool_)
+    child_code = np.empty(cap_nodes, dtype=np.int64)
+    child_node = np.empty(cap_nodes, dtype=np.int64)
+    child_next = np.empty(cap_nodes, dtype=np.int64)
+    # action 0 is the virtual "observe where you stand" at the root
+    act_target[0] = root_pos
+    act_cost[0] = 0.0
+    act_n[0] = 0
+    act_sum[0] = 0.0
+    act_head[0] = -1
+    act_commit[0] = False
+    n_acts = 1
+    n_nodes = 0
+    n_children = 0
+    status = np.empty_like(root_status)
+    max_depth = root_status.shape[0] + 3
+    path_act = np.empty(max_depth + 1, dtype=np.int64)
+    path_node = np.empty(max_depth + 1, dtype=np.int64)
+    targets = np.empty(n + 1, dtype=np.int64)
+    costs = np.empty(n + 1, dtype=np.float64)
+    lb = np.empty(n + 1, dtype=np.float64)
+    order = np.empty(n + 1, dtype=np.int64)
+    ho = np.empty(n)
+    hp = np.empty(n)
+    bias = (fmul, rmul, np.empty(n))
+    for it in range(iters):
+        world = worlds[it]
+        status[:] = root_status
+        act = 0
+        depth = 0
+        path_act[0] = 0
+        path_node[0] = -1
+        tail = 0.0
+        while True:
+            u = act_target[act]
+            _, code = K.reveal(u, iptr, isw, status, world)
+            c = act_head[act]
+            while c >= 0 and child_code[c] != code:
+                c = child_next[c]
+            if c < 0:  # a configuration seen for the first time: create it, then roll out
+                node = n_nodes
+                n_nodes += 1
+                m, tv = K.actions_at(
+                    n, goal, u, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, status, prune,
+                    targets, costs, ho, hp,
+                )  # fmt: skip
+                node_visits[node] = 0
+                node_sum[node] = 0.0
+                node_reach[node] = 1
+                node_act0[node] = n_acts
+                node_nact[node] = max(m, 0)
+                node_term[node] = m < 0
+                node_tval[node] = tv
+                # order the actions by their optimistic lower bound (stable): the optimistic
+                # policy's own action comes first, so a barely visited node follows it
+                for j in range(max(m, 0)):
+                    lb[j] = costs[j] + ho[targets[j]]
+                    order[j] = j
+                for j in range(1, max(m, 0)):
+                    x = order[j]
+                    i = j - 1
+                    while i >= 0 and lb[order[i]] > lb[x]:
+                        order[i + 1] = order[i]
+                        i -= 1
+                    order[i + 1] = x
+                for jj in range(max(m, 0)):
+                    j = order[jj]
+                    a2 = n_acts + jj
+                    act_target[a2] = targets[j]
+                    act_cost[a2] = costs[j]
+                    act_n[a2] = 0
+                    act_sum[a2] = 0.0
+                    act_head[a2] = -1
+                    act_commit[a2] = targets[j] == goal
+                n_acts += max(m, 0)
+                child_code[n_children] = code
+                child_node[n_children] = node
+                child_next[n_children] = act_head[act]
+                act_head[act] = n_children
+                n_children += 1
+                if m < 0:
+                    tail = tv
+                else:
+                    tail = K.optimistic_rollout(
+                        n,
+                        goal,
+                        u,
+                        fptr,
+                        fto,
+                        fw,
+                        fsw,
+                        rptr,
+                        rfrom,
+                        rw,
+                        rsw,
+                        iptr,
+                        isw,
+                        status,
+                        world,
+                        ho,
+                        hp,
+                        bias,
+                    )
+                    node_tval[node] = tail  # until expanded, a node's value is its first rollout
+                break
+            node = child_node[c]
+            node_reach[node] += 1
+            if node_term[node]:
+                tail = node_tval[node]
+                break
+            # UCB1 for costs over the node's actions; untried actions first, in order
+            a0 = node_act0[node]
+            best = -1
+            nv = node_visits[node]
+            if bellman:
+                scale = c_explore * abs(node_tval[node])
+            else:
+                scale = c_explore * abs(node_sum[node] / nv) if nv > 0 else 0.0
+            log_n = math.log(nv) if nv > 0 else 0.0
+            best_score = math.inf
+            allowed = node_nact[node]
+            if widen > 0.0:  # progressive widening: 1 + floor(N^widen) actions, in order
+                allowed = min(allowed, 1 + int(nv**widen))
+            for a2 in range(a0, a0 + allowed):
+                if act_n[a2] == 0:
+                    best = a2
+                    break
+                q = act_q[a2] if bellman else act_sum[a2] / act_n[a2]
+                score = q - scale * math.sqrt(log_n / act_n[a2])
+                if score < best_score:
+                    best_score = score
+                    best = a2
+            depth += 1
+            path_act[depth] = best
+            path_node[depth] = node
+            if act_commit[best]:
+                break
+            act = best
+        g = tail
+        for d in range(depth, -1, -1):
+            a2 = path_act[d]
+            g += act_cost[a2]
+            act_n[a2] += 1
+            act_sum[a2] += g
+            if act_commit[a2]:
+                act_q[a2] = act_cost[a2]
+            elif not bellman:
+                act_q[a2] = act_sum[a2] / act_n[a2]
+            else:  # cost plus the outcome-frequency-weighted values of the children
+                acc = 0.0
+                tot = 0
+                c = act_head[a2]
+                while c >= 0:
+                    j = child_node[c]
+                    acc += node_reach[j] * node_tval[j]
+                    tot += node_reach[j]
+                    c = child_next[c]
+                act_q[a2] = act_cost[a2] + acc / tot
+            if d > 0:
+                node = path_node[d]
+                node_visits[node] += 1
+                node_sum[node] += g
+                if bellman:
+                    best_q = math.inf
+                    for a3 in range(node_act0[node], node_act0[node] + node_nact[node]):
+                        if act_n[a3] > 0 and act_q[a3] < best_q:
+                            best_q = act_q[a3]
+                    node_tval[node] = best_q
+                else:
+                    node_tval[node] = node_sum[node] / node_visits[node]
+    return (
+        node_act0[:n_nodes],
+        node_nact[:n_nodes],
+        node_reach[:n_nodes],
+        node_term[:n_nodes],
+        node_tval[:n_nodes],
+        act_target[:n_acts],
+        act_cost[:n_acts],
+        act_n[:n_acts],
+        act_q[:n_acts],
+        child_node[:n_children],
+        child_next[:n_children],
+        act_head[0],
+    )
+
+
+def _best_action(act0: int, nact: int, act_n: I64, act_q: F64, bellman: bool) -> int:
+    """The action to take: the lowest ``Q`` among tried actions (``bellman``), or the most visited
+    (classic UCT); ties: more visits, lower ``Q``, lower index."""
+    best = act0
+    for a in range(act0 + 1, act0 + nact):
+        if act_n[a] == 0:
+            continue
+        if act_n[best] == 0:
+            best = a
+            continue
+        if bellman:
+            better = act_q[a] < act_q[best] or (act_q[a] == act_q[best] and act_n[a] > act_n[best])
+        else:
+            better = act_n[a] > act_n[best] or (act_n[a] == act_n[best] and act_q[a] < act_q[best])
+        if better:
+            best = a
+    return best
+
+
+class UCTPolicy(ActionPolicy):
+    name = "ucto"
+
+    def __init__(
+        self,
+        arrays: KeyArrays,
+        seed: int,
+        rollouts: int,
+        c_explore: float,
+        condition: str,
+        bellman: bool,
+        widen: float,
+        rollout_bias: float = 0.0,
+    ) -> None:
+        super().__init__(arrays, seed, condition)
+        self.rollouts = rollouts
+        self.c_explore = c_explore
+        self.bellman = bellman
+        self.widen = widen
+        self.fmul, self.rmul = arrays.bias_multipliers(rollout_bias)
+
+    def search(self, rng: np.random.Generator, pos: int, status: I8) -> tuple[tuple[Any, ...], float]:
+        a = self.arrays
+        worlds = a.sample_worlds(rng, status, self.rollouts, pos, self.condition)
+        out = uct_search(
+            a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
+            pos, status, worlds.rows, self.c_explore, self.prune, self.bellman, self.widen,
+            self.fmul, self.rmul,
+        )  # fmt: skip
+        return out, worlds.p_reach
+
+    def choose(
+        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+    ) -> tuple[int, float, float]:
+        if len(targets) == 1 and targets[0] == self.arrays.goal:
+            return 0, float(costs[0]), 1.0
+        out, p_reach = self.search(rng, pos, status)
+        node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head = out
+        root = int(child_node[head])  # a controlled root has a single outcome
+        a0 = int(node_act0[root])
+        best = _best_action(a0, int(node_nact[root]), act_n, act_q, self.bellman)
+        index = [int(t) for t in targets].index(int(act_target[best]))  # the tree sorts actions
+        return index, float(act_q[best]), p_reach
+
+
+BACKUPS = ("mean", "bellman")
+
+
+class UCTPlanner:
+    """UCTO with ``rollouts`` iterations per decision (``budget`` overrides it); ``backup`` is
+    ``mean`` (classic UCT) or ``bellman`` (partial Bellman backups)."""
+
+    name = "ucto"
+
+    def __init__(
+        self,
+        seed: int = 0,
+        rollouts: int = 4000,
+        c_explore: float = 1.5,
+        condition: str = "none",
+        backup: str = "bellman",
+        widen: float = 0.5,
+        rollout_bias: float = 0.0,
+    ) -> None:
+        from planner_svc.errors import InvalidRequest
+
+        self.seed = seed
+        self.rollouts = check_positive_int("rollouts", rollouts)
+        if not (isinstance(c_explore, int | float) and math.isfinite(c_explore) and c_explore >= 0):
+            raise InvalidRequest(f"c_explore must be a finite number >= 0, got {c_explore!r}")
+        if backup not in BACKUPS:
+            raise InvalidRequest(f"backup must be one of {list(BACKUPS)}, got {backup!r}")
+        self.c_explore = float(c_explore)
+        self.condition = check_condition(condition)
+        self.backup = backup
+        if not (isinstance(widen, int | float) and 0.0 <= widen <= 1.0):
+            raise InvalidRequest(f"widen must be a number in [0, 1], got {widen!r}")
+        self.widen = float(widen)
+        self.rollout_bias = check_bias(rollout_bias)
+
+    def policy(self, task: Task, rollouts: int | None = None) -> UCTPolicy:
+        return UCTPolicy(
+            KeyArrays(task),
+            self.seed,
+            rollouts or self.rollouts,
+            self.c_explore,
+            self.condition,
+            self.backup == "bellman",
+            self.widen,
+            self.rollout_bias,
+        )
+
+    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+        """The policy, with one search from the uncontrolled start estimating its value."""
+        m = check_positive_int("budget", budget) if budget is not None else self.rollouts
+        pol = self.policy(task, m)
+        a = pol.arrays
+        st = a.status(task.knowledge.known, task.knowledge.on)
+        rng = rng_for("ucto-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
+        out, p_reach = pol.search(rng, a.start, st)
+        # the root's value: its outcome children's values, weighted by how often they occurred
+        node_v = out[4]
+        node_reach = out[2]
+        child_node, child_next, head = out[9:]
+        total = 0
+        value = 0.0
+        c = int(head)
+        while c >= 0:
+            j = int(child_node[c])
+            value += int(node_reach[j]) * float(node_v[j])
+            total += int(node_reach[j])
+            c = int(child_next[c])
+        objective = "B" if pol.condition == "solvable" else "A"
+        return Plan(task, pol, value / max(total, 1), p_reach, self.name, False, m, objective)

@@ -1,0 +1,101 @@
+"""Contract test: every registered planner, on small random U-graphs, evaluated independently.
+
+For each random task (``tests.randmaps``; the failure message prints ``seed=N`` and the map) the
+policy of every planner in :data:`planner_svc.planning.registry.PLANNERS` is evaluated exactly by
+:func:`tests.reference.evaluate_policy` (simulation in every world, every step checked against
+the map).  Its objective-A value must be
+
+- at least the brute-force optimum of :func:`tests.reference.brute_force_value` (minus 1e-9), and
+- at most the bound stated for that planner in :data:`BOUNDS`.
+
+Bounds: ``exact`` and ``auto`` (whose exact budget suffices here) equal the optimum; ``oro``
+with exact expectations (``enumerate_up_to``) is a policy-improvement step over the optimistic
+policy, so it is at most the optimistic policy's value; ``ucto`` after 3000 rollouts per decision
+is at most 2% above the optimistic policy's value (UCT has no finite-rollout guarantee: in these
+400 cases it exceeds the optimistic value once, seed 300, by 0.9%); every other policy takes at
+most ``k + 1`` decisions, each along a simple path, so it costs at most ``(k + 1) * total weight``
+in every world.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from planner_svc.planning.base import Plan, Task
+from planner_svc.planning.registry import PLANNERS, get_planner
+from tests.randmaps import Case, random_case
+from tests.reference import brute_force_value, evaluate_policy, p_goal_reachable, trap_free
+
+SEEDS = range(400)
+TOL = 1e-9
+
+# label -> (registry name, options used in this test)
+CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "exact": ("exact", {}),
+    "optimistic": ("optimistic", {"samples": 16, "plan_samples": 64}),
+    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12}),
+    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12}),
+    "ucto": ("ucto", {"rollouts": 3000}),
+    "ucto-bellman": ("ucto", {"rollouts": 3000, "backup": "bellman"}),
+    "auto": ("auto", {}),
+}
+
+
+def _total_weight(case: Case) -> float:
+    spec = case.spec
+    return math.fsum(e.weight for e in spec.edges) + math.fsum(s.weight for s in spec.switches)
+
+
+def _plan(label: str, case: Case, seed: int = 0) -> Plan:
+    name, options = CONFIGS[label]
+    out = get_planner(name, seed=seed, **options).plan(Task(case.graph, case.start, case.goal))
+    assert isinstance(out, Plan), f"{label} gave {out} on {case.dump()}"
+    return out
+
+
+def test_every_registered_planner_is_covered() -> None:
+    assert sorted({name for name, _ in CONFIGS.values()}) == sorted(PLANNERS)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_contract(seed: int) -> None:
+    case = random_case(seed)
+    opt, _ = brute_force_value(case.graph, case.start, case.goal)
+    generic = (case.graph.n_switches + 1) * _total_weight(case)
+    values: dict[str, float] = {}
+    for name in CONFIGS:
+        plan = _plan(name, case)
+        ev = evaluate_policy(plan)
+        values[name] = ev.expected_cost
+        where = f"{name} on {case.dump()}: value {ev.expected_cost}, optimum {opt}"
+        assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), where
+        assert ev.expected_cost <= generic + TOL, where
+        if name in ("exact", "auto"):
+            assert plan.optimal and plan.planner == "exact", where
+            assert math.isclose(ev.expected_cost, opt, rel_tol=TOL, abs_tol=TOL), where
+            assert math.isclose(plan.expected_cost, opt, rel_tol=TOL, abs_tol=TOL), where
+        else:
+            assert not plan.optimal and plan.planner == CONFIGS[name][0], where
+        if trap_free(case.graph, case.start, case.goal):
+            # a correct policy stops only on a proof: it succeeds exactly when the world allows
+            p = p_goal_reachable(case.graph, case.start, case.goal)
+            assert math.isclose(ev.p_success, p, rel_tol=1e-9, abs_tol=1e-12), where
+    bound = values["optimistic"] + TOL * max(1.0, values["optimistic"])
+    assert values["oro"] <= bound, f"oro {values['oro']} > optimistic {values['optimistic']}: {case.dump()}"
+    for ucto in ("ucto", "ucto-bellman"):
+        assert values[ucto] <= 1.02 * bound, (
+            f"{ucto} {values[ucto]} >> optimistic {values['optimistic']}: {case.dump()}"
+        )
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_policies_stay_valid_when_the_agent_learns_en_route(seed: int) -> None:
+    """A real robot sees switches it passes; the policies must still answer every such configuration."""
+    case = random_case(100 + seed)
+    opt, _ = brute_force_value(case.graph, case.start, case.goal)
+    for name in ("optimistic", "hop", "oro", "ucto", "ucto-bellman"):
+        ev = evaluate_policy(_plan(name, case), observe_en_route=True)
+        assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), f"{name} on {case.dump()}"
