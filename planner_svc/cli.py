@@ -111,12 +111,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    path = example_path("office")
-    graph = load_map(path)
-    print(f"planner-svc {__version__} demo: planning the bundled map {path.name}\n")
-    report = plan_report(graph, "lobby", "lab", "exact", None, args.max_nodes)
-    _print_report(report)
-    return 0
+    from planner_svc.bus.commands import demo_main
+
+    return demo_main(args.rest)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from planner_svc.bus.commands import serve_main
+
+    return serve_main(args.rest)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -151,9 +154,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_plan)
 
-    d = sub.add_parser("demo", help="the main job on an embedded default: plan the bundled office map")
-    d.add_argument("--max-nodes", type=int, default=40)
+    d = sub.add_parser(
+        "demo",
+        help="the main job on an embedded default: the service plus simulated agents on the office map",
+        add_help=False,
+    )
+    d.add_argument("rest", nargs=argparse.REMAINDER, help="options of the demo (see: demo --help)")
     d.set_defaults(func=cmd_demo)
+
+    sv = sub.add_parser("serve", help="run the planning service on zenoh (see: serve --help)", add_help=False)
+    sv.add_argument("rest", nargs=argparse.REMAINDER)
+    sv.set_defaults(func=cmd_serve)
 
     v = sub.add_parser("validate", help="validate a map file and report every problem")
     v.add_argument("map")

@@ -35,10 +35,21 @@ from typing import Any
 
 import msgspec
 
+from planner_svc import messages as m
 from planner_svc.model.spec import MapSpec
 
 SCHEMAS: dict[str, Any] = {
     "map": MapSpec,
+    "bus_task_request": m.TaskRequest,
+    "bus_next_request": m.NextAction,
+    "bus_report": m.SwitchReport,
+    "bus_answer": m.Answer,
+    "bus_update": m.Update,
+    "bus_knowledge": m.KnowledgeUpdate | m.KnowledgeSnapshot,
+    "bus_status": m.ServiceStatus,
+    "bus_map": m.MapDocument,
+    "engine_event": m.Event,
+    "engine_output": m.Output,
 }
 """Generated schema files: ``schemas/NAME.schema.json`` for each ``NAME: type``."""
 

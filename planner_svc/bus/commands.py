@@ -1,0 +1,386 @@
+"""``planner-svc serve`` and ``planner-svc demo``: :func:`serve_main` and :func:`demo_main`.
+
+``serve`` runs the planning service on an embedded zenoh session: a peer listening on
+``tcp/127.0.0.1:7447`` by default (multicast scouting off), or whatever ``--config`` /
+``ZENOH_CONFIG`` / ``--mode`` / ``--listen`` / ``--connect`` say.  It loads the bundled
+example maps (``office``, ``figure2``) unless ``--no-examples``, plus every ``--map``, and
+stops cleanly on SIGINT or SIGTERM (requests still waiting are answered ``unavailable``,
+workers joined, session closed), exiting 0.
+
+``demo`` is the main job on a small scale: a service (embedded, unless ``--no-service``) and a
+few simulated agents on a bundled map with doors, in a hidden world drawn with ``--seed``.
+Agents move one hop per turn, report what they see, follow the service's answers and plan
+updates, and the demo prints what each does and what it costs against what was announced.
+
+Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import random
+import signal
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from types import FrameType
+
+import zenoh
+
+from planner_svc import __version__
+from planner_svc.bus.config import close_session, describe, make_config, open_session
+from planner_svc.bus.keys import DEFAULT_PREFIX
+from planner_svc.bus.service import PlannerService
+from planner_svc.client import PlannerClient, map_document, status
+from planner_svc.errors import PlannerError
+from planner_svc.fleet.engine import Engine
+from planner_svc.fleet.jobs import EngineConfig
+from planner_svc.fleet.sim import World, sample_world
+from planner_svc.messages import Action, PlanUpdate, TaskAssigned
+from planner_svc.model.mapfile import load_map
+from planner_svc.model.spec import MapSpec
+from planner_svc.model.ugraph import UGraph
+
+EXAMPLES = ("office", "figure2")
+Say = Callable[[str], None]
+OFFICE_TASKS = (("lobby", "lab"), ("storage", "workshop"), ("hall_e", "yard"), ("workshop", "lobby"))
+
+
+def example_path(name: str) -> Path:
+    return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
+
+
+def _zenoh_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--config", help="zenoh config file (default: $ZENOH_CONFIG, else a loopback default)")
+    ap.add_argument("--mode", choices=("peer", "client", "router"), help="zenoh mode (overrides the config)")
+    ap.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="listen endpoint, e.g. tcp/127.0.0.1:7447"
+    )
+    ap.add_argument("--connect", action="append", metavar="ENDPOINT", help="endpoint to connect to")
+    ap.add_argument(
+        "--prefix", default=DEFAULT_PREFIX, help=f"key-expression prefix (default {DEFAULT_PREFIX!r})"
+    )
+
+
+def _map_arg(text: str) -> tuple[str, str]:
+    map_id, eq, path = text.partition("=")
+    if not eq:
+        path = text
+        map_id = Path(text).stem
+    return map_id, path
+
+
+# --------------------------------------------------------------------------- serve
+
+
+def serve_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="planner-svc serve", description="run the planning service on zenoh")
+    _zenoh_args(ap)
+    ap.add_argument("--map", action="append", default=[], metavar="[ID=]PATH", help="load a map (repeatable)")
+    ap.add_argument("--no-examples", action="store_true", help="do not load the bundled example maps")
+    ap.add_argument("--workers", type=int, default=2, help="planning worker threads (default 2)")
+    ap.add_argument("--planner", default="exact", help="default planner spec for tasks that name none")
+    ap.add_argument("--budget", type=int, default=EngineConfig().default_budget, help="default work budget")
+    ap.add_argument(
+        "--max-budget", type=int, default=EngineConfig().max_budget, help="largest budget accepted"
+    )
+    ap.add_argument("--service-id", help="this replica's id (default: svc-<zenoh id>)")
+    ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
+    return ap
+
+
+def load_maps(specs: list[str], examples: bool) -> list[tuple[str, MapSpec]]:
+    out = [(name, load_map(example_path(name)).spec) for name in (EXAMPLES if examples else ())]
+    for text in specs:
+        map_id, path = _map_arg(text)
+        out.append((map_id, load_map(path).spec))
+    return out
+
+
+def serve_main(argv: list[str] | None = None) -> int:
+    args = serve_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s"
+    )
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
+        print(
+            "error [invalid_request]: need --workers >= 1 and 1 <= --budget <= --max-budget", file=sys.stderr
+        )
+        return 2
+    try:
+        maps = load_maps(args.map, not args.no_examples)
+        cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
+        engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget))
+    except (PlannerError, OSError) as exc:
+        print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
+        return 2
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+    sys.setswitchinterval(0.001)  # answer quickly even while a pure-Python plan runs
+    try:
+        session = open_session(cfg)
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    try:
+        svc = PlannerService(
+            session, engine, prefix=args.prefix, workers=args.workers, service_id=args.service_id
+        )
+        svc.start()
+        try:
+            for map_id, spec in maps:
+                print(svc.load_map(map_id, spec), flush=True)
+            print(
+                f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id},"
+                f" {describe(cfg)}",
+                flush=True,
+            )
+            while not stop.wait(0.2):
+                pass
+            print("planner-svc stopping", flush=True)
+        finally:
+            svc.close()
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    finally:
+        close_session(session)
+    print("planner-svc stopped cleanly", flush=True)
+    return 0
+
+
+# --------------------------------------------------------------------------- demo
+
+
+def demo_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="planner-svc demo", description="a planning service and simulated agents on a map with doors"
+    )
+    _zenoh_args(ap)
+    ap.add_argument("--map", default="office", help="a loaded map id (default office)")
+    ap.add_argument("--agents", type=int, default=3, help="simulated agents (default 3)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the hidden world and of extra tasks")
+    ap.add_argument(
+        "--no-service", action="store_true", help="use a running service instead of an embedded one"
+    )
+    ap.add_argument(
+        "--wait", type=float, default=30.0, help="seconds to wait for a service (with --no-service)"
+    )
+    ap.add_argument("--max-turns", type=int, default=200)
+    return ap
+
+
+@dataclass
+class _Agent:
+    name: str
+    client: PlannerClient
+    start: str
+    goal: str
+    at: str = ""
+    route: tuple[str, ...] = ()
+    announced: float | None = None
+    cost: float = 0.0
+    decisions: int = 0
+    updates: int = 0
+    outcome: str = ""
+    log: list[str] = field(default_factory=list)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _tasks(g: UGraph, n: int, rng: random.Random, map_id: str) -> list[tuple[str, str]]:
+    fixed = list(OFFICE_TASKS) if map_id == "office" else []
+    ids = list(g.vertex_ids)
+    while len(fixed) < n:
+        a, b = rng.sample(ids, 2)
+        fixed.append((a, b))
+    return fixed[:n]
+
+
+def _describe_action(a: Action) -> str:
+    if a.kind == "move":
+        what = "explore" if a.purpose == "explore" else "go to the goal"
+        return (
+            f"{what} via {' -> '.join(a.path[1:])} (cost {a.path_cost:g});"
+            f" expects {a.expected_cost or 0:.2f} more (decision {a.decision}, plan {a.plan})"
+        )
+    return f"{a.kind} (decision {a.decision})"
+
+
+def _wait_idle(session: zenoh.Session, prefix: str, timeout: float = 10.0) -> None:
+    """Until the service runs no planning job (so plan updates have been published)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if status(session, prefix=prefix).fleet.jobs_running == 0:
+            time.sleep(0.02)  # let the last publications arrive
+            return
+        time.sleep(0.01)
+
+
+def run_demo(session: zenoh.Session, args: argparse.Namespace, out: list[str]) -> int:
+    def say(line: str) -> None:
+        out.append(line)
+        print(line, flush=True)
+
+    doc = map_document(session, args.map, prefix=args.prefix)
+    g = UGraph(doc.spec)
+    rng = random.Random(args.seed)
+    world = sample_world(g, rng)
+    hidden = ", ".join(f"{s.id} {'open' if world.on >> s.index & 1 else 'closed'}" for s in g.switches)
+    say(
+        f"map {args.map!r} ({g.n_vertices} vertices, {g.n_switches} doors);"
+        f" hidden world (seed {args.seed}): {hidden}"
+    )
+    agents = []
+    for i, (start, goal) in enumerate(_tasks(g, args.agents, rng, args.map)):
+        name = f"r{i + 1}"
+        c = PlannerClient(session, name, prefix=args.prefix)
+        a = c.assign(args.map, start, goal)
+        _print_assigned(say, name, goal, a)
+        agents.append(_Agent(name, c, start, goal, at=start, announced=a.summary.expected_cost))
+    try:
+        for _turn in range(args.max_turns):
+            active = [a for a in agents if not a.outcome]
+            if not active:
+                break
+            for ag in active:
+                _turn_of(ag, world, say)
+                _wait_idle(session, args.prefix)
+        _summary(say, agents)
+    finally:
+        for ag in agents:
+            ag.client.close()
+    return 0 if all(a.outcome in ("arrived", "unreachable") for a in agents) else 1
+
+
+def _print_assigned(say: Say, name: str, goal: str, a: TaskAssigned) -> None:
+    s = a.summary
+    text = (
+        f"{name}: task {s.origin} -> {goal} (task {a.task}): expected cost {s.expected_cost:.2f}, P(success)"
+        f" {s.p_success:.2f} ({s.planner}, {'optimal' if s.optimal else 'approximate'})"
+        if s.status == "solved"
+        else f"{name}: no plan ({s.status})"
+    )
+    say(text)
+
+
+def _turn_of(ag: _Agent, world: World, say: Say) -> None:
+    """One turn: take updates, then ask at a decision point or walk one hop."""
+    for u in ag.client.updates():
+        if isinstance(u, PlanUpdate):
+            ag.updates += 1
+            say(
+                f"{ag.name}: plan update ({u.reason}, someone's discovery):"
+                f" from {u.action.at}, {_describe_action(u.action)}"
+            )
+            ag.route = ()  # ask again here
+        else:
+            say(f"{ag.name}: notice {u.code}: {u.message}")
+    if not ag.route or ag.at == ag.route[-1]:
+        seen = world.observe(ag.at)
+        a = ag.client.next_action(ag.at, seen)
+        ag.decisions += 1
+        sees = ", ".join(f"{o.switch} {'open' if o.open else 'closed'}" for o in seen) or "no doors"
+        say(f"{ag.name}: at {ag.at} (sees {sees}): {_describe_action(a)}")
+        if a.kind != "move":
+            ag.outcome = a.kind
+            return
+        ag.route = a.path
+    i = ag.route.index(ag.at)
+    nxt = ag.route[i + 1]
+    ag.cost += world.hop(ag.at, nxt)
+    ag.at = nxt
+
+
+def _summary(say: Say, agents: list[_Agent]) -> None:
+    say("")
+    say(f"{'agent':6} {'task':22} {'announced':>10} {'realised':>9} {'decisions':>9} {'updates':>7}  outcome")
+    for a in agents:
+        ann = "-" if a.announced is None else f"{a.announced:.2f}"
+        say(
+            f"{a.name:6} {a.start + ' -> ' + a.goal:22} {ann:>10} {a.cost:9.2f} {a.decisions:9d}"
+            f" {a.updates:7d}  {a.outcome or 'unfinished'}"
+        )
+    say("announced = expected cost (objective A) when the task was assigned; realised = this world")
+
+
+def demo_main(argv: list[str] | None = None) -> int:
+    args = demo_parser().parse_args(argv)
+    if args.agents < 1:
+        print("error [invalid_request]: --agents must be >= 1", file=sys.stderr)
+        return 2
+    svc_session = None
+    svc = None
+    try:
+        if args.no_service:
+            cfg = make_config(
+                mode=args.mode,
+                listen=args.listen,
+                connect=args.connect,
+                config_file=args.config,
+                default_mode="client",
+            )
+        else:
+            port = _free_port()
+            listen = args.listen or [f"tcp/127.0.0.1:{port}"]
+            scfg = make_config(mode="peer", listen=listen, config_file=args.config)
+            svc_session = open_session(scfg)
+            svc = PlannerService(svc_session, prefix=args.prefix).start()
+            for map_id, spec in load_maps([], True):
+                svc.load_map(map_id, spec)
+            print(f"planner-svc {__version__} demo: embedded service on {listen[0]}, prefix {args.prefix!r}")
+            cfg = make_config(mode="client", connect=[listen[0].replace("0.0.0.0", "127.0.0.1")], listen=[])
+        session = open_session(cfg)
+        try:
+            _wait_service(session, args.prefix, args.wait if args.no_service else 5.0)
+            return run_demo(session, args, [])
+        finally:
+            close_session(session)
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    finally:
+        if svc is not None:
+            svc.close()
+        if svc_session is not None:
+            close_session(svc_session)
+
+
+def _wait_service(session: zenoh.Session, prefix: str, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            status(session, prefix=prefix, timeout=2.0)
+            return
+        except PlannerError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.5)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] not in ("serve", "demo"):
+        print("usage: python -m planner_svc.bus.commands serve|demo [options]", file=sys.stderr)
+        return 2
+    return serve_main(argv[1:]) if argv[0] == "serve" else demo_main(argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""The wire answers built from the engine's records (pure functions of their arguments)."""
+
+from __future__ import annotations
+
+from planner_svc.errors import InternalError
+from planner_svc.fleet.records import AgentTask, MapEntry, Route
+from planner_svc.fleet.states import TaskState
+from planner_svc.messages import Action, PlanSummary, TaskAssigned
+
+
+def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
+    """The answer for route ``r`` from its ``i``-th vertex."""
+    g = m.graph
+    plan = task.plan
+    path = tuple(map(g.vertex_ids.__getitem__, r.path[i:]))
+    moving = r.kind in ("explore", "goal")
+    return Action(
+        agent=task.agent,
+        task=task.task_id,
+        decision=r.decision,
+        kind="move" if moving else ("arrived" if r.kind == "arrived" else "unreachable"),
+        at=path[0],
+        state=task.state.value,
+        plan=r.plan_id,
+        planner=plan.summary.planner if plan else task.planner,
+        map=task.map_id,
+        knowledge_version=m.knowledge.version,
+        next_hop=path[1] if moving and len(path) > 1 else None,
+        path=path,
+        purpose="explore" if r.kind == "explore" else ("goal" if r.kind == "goal" else None),
+        path_cost=r.cum[-1] - r.cum[i],
+        expected_cost=r.expected - r.cum[i],
+        p_success=r.p_success,
+        optimal=plan.plan.optimal if plan else False,
+        map_version=g.spec.version,
+    )
+
+
+def terminal_action(task: AgentTask, m: MapEntry, at: int, decision: int) -> Action:
+    """The answer in a terminal state (arrived, unreachable, failed), at vertex ``at``."""
+    g = m.graph
+    failed = task.state is TaskState.FAILED
+    f = task.failure if failed else (task.plan.summary if task.plan is not None else None)
+    if f is None:
+        raise InternalError(f"no plan outcome for {task.agent!r} in state {task.state.value!r}")
+    arrived = task.state is TaskState.ARRIVED
+    return Action(
+        agent=task.agent,
+        task=task.task_id,
+        decision=decision,
+        kind="no_plan" if failed else ("arrived" if arrived else "unreachable"),
+        at=g.vertex_ids[at],
+        state=task.state.value,
+        plan=f.plan,
+        planner=f.planner,
+        map=task.map_id,
+        knowledge_version=m.knowledge.version,
+        path=(g.vertex_ids[at],),
+        expected_cost=None if failed else 0.0,
+        p_success=None if failed else (1.0 if arrived else 0.0),
+        optimal=f.optimal,
+        map_version=g.spec.version,
+        reason=(f.status if f.error is None else f.error) if failed else None,
+    )
+
+
+def assigned(task: AgentTask, m: MapEntry, summary: PlanSummary, decision: int) -> TaskAssigned:
+    """The answer to an assignment: the task and its first plan's summary."""
+    return TaskAssigned(
+        agent=task.agent,
+        task=task.task_id,
+        decision=decision,
+        state=task.state.value,
+        map=task.map_id,
+        map_digest=m.graph.digest,
+        knowledge_version=m.knowledge.version,
+        summary=summary,
+        map_version=m.graph.spec.version,
+    )

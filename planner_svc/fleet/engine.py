@@ -1,0 +1,858 @@
+"""The fleet engine: events in, outputs out.  Pure: no zenoh, no threads, no clock.
+
+Theory of operation
+-------------------
+``engine.apply(event) -> list[Output]`` is the only way in.  Events (:data:`~planner_svc.messages.Event`)
+are maps loaded, requests received from agents, and planning jobs finished; outputs are
+replies, publications, and *planning jobs to run* (:class:`~planner_svc.messages.StartPlan`).
+Planning is the one slow thing, so it is not done inside ``apply``: the caller runs
+``engine.job(n).run()`` wherever it likes (a worker thread) and then applies
+``PlanFinished(job=n)`` with the result.  Without a result, ``apply`` runs the job itself: that
+is how a replay of recorded events reproduces every output byte for byte (planning is a pure
+function of the job; ids and versions are counters).
+
+Per agent the engine keeps one task: its state (:mod:`.states`), position, the plan it
+follows, the *route* it was last given (the path to its next decision point), and requests
+waiting for a plan (answered in arrival order).  Knowledge is per map
+(:class:`~.knowledge.SharedKnowledge`); an agent plans with the fleet's knowledge unless its
+task says ``share: false`` (then with its own observations only).
+
+**When is a plan still good?**  A plan made from vertex ``o`` with knowledge ``K0`` accounts for
+``K0``, for the switches at ``o``, and for those at each decision point the agent has reached by
+following it (the policy contract: observations happen at the start and at the end of each
+route).  While every known switch is accounted for, the plan's policy answers from its cache.
+Any other known switch (a discovery by another agent, or something the agent saw on the way)
+*invalidates* the plan: the engine replans from the agent's vertex, and, for discoveries by
+others, compares the new decision with the route the agent is walking and publishes a
+:class:`~planner_svc.messages.PlanUpdate` only if the route or its expected cost changed.
+
+**Positions.**  An agent may ask at any vertex of a route it was given (a re-ask at the same
+vertex, or mid-route); at the route's end it gets the plan's next decision, mid-route the rest
+of the route (nothing new learnt) or a new plan (something new learnt).  Anywhere else is
+``position_inconsistent``.  At the goal the answer is always ``arrived``.
+
+Errors are raised as :class:`~planner_svc.errors.PlannerError` by the handlers *before* they
+change anything, and become an error reply (or a :class:`Notice` for publications).
+Determinism: agents are visited in sorted order, switches in index order, nothing depends on
+hashing of strings.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import replace
+
+import msgspec
+
+from planner_svc.errors import InternalError, InvalidRequest, PlannerError
+from planner_svc.fleet import answers
+from planner_svc.fleet.errors import (
+    InvalidObservation,
+    KnowledgeConflict,
+    MapInUse,
+    NoActiveTask,
+    ObservationsMissing,
+    PositionInconsistent,
+    StaleTask,
+    TooManyAgents,
+    UnknownAgent,
+    UnknownMap,
+    UnknownSwitch,
+)
+from planner_svc.fleet.jobs import EngineConfig, JobResult, PlanJob, summarize
+from planner_svc.fleet.knowledge import SharedKnowledge, conflicts_with
+from planner_svc.fleet.records import (
+    MEMO_LIMIT,
+    REL_TOL,
+    AgentTask,
+    MapEntry,
+    Memo,
+    Pending,
+    PlanRec,
+    Route,
+    check_name,
+    path_costs,
+    with_obs,
+)
+from planner_svc.fleet.states import TaskState, Trigger, step
+from planner_svc.messages import (
+    Action,
+    AgentStatus,
+    AssignTask,
+    CancelTask,
+    ErrorReply,
+    Event,
+    FleetStatus,
+    Inbound,
+    KnowledgeSnapshot,
+    KnowledgeUpdate,
+    Logged,
+    MapDocument,
+    MapInfo,
+    MapLoaded,
+    NextAction,
+    Notice,
+    Output,
+    PlanDone,
+    PlanFinished,
+    PlanSummary,
+    PlanUpdate,
+    SendKnowledge,
+    SendReply,
+    SendUpdate,
+    StartPlan,
+    SwitchObs,
+    SwitchReport,
+    TaskAssigned,
+    TaskCancelled,
+)
+from planner_svc.model.knowledge import Config, Knowledge
+from planner_svc.model.mapfile import validate
+from planner_svc.model.ugraph import UGraph
+from planner_svc.planning.base import Decision, Plan, Task
+from planner_svc.planning.registry import planner_from_spec
+
+
+class Engine:
+    """The fleet's state machine (module doc).  Not thread-safe: one caller at a time.
+
+    ``raise_internal`` re-raises unexpected exceptions instead of answering ``internal`` (tests).
+    """
+
+    def __init__(self, config: EngineConfig | None = None, *, raise_internal: bool = False) -> None:
+        self.config = config or EngineConfig()
+        planner_from_spec(self.config.default_planner)  # raises InvalidRequest for a bad spec
+        self.raise_internal = raise_internal
+        self.maps: dict[str, MapEntry] = {}
+        self.tasks: dict[str, AgentTask] = {}
+        self.jobs: dict[int, PlanJob] = {}
+        self.cache: OrderedDict[tuple[object, ...], tuple[JobResult, Memo]] = OrderedDict()
+        self._valid_planners: set[tuple[str, int]] = set()
+        self.events = 0
+        self.jobs_started = 0
+        self._next_task = 1
+        self._next_job = 1
+        self._next_plan = 1
+        self._next_decision = 1
+
+    # ------------------------------------------------------------------ public API
+
+    def apply(self, event: Event, outcome: JobResult | None = None) -> list[Output]:
+        """Act on ``event``; returns the outputs in order.  Never raises for bad input.
+
+        ``outcome`` is the result of ``self.job(event.job).run()`` for a :class:`PlanFinished`
+        event (computed here when omitted).
+        """
+        self.events += 1
+        out: list[Output] = []
+        try:
+            if isinstance(event, Inbound):
+                self._inbound(event, out)
+            elif isinstance(event, PlanFinished):
+                self._plan_finished(event, outcome, out)
+            elif isinstance(event, MapLoaded):
+                self._map_loaded(event, out)
+            else:
+                raise InternalError(f"not an engine event: {type(event).__name__}")
+        except PlannerError as exc:
+            self._failed(event, exc, out)
+        except Exception as exc:
+            if self.raise_internal:
+                raise
+            self._failed(event, InternalError(f"{type(exc).__name__}: {exc}"), out)
+        return out
+
+    def job(self, job: int) -> PlanJob:
+        """The runnable job announced by ``StartPlan(job=job)`` (raises ``KeyError`` once finished)."""
+        return self.jobs[job]
+
+    def graph(self, map_id: str) -> UGraph:
+        return self._map(map_id).graph
+
+    def state_of(self, agent: str) -> TaskState | None:
+        t = self.tasks.get(agent)
+        return None if t is None else t.state
+
+    def status(self) -> FleetStatus:
+        maps = tuple(self._map_info(m) for _, m in sorted(self.maps.items()))
+        agents = []
+        for name in sorted(self.tasks):
+            t = self.tasks[name]
+            g = self.maps[t.map_id].graph
+            agents.append(
+                AgentStatus(
+                    agent=name,
+                    task=t.task_id,
+                    state=t.state.value,
+                    map=t.map_id,
+                    at=g.vertex_ids[t.pos],
+                    goal=g.vertex_ids[t.goal],
+                    pending=len(t.pending),
+                    plan=None if t.plan is None else t.plan.plan_id,
+                    decisions=t.decisions,
+                    replans=t.replans,
+                )
+            )
+        return FleetStatus(
+            events=self.events,
+            decisions=self._next_decision - 1,
+            jobs_started=self.jobs_started,
+            jobs_running=len(self.jobs),
+            conflicts=sum(m.knowledge.conflicts for m in self.maps.values()),
+            maps=maps,
+            agents=tuple(agents),
+        )
+
+    def knowledge_snapshot(self, map_id: str) -> KnowledgeSnapshot:
+        m = self._map(map_id)
+        k = m.knowledge
+        return KnowledgeSnapshot(map_id, m.graph.digest, k.version, k.states(), k.conflicts)
+
+    def map_document(self, map_id: str) -> MapDocument:
+        m = self._map(map_id)
+        return MapDocument(map_id, m.graph.digest, m.graph.spec)
+
+    # ------------------------------------------------------------------ events
+
+    def _failed(self, event: Event, exc: PlannerError, out: list[Output]) -> None:
+        if isinstance(event, Inbound):
+            if event.rid is not None:
+                out.append(SendReply(event.rid, event.agent, ErrorReply(exc.code, exc.message, event.agent)))
+            else:
+                out.append(SendUpdate(event.agent, Notice(exc.code, exc.message, event.agent)))
+        else:
+            out.append(Logged(exc.code, exc.message))
+
+    def _map_loaded(self, ev: MapLoaded, out: list[Output]) -> None:
+        check_name(ev.map, "map id")
+        spec = validate(msgspec.to_builtins(ev.spec), f"map {ev.map!r}")
+        graph = UGraph(spec)
+        old = self.maps.get(ev.map)
+        if old is not None:
+            if old.graph.digest == graph.digest:
+                out.append(
+                    Logged("map_unchanged", f"map {ev.map!r} reloaded unchanged ({graph.digest[:12]})")
+                )
+                return
+            users = sorted(a for a, t in self.tasks.items() if t.map_id == ev.map and not t.state.terminal)
+            if users:
+                raise MapInUse(f"map {ev.map!r} cannot be replaced: agents {users} have tasks on it")
+            for a in sorted(a for a, t in self.tasks.items() if t.map_id == ev.map):
+                del self.tasks[a]  # finished tasks on the old map are forgotten with it
+        version = 0 if old is None else old.knowledge.version + 1
+        knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
+        self.maps[ev.map] = MapEntry(ev.map, graph, knowledge, {s.id: s.index for s in graph.switches})
+        out.append(
+            Logged(
+                "map_loaded",
+                f"map {ev.map!r}: {graph.n_vertices} vertices, {graph.n_switches} switches,"
+                f" sha256 {graph.digest[:12]}",
+            )
+        )
+
+    def _inbound(self, ev: Inbound, out: list[Output]) -> None:
+        if ev.agent not in self.tasks:  # (names of known agents were checked already)
+            check_name(ev.agent, "agent id")
+        req = ev.request
+        if isinstance(req, NextAction):
+            self._next(ev, req, out)
+        elif isinstance(req, SwitchReport):
+            self._report(ev, req, out)
+        elif isinstance(req, AssignTask):
+            self._assign(ev, req, out)
+        else:
+            self._cancel(ev, req, out)
+
+    def _assign(self, ev: Inbound, req: AssignTask, out: list[Output]) -> None:
+        m = self._map(req.map)
+        g = m.graph
+        start = g.vertex(req.start, "start")
+        goal = g.vertex(req.goal, "goal")
+        if req.objective != "A":
+            raise InvalidRequest(
+                f"unsupported objective {req.objective!r}: plans minimise objective 'A' (expected cost"
+                " until the goal is reached or proven unreachable)"
+            )
+        planner = self.config.default_planner if req.planner is None else req.planner
+        if (planner, req.seed) not in self._valid_planners:
+            planner_from_spec(planner, seed=req.seed)  # raises InvalidRequest for a bad spec
+            if len(self._valid_planners) < 1024:
+                self._valid_planners.add((planner, req.seed))
+        budget = self.config.default_budget if req.budget is None else req.budget
+        if budget > self.config.max_budget:
+            raise InvalidRequest(f"budget {budget} exceeds this service's maximum {self.config.max_budget}")
+        prev = self.tasks.get(ev.agent)
+        if prev is None and len(self.tasks) >= self.config.max_agents:
+            raise TooManyAgents(f"this service already serves {len(self.tasks)} agents (its maximum)")
+        obs = self._observations(m, req.observations, start)
+        if req.share:
+            self._check_conflicts(m, m.knowledge.knowledge, obs)
+        # -- validated: change state from here on
+        if prev is not None and not prev.state.terminal:
+            self._end(prev, f"task {prev.task_id} was superseded by a new assignment", out)
+        task = AgentTask(
+            agent=ev.agent,
+            task_id=self._next_task,
+            map_id=req.map,
+            start=start,
+            goal=goal,
+            planner=planner,
+            seed=req.seed,
+            budget=budget,
+            share=req.share,
+            state=step(None, Trigger.ASSIGN),
+            pos=start,
+            allowed={start},
+        )
+        self._next_task += 1
+        self.tasks[ev.agent] = task
+        task.own = with_obs(task.own, obs)
+        self._learn(m, obs, ev.agent, start, ev.time_ns, ev.agent, out)
+        task.pending.append(Pending(ev.rid, "assign", start))
+        self._start_job(task, start, "assign", out)
+
+    def _cancel(self, ev: Inbound, req: CancelTask, out: list[Output]) -> None:
+        task = self._task(ev.agent)
+        if not task.state.terminal:
+            self._end(
+                task, f"task {task.task_id} was cancelled" + (f": {req.reason}" if req.reason else ""), out
+            )
+        if ev.rid is not None:
+            out.append(SendReply(ev.rid, ev.agent, TaskCancelled(ev.agent, task.task_id, task.state.value)))
+
+    def _next(self, ev: Inbound, req: NextAction, out: list[Output]) -> None:
+        task = self._task(ev.agent)
+        if req.task is not None and req.task != task.task_id:
+            raise StaleTask(f"task {req.task} is not {ev.agent!r}'s current task ({task.task_id})")
+        if task.state is TaskState.CANCELLED:
+            raise NoActiveTask(f"{ev.agent!r} has no active task (task {task.task_id} was cancelled)")
+        m = self.maps[task.map_id]
+        g = m.graph
+        at = g.vertex(req.at, "position")
+        if at not in task.allowed:
+            route = [g.vertex_ids[v] for v in task.route.path] if task.route else [g.vertex_ids[task.pos]]
+            raise PositionInconsistent(
+                f"{ev.agent!r} reports position {req.at!r}, which is not on the route it was given: {route}"
+            )
+        obs = self._observations(m, req.observations, at)
+        k = self._knowledge(task)
+        self._check_conflicts(m, k, obs)
+        after = with_obs(k, obs)
+        missing = g.incident[at] & ~after.known
+        if missing and at != task.goal:
+            names = [s.id for s in g.switches if missing >> s.index & 1]
+            raise ObservationsMissing(
+                f"the status of switches {names} at {req.at!r} must be observed (send them as observations)"
+            )
+        # -- validated
+        task.own = with_obs(task.own, obs)
+        self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out)
+        task.pos = at
+        if task.state in (TaskState.PLANNING, TaskState.REPLANNING) or task.job is not None:
+            task.pending.append(Pending(ev.rid, "next", at))
+        elif task.state is TaskState.ACTIVE:
+            self._answer(task, at, ev.rid, out)
+        else:
+            self._reply(
+                task,
+                ev.rid,
+                self._terminal(task, at),
+                out,
+            )
+
+    def _report(self, ev: Inbound, req: SwitchReport, out: list[Output]) -> None:
+        task = self.tasks.get(ev.agent)
+        if req.map is not None:
+            m = self._map(req.map)
+        elif task is not None:
+            m = self.maps[task.map_id]
+        else:
+            raise UnknownAgent(ev.agent)
+        g = m.graph
+        s = m.switch_of.get(req.switch)
+        if s is None:
+            raise UnknownSwitch(req.switch, m.map_id)
+        at = -1
+        if req.at is not None:
+            at = g.vertex(req.at, "observation vertex")
+            if not g.incident[at] >> s & 1:
+                raise InvalidObservation(f"switch {req.switch!r} cannot be observed from {req.at!r}")
+        obs = [(s, req.open)]
+        self._check_conflicts(m, m.knowledge.knowledge, obs)
+        if task is not None and task.map_id == m.map_id and not task.state.terminal:
+            self._check_conflicts(m, task.own, obs)
+            task.own = with_obs(task.own, obs)
+        self._learn(m, obs, ev.agent, at, ev.time_ns if req.time_ns is None else req.time_ns, None, out)
+
+    def _plan_finished(self, ev: PlanFinished, outcome: JobResult | None, out: list[Output]) -> None:
+        job = self.jobs.pop(ev.job, None)
+        if job is None:
+            raise InternalError(f"plan_finished for job {ev.job}, which is not running")
+        if outcome is None:
+            outcome = job.run()
+        elif job.kind == "decide" and not isinstance(outcome, Decision | PlannerError):
+            raise InternalError(f"the outcome given for decide job {ev.job} is not a decision")
+        elif (
+            job.kind == "plan"
+            and not isinstance(outcome, PlannerError | Decision)
+            and outcome.task != job.task
+        ):
+            raise InternalError(f"the outcome given for job {ev.job} is not for its task")
+        task = self.tasks.get(job.agent)
+        current = task is not None and task.task_id == job.task_id and task.job == job.job
+        if job.kind == "decide":
+            if task is not None and current:
+                task.job = None
+                self._decided(task, job, outcome, out)
+            return
+        if isinstance(outcome, Decision):
+            raise InternalError(f"plan job {ev.job} produced a decision")
+        memo = self._cache_put(_cache_key(job.task, job.planner, job.seed, job.budget), outcome)
+        if task is None or not current:
+            g = job.task.graph
+            s = summarize(
+                self._new_plan_id(),
+                job.planner,
+                outcome,
+                g.vertex_ids[job.task.start],
+                job.knowledge_version,
+                job.budget,
+            )
+            out.append(PlanDone(job.agent, job.task_id, s, False, job.job, note="the task moved on"))
+            return
+        task.job = None
+        self._finish(task, job.job, outcome, memo, job.task, job.knowledge_version, job.reason, False, out)
+
+    # ------------------------------------------------------------------ planning
+
+    def _start_job(self, task: AgentTask, origin: int, reason: str, out: list[Output]) -> None:
+        m = self.maps[task.map_id]
+        k = self._knowledge(task)
+        t = Task(m.graph, origin, task.goal, k)
+        key = _cache_key(t, task.planner, task.seed, task.budget)
+        hit = self.cache.get(key)
+        if hit is not None:
+            self.cache.move_to_end(key)
+            self._finish(task, None, hit[0], hit[1], t, m.knowledge.version, reason, True, out)
+            return
+        job = PlanJob(
+            self._new_job(),
+            task.agent,
+            task.task_id,
+            t,
+            task.planner,
+            task.seed,
+            task.budget,
+            reason,
+            m.knowledge.version,
+        )
+        self._announce(task, job, out)
+
+    def _announce(self, task: AgentTask, job: PlanJob, out: list[Output]) -> None:
+        self.jobs[job.job] = job
+        self.jobs_started += 1
+        task.job = job.job
+        g = job.task.graph
+        k = job.task.knowledge if job.config is None else job.config.knowledge
+        out.append(
+            StartPlan(
+                job=job.job,
+                agent=task.agent,
+                task=task.task_id,
+                map=task.map_id,
+                origin=g.vertex_ids[job.task.start if job.config is None else job.config.pos],
+                goal=g.vertex_ids[task.goal],
+                planner=task.planner,
+                budget=task.budget,
+                knowledge_version=job.knowledge_version,
+                reason=job.reason,
+                known_open=tuple(s.id for s in g.switches if k.on >> s.index & 1),
+                known_closed=tuple(s.id for s in g.switches if k.off >> s.index & 1),
+                kind="decide" if job.kind == "decide" else "plan",
+                seed=task.seed,
+            )
+        )
+
+    def _finish(
+        self,
+        task: AgentTask,
+        job: int | None,
+        result: JobResult,
+        memo: Memo,
+        planned: Task,
+        version: int,
+        reason: str,
+        cached: bool,
+        out: list[Output],
+    ) -> None:
+        """A plan job's result for the agent's current task (``job`` None: from the cache)."""
+        m = self.maps[task.map_id]
+        g = m.graph
+        origin = planned.start
+        if isinstance(result, Decision):
+            raise InternalError("a decision is not a planning outcome")
+        summary = summarize(
+            self._new_plan_id(), task.planner, result, g.vertex_ids[origin], version, task.budget
+        )
+        accounted = planned.knowledge.known | g.incident[origin]
+        if self._knowledge(task).known & ~accounted:
+            out.append(
+                PlanDone(task.agent, task.task_id, summary, False, job, cached, "knowledge changed meanwhile")
+            )
+            nexts = [p.at for p in task.pending if p.kind == "next"]
+            self._start_job(task, nexts[0] if nexts else origin, reason, out)
+            return
+        out.append(PlanDone(task.agent, task.task_id, summary, True, job, cached))
+        pending, task.pending = task.pending, []
+        if not isinstance(result, Plan):
+            task.state = step(task.state, Trigger.PLAN_FAILED)
+            task.failure = summary
+            if reason == "update" and task.route is not None and not pending:
+                action = self._terminal(task, task.pos)
+                update = PlanUpdate(task.agent, task.task_id, task.route.decision, "no_plan", action)
+                out.append(SendUpdate(task.agent, update))
+            for p in pending:
+                if p.kind == "assign" and isinstance(result, PlannerError):
+                    self._reply_error(task, p.rid, result, out)
+                elif p.kind == "assign":
+                    self._reply(
+                        task,
+                        p.rid,
+                        self._assigned(task, summary),
+                        out,
+                    )
+                else:
+                    self._reply(
+                        task,
+                        p.rid,
+                        self._terminal(task, p.at),
+                        out,
+                    )
+            return
+        task.plan = PlanRec(summary.plan, result, origin, accounted, summary, memo)
+        task.point = origin
+        task.state = step(task.state, Trigger.PLAN_READY)
+        if reason == "update" and task.route is not None and not any(p.kind == "next" for p in pending):
+            self._decision(task, task.pos, "refresh", None, out)
+        self._serve(task, pending, out)
+
+    def _serve(self, task: AgentTask, pending: list[Pending], out: list[Output]) -> None:
+        """Answer waiting requests in order, until one of them needs a job (the rest waits)."""
+        for i, p in enumerate(pending):
+            if task.job is not None:
+                task.pending.extend(pending[i:])
+                return
+            if p.kind == "assign":
+                summary = task.plan.summary if task.plan is not None else task.failure
+                assert summary is not None
+                self._reply(
+                    task,
+                    p.rid,
+                    self._assigned(task, summary),
+                    out,
+                )
+            elif task.state is TaskState.ACTIVE:
+                self._answer(task, p.at, p.rid, out)
+            else:
+                self._reply(
+                    task,
+                    p.rid,
+                    self._terminal(task, p.at),
+                    out,
+                )
+
+    def _answer(self, task: AgentTask, at: int, rid: int | None, out: list[Output]) -> None:
+        """Answer a next-action at ``at`` from the current plan, or replan from ``at``."""
+        plan = task.plan
+        assert plan is not None
+        g = self.maps[task.map_id].graph
+        if at == task.goal:
+            route = self._issue(task, Decision("arrived", (at,), 0.0, 0.0, 1.0))
+            self._reply(task, rid, self._action(task, route, 0), out)
+            return
+        k = self._knowledge(task)
+        at_point = at == task.point
+        if not k.known & ~(plan.accounted | (g.incident[at] if at_point else 0)):
+            if at_point:
+                self._decision(task, at, "answer", rid, out)
+                return
+            r = task.route
+            if r is not None and at in r.path:
+                i = r.path.index(at)
+                base = r.cum[i]
+                tail = tuple(c - base for c in r.cum[i:])
+                task.route = Route(
+                    self._new_decision(),
+                    r.kind,
+                    r.path[i:],
+                    tail,
+                    r.expected - base,
+                    r.p_success,
+                    plan.plan_id,
+                )
+                task.decisions += 1
+                self._reply(task, rid, self._action(task, task.route, 0), out)
+                return
+        task.state = step(task.state, Trigger.INVALIDATE)
+        task.replans += 1
+        task.pending.append(Pending(rid, "next", at))
+        self._start_job(task, at, "next", out)
+
+    def _decision(self, task: AgentTask, at: int, purpose: str, rid: int | None, out: list[Output]) -> None:
+        """Get the plan's decision at ``at`` (a decision point): inline for cached policies,
+        else as a decide job.  ``purpose`` ``answer`` replies to ``rid``; ``refresh`` compares
+        it with the agent's route after a replan caused by others."""
+        plan = task.plan
+        assert plan is not None
+        m = self.maps[task.map_id]
+        k = self._knowledge(task)
+        plan.accounted |= m.graph.incident[at]
+        config = Config(at, k.known, k.on)
+        if task.planner in self.config.inline_decisions:
+            hit = plan.memo.get(config)
+            if hit is None:
+                d = plan.plan.policy.decide(config)
+                hit = (d, path_costs(m.graph, d, k))
+                if len(plan.memo) < MEMO_LIMIT:
+                    plan.memo[config] = hit
+            self._use_decision(task, at, purpose, rid, hit[0], out, hit[1])
+            return
+        if purpose == "answer":
+            task.pending.append(Pending(rid, "next", at))
+        job = PlanJob(
+            self._new_job(),
+            task.agent,
+            task.task_id,
+            plan.plan.task,
+            task.planner,
+            task.seed,
+            task.budget,
+            purpose,
+            m.knowledge.version,
+            kind="decide",
+            plan=plan.plan,
+            config=config,
+        )
+        self._announce(task, job, out)
+
+    def _decided(self, task: AgentTask, job: PlanJob, result: JobResult, out: list[Output]) -> None:
+        assert job.config is not None
+        pending, task.pending = task.pending, []
+        rid = None
+        if job.reason == "answer":
+            first = pending.pop(0)
+            rid = first.rid
+        if isinstance(result, PlannerError):
+            self._reply_error(task, rid, result, out)
+        elif not isinstance(result, Decision):
+            raise InternalError(f"decide job {job.job} produced a {type(result).__name__}")
+        else:
+            self._use_decision(task, job.config.pos, job.reason, rid, result, out)
+        self._serve(task, pending, out)
+
+    def _use_decision(
+        self,
+        task: AgentTask,
+        at: int,
+        purpose: str,
+        rid: int | None,
+        d: Decision,
+        out: list[Output],
+        cum: tuple[float, ...] | None = None,
+    ) -> None:
+        if purpose == "answer":
+            route = self._issue(task, d, cum)
+            task.allowed = set(route.path)
+            self._reply(task, rid, self._action(task, route, 0), out)
+            return
+        old = task.route
+        assert old is not None and task.plan is not None
+        same_route = d.kind == old.kind and d.path == old.path
+        if same_route and math.isclose(d.expected_cost, old.expected, rel_tol=REL_TOL, abs_tol=REL_TOL):
+            task.route = replace(old, plan_id=task.plan.plan_id)
+            task.point = old.path[-1]
+            return
+        route = self._issue(task, d, cum)
+        task.allowed |= set(route.path)
+        action = self._action(task, route, 0)
+        reason = "cost_changed" if same_route else "route_changed"
+        out.append(SendUpdate(task.agent, PlanUpdate(task.agent, task.task_id, old.decision, reason, action)))
+
+    def _issue(self, task: AgentTask, d: Decision, cum: tuple[float, ...] | None = None) -> Route:
+        """Make ``d`` the agent's route (a new decision id) and follow its state consequences.
+        ``cum``: the path's cumulative costs, if known (else computed and checked here)."""
+        if cum is None:
+            cum = path_costs(self.maps[task.map_id].graph, d, self._knowledge(task))
+        plan_id = task.plan.plan_id if task.plan is not None else 0
+        route = Route(self._new_decision(), d.kind, d.path, cum, d.expected_cost, d.p_success, plan_id)
+        task.route = route
+        task.point = d.path[-1]
+        task.decisions += 1
+        if d.kind == "arrived":
+            task.state = step(task.state, Trigger.ARRIVE)
+            task.allowed = {task.goal}
+        elif d.kind == "unreachable":
+            task.state = step(task.state, Trigger.PROVE_UNREACHABLE)
+            task.allowed = {d.path[0]}
+        return route
+
+    # ------------------------------------------------------------------ answers
+
+    def _action(self, task: AgentTask, r: Route, i: int) -> Action:
+        return answers.action(task, self.maps[task.map_id], r, i)
+
+    def _terminal(self, task: AgentTask, at: int) -> Action:
+        return answers.terminal_action(task, self.maps[task.map_id], at, self._new_decision())
+
+    def _assigned(self, task: AgentTask, summary: PlanSummary) -> TaskAssigned:
+        return answers.assigned(task, self.maps[task.map_id], summary, self._new_decision())
+
+    def _reply(
+        self, task: AgentTask, rid: int | None, answer: Action | TaskAssigned, out: list[Output]
+    ) -> None:
+        if rid is not None:
+            out.append(SendReply(rid, task.agent, answer))
+
+    def _reply_error(self, task: AgentTask, rid: int | None, exc: PlannerError, out: list[Output]) -> None:
+        if rid is not None:
+            out.append(SendReply(rid, task.agent, ErrorReply(exc.code, exc.message, task.agent)))
+
+    def _end(self, task: AgentTask, why: str, out: list[Output]) -> None:
+        task.state = step(task.state, Trigger.CANCEL)
+        task.job = None
+        pending, task.pending = task.pending, []
+        for p in pending:
+            self._reply_error(task, p.rid, NoActiveTask(why), out)
+
+    # ------------------------------------------------------------------ knowledge
+
+    def _learn(
+        self,
+        m: MapEntry,
+        obs: list[tuple[int, bool]],
+        source: str,
+        at: int,
+        t: int,
+        exclude: str | None,
+        out: list[Output],
+    ) -> None:
+        if not obs:
+            return
+        kn = m.knowledge
+        if all(kn.known >> s & 1 and bool(kn.on >> s & 1) == o for s, o in obs):
+            return  # duplicates only
+        merge = kn.merge(obs, source, at, t)
+        for c in merge.conflicts:  # only possible for agents that plan without sharing
+            g = m.graph
+            out.append(
+                SendUpdate(
+                    source,
+                    Notice(
+                        "knowledge_conflict",
+                        f"{source!r} saw switch {g.switches[c.switch].id!r}"
+                        f" {'open' if c.reported else 'closed'}; the fleet's record"
+                        f" ({c.known_by.source!r}, version {c.known_by.version}) stands",
+                        source,
+                    ),
+                )
+            )
+        if not merge.learnt:
+            return
+        out.append(
+            SendKnowledge(KnowledgeUpdate(m.map_id, m.knowledge.version, m.knowledge.states(merge.learnt)))
+        )
+        k = m.knowledge.knowledge
+        for name in sorted(self.tasks):
+            t2 = self.tasks[name]
+            if name == exclude or t2.map_id != m.map_id or not t2.share or t2.state is not TaskState.ACTIVE:
+                continue
+            assert t2.plan is not None
+            if k.known & ~t2.plan.accounted:
+                t2.state = step(t2.state, Trigger.INVALIDATE)
+                t2.replans += 1
+                self._start_job(t2, t2.pos, "update", out)
+
+    def _check_conflicts(self, m: MapEntry, k: Knowledge, obs: list[tuple[int, bool]]) -> None:
+        bad = conflicts_with(k, obs)
+        if bad:
+            prov = m.knowledge.provenance
+            parts = []
+            for s in bad:
+                sw = m.graph.switches[s]
+                src = f" (reported by {prov[s].source!r} at version {prov[s].version})" if s in prov else ""
+                parts.append(f"{sw.id!r} is known {'open' if k.on >> s & 1 else 'closed'}{src}")
+            m.knowledge.conflicts += len(bad)
+            raise KnowledgeConflict("observation contradicts the known status: " + "; ".join(parts))
+
+    def _observations(self, m: MapEntry, obs: tuple[SwitchObs, ...], at: int) -> list[tuple[int, bool]]:
+        g = m.graph
+        seen: dict[int, bool] = {}
+        for o in obs:
+            s = m.switch_of.get(o.switch)
+            if s is None:
+                raise UnknownSwitch(o.switch, m.map_id)
+            if not g.incident[at] >> s & 1:
+                raise InvalidObservation(
+                    f"switch {o.switch!r} cannot be observed from {g.vertex_ids[at]!r}: it does not end there"
+                )
+            if seen.get(s, o.open) != o.open:
+                raise InvalidObservation(f"switch {o.switch!r} is reported both open and closed")
+            seen[s] = o.open
+        return sorted(seen.items())
+
+    def _knowledge(self, task: AgentTask) -> Knowledge:
+        return self.maps[task.map_id].knowledge.knowledge if task.share else task.own
+
+    # ------------------------------------------------------------------ helpers
+
+    def _map(self, map_id: str) -> MapEntry:
+        m = self.maps.get(map_id)
+        if m is None:
+            raise UnknownMap(map_id, sorted(self.maps))
+        return m
+
+    def _task(self, agent: str) -> AgentTask:
+        t = self.tasks.get(agent)
+        if t is None:
+            raise UnknownAgent(agent)
+        return t
+
+    def _map_info(self, m: MapEntry) -> MapInfo:
+        g = m.graph
+        return MapInfo(
+            map=m.map_id,
+            digest=g.digest,
+            vertices=g.n_vertices,
+            switches=g.n_switches,
+            knowledge_version=m.knowledge.version,
+            name=g.spec.name,
+            version=g.spec.version,
+        )
+
+    def _new_plan_id(self) -> int:
+        self._next_plan += 1
+        return self._next_plan - 1
+
+    def _new_job(self) -> int:
+        self._next_job += 1
+        return self._next_job - 1
+
+    def _new_decision(self) -> int:
+        self._next_decision += 1
+        return self._next_decision - 1
+
+    def _cache_put(self, key: tuple[object, ...], result: JobResult) -> Memo:
+        """Remember ``result`` (least recently used out); returns its decision memo."""
+        memo: Memo = {}
+        if self.config.plan_cache <= 0:
+            return memo
+        self.cache[key] = (result, memo)
+        self.cache.move_to_end(key)
+        while len(self.cache) > self.config.plan_cache:
+            self.cache.popitem(last=False)
+        return memo
+
+
+def _cache_key(t: Task, planner: str, seed: int, budget: int) -> tuple[object, ...]:
+    return (t.graph.digest, t.start, t.goal, t.knowledge.known, t.knowledge.on, planner, seed, budget)

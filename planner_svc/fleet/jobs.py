@@ -1,0 +1,126 @@
+"""Planning jobs: what the engine asks an executor to compute, and the engine's configuration.
+
+A :class:`PlanJob` is a pure function call waiting to happen: ``job.run()`` plans its task with
+a fresh planner from the registry and returns the outcome (or the :class:`PlannerError` the
+planner raised).  It touches no engine state, so the service runs it on a worker thread; replay
+runs it in place.  Either way the same job gives the same outcome.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import msgspec
+
+from planner_svc.errors import InternalError, PlannerError
+from planner_svc.messages import PlanSummary
+from planner_svc.model.knowledge import Config
+from planner_svc.planning.base import BudgetExceeded, Decision, Plan, Task
+from planner_svc.planning.registry import planner_from_spec
+
+_DECIDE_LOCK = threading.Lock()
+JobResult = Plan | BudgetExceeded | Decision | PlannerError
+"""What a job produces: a plan or a budget outcome (plan jobs), a decision (decide jobs), or
+the typed error a planner raised."""
+
+
+class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """Everything that shapes the engine's decisions (recorded with a run; defaults are safe).
+
+    - ``default_planner``, ``default_budget``: used when a task names none.  A budget counts the
+      planner's work units (configurations expanded), so it bounds planning time on every map.
+    - ``max_budget``: larger task budgets are an ``invalid_request``.
+    - ``max_agents``: agents with a task (any state) at once.
+    - ``plan_cache``: solved plans kept for re-use (least recently used out).
+    - ``conflict_policy``: what a contradicting switch report does (``first``: the first stands).
+    - ``inline_decisions``: planner specs whose policies answer from a cache (the exact policy:
+      a dictionary look-up), so the engine asks them directly; other policies may search at
+      every decision (UCT, rollouts), so their decisions run as jobs, off the engine.
+    """
+
+    default_planner: str = "exact"
+    default_budget: int = 100_000
+    max_budget: int = 5_000_000
+    max_agents: int = 10_000
+    plan_cache: int = 256
+    conflict_policy: str = "first"
+    inline_decisions: tuple[str, ...] = ("exact",)
+
+
+@dataclass(frozen=True, slots=True)
+class PlanJob:
+    """A job: ``kind`` ``plan`` plans ``task`` with the planner spec ``planner`` (seeded with
+    ``seed``) within ``budget``; ``kind`` ``decide`` asks ``plan``'s policy for the decision at
+    ``config``.  ``knowledge_version`` is the shared knowledge's version when it was made."""
+
+    job: int
+    agent: str
+    task_id: int
+    task: Task
+    planner: str
+    seed: int
+    budget: int
+    reason: str
+    knowledge_version: int
+    kind: str = "plan"
+    plan: Plan | None = None
+    config: Config | None = None
+
+    def run(self) -> JobResult:
+        """Compute (thread-safe: a plan job reads only immutable data; decide jobs run one at a
+        time, since a cached plan's policy may be shared by several agents).  Never raises: a planner's
+        :class:`PlannerError` is returned, any other exception becomes an
+        :class:`InternalError` (a planner bug, reported as ``internal``)."""
+        try:
+            if self.kind == "decide":
+                if self.plan is None or self.config is None:
+                    raise InternalError("a decide job needs a plan and a configuration")
+                with _DECIDE_LOCK:  # a cached plan's policy may be shared; policies are not thread-safe
+                    return self.plan.policy.decide(self.config)
+            return planner_from_spec(self.planner, seed=self.seed).plan(self.task, self.budget)
+        except PlannerError as exc:
+            return exc
+        except Exception as exc:  # a bug in a planner must not take the service down
+            return InternalError(f"planner {self.planner!r} raised {type(exc).__name__}: {exc}")
+
+
+def summarize(
+    plan_id: int, planner: str, result: JobResult, origin: str, knowledge_version: int, budget: int
+) -> PlanSummary:
+    """The wire summary of a job result."""
+    if isinstance(result, Plan):
+        return PlanSummary(
+            plan=plan_id,
+            planner=result.planner,
+            status="solved",
+            origin=origin,
+            knowledge_version=knowledge_version,
+            optimal=result.optimal,
+            expected_cost=result.expected_cost,
+            p_success=result.p_success,
+            objective=result.objective,
+            states_expanded=result.states_expanded,
+            budget=budget,
+        )
+    if isinstance(result, Decision):
+        raise InternalError("a decision is not a planning outcome")
+    if isinstance(result, BudgetExceeded):
+        return PlanSummary(
+            plan=plan_id,
+            planner=result.planner,
+            status="budget_exceeded",
+            origin=origin,
+            knowledge_version=knowledge_version,
+            states_expanded=result.states_expanded,
+            budget=budget,
+        )
+    return PlanSummary(
+        plan=plan_id,
+        planner=planner,
+        status="failed",
+        origin=origin,
+        knowledge_version=knowledge_version,
+        budget=budget,
+        error=result.code,
+    )

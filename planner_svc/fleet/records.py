@@ -1,0 +1,139 @@
+"""What the engine keeps per map and per agent, and small pure helpers over them.
+
+These records are the engine's private state (the wire forms are in
+:mod:`planner_svc.messages`); they live here so that :mod:`.engine` holds only the logic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from planner_svc.errors import InternalError, InvalidRequest
+from planner_svc.fleet.knowledge import SharedKnowledge
+from planner_svc.fleet.states import TaskState
+from planner_svc.messages import PlanSummary
+from planner_svc.model.knowledge import Knowledge
+from planner_svc.model.ugraph import UGraph
+from planner_svc.planning.base import Decision, Plan
+
+REL_TOL = 1e-9
+MEMO_LIMIT = 256
+"""Decisions remembered per plan (configuration -> decision and path costs)."""
+Memo = dict[tuple[int, int, int], tuple[Decision, tuple[float, ...]]]
+_BAD_CHUNK = frozenset("/*$?#")
+
+
+def check_name(name: str, what: str) -> None:
+    """Raise :class:`InvalidRequest` unless ``name`` can be one key-expression chunk."""
+    if not name or any(c in _BAD_CHUNK for c in name) or name.startswith("@") or name != name.strip():
+        raise InvalidRequest(
+            f"{what} {name!r} is not a valid name (one key chunk: no '/', '*', '$', '?', '#')"
+        )
+
+
+@dataclass(slots=True)
+class MapEntry:
+    """A loaded map: its graph, the fleet's knowledge of it, switch ids to indices."""
+
+    map_id: str
+    graph: UGraph
+    knowledge: SharedKnowledge
+    switch_of: dict[str, int]
+
+
+@dataclass(slots=True)
+class PlanRec:
+    """The plan an agent follows: made from ``origin``; ``accounted`` is the mask of switches
+    whose status it has accounted for (module doc of :mod:`.engine`); ``memo`` its decisions."""
+
+    plan_id: int
+    plan: Plan
+    origin: int
+    accounted: int
+    summary: PlanSummary
+    memo: Memo
+
+
+@dataclass(frozen=True, slots=True)
+class Route:
+    """The last route an agent was given (it starts at the agent's last reported vertex)."""
+
+    decision: int
+    kind: str  # a Decision kind: explore, goal, arrived, unreachable
+    path: tuple[int, ...]
+    cum: tuple[float, ...]  # cumulative cost along path
+    expected: float
+    p_success: float
+    plan_id: int
+
+
+@dataclass(frozen=True, slots=True)
+class Pending:
+    """A request waiting for a job: ``kind`` ``assign`` or ``next`` (at vertex ``at``)."""
+
+    rid: int | None
+    kind: str
+    at: int
+
+
+@dataclass(slots=True)
+class AgentTask:
+    """One agent's task: its state, position, plan, route and waiting requests."""
+
+    agent: str
+    task_id: int
+    map_id: str
+    start: int
+    goal: int
+    planner: str
+    seed: int
+    budget: int
+    share: bool
+    state: TaskState
+    pos: int
+    own: Knowledge = field(default_factory=Knowledge)
+    plan: PlanRec | None = None
+    failure: PlanSummary | None = None
+    route: Route | None = None
+    point: int = -1
+    allowed: set[int] = field(default_factory=set)
+    job: int | None = None
+    pending: list[Pending] = field(default_factory=list)
+    decisions: int = 0
+    replans: int = 0
+
+
+def with_obs(k: Knowledge, obs: list[tuple[int, bool]]) -> Knowledge:
+    """``k`` with the statuses ``(switch, open)`` of ``obs`` applied."""
+    known, on = k.known, k.on
+    for s, is_open in obs:
+        known |= 1 << s
+        on = on | 1 << s if is_open else on & ~(1 << s)
+    return Knowledge(known, on)
+
+
+def path_costs(g: UGraph, d: Decision, k: Knowledge) -> tuple[float, ...]:
+    """Cumulative costs along ``d.path``, checked against the planner's ``d.cost``."""
+    cum = [0.0]
+    for u, v in zip(d.path, d.path[1:], strict=False):
+        cum.append(cum[-1] + hop(g, u, v, k))
+    if not math.isclose(cum[-1], d.cost, rel_tol=REL_TOL, abs_tol=REL_TOL):
+        raise InternalError(f"decision path cost {cum[-1]} differs from the planner's {d.cost}")
+    return tuple(cum)
+
+
+def hop(g: UGraph, u: int, v: int, k: Knowledge) -> float:
+    """The cheapest connection from ``u`` to ``v`` that ``k`` knows to be usable."""
+    best = math.inf
+    for w, c in g.certain_out[u]:
+        if w == v and c < best:
+            best = c
+    for w, c, s in g.switch_out[u]:
+        if w == v and k.on >> s & 1 and c < best:
+            best = c
+    if best == math.inf:
+        raise InternalError(
+            f"a planned path uses {g.vertex_ids[u]!r} -> {g.vertex_ids[v]!r}, not known usable"
+        )
+    return best

@@ -1,0 +1,463 @@
+"""The wire and record types: what agents send, what the service answers, what the engine logs.
+
+Every type is a frozen msgspec Struct, JSON-encoded with omitted defaults.  Unions are
+*tagged*: every object carries ``"type": TAG``, and a tag never changes once released.  Types
+evolve by msgspec's rules (new fields get defaults; nothing is renamed or removed), so old
+recordings decode with newer code.
+
+Three families, by direction:
+
+- **Requests** (agent -> service) are strict (``forbid_unknown_fields``): a misspelt field is a
+  typed ``malformed`` error, never silently ignored.  The agent id is the key-expression chunk
+  the request was sent on (see :mod:`planner_svc.bus.keys`), not a payload field.
+- **Answers and publications** (service -> agent) are lenient: a client ignores fields added by
+  a newer service.
+- **Engine records**: the :data:`Event` values the fleet engine acts on (in the order it acts)
+  and the :data:`Output` values it produces.  Feeding the recorded events of a run to a fresh
+  :class:`~planner_svc.fleet.engine.Engine` reproduces every output byte for byte.
+
+Vertex, switch and map names are the ids of the map file.  Costs are objective A (expected
+total cost until the goal is reached or proven unreachable, see the semantics note).
+
+One encoder (:data:`ENCODER`) and one decoder per union are built at import; use
+:func:`encode` and the ``decode_*`` helpers, which turn msgspec's errors into
+:class:`~planner_svc.fleet.errors.MalformedMessage`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, TypeVar
+
+import msgspec
+
+from planner_svc.fleet.errors import MalformedMessage
+from planner_svc.model.spec import MapSpec
+
+PROTOCOL = "planner-svc/bus@1"
+"""The version of this message contract (the key expressions are in ``bus/keys.py``)."""
+
+Name = Annotated[str, msgspec.Meta(min_length=1, max_length=256)]
+Budget = Annotated[int, msgspec.Meta(ge=1)]
+TaskStateName = Literal["planning", "active", "replanning", "arrived", "unreachable", "failed", "cancelled"]
+ActionKind = Literal["move", "arrived", "unreachable", "no_plan"]
+
+
+class _Request(msgspec.Struct, frozen=True, omit_defaults=True, forbid_unknown_fields=True, tag_field="type"):
+    """Base of the strict request types (agent -> service)."""
+
+
+class _Answer(msgspec.Struct, frozen=True, omit_defaults=True, tag_field="type"):
+    """Base of the lenient answer and publication types (service -> agent)."""
+
+
+class _Record(msgspec.Struct, frozen=True, omit_defaults=True, forbid_unknown_fields=True, tag_field="type"):
+    """Base of the engine's event and output records."""
+
+
+class SwitchObs(msgspec.Struct, frozen=True, omit_defaults=True, forbid_unknown_fields=True):
+    """The observed status of one switch: ``open`` true means traversable."""
+
+    switch: Name
+    open: bool
+
+
+# --------------------------------------------------------------------------- requests
+
+
+class AssignTask(_Request, frozen=True, tag="assign"):
+    """Give the agent a task (replacing any task it has): go from ``start`` to ``goal`` on ``map``.
+
+    ``planner`` is a planner spec, ``name[:key=value,...]`` (see
+    :mod:`planner_svc.planning.registry`; default: the service's, normally ``exact``), seeded
+    with ``seed``.  ``observations`` are switch
+    statuses already seen at ``start`` (optional: they can also come with the first
+    :class:`NextAction`).  ``share`` false plans with the agent's own
+    observations only, ignoring the fleet's.  ``budget`` caps the planner's work units
+    (configurations expanded); the service clamps nothing: a budget above its maximum is an
+    ``invalid_request``.  Answered with :class:`TaskAssigned`.
+    """
+
+    map: Name
+    start: Name
+    goal: Name
+    planner: Name | None = None
+    objective: Name = "A"
+    budget: Budget | None = None
+    observations: tuple[SwitchObs, ...] = ()
+    share: bool = True
+    seed: int = 0
+
+
+class CancelTask(_Request, frozen=True, tag="cancel"):
+    """Cancel the agent's task.  Answered with :class:`TaskCancelled` (idempotent)."""
+
+    reason: str | None = None
+
+
+class NextAction(_Request, frozen=True, tag="next"):
+    """Ask what to do at vertex ``at``, with the statuses of the switches observed there.
+
+    Every switch incident to ``at`` must be known after ``observations`` are applied (the
+    service tells which are missing).  ``task``, if given, must be the current task id
+    (guards against answers for a task that was replaced).  Answered with :class:`Action`.
+    """
+
+    at: Name
+    observations: tuple[SwitchObs, ...] = ()
+    task: int | None = None
+
+
+class SwitchReport(_Request, frozen=True, tag="report"):
+    """A switch status seen by the agent, published for the fleet (no answer; problems come
+    back as a :class:`Notice` on the agent's updates key).
+
+    ``at`` is the vertex it was seen from (an end of the switch); ``map`` defaults to the map of
+    the agent's task; ``time_ns`` is the agent's own observation time (provenance only).
+    """
+
+    switch: Name
+    open: bool
+    at: Name | None = None
+    map: Name | None = None
+    time_ns: int | None = None
+
+
+TaskRequest = AssignTask | CancelTask
+Request = AssignTask | CancelTask | NextAction | SwitchReport
+
+
+# --------------------------------------------------------------------------- answers
+
+
+class PlanSummary(msgspec.Struct, frozen=True, omit_defaults=True):
+    """One planning outcome.  ``status`` ``solved``: ``expected_cost`` (objective A, from
+    ``origin`` before its switches are observed) and ``p_success`` are set; ``budget_exceeded``:
+    the planner stopped after ``states_expanded`` work units; ``failed``: the planner raised
+    (``error`` holds the code)."""
+
+    plan: int
+    planner: str
+    status: Literal["solved", "budget_exceeded", "failed"]
+    origin: str
+    knowledge_version: int
+    optimal: bool = False
+    expected_cost: float | None = None
+    p_success: float | None = None
+    objective: str = "A"
+    states_expanded: int = 0
+    budget: int | None = None
+    error: str | None = None
+
+
+class TaskAssigned(_Answer, frozen=True, tag="assigned"):
+    """The answer to :class:`AssignTask`: the task id and the initial plan's summary."""
+
+    agent: str
+    task: int
+    decision: int
+    state: TaskStateName
+    map: str
+    map_digest: str
+    knowledge_version: int
+    summary: PlanSummary
+    map_version: str | None = None
+
+
+class Action(_Answer, frozen=True, tag="action"):
+    """The answer to :class:`NextAction` (also carried by :class:`PlanUpdate`).
+
+    ``kind``: ``move`` (walk ``path``, from ``at`` to the next decision point inclusive;
+    ``next_hop`` is its second vertex; ``purpose`` ``explore`` means observe at the end,
+    ``goal`` means the end is the goal), ``arrived``, ``unreachable`` (stop: the goal is proven
+    unreachable) or ``no_plan`` (no plan within the budget: ``reason``).  ``expected_cost`` is
+    the expected remaining cost from ``at`` (objective A), ``path_cost`` the cost of ``path``.
+    """
+
+    agent: str
+    task: int
+    decision: int
+    kind: ActionKind
+    at: str
+    state: TaskStateName
+    plan: int
+    planner: str
+    map: str
+    knowledge_version: int
+    next_hop: str | None = None
+    path: tuple[str, ...] = ()
+    purpose: Literal["explore", "goal"] | None = None
+    path_cost: float = 0.0
+    expected_cost: float | None = None
+    p_success: float | None = None
+    optimal: bool = False
+    map_version: str | None = None
+    reason: str | None = None
+
+
+class TaskCancelled(_Answer, frozen=True, tag="cancelled"):
+    """The answer to :class:`CancelTask`: the task's state afterwards."""
+
+    agent: str
+    task: int
+    state: TaskStateName
+
+
+class ErrorReply(_Answer, frozen=True, tag="error"):
+    """A typed error (sent with ``reply_err``): ``code`` is stable, ``message`` is for people."""
+
+    code: str
+    message: str
+    agent: str | None = None
+
+
+Answer = TaskAssigned | Action | TaskCancelled | ErrorReply
+
+
+# --------------------------------------------------------------------------- publications
+
+
+class PlanUpdate(_Answer, frozen=True, tag="plan_update"):
+    """Published to an agent whose plan changed because of someone else's discovery.
+
+    ``action`` is the new decision from ``action.at`` (the vertex of the agent's last request);
+    ``supersedes`` is the decision it replaces; ``reason`` is ``route_changed`` or
+    ``cost_changed``.  An agent that has already left ``action.at`` asks :class:`NextAction` at
+    its current vertex.
+    """
+
+    agent: str
+    task: int
+    supersedes: int
+    reason: str
+    action: Action
+
+
+class Notice(_Answer, frozen=True, tag="notice"):
+    """A problem with something that has no answer (a :class:`SwitchReport`), or a conflict."""
+
+    code: str
+    message: str
+    agent: str | None = None
+
+
+Update = PlanUpdate | Notice
+
+
+class SwitchState(msgspec.Struct, frozen=True, omit_defaults=True):
+    """A known switch status with its provenance (who, where, when, at which version)."""
+
+    switch: str
+    open: bool
+    source: str
+    version: int
+    time_ns: int
+    at: str | None = None
+
+
+class KnowledgeUpdate(_Answer, frozen=True, tag="knowledge"):
+    """Published on a map's knowledge key when the fleet's knowledge of it grows."""
+
+    map: str
+    version: int
+    changed: tuple[SwitchState, ...]
+
+
+class KnowledgeSnapshot(_Answer, frozen=True, tag="knowledge_snapshot"):
+    """Everything known about a map's switches (answer to a get on its knowledge key)."""
+
+    map: str
+    map_digest: str
+    version: int
+    switches: tuple[SwitchState, ...] = ()
+    conflicts: int = 0
+
+
+class MapInfo(msgspec.Struct, frozen=True, omit_defaults=True):
+    map: str
+    digest: str
+    vertices: int
+    switches: int
+    knowledge_version: int
+    name: str | None = None
+    version: str | None = None
+
+
+class AgentStatus(msgspec.Struct, frozen=True, omit_defaults=True):
+    agent: str
+    task: int
+    state: TaskStateName
+    map: str
+    at: str
+    goal: str
+    pending: int = 0
+    plan: int | None = None
+    decisions: int = 0
+    replans: int = 0
+
+
+class FleetStatus(msgspec.Struct, frozen=True, omit_defaults=True):
+    """The engine's view: maps, agents (sorted by id) and counters."""
+
+    events: int
+    decisions: int
+    jobs_started: int
+    jobs_running: int
+    conflicts: int
+    maps: tuple[MapInfo, ...] = ()
+    agents: tuple[AgentStatus, ...] = ()
+
+
+class ServiceStatus(_Answer, frozen=True, tag="status"):
+    """Answer to a get on the status key: health plus the engine's :class:`FleetStatus`."""
+
+    service: str
+    software: str
+    protocol: str
+    state: Literal["serving", "stopping"]
+    fleet: FleetStatus
+    live_agents: tuple[str, ...] = ()
+    malformed: int = 0
+    workers: int = 0
+
+
+class MapDocument(_Answer, frozen=True, tag="map"):
+    """Answer to a get on a map's key: the map itself, so agents can plan their walks."""
+
+    map: str
+    digest: str
+    spec: MapSpec
+
+
+# --------------------------------------------------------------------------- engine records
+
+
+class MapLoaded(_Record, frozen=True, tag="map_loaded"):
+    """Engine event: load (or idempotently reload) ``spec`` as map ``map``."""
+
+    time_ns: int
+    map: Name
+    spec: MapSpec
+
+
+class Inbound(_Record, frozen=True, tag="inbound"):
+    """Engine event: ``request`` arrived from ``agent``; ``rid`` correlates the reply (none for
+    publications)."""
+
+    time_ns: int
+    agent: Name
+    request: Request
+    rid: int | None = None
+
+
+class PlanFinished(_Record, frozen=True, tag="plan_finished"):
+    """Engine event: planning job ``job`` has finished (its result is recomputed on replay:
+    planning is a pure function of the job)."""
+
+    time_ns: int
+    job: int
+
+
+Event = MapLoaded | Inbound | PlanFinished
+
+
+class SendReply(_Record, frozen=True, tag="reply"):
+    """Engine output: answer request ``rid`` (an :class:`ErrorReply` goes out with ``reply_err``)."""
+
+    rid: int
+    agent: str
+    answer: Answer
+
+
+class SendUpdate(_Record, frozen=True, tag="update"):
+    """Engine output: publish ``update`` on the agent's updates key."""
+
+    agent: str
+    update: Update
+
+
+class SendKnowledge(_Record, frozen=True, tag="knowledge_out"):
+    """Engine output: publish ``update`` on the map's knowledge key."""
+
+    update: KnowledgeUpdate
+
+
+class StartPlan(_Record, frozen=True, tag="start_plan"):
+    """Engine output: run job ``job`` (``Engine.job(job)`` gives the runnable job), then apply
+    :class:`PlanFinished`.  ``kind`` ``plan``: plan from ``origin``; ``decide``: ask the
+    current plan's policy for the decision at ``origin`` (for policies that search at every
+    decision).  The knowledge is given as switch ids, in map order."""
+
+    job: int
+    agent: str
+    task: int
+    map: str
+    origin: str
+    goal: str
+    planner: str
+    budget: int
+    knowledge_version: int
+    reason: str
+    known_open: tuple[str, ...] = ()
+    known_closed: tuple[str, ...] = ()
+    kind: Literal["plan", "decide"] = "plan"
+    seed: int = 0
+
+
+class PlanDone(_Record, frozen=True, tag="plan_done"):
+    """Engine output: a planning outcome and what the engine did with it (``used`` false: the
+    task moved on, or the knowledge changed meanwhile and a new job started)."""
+
+    agent: str
+    task: int
+    summary: PlanSummary
+    used: bool
+    job: int | None = None
+    cached: bool = False
+    note: str | None = None
+
+
+class Logged(_Record, frozen=True, tag="log"):
+    """Engine output: something worth a log line that concerns no agent (a map event)."""
+
+    code: str
+    message: str
+
+
+Output = SendReply | SendUpdate | SendKnowledge | StartPlan | PlanDone | Logged
+
+
+# --------------------------------------------------------------------------- codecs
+
+ENCODER = msgspec.json.Encoder()
+_T = TypeVar("_T")
+
+
+def _decoder(tp: Any) -> msgspec.json.Decoder[Any]:
+    return msgspec.json.Decoder(tp)
+
+
+TASK_DECODER = _decoder(TaskRequest)
+NEXT_DECODER = _decoder(NextAction)
+REPORT_DECODER = _decoder(SwitchReport)
+ANSWER_DECODER = _decoder(Answer)
+UPDATE_DECODER = _decoder(Update)
+EVENT_DECODER = _decoder(Event)
+OUTPUT_DECODER = _decoder(Output)
+KNOWLEDGE_DECODER = _decoder(KnowledgeUpdate | KnowledgeSnapshot)
+STATUS_DECODER = _decoder(ServiceStatus)
+MAP_DOCUMENT_DECODER = _decoder(MapDocument)
+
+
+def encode(msg: msgspec.Struct) -> bytes:
+    """The JSON bytes of ``msg`` (deterministic: fields in declaration order, defaults omitted)."""
+    return ENCODER.encode(msg)
+
+
+def decode(decoder: msgspec.json.Decoder[_T], data: bytes | None, what: str) -> _T:
+    """Decode ``data`` with ``decoder``; raises :class:`MalformedMessage` naming ``what``."""
+    if not data:
+        raise MalformedMessage(f"{what}: empty payload (expected a JSON object)")
+    try:
+        return decoder.decode(data)
+    except msgspec.DecodeError as exc:  # ValidationError is a DecodeError
+        raise MalformedMessage(f"{what}: {exc}") from None

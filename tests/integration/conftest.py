@@ -1,0 +1,84 @@
+"""Real zenoh sessions on loopback: free ports, multicast scouting off, a key prefix per test."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import socket
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import pytest
+import zenoh
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.service import PlannerService
+from planner_svc.client import status
+from planner_svc.errors import PlannerError
+from planner_svc.fleet.engine import Engine
+from planner_svc.model import MapSpec, load_map
+
+_count = itertools.count()
+OFFICE = load_map("planner_svc/examples/office.json")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+@pytest.fixture
+def prefix() -> str:
+    return f"it{os.getpid()}x{next(_count)}/planner"
+
+
+def wait_for_service(session: zenoh.Session, prefix: str, timeout: float = 10.0) -> None:
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            status(session, prefix=prefix, timeout=1.0)
+            return
+        except PlannerError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.05)
+
+
+@dataclass
+class Running:
+    service: PlannerService
+    service_session: zenoh.Session
+    agents: zenoh.Session
+    port: int
+
+
+@contextmanager
+def running_service(
+    prefix: str, maps: dict[str, MapSpec] | None = None, engine: Engine | None = None, workers: int = 2
+) -> Iterator[Running]:
+    """A service on a peer session listening on a free loopback port, and a client session for
+    agents connected to it; everything is closed afterwards."""
+    port = free_port()
+    ss = zenoh.open(make_config(mode="peer", listen=[endpoint(port)]))
+    svc = None
+    agents = None
+    try:
+        svc = PlannerService(ss, engine, prefix=prefix, workers=workers).start()
+        for map_id, spec in (maps or {"office": OFFICE.spec}).items():
+            svc.load_map(map_id, spec)
+        agents = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
+        wait_for_service(agents, prefix)
+        yield Running(svc, ss, agents, port)
+    finally:
+        if svc is not None:
+            svc.close()
+        if agents is not None:
+            close_session(agents)
+        close_session(ss)

@@ -1,0 +1,84 @@
+"""The service in its own process (``serve``), reached through a Python router-mode session."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.client import PlannerClient, status
+from planner_svc.fleet.sim import World, walk
+
+from .conftest import OFFICE, endpoint, free_port, wait_for_service
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_service_process_behind_a_router(prefix: str, tmp_path: Path) -> None:
+    port = free_port()
+    router = zenoh.open(make_config(mode="router", listen=[endpoint(port)]))
+    proc = None
+    lines: list[str] = []
+    try:
+        proc = subprocess.Popen(  # fork+exec: no Python runs in the child before exec
+            [
+                sys.executable,
+                "-m",
+                "planner_svc.bus.commands",
+                "serve",
+                "--mode",
+                "client",
+                "--connect",
+                endpoint(port),
+                "--prefix",
+                prefix,
+                "--workers",
+                "2",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
+        assert proc.stdout is not None
+        reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)  # type: ignore[arg-type, union-attr]
+        reader.start()
+        agents = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
+        try:
+            wait_for_service(agents, prefix, timeout=30)
+            st = status(agents, prefix=prefix)
+            assert st.protocol == "planner-svc/bus@1" and [m.map for m in st.fleet.maps] == [
+                "figure2",
+                "office",
+            ]
+            w = World(OFFICE, (1 << OFFICE.switch_index("yard-gate")))  # only the gate open
+            with PlannerClient(agents, "far", prefix=prefix, timeout=20) as c:
+                a = c.assign("office", "lobby", "lab")
+                assert a.summary.expected_cost == pytest.approx(44.95)
+                res = walk(lambda at, o: c.next_action(at, o), w, "lobby")
+            assert res.outcome == "arrived"
+            assert res.visited == ["lobby", "yard", "stairs", "workshop", "lab"]
+            assert res.cost == 15 + 25 + 20 + 10
+        finally:
+            close_session(agents)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+        reader.join(5)
+        text = "".join(lines)
+        assert "serving" in text and "stopped cleanly" in text, text
+    finally:
+        if proc is not None:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+            if proc.stdout is not None:
+                proc.stdout.close()
+        close_session(router)
