@@ -37,8 +37,8 @@ class UGraph:
     """
 
     __slots__ = (
+        "_csr",
         "certain_out",
-
         "digest",
         "incident",
         "index",
