@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 import os
+from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -225,28 +226,40 @@ class PySolver:
         dist = kg.shortest(pos, on, known)[0]
         dg = dist[kg.goal]
         best, best_ps, best_act = (dg, 1.0, COMMIT) if dg < INF else (INF, 0.0, STOP)
-        cands: list[tuple[float, int]] = []
-        for u in range(kg.n):
-            unk = kg.incident[u] & ~known
-            if dist[u] == INF or not unk:
-                continue
-            lb = sum(q * self.heuristic(u, k, o)[0] for q, k, o in self._outcomes(unk, known, on))
-            cands.append((dist[u] + lb, u))
-        cands.sort(key=lambda c: c[0])  # stable: ties keep map order
+        to_goal = [0.0] * kg.n
+        if self.safe and dg < INF:
+            to_goal = kg.shortest_to(kg.goal, self.all_mask & ~(known & ~on))
+        # candidate: [bound, u, children (q, known, on, lb) once refined, finished]
+        cands: list[list[Any]] = [
+            [dist[u] + to_goal[u], u, None, False]
+            for u in range(kg.n)
+            if dist[u] < INF and kg.incident[u] & ~known
+        ]
         pending = INF
-        for lba, u in cands:
+        while True:
+            open_ = [c for c in cands if not c[3]]
+            if not open_:
+                break
+            cand = min(open_, key=lambda c: c[0])  # first minimum: map order on ties
+            u = cand[1]
             du = dist[u]
             limit = min(best, bound)
-            if lba >= limit:
-                pending = min(pending, lba)
+            if cand[0] >= limit:
+                pending = min(pending, cand[0])
                 break
-            outs = self._outcomes(kg.incident[u] & ~known, known, on)
-            lbs = [self.heuristic(u, k, o)[0] for _, k, o in outs]
-            total = sum(q * lb for (q, _, _), lb in zip(outs, lbs, strict=True))
+            if cand[2] is None:  # replace the cheap bound by the children's bounds
+                outs = self._outcomes(kg.incident[u] & ~known, known, on)
+                cand[2] = [(q, k, o, self.heuristic(u, k, o)[0]) for q, k, o in outs]
+                cand[0] = max(cand[0], du + sum(q * lb for q, _, _, lb in cand[2]))
+                continue
+            cand[3] = True
+            children = cand[2]
+            lbs = [c[3] for c in children]
+            total = sum(c[0] * lb for c, lb in zip(children, lbs, strict=True))
             ok = True
             ps = 0.0
-            for i in sorted(range(len(outs)), key=lambda i: -outs[i][0]):
-                q, k, o = outs[i]
+            for i in sorted(range(len(children)), key=lambda i: -children[i][0]):
+                q, k, o, _ = children[i]
                 rest = total - q * lbs[i]
                 r = self.solve(u, k, o, (limit - du - rest) / q)
                 total = rest + q * r[0]
@@ -302,9 +315,31 @@ class JitSolver:
             np.empty(kg.n),
             np.empty(kg.n, dtype=np.bool_),
             1 if safe else 0,
+            *self._reverse(kg),
         )
         self.memo = Dict.empty(kernels.KEY_TYPE, kernels.VALUE_TYPE)
         self.stats = np.array([0, -1 if budget is None else budget, 0], dtype=np.int64)
+
+    @staticmethod
+    def _reverse(kg: KeyGraph) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The key graph with every connection reversed (distances *to* a key)."""
+        ap = [0]
+        aj: list[int] = []
+        aw: list[float] = []
+        asw: list[int] = []
+        for row in kg.switch_radj:
+            for j, w, s in row:
+                aj.append(j)
+                aw.append(w)
+                asw.append(s)
+            ap.append(len(aj))
+        return (
+            np.ascontiguousarray(kg.certain_matrix.T),
+            np.asarray(ap, dtype=np.int64),
+            np.asarray(aj, dtype=np.int64),
+            np.asarray(aw, dtype=np.float64),
+            np.asarray(asw, dtype=np.int64),
+        )
 
     @property
     def expanded(self) -> int:

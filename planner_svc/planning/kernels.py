@@ -134,7 +134,7 @@ def heuristic(pos, known, on, g, memo):
     key = (pos, known, on)
     if key in memo:
         return memo[key]
-    C, ap, aj, aw, asw, _p, lp, inc, goal, all_mask, dist, done, trap_free = g
+    C, ap, aj, aw, asw, _p, lp, inc, goal, all_mask, dist, done, trap_free = g[:13]
     opt_usable = all_mask & ~(known & ~on)
     key_dist(pos, opt_usable, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
     d_opt = dist[goal]
@@ -215,7 +215,8 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
         stats[2] = 1
         return e
     stats[0] += 1
-    C, ap, aj, aw, asw, p, _lp, inc, goal, _all, _, _, _ = g
+    C, ap, aj, aw, asw, p, _lp, inc, goal, all_mask, _, _, trap_free = g[:13]
+    CT, rap, raj, raw, rasw = g[13:]
     n = C.shape[0]
     dist = np.empty(n)
     done = np.empty(n, dtype=np.bool_)
@@ -226,43 +227,39 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
         best, best_ps, best_act = dg, 1.0, COMMIT
     else:
         best, best_ps, best_act = INF, 0.0, STOP
+    # A cheap bound for every candidate first: with a pessimistic path (and no traps) every
+    # child is solvable and at least as far from the goal as now in the optimistic graph.
+    to_goal = np.zeros(n)
+    if trap_free == 1 and dg < INF:
+        key_dist(goal, all_mask & ~(known & ~on), CT, rap, raj, raw, rasw, to_goal, done, -1, inc, -1)
     # Candidates and all their children, in flat arrays: candidate c owns [start[c], start[c+1]).
     cand_u = np.empty(n, dtype=np.int64)
     cand_lb = np.empty(n)
+    refined = np.zeros(n, dtype=np.bool_)
+    finished = np.zeros(n, dtype=np.bool_)
     start = np.zeros(n + 1, dtype=np.int64)
-    size = 0
+    fill_end = np.zeros(n, dtype=np.int64)
+    nc = 0
     for u in range(n):
         unk = inc[u] & ~known
         if dist[u] < INF and unk != 0:
-            size += 1 << _popcount(unk)
+            cand_u[nc] = u
+            cand_lb[nc] = dist[u] + to_goal[u]
+            start[nc + 1] = start[nc] + (1 << _popcount(unk))
+            nc += 1
+    size = start[nc]
     cq = np.empty(size)
     ck = np.empty(size, dtype=np.int64)
     co = np.empty(size, dtype=np.int64)
     clb = np.empty(size)
-    nc = 0
-    fill = 0
-    for u in range(n):
-        unk = inc[u] & ~known
-        if dist[u] == INF or unk == 0:
-            continue
-        qs, kn, ons = _outcomes(unk, known, on, p, bits)
-        lbsum = 0.0
-        for i in range(qs.size):
-            lb = heuristic(u, kn[i], ons[i], g, memo)[0]
-            cq[fill] = qs[i]
-            ck[fill] = kn[i]
-            co[fill] = ons[i]
-            clb[fill] = lb
-            fill += 1
-            lbsum += qs[i] * lb
-        cand_u[nc] = u
-        cand_lb[nc] = dist[u] + lbsum
-        nc += 1
-        start[nc] = fill
-    order = np.argsort(cand_lb[:nc], kind="mergesort")
     pending = INF
-    for oi in range(nc):
-        ci = order[oi]
+    while True:
+        ci = -1
+        for c in range(nc):  # the smallest bound first; ties: map order
+            if not finished[c] and (ci < 0 or cand_lb[c] < cand_lb[ci]):
+                ci = c
+        if ci < 0:
+            break
         u = cand_u[ci]
         du = dist[u]
         limit = min(best, bound)
@@ -270,7 +267,22 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
             pending = min(pending, cand_lb[ci])
             break
         lo = start[ci]
-        hi = start[ci + 1]
+        if not refined[ci]:  # replace the cheap bound by the children's bounds
+            qs, kn, ons = _outcomes(inc[u] & ~known, known, on, p, bits)
+            lbsum = 0.0
+            for i in range(qs.size):
+                lb = heuristic(u, kn[i], ons[i], g, memo)[0]
+                cq[lo + i] = qs[i]
+                ck[lo + i] = kn[i]
+                co[lo + i] = ons[i]
+                clb[lo + i] = lb
+                lbsum += qs[i] * lb
+            fill_end[ci] = lo + qs.size
+            cand_lb[ci] = max(cand_lb[ci], du + lbsum)
+            refined[ci] = True
+            continue
+        finished[ci] = True
+        hi = fill_end[ci]
         total = 0.0
         for i in range(lo, hi):
             total += cq[i] * clb[i]
