@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any
+from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
@@ -136,6 +136,16 @@ def relevant_switches(graph: UGraph, start: int, goal: int) -> list[int]:
 
 class _Budget(Exception):
     pass
+
+
+@dataclass(slots=True)
+class _Cand:
+    """An explore action of :meth:`PySolver.solve`: its bound, target, children once refined."""
+
+    bound: float
+    u: int
+    children: list[tuple[float, int, int, float]] | None = None
+    finished: bool = False
 
 
 class PySolver:
@@ -229,31 +239,28 @@ class PySolver:
         to_goal = [0.0] * kg.n
         if self.safe and dg < INF:
             to_goal = kg.shortest_to(kg.goal, self.all_mask & ~(known & ~on))
-        # candidate: [bound, u, children (q, known, on, lb) once refined, finished]
-        cands: list[list[Any]] = [
-            [dist[u] + to_goal[u], u, None, False]
-            for u in range(kg.n)
-            if dist[u] < INF and kg.incident[u] & ~known
+        cands = [
+            _Cand(dist[u] + to_goal[u], u) for u in range(kg.n) if dist[u] < INF and kg.incident[u] & ~known
         ]
         pending = INF
         while True:
-            open_ = [c for c in cands if not c[3]]
+            open_ = [c for c in cands if not c.finished]
             if not open_:
                 break
-            cand = min(open_, key=lambda c: c[0])  # first minimum: map order on ties
-            u = cand[1]
+            cand = min(open_, key=lambda c: c.bound)  # first minimum: map order on ties
+            u = cand.u
             du = dist[u]
             limit = min(best, bound)
-            if cand[0] >= limit:
-                pending = min(pending, cand[0])
+            if cand.bound >= limit:
+                pending = min(pending, cand.bound)
                 break
-            if cand[2] is None:  # replace the cheap bound by the children's bounds
+            if cand.children is None:  # replace the cheap bound by the children's bounds
                 outs = self._outcomes(kg.incident[u] & ~known, known, on)
-                cand[2] = [(q, k, o, self.heuristic(u, k, o)[0]) for q, k, o in outs]
-                cand[0] = max(cand[0], du + sum(q * lb for q, _, _, lb in cand[2]))
+                cand.children = [(q, k, o, self.heuristic(u, k, o)[0]) for q, k, o in outs]
+                cand.bound = max(cand.bound, du + sum(q * lb for q, _, _, lb in cand.children))
                 continue
-            cand[3] = True
-            children = cand[2]
+            cand.finished = True
+            children = cand.children
             lbs = [c[3] for c in children]
             total = sum(c[0] * lb for c, lb in zip(children, lbs, strict=True))
             ok = True
