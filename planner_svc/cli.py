@@ -16,7 +16,7 @@ from planner_svc.model.mapfile import FORMATS, load_map
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import BudgetExceeded, Task
 from planner_svc.planning.plantree import plan_tree, render_text
-from planner_svc.planning.registry import PLANNERS, get_planner
+from planner_svc.planning.registry import PLANNERS, planner_from_spec
 
 
 def example_path(name: str) -> Path:
@@ -33,11 +33,11 @@ def _load(path: str, fmt: str | None) -> UGraph:
 
 
 def plan_report(
-    graph: UGraph, start: str, goal: str, planner: str, budget: int | None, max_nodes: int
+    graph: UGraph, start: str, goal: str, planner: str, budget: int | None, max_nodes: int, seed: int = 0
 ) -> dict[str, Any]:
     """Plan and return the report printed by ``plan`` (the ``--json`` object)."""
     task = Task.by_ids(graph, start, goal)
-    p = get_planner(planner)
+    p = planner_from_spec(planner, seed=seed)
     t0 = time.perf_counter()
     outcome = p.plan(task, budget)
     seconds = time.perf_counter() - t0
@@ -64,7 +64,7 @@ def plan_report(
         return base
     base.update(
         status="solved",
-        objective="A",
+        objective=outcome.objective,
         expected_cost=outcome.expected_cost,
         p_success=outcome.p_success,
         optimal=outcome.optimal,
@@ -81,9 +81,10 @@ def _print_report(r: dict[str, Any]) -> None:
         print(f"outcome:         budget exceeded after {r['states_expanded']} states (budget {r['budget']})")
         print(f"seconds:         {r['seconds']:.3f}")
         return
+    estimate = "" if r["optimal"] else "estimated by the planner, "
     print(
         f"expected cost:   {r['expected_cost']:.4f}"
-        "  (objective A: until the goal is reached or proven unreachable)"
+        f"  ({estimate}objective {r['objective']}: until the goal is reached or proven unreachable)"
     )
     print(f"P(success):      {r['p_success']:.4f}")
     print(f"proven optimal:  {'yes' if r['optimal'] else 'no'}")
@@ -102,7 +103,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         goal = goal or graph.vertex_ids[-1]
     if start is None or goal is None:
         raise _Usage("--from and --to are required (they default to 1 and N only for CTP maps)")
-    report = plan_report(graph, start, goal, args.planner, args.budget, args.max_nodes)
+    report = plan_report(graph, start, goal, args.planner, args.budget, args.max_nodes, args.seed)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -148,7 +149,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--from", dest="start", help="start vertex id (CTP maps: default 1)")
     p.add_argument("--to", dest="goal", help="goal vertex id (CTP maps: default N)")
     p.add_argument("--format", choices=FORMATS, help="map format (default: from the file suffix and content)")
-    p.add_argument("--planner", default="exact", choices=sorted(PLANNERS))
+    p.add_argument(
+        "--planner",
+        default="exact",
+        help=f"planner spec NAME[:key=value,...]; names: {', '.join(sorted(PLANNERS))}",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of randomised planners")
     p.add_argument("--budget", type=int, default=None, help="work budget in configurations expanded")
     p.add_argument("--max-nodes", type=int, default=40, help="decision nodes of the plan to print")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -166,6 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("rest", nargs=argparse.REMAINDER)
     sv.set_defaults(func=cmd_serve)
 
+    sub.add_parser(
+        "evaluate",
+        add_help=False,
+        help="run planners over sampled worlds; report objectives A, B, C (see: evaluate --help)",
+    )  # listed for --help; main() hands its arguments to planner_svc.planning.evaluate
+
     v = sub.add_parser("validate", help="validate a map file and report every problem")
     v.add_argument("map")
     v.add_argument("--format", choices=FORMATS)
@@ -174,6 +186,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    rest = sys.argv[1:] if argv is None else list(argv)
+    if rest[:1] == ["evaluate"]:  # it has its own parser
+        from planner_svc.planning.evaluate import evaluate_main
+
+        return evaluate_main(rest[1:])
     ap = build_parser()
     args = ap.parse_args(argv)
     try:

@@ -261,6 +261,8 @@ class RunResult:
     plan_seconds: float
     plan_estimate: float
     plan_objective: str
+    plan_planner: str  # the planner that produced the plan (auto: exact or its fallback)
+    plan_optimal: bool
     objectives: dict[str, Stat]  # "A", "B" (prior) or "C" (solvable)
     p_bad: float
     decisions: int  # fresh (uncached) decisions
@@ -303,6 +305,8 @@ def run_planner(spec: str, instance: Instance, episodes: Episodes, seed: int) ->
         plan_seconds=plan_seconds,
         plan_estimate=plan.expected_cost,
         plan_objective=plan.objective,
+        plan_planner=plan.planner,
+        plan_optimal=plan.optimal,
         objectives=objectives,
         p_bad=episodes.p_bad_estimate,
         decisions=len(secs),
@@ -548,12 +552,18 @@ def plot_report(report: dict[str, Any], path: str | Path) -> None:
     for fam, pts in sorted(families.items()):
         pts.sort()
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=fam)
-        for x, y, s in pts:
-            ax.annotate(
-                s.partition(":")[2] or s, (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points"
-            )
+        for k, (x, y, s) in enumerate(pts):
+            opts = [o for o in s.partition(":")[2].split(",") if o and not o.startswith("condition=")]
+            label = ",".join(opts) or "defaults"
+            ax.annotate(label, (x, y), fontsize=6, xytext=(4, 4 - 10 * (k % 2)), textcoords="offset points")
     if report.get("exact_sum") is not None and obj == "A":
-        ax.axhline(report["exact_sum"], color="k", linestyle="--", linewidth=0.8, label="exact optimum")
+        ax.axhline(
+            report["exact_sum"],
+            color="k",
+            linestyle="--",
+            linewidth=0.8,
+            label="exact optimum (expected value)",
+        )
     ax.set_xscale("log")
     ax.set_xlabel("mean seconds per (uncached) decision")
     ax.set_ylabel(f"objective {obj}, sum over {len(report['instances'])} instances")

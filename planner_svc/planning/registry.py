@@ -7,19 +7,26 @@
     get_planner("ucto", seed=7, rollouts=5000, condition="solvable")
     planner_from_spec("ucto:rollouts=5000,condition=solvable", seed=7)
 
-=============  ===========================================================  ==================
-name           what                                                         options
-=============  ===========================================================  ==================
-exact          optimal policy (proven); other objectives on small maps      objective, limit
-optimistic     free-space assumption, replans at every observation          samples, condition
-hop            hindsight optimisation, one-step lookahead                   samples, condition
-oro            optimistic rollout, one-step lookahead                       samples, condition
-ucto           UCT with optimistic rollouts (anytime)                       rollouts, c_explore,
-                                                                            condition
-auto           exact within ``exact_budget`` states, else ``fallback``      exact_budget,
-                                                                            fallback, rollouts,
-                                                                            condition
-=============  ===========================================================  ==================
+==========  ==========================================================  =========================
+name        what                                                        options
+==========  ==========================================================  =========================
+exact       optimal policy (proven); other objectives on small maps     objective, limit
+optimistic  free-space assumption, replans at every observation         samples, plan_samples,
+                                                                        condition
+hop         hindsight optimisation, one-step lookahead                  samples, condition,
+                                                                        enumerate_up_to
+oro         optimistic rollout, one-step lookahead                      samples, condition,
+                                                                        enumerate_up_to,
+                                                                        rollout_bias
+ucto        UCT with optimistic rollouts (anytime)                      rollouts, c_explore,
+                                                                        condition, backup, widen,
+                                                                        rollout_bias
+auto        exact within ``exact_budget`` states, else ``fallback``     exact_budget, fallback,
+                                                                        rollouts, condition
+==========  ==========================================================  =========================
+
+``condition="solvable"`` makes a sampling planner plan for worlds in which the goal is reachable
+(objective B/C, the CTP literature's scoring); the default plans for objective A.
 
 Every planner is deterministic for a given seed and budget.  Unknown names and options raise
 :class:`~planner_svc.errors.InvalidRequest`.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import math
 import statistics
@@ -124,7 +125,8 @@ def test_evaluate_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtu
     out_png = tmp_path / "r.png"
     argv = [*maps, "--episodes", "200", "--seed", "4", "--exact-budget", "100000", "--planner", "exact"]
     argv += ["--planner", "optimistic", "--planner", "ucto:rollouts=300", "--json", str(out_json)]
-    argv += ["--plot", str(out_png), "--quiet"]
+    plot = importlib.util.find_spec("matplotlib") is not None  # the plot needs matplotlib (test extra)
+    argv += ["--plot", str(out_png), "--quiet"] if plot else ["--quiet"]
     assert evaluate_main(argv) == 0
     text = capsys.readouterr().out
     assert "objective A" in text and "objective B" in text and "P(bad)" in text
@@ -138,17 +140,15 @@ def test_evaluate_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtu
         assert rep["results"]["exact"][name]["objectives"]["A"]["n"] == 200
     assert rep["sums"]["optimistic"]["A"]["mean"] >= rep["sums"]["exact"]["A"]["mean"] - 1e-9
     assert rep["seed"] == 4 and rep["distribution"] == "prior"
-    assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    if plot:
+        assert out_png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_objective_c_runs_only_solvable_worlds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    case = random_case(11)
-    path = tmp_path / "m.json"
-    raw = dict(case.raw)
-    path.write_text(json.dumps(raw))
+def test_objective_c_runs_only_solvable_worlds() -> None:
+    case = random_case(81)
     inst = Instance("m", case.graph, case.start, case.goal)
     eps = sample_episodes(inst, 50, 0, "solvable")
-    assert all(eps.solvable)
+    assert all(eps.solvable) and eps.drawn > 50  # P(goal reachable) = 0.32: many draws rejected
     plan = get_planner("exact").plan(Task(case.graph, case.start, case.goal))
     assert isinstance(plan, Plan)
     cache = DecisionCache(plan.policy)

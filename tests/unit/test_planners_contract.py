@@ -10,10 +10,12 @@ the map).  Its objective-A value must be
 
 Bounds: ``exact`` and ``auto`` (whose exact budget suffices here) equal the optimum; ``oro``
 with exact expectations (``enumerate_up_to``) is a policy-improvement step over the optimistic
-policy, so it is at most the optimistic policy's value; ``ucto`` after 3000 rollouts per decision
-is at most 2% above the optimistic policy's value (UCT has no finite-rollout guarantee: in these
-400 cases it exceeds the optimistic value once, seed 300, by 0.9%); every other policy takes at
-most ``k + 1`` decisions, each along a simple path, so it costs at most ``(k + 1) * total weight``
+policy, so it is at most the optimistic policy's value; ``ucto`` (each backup) after 3000
+rollouts per decision is at most 2% above the optimistic policy's value (UCT has no
+finite-rollout guarantee: in these 400 cases it exceeds the optimistic value once, with the
+classic mean backup, seed 300, by 0.9%); biased rollouts (``rollout_bias``) improve on another
+base policy, so for them only the generic bound is stated; every other policy takes at most
+``k + 1`` decisions, each along a simple path, so it costs at most ``(k + 1) * total weight``
 in every world.
 """
 
@@ -39,7 +41,9 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "hop": ("hop", {"samples": 64, "enumerate_up_to": 12}),
     "oro": ("oro", {"samples": 64, "enumerate_up_to": 12}),
     "ucto": ("ucto", {"rollouts": 3000}),
-    "ucto-bellman": ("ucto", {"rollouts": 3000, "backup": "bellman"}),
+    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0}),
+    "ucto-biased": ("ucto", {"rollouts": 3000, "rollout_bias": 1.0}),
+    "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0}),
     "auto": ("auto", {}),
 }
 
@@ -85,7 +89,7 @@ def test_contract(seed: int) -> None:
             assert math.isclose(ev.p_success, p, rel_tol=1e-9, abs_tol=1e-12), where
     bound = values["optimistic"] + TOL * max(1.0, values["optimistic"])
     assert values["oro"] <= bound, f"oro {values['oro']} > optimistic {values['optimistic']}: {case.dump()}"
-    for ucto in ("ucto", "ucto-bellman"):
+    for ucto in ("ucto", "ucto-mean", "ucto-biased"):
         assert values[ucto] <= 1.02 * bound, (
             f"{ucto} {values[ucto]} >> optimistic {values['optimistic']}: {case.dump()}"
         )
@@ -96,6 +100,6 @@ def test_policies_stay_valid_when_the_agent_learns_en_route(seed: int) -> None:
     """A real robot sees switches it passes; the policies must still answer every such configuration."""
     case = random_case(100 + seed)
     opt, _ = brute_force_value(case.graph, case.start, case.goal)
-    for name in ("optimistic", "hop", "oro", "ucto", "ucto-bellman"):
+    for name in ("optimistic", "hop", "oro", "ucto", "ucto-mean", "oro-biased"):
         ev = evaluate_policy(_plan(name, case), observe_en_route=True)
         assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), f"{name} on {case.dump()}"

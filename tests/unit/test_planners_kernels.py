@@ -140,3 +140,27 @@ def test_mix_seed_is_stable_and_typed() -> None:
     # pinned: seeds recorded in benchmark reports must stay valid
     assert mix_seed("episodes", 0, "test00_20_T.graph", "solvable") == 2655912510231424416
     assert 0 <= mix_seed(2**70) < 2**63
+
+
+def test_kernels_compile_without_a_writable_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A read-only install: numba refuses ``cache=True`` (no writable locator); ``_jit`` compiles
+    without the cache instead."""
+    real = K.numba.njit
+    calls: list[bool] = []
+
+    def njit(*args: object, **kwargs: object) -> object:
+        calls.append(bool(kwargs.get("cache")))
+        if kwargs.get("cache"):
+            raise RuntimeError("cannot cache function: no locator available")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(K.numba, "njit", njit)
+
+    def add(a: float, b: float) -> float:
+        return a + b
+
+    fn = K._jit(add)
+    assert fn(1.5, 2.0) == 3.5 and calls == [True, False]
+    monkeypatch.setenv("PLANNER_SVC_NUMBA_CACHE", "0")
+    calls.clear()
+    assert K._jit(add)(1.0, 1.0) == 2.0 and calls == [False]
