@@ -12,7 +12,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY planner_svc ./planner_svc
-# (add "COPY replay ./replay" once the replay package exists: the image would then ship planner-replay)
+COPY replay ./replay
 RUN pip install --no-cache-dir "eclipse-zenoh==${ZENOH_VERSION}" . && rm -rf /src
 
 USER nobody

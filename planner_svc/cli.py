@@ -177,6 +177,16 @@ def build_parser() -> argparse.ArgumentParser:
         add_help=False,
         help="run planners over sampled worlds; report objectives A, B, C (see: evaluate --help)",
     )  # listed for --help; main() hands its arguments to planner_svc.planning.evaluate
+    sub.add_parser(
+        "trial",
+        add_help=False,
+        help="a field trial: simulated agents on a live service, with and without sharing (trial --help)",
+    )  # main() hands its arguments to planner_svc.trial.trial_main
+    sub.add_parser(
+        "voi",
+        add_help=False,
+        help="value of information of each unknown switch for the fleet (see: voi --help)",
+    )  # main() hands its arguments to planner_svc.trial.voi_main
 
     v = sub.add_parser("validate", help="validate a map file and report every problem")
     v.add_argument("map")
@@ -191,6 +201,10 @@ def main(argv: list[str] | None = None) -> int:
         from planner_svc.planning.evaluate import evaluate_main
 
         return evaluate_main(rest[1:])
+    if rest[:1] in (["trial"], ["voi"]):  # they have their own parsers
+        from planner_svc.trial import trial_main, voi_main
+
+        return trial_main(rest[1:]) if rest[0] == "trial" else voi_main(rest[1:])
     ap = build_parser()
     args = ap.parse_args(argv)
     try:

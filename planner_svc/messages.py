@@ -38,6 +38,8 @@ PROTOCOL = "planner-svc/bus@1"
 
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=256)]
 Budget = Annotated[int, msgspec.Meta(ge=1)]
+Lifetime = Annotated[int, msgspec.Meta(ge=1)]
+"""A time to live in nanoseconds (knowledge of a changeable switch expires after it)."""
 TaskStateName = Literal["planning", "active", "replanning", "arrived", "unreachable", "failed", "cancelled"]
 ActionKind = Literal["move", "arrived", "unreachable", "no_plan"]
 
@@ -55,10 +57,16 @@ class _Record(msgspec.Struct, frozen=True, omit_defaults=True, forbid_unknown_fi
 
 
 class SwitchObs(msgspec.Struct, frozen=True, omit_defaults=True, forbid_unknown_fields=True):
-    """The observed status of one switch: ``open`` true means traversable."""
+    """The observed status of one switch: ``open`` true means traversable.
+
+    ``ttl_ns``, if given, says the switch can change: the fleet forgets this status ``ttl_ns``
+    after the event that reported it, unless it is seen again meanwhile (see
+    :mod:`planner_svc.fleet.knowledge`).
+    """
 
     switch: Name
     open: bool
+    ttl_ns: Lifetime | None = None
 
 
 # --------------------------------------------------------------------------- requests
@@ -112,7 +120,9 @@ class SwitchReport(_Request, frozen=True, tag="report"):
     back as a :class:`Notice` on the agent's updates key).
 
     ``at`` is the vertex it was seen from (an end of the switch); ``map`` defaults to the map of
-    the agent's task; ``time_ns`` is the agent's own observation time (provenance only).
+    the agent's task; ``time_ns`` is the agent's own observation time (provenance, and the
+    order of one source's reports under the ``latest`` policy); ``ttl_ns`` as in
+    :class:`SwitchObs`.
     """
 
     switch: Name
@@ -120,6 +130,7 @@ class SwitchReport(_Request, frozen=True, tag="report"):
     at: Name | None = None
     map: Name | None = None
     time_ns: int | None = None
+    ttl_ns: Lifetime | None = None
 
 
 TaskRequest = AssignTask | CancelTask
@@ -244,7 +255,8 @@ Update = PlanUpdate | Notice
 
 
 class SwitchState(msgspec.Struct, frozen=True, omit_defaults=True):
-    """A known switch status with its provenance (who, where, when, at which version)."""
+    """A known switch status with its provenance (who, where, when, at which version);
+    ``expires_ns``: when the fleet forgets it (event time; none: never)."""
 
     switch: str
     open: bool
@@ -252,24 +264,53 @@ class SwitchState(msgspec.Struct, frozen=True, omit_defaults=True):
     version: int
     time_ns: int
     at: str | None = None
+    expires_ns: int | None = None
+
+
+class SwitchConflict(msgspec.Struct, frozen=True, omit_defaults=True):
+    """A report that contradicted the fleet's knowledge, and what the conflict policy did.
+
+    ``outcome``: ``kept`` (policy ``first``: the known status stands), ``applied`` (policy
+    ``latest``: the report replaced it) or ``stale`` (policy ``latest``: the same source had
+    reported a newer observation already).  ``known_*`` describe the status it contradicted;
+    ``version`` is the knowledge version after the report was handled.
+    """
+
+    switch: str
+    reported: bool
+    source: str
+    time_ns: int
+    outcome: Literal["kept", "applied", "stale"]
+    known_source: str
+    known_version: int
+    version: int
+    at: str | None = None
 
 
 class KnowledgeUpdate(_Answer, frozen=True, tag="knowledge"):
-    """Published on a map's knowledge key when the fleet's knowledge of it grows."""
+    """Published on a map's knowledge key when the fleet's knowledge of it changes: switches
+    learnt or changed (``changed``), statuses forgotten because their lifetime ended
+    (``expired``, switch ids)."""
 
     map: str
     version: int
     changed: tuple[SwitchState, ...]
+    expired: tuple[str, ...] = ()
 
 
 class KnowledgeSnapshot(_Answer, frozen=True, tag="knowledge_snapshot"):
-    """Everything known about a map's switches (answer to a get on its knowledge key)."""
+    """Everything known about a map's switches (answer to a get on its knowledge key):
+    ``conflicts`` counts every conflict so far, ``recent_conflicts`` are the latest ones
+    (oldest first, at most :data:`planner_svc.fleet.knowledge.CONFLICT_LOG`); ``policy`` is
+    the conflict policy."""
 
     map: str
     map_digest: str
     version: int
     switches: tuple[SwitchState, ...] = ()
     conflicts: int = 0
+    policy: str = "first"
+    recent_conflicts: tuple[SwitchConflict, ...] = ()
 
 
 class MapInfo(msgspec.Struct, frozen=True, omit_defaults=True):
@@ -308,7 +349,10 @@ class FleetStatus(msgspec.Struct, frozen=True, omit_defaults=True):
 
 
 class ServiceStatus(_Answer, frozen=True, tag="status"):
-    """Answer to a get on the status key: health plus the engine's :class:`FleetStatus`."""
+    """Answer to a get on the status key: health plus the engine's :class:`FleetStatus`.
+
+    Replicas (:mod:`planner_svc.bus.service`) also say their ``role``, the ``leader`` they
+    follow (or are), the leader's ``term`` and the last event ``log_seq`` they applied."""
 
     service: str
     software: str
@@ -318,6 +362,10 @@ class ServiceStatus(_Answer, frozen=True, tag="status"):
     live_agents: tuple[str, ...] = ()
     malformed: int = 0
     workers: int = 0
+    role: Literal["single", "leader", "follower", "joining"] | None = None
+    leader: str | None = None
+    term: int = 0
+    log_seq: int = 0
 
 
 class MapDocument(_Answer, frozen=True, tag="map"):
@@ -326,6 +374,44 @@ class MapDocument(_Answer, frozen=True, tag="map"):
     map: str
     digest: str
     spec: MapSpec
+
+
+class AgentValue(msgspec.Struct, frozen=True, omit_defaults=True):
+    """One agent's expected remaining cost (objective A) from its last reported vertex ``at``."""
+
+    agent: str
+    at: str
+    goal: str
+    expected_cost: float
+
+
+class SwitchValue(msgspec.Struct, frozen=True, omit_defaults=True):
+    """The value of learning one unknown switch's status now (objective A, the fleet's sum).
+
+    ``value`` = fleet expected cost now - (``p_open`` * ``cost_if_open`` + (1 - ``p_open``) *
+    ``cost_if_closed``): how much a free, immediate report of its status would save the fleet
+    in expectation; ``agents`` is how many agents' expected costs it changes."""
+
+    switch: str
+    p_open: float
+    value: float
+    cost_if_open: float
+    cost_if_closed: float
+    agents: int = 0
+
+
+class VoiReport(_Answer, frozen=True, tag="voi"):
+    """Answer to a get on a map's value-of-information key: for the current knowledge
+    (``knowledge_version``) and the agents with an active task on the map, the fleet's expected
+    cost and each unknown switch's value of information, largest first (ties in map order)."""
+
+    map: str
+    knowledge_version: int
+    planner: str
+    fleet_expected_cost: float
+    agents: tuple[AgentValue, ...] = ()
+    switches: tuple[SwitchValue, ...] = ()
+    objective: str = "A"
 
 
 # --------------------------------------------------------------------------- engine records
@@ -426,6 +512,40 @@ class Logged(_Record, frozen=True, tag="log"):
 Output = SendReply | SendUpdate | SendKnowledge | StartPlan | PlanDone | Logged
 
 
+# --------------------------------------------------------------------------- replication
+
+
+class ReplicaEntry(_Record, frozen=True, tag="replica_entry"):
+    """One event of the replicated event log: the ``seq``-th event the fleet's engines apply
+    (numbered from 1 across leaders), applied first by ``leader`` in its ``term``."""
+
+    seq: int
+    term: int
+    leader: str
+    event: Event
+
+
+class ReplicaInfo(_Answer, frozen=True, tag="replica_info"):
+    """A replica's view (answer on its state key): its role, the leader and term it follows,
+    the last log entry it holds (``seq``), and the largest request id in its log."""
+
+    replica: str
+    role: Literal["single", "leader", "follower", "joining"]
+    term: int
+    seq: int
+    leader: str | None = None
+    max_rid: int = 0
+
+
+class ReplicaLog(_Answer, frozen=True, tag="replica_log"):
+    """Entries of a replica's event log (answer on its log key), in order; ``last`` is the last
+    seq the replica holds (more may follow: ask again from ``entries[-1].seq + 1``)."""
+
+    replica: str
+    last: int
+    entries: tuple[ReplicaEntry, ...] = ()
+
+
 # --------------------------------------------------------------------------- codecs
 
 ENCODER = msgspec.json.Encoder()
@@ -446,6 +566,9 @@ OUTPUT_DECODER = _decoder(Output)
 KNOWLEDGE_DECODER = _decoder(KnowledgeUpdate | KnowledgeSnapshot)
 STATUS_DECODER = _decoder(ServiceStatus)
 MAP_DOCUMENT_DECODER = _decoder(MapDocument)
+VOI_DECODER = _decoder(VoiReport | ErrorReply)
+REPLICA_DECODER = _decoder(ReplicaEntry)
+REPLICA_ANSWER_DECODER = _decoder(ReplicaInfo | ReplicaLog | ErrorReply)
 
 
 def encode(msg: msgspec.Struct) -> bytes:

@@ -37,6 +37,7 @@ import msgspec
 
 from planner_svc import messages as m
 from planner_svc.model.spec import MapSpec
+from planner_svc.record.format import EventRecord, OutputRecord
 
 SCHEMAS: dict[str, Any] = {
     "map": MapSpec,
@@ -48,8 +49,13 @@ SCHEMAS: dict[str, Any] = {
     "bus_knowledge": m.KnowledgeUpdate | m.KnowledgeSnapshot,
     "bus_status": m.ServiceStatus,
     "bus_map": m.MapDocument,
+    "bus_voi": m.VoiReport,
+    "replica_entry": m.ReplicaEntry,
+    "replica_answer": m.ReplicaInfo | m.ReplicaLog,
     "engine_event": m.Event,
     "engine_output": m.Output,
+    "record_event": EventRecord,
+    "record_output": OutputRecord,
 }
 """Generated schema files: ``schemas/NAME.schema.json`` for each ``NAME: type``."""
 

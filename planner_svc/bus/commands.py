@@ -12,6 +12,17 @@ few simulated agents on a bundled map with doors, in a hidden world drawn with `
 Agents move one hop per turn, report what they see, follow the service's answers and plan
 updates, and the demo prints what each does and what it costs against what was announced.
 
+Recording (both commands): ``--record DIR`` writes every event the engine acts on and every
+output to MCAP files in ``DIR`` (:mod:`planner_svc.record`; replay them with
+``planner-replay check DIR``).  ``serve`` records into ``$PLANNER_SVC_RECORD`` when that is
+set and ``--record`` is not given; ``--no-record`` turns recording off whatever else says.
+``--record-max-mb`` and ``--record-max-seconds`` rotate files (by size; by event time),
+``--record-flush-every N`` is the flush policy (1, the default: flushed before every answer
+leaves, so a kill loses nothing that was answered; N > 1: at most N - 1 answered events lost,
+and the others pay almost nothing; 0: every 1024 events),
+``--record-fsync`` also syncs to disk; finished files are compacted (indexed, compressed with
+``--record-compression``) unless ``--record-no-compact``.
+
 Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
 """
 
@@ -19,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import random
 import signal
 import socket
@@ -46,8 +58,11 @@ from planner_svc.messages import Action, PlanUpdate, TaskAssigned
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.spec import MapSpec
 from planner_svc.model.ugraph import UGraph
+from planner_svc.record.writer import MIB, Recorder, RecordOptions
 
 EXAMPLES = ("office", "figure2")
+RECORD_ENV = "PLANNER_SVC_RECORD"
+"""``serve`` records into this directory when it is set (unless ``--record`` or ``--no-record``)."""
 Say = Callable[[str], None]
 OFFICE_TASKS = (("lobby", "lab"), ("storage", "workshop"), ("hall_e", "yard"), ("workshop", "lobby"))
 
@@ -66,6 +81,102 @@ def _zenoh_args(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--prefix", default=DEFAULT_PREFIX, help=f"key-expression prefix (default {DEFAULT_PREFIX!r})"
     )
+
+
+def _record_args(ap: argparse.ArgumentParser, env_default: bool) -> None:
+    d = RecordOptions()
+    g = ap.add_argument_group("recording (MCAP; replay with planner-replay check DIR)")
+    more = f" (default: ${RECORD_ENV} if set, else off)" if env_default else " (default: off)"
+    g.add_argument("--record", metavar="DIR", help="record every event and output into DIR" + more)
+    g.add_argument("--no-record", action="store_true", help="do not record")
+    g.add_argument(
+        "--record-max-mb",
+        type=float,
+        default=d.max_bytes / MIB,
+        metavar="MB",
+        help=f"start a new file at this size (default {d.max_bytes / MIB:g}; 0: never)",
+    )
+    g.add_argument(
+        "--record-max-seconds",
+        type=float,
+        default=d.max_seconds,
+        metavar="S",
+        help="start a new file when a file's events span this long (default 0: never)",
+    )
+    g.add_argument(
+        "--record-flush-every",
+        type=int,
+        default=d.flush_every,
+        metavar="N",
+        help="flush after every N answered events (default 1: before every answer leaves, so a kill"
+        " loses nothing answered; 0: every 1024 events)",
+    )
+    g.add_argument(
+        "--record-fsync", action="store_true", help="also fsync at each flush (survives power loss)"
+    )
+    g.add_argument(
+        "--record-compression",
+        choices=("zstd", "lz4", "none"),
+        default=d.compression,
+        help="compression of finished files (default zstd)",
+    )
+    g.add_argument(
+        "--record-no-compact",
+        action="store_true",
+        help="leave finished files as written (unchunked, unindexed) instead of compacting them",
+    )
+
+
+def record_dir(args: argparse.Namespace, env: dict[str, str] | None = None) -> str | None:
+    """The directory to record into, or ``None`` (module doc: ``--record``, the environment,
+    ``--no-record``)."""
+    if args.no_record:
+        return None
+    if args.record:
+        return str(args.record)
+    if env is not None:
+        return env.get(RECORD_ENV) or None
+    return None
+
+
+def make_recorder(
+    directory: str | None,
+    args: argparse.Namespace,
+    config: EngineConfig,
+    *,
+    seeds: dict[str, int | str] | None = None,
+    service_id: str | None = None,
+) -> Recorder | None:
+    """A recorder for ``directory`` with the options of ``args`` (``None`` without a directory).
+    Raises :class:`PlannerError` for bad options, ``OSError`` for a directory it cannot make."""
+    if directory is None:
+        return None
+    return Recorder(directory, config, options=record_options(args), seeds=seeds, service_id=service_id)
+
+
+def record_options(args: argparse.Namespace) -> RecordOptions:
+    """The recording options of ``args``, checked (raises :class:`PlannerError`)."""
+    return RecordOptions(
+        max_bytes=int(args.record_max_mb * MIB),
+        max_seconds=args.record_max_seconds,
+        flush_every=args.record_flush_every,
+        fsync=args.record_fsync,
+        compression=args.record_compression,
+        compact=not args.record_no_compact,
+    ).check()
+
+
+def _close_recorder(rec: Recorder | None) -> None:
+    if rec is None:
+        return
+    rec.close()
+    files = ", ".join(str(p) for p in rec.paths) or "no file (nothing happened)"
+    print(f"recorded {rec.events} events, {rec.outputs} outputs: {files}", flush=True)
+    if rec.failed is not None:
+        print(
+            f"warning: recording stopped early: {rec.failed} ({rec.lost} events not recorded)",
+            file=sys.stderr,
+        )
 
 
 def _map_arg(text: str) -> tuple[str, str]:
@@ -92,6 +203,7 @@ def serve_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--service-id", help="this replica's id (default: svc-<zenoh id>)")
     ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
+    _record_args(ap, env_default=True)
     return ap
 
 
@@ -122,6 +234,8 @@ def serve_main(argv: list[str] | None = None) -> int:
         maps = load_maps(args.map, not args.no_examples)
         cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
         engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget))
+        recording = record_dir(args, dict(os.environ))
+        record_options(args)
     except (PlannerError, OSError) as exc:
         print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
         return 2
@@ -134,10 +248,19 @@ def serve_main(argv: list[str] | None = None) -> int:
     except PlannerError as exc:
         print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
         return 2
+    rec = None
     try:
         svc = PlannerService(
             session, engine, prefix=args.prefix, workers=args.workers, service_id=args.service_id
         )
+        try:
+            rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
+        except OSError as exc:
+            print(f"error [io]: cannot record into {recording}: {exc}", file=sys.stderr)
+            return 2
+        svc.recorder = rec  # (before start: no event has been applied yet)
+        if rec is not None:
+            print(rec.describe(), flush=True)
         svc.start()
         try:
             for map_id, spec in maps:
@@ -152,6 +275,7 @@ def serve_main(argv: list[str] | None = None) -> int:
             print("planner-svc stopping", flush=True)
         finally:
             svc.close()
+            _close_recorder(rec)
     except PlannerError as exc:
         print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
         return 2
@@ -179,6 +303,7 @@ def demo_parser() -> argparse.ArgumentParser:
         "--wait", type=float, default=30.0, help="seconds to wait for a service (with --no-service)"
     )
     ap.add_argument("--max-turns", type=int, default=200)
+    _record_args(ap, env_default=False)
     return ap
 
 
@@ -325,8 +450,17 @@ def demo_main(argv: list[str] | None = None) -> int:
     if args.agents < 1:
         print("error [invalid_request]: --agents must be >= 1", file=sys.stderr)
         return 2
+    recording = record_dir(args)
+    if recording is not None and args.no_service:
+        print(
+            "error [invalid_request]: --record records the embedded service; with --no-service record"
+            " on the service (planner-svc serve --record DIR)",
+            file=sys.stderr,
+        )
+        return 2
     svc_session = None
     svc = None
+    rec = None
     try:
         if args.no_service:
             cfg = make_config(
@@ -341,7 +475,13 @@ def demo_main(argv: list[str] | None = None) -> int:
             listen = args.listen or [f"tcp/127.0.0.1:{port}"]
             scfg = make_config(mode="peer", listen=listen, config_file=args.config)
             svc_session = open_session(scfg)
-            svc = PlannerService(svc_session, prefix=args.prefix).start()
+            engine = Engine()
+            svc = PlannerService(svc_session, engine, prefix=args.prefix)
+            rec = make_recorder(recording, args, engine.config, seeds={"demo_world": args.seed})
+            svc.recorder = rec  # (before start: no event has been applied yet)
+            if rec is not None:
+                print(rec.describe())
+            svc.start()
             for map_id, spec in load_maps([], True):
                 svc.load_map(map_id, spec)
             print(f"planner-svc {__version__} demo: embedded service on {listen[0]}, prefix {args.prefix!r}")
@@ -355,11 +495,17 @@ def demo_main(argv: list[str] | None = None) -> int:
     except PlannerError as exc:
         print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        print(f"error [io]: cannot record into {recording}: {exc}", file=sys.stderr)
+        return 2
     finally:
         if svc is not None:
             svc.close()
         if svc_session is not None:
             close_session(svc_session)
+        _close_recorder(rec)
+        if rec is not None and rec.paths:
+            print(f"replay it: planner-replay check {rec.directory}")
 
 
 def _wait_service(session: zenoh.Session, prefix: str, timeout: float) -> None:

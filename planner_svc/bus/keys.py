@@ -14,6 +14,12 @@ key expression                      how        payload (``planner_svc.messages``
 ``P/status``                        get        ``ServiceStatus``
 ``P/live/service/{service}``        token      liveliness of a service replica
 ``P/live/agents/{agent}``           token      liveliness of an agent (its client library)
+``P/voi/{map}``                     get        ``VoiReport``: value of information of each
+                                               unknown switch for the fleet
+``P/@replica/append/{service}``     get        ``ReplicaEntry`` -> ``ReplicaInfo`` (leader to
+                                               followers: one log entry, acknowledged)
+``P/@replica/state/{service}``      get        ``ReplicaInfo`` (role, term, last seq)
+``P/@replica/log/{service}?from=N`` get        ``ReplicaLog`` (up to 500 entries from seq N)
 ==================================  =========  ==============================================
 
 Errors on gets come back with ``reply_err`` and an ``ErrorReply`` payload (a stable ``code``).

@@ -11,11 +11,50 @@ output goes to a worker pool, and the worker applies ``PlanFinished`` with the r
 slow plan delays only the requests of its own agent (the engine queues them, in order), never
 anyone else's.  Outputs are dispatched while the lock is held (the replies of an event first,
 then its publications, each in the engine's order), and a recorder (``recorder=``) sees events
-and outputs in exactly the engine's order.
+and outputs in exactly the engine's order, before anything is dispatched.
 
 A query is held (not dropped) until the engine answers it; on :meth:`PlannerService.close` the
 service stops taking requests, lets running jobs finish (their answers go out), answers every
 request still waiting with ``unavailable``, and joins its workers.  Nothing is left hanging.
+
+Replicas: who answers whom
+--------------------------
+With ``replicate=True`` several services on one zenoh network (same prefix, distinct
+``service_id``) form one logical service, **active/standby**:
+
+- exactly one replica, the **leader**, declares the agent keys (``task``, ``next``) and
+  applies reports: *every agent request is answered by the leader*.  Zenoh's default query
+  target sends every query to one matching queryable; with only the leader declaring them
+  there is no ambiguity.  Status, knowledge, map and value-of-information gets are read-only
+  and are answered by whichever replica zenoh picks (every replica holds the same state);
+- the leader numbers every event it applies and sends it to every follower as a get on
+  ``P/@replica/append/*`` (target all); a follower acknowledges as soon as it holds the entry,
+  and the leader dispatches the event's answers only after the acknowledgements (at most
+  ``replica_timeout`` seconds per event for a follower that does not answer).  Followers
+  apply the entries in order to their own engine (planning in place) and record them like the
+  leader: every replica's recording replays on its own;
+- a replica that starts late asks the live replicas for their state
+  (``P/@replica/state/*``), fetches the leader's log page by page (``P/@replica/log/{id}``)
+  and applies it: it then has the current knowledge, tasks, plans and counters, exactly;
+- when the leader's liveliness token (``P/live/service/{id}``) disappears (closed, killed,
+  cut off: milliseconds for a closed or killed process), the live replica with the smallest
+  id is elected; it first fetches any entries another follower holds and it does not, then
+  takes a new term, declares the agent keys, runs the planning jobs that were pending, and
+  applies the reports the old leader never logged.  A request in flight at the moment of the
+  failure gets no answer (``unavailable``) and is asked again by the agent; asking
+  ``next`` again at the same vertex is idempotent.  A plan update the old leader had not sent
+  yet may be lost; the agent's next request gets the current plan.
+- the first replica to start, with no other live replica, becomes leader (term 1).  Replicas
+  started at the same moment elect the smallest id among those that see each other.  There
+  is no quorum: replicas that cannot reach each other (a network partition) would each elect
+  a leader; run replicas on one network (one zenoh router or mesh).
+
+The log is kept in memory whole (a late replica replays all of it; events are small, about
+200 bytes, so a million events is ~200 MB); compaction by snapshot is future work.
+
+Value of information: a get on ``P/voi/{map}`` answers a
+:class:`~planner_svc.messages.VoiReport` for the current knowledge and the agents with live
+tasks on the map (:mod:`planner_svc.trial.voi`), computed off the engine lock.
 """
 
 from __future__ import annotations
@@ -27,7 +66,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import msgspec
 import zenoh
@@ -40,6 +79,8 @@ from planner_svc.fleet.jobs import JobResult, PlanJob
 from planner_svc.messages import (
     NEXT_DECODER,
     PROTOCOL,
+    REPLICA_ANSWER_DECODER,
+    REPLICA_DECODER,
     REPORT_DECODER,
     TASK_DECODER,
     ErrorReply,
@@ -51,29 +92,62 @@ from planner_svc.messages import (
     Output,
     PlanDone,
     PlanFinished,
+    ReplicaEntry,
+    ReplicaInfo,
+    ReplicaLog,
     SendKnowledge,
     SendReply,
     SendUpdate,
     ServiceStatus,
     StartPlan,
+    SwitchReport,
     decode,
     encode,
 )
 from planner_svc.model.spec import MapSpec
 
 from .keys import DEFAULT_PREFIX, Keys
+from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
 Recorder = Callable[[Event, list[Output]], None]
+Role = Literal["single", "leader", "follower", "joining"]
+
+
+class ReplicaKeys:
+    """The key expressions of replication and value of information under ``keys.prefix``
+    (``@`` chunks: never matched by agents' wildcards)."""
+
+    def __init__(self, keys: Keys) -> None:
+        self.keys = keys
+        p = keys.prefix
+        self.all_append = f"{p}/@replica/append/*"
+        self.all_state = f"{p}/@replica/state/*"
+        self.all_voi = f"{p}/voi/*"
+
+    def append(self, replica: str) -> str:
+        return f"{self.keys.prefix}/@replica/append/{replica}"
+
+    def state(self, replica: str) -> str:
+        return f"{self.keys.prefix}/@replica/state/{replica}"
+
+    def log(self, replica: str) -> str:
+        return f"{self.keys.prefix}/@replica/log/{replica}"
+
+    def voi(self, map_id: str) -> str:
+        self.keys.map(map_id)  # checks the name
+        return f"{self.keys.prefix}/voi/{map_id}"
 
 
 class PlannerService:
     """Serve ``engine`` on ``session`` under ``prefix`` (see the module doc).
 
     ``clock`` (ns) stamps events; ``recorder(event, outputs)`` is called under the engine lock
-    after every event.  Call :meth:`start`, then :meth:`close` (also a context manager).  The
-    session belongs to the caller, who closes it after :meth:`close`.
+    after every event.  ``replicate``: run as one replica of a replicated service (module doc;
+    ``service_id`` must then be unique and stable).  Call :meth:`start`, then :meth:`close`
+    (also a context manager).  The session belongs to the caller, who closes it after
+    :meth:`close`.
     """
 
     def __init__(
@@ -86,24 +160,50 @@ class PlannerService:
         service_id: str | None = None,
         clock: Callable[[], int] = time.time_ns,
         recorder: Recorder | None = None,
+        replicate: bool = False,
+        replica_timeout: float = 2.0,
+        join_timeout: float = 10.0,
     ) -> None:
         self.session = session
         self.engine = engine or Engine()
         self.keys = Keys(prefix)
+        self.rkeys = ReplicaKeys(self.keys)
         self.service_id = service_id or f"svc-{session.zid()}"
+        self.keys.live_service(self.service_id)  # checks the name
         self.workers = workers
         self.clock = clock
         self.recorder = recorder
+        self.replicate = replicate
+        self.replica_timeout = replica_timeout
+        self.join_timeout = join_timeout
         self.malformed = 0
+        self.role: Role = "single"
+        self.term = 0
+        self.leader: str | None = None
+        self.failovers = 0
         self._lock = threading.Lock()
         self._queries: dict[int, tuple[zenoh.Query, str]] = {}
         self._rid = itertools.count(1)
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="planner-job")
+        self._voi_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner-voi")
         self._state = "new"
         self._entities: list[Any] = []
+        self._agent_entities: list[Any] = []
+        self._append_entity: Any = None
         self._token: zenoh.LivelinessToken | None = None
         self._live: set[str] = set()
         self._routes: dict[str, tuple[str, str]] = {}  # query key -> (agent, reply key)
+        # replication
+        self.log = EventLog()
+        self._inbox = Inbox()
+        self._reports = ReportBuffer()
+        self._replicas: set[str] = set()
+        self._max_rid = 0
+        self._deferred_maps: list[tuple[str, MapSpec]] = []
+        self._applier: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._electing = threading.Lock()
+        self._electing_state = threading.Lock()  # role and term changes vs. incoming entries
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -114,19 +214,42 @@ class PlannerService:
         s = self.session
         try:
             self._entities = [
-                s.declare_queryable(k.all_agents("task"), self._on_task),
-                s.declare_queryable(k.all_agents("next"), self._on_next),
                 s.declare_subscriber(k.all_agents("reports"), self._on_report),
                 s.declare_queryable(k.status, self._on_status),
                 s.declare_queryable(k.all_knowledge, self._on_knowledge),
                 s.declare_queryable(k.all_maps, self._on_map),
+                s.declare_queryable(self.rkeys.all_voi, self._on_voi),
                 s.liveliness().declare_subscriber(k.live_agents, self._on_live, history=True),
             ]
+            if self.replicate:
+                self.role = "joining"
+                self._entities += [
+                    s.declare_queryable(self.rkeys.state(self.service_id), self._on_state),
+                    s.declare_queryable(self.rkeys.log(self.service_id), self._on_log),
+                    s.liveliness().declare_subscriber(k.live_services, self._on_replica, history=True),
+                ]
+                self._append_entity = s.declare_queryable(self.rkeys.append(self.service_id), self._on_append)
             self._token = s.liveliness().declare_token(k.live_service(self.service_id))
         except zenoh.ZError as exc:
             raise Unavailable(f"cannot declare the service's key expressions: {exc}") from None
         self._state = "serving"
+        if not self.replicate:
+            self._serve_agents()
+            return self
+        self._applier = threading.Thread(target=self._apply_loop, name="planner-replica", daemon=True)
+        self._applier.start()
+        self._join()
         return self
+
+    def _serve_agents(self) -> None:
+        k = self.keys
+        try:
+            self._agent_entities = [
+                self.session.declare_queryable(k.all_agents("task"), self._on_task),
+                self.session.declare_queryable(k.all_agents("next"), self._on_next),
+            ]
+        except zenoh.ZError as exc:
+            raise Unavailable(f"cannot declare the agent key expressions: {exc}") from None
 
     def __enter__(self) -> PlannerService:
         return self.start() if self._state == "new" else self
@@ -139,10 +262,19 @@ class PlannerService:
         if self._state in ("stopping", "stopped"):
             return
         self._state = "stopping"
-        for e in self._entities:
-            _undeclare(e)
+        self._stop.set()
+        for e in (*self._agent_entities, *self._entities, self._append_entity):
+            if e is not None:
+                _undeclare(e)
+        self._agent_entities = []
         self._entities = []
+        self._append_entity = None
+        with self._inbox.cv:
+            self._inbox.cv.notify_all()
+        if self._applier is not None:
+            self._applier.join(timeout=30)
         self._pool.shutdown(wait=True, cancel_futures=True)
+        self._voi_pool.shutdown(wait=True, cancel_futures=True)
         with self._lock:
             stopping = ErrorReply("unavailable", "the planner service is stopping")
             for rid in sorted(self._queries):
@@ -160,7 +292,13 @@ class PlannerService:
 
     def load_map(self, map_id: str, spec: MapSpec) -> str:
         """Load ``spec`` as ``map_id`` (through the engine, so it is an event); returns the log
-        message; raises :class:`PlannerError` if the engine refused it."""
+        message; raises :class:`PlannerError` if the engine refused it.  A follower keeps the
+        map and loads it if it becomes leader (it has the leader's maps from the log)."""
+        if self.role in ("follower", "joining"):
+            with self._lock:
+                if self.role in ("follower", "joining"):
+                    self._deferred_maps.append((map_id, spec))
+                    return f"map {map_id!r} deferred: this replica follows {self.leader!r}"
         outs = self.submit(MapLoaded(self.clock(), map_id, spec))
         for o in outs:
             if isinstance(o, Logged) and o.code not in ("map_loaded", "map_unchanged"):
@@ -172,12 +310,21 @@ class PlannerService:
     def submit(
         self, event: Event, outcome: JobResult | None = None, query: tuple[zenoh.Query, str] | None = None
     ) -> list[Output]:
-        """Apply ``event`` under the engine lock, dispatch its outputs, start its jobs."""
+        """Apply ``event`` under the engine lock, replicate it (leader), dispatch its outputs,
+        start its jobs.  A follower refuses (its engine follows the leader's log)."""
         jobs: list[PlanJob] = []
         with self._lock:
+            if self.role not in ("single", "leader"):
+                if query is not None:
+                    self._send(
+                        query[0], query[1], ErrorReply("unavailable", "this replica is not the leader")
+                    )
+                return []
             if query is not None and isinstance(event, Inbound) and event.rid is not None:
                 self._queries[event.rid] = query
             outs = self.engine.apply(event, outcome)
+            if self.role == "leader":
+                self._replicate(event)
             if self.recorder is not None:
                 self.recorder(event, outs)
             for o in outs:  # answers first: a reply never waits for publications
@@ -186,12 +333,15 @@ class PlannerService:
             for o in outs:
                 if not isinstance(o, SendReply):
                     self._dispatch(o, jobs)
+        self._start_jobs(jobs)
+        return outs
+
+    def _start_jobs(self, jobs: list[PlanJob]) -> None:
         for job in jobs:
             if self._state != "serving":
                 continue  # stopping: its waiting requests are answered by close()
             with contextlib.suppress(RuntimeError):  # the pool shut down meanwhile
                 self._pool.submit(self._run, job)
-        return outs
 
     def _dispatch(self, o: Output, jobs: list[PlanJob]) -> None:
         if isinstance(o, SendReply):
@@ -282,14 +432,22 @@ class PlannerService:
             req = decode(REPORT_DECODER, sample.payload.to_bytes(), f"report from {agent!r}")
         except PlannerError as exc:
             self.malformed += 1
-            self._put(self.keys.updates(agent), Notice(exc.code, exc.message, agent))
+            if self.role in ("single", "leader"):
+                self._put(self.keys.updates(agent), Notice(exc.code, exc.message, agent))
             return
-        if self._state == "serving":
-            self.submit(Inbound(self.clock(), agent, req))
+        if self._state != "serving":
+            return
+        if self.role in ("follower", "joining"):
+            with self._lock:
+                if self.role in ("follower", "joining"):
+                    self._reports.received(agent, req)
+                    return
+        self.submit(Inbound(self.clock(), agent, req))
 
     def _on_status(self, q: zenoh.Query) -> None:
         with self._lock:
             fleet = self.engine.status()
+            role, leader, term = self.role, self.leader, self.term
         status = ServiceStatus(
             service=self.service_id,
             software=__version__,
@@ -299,6 +457,10 @@ class PlannerService:
             live_agents=tuple(sorted(self._live)),
             malformed=self.malformed,
             workers=self.workers,
+            role=role if self.replicate else None,
+            leader=leader,
+            term=term,
+            log_seq=self.log.last,
         )
         self._send(q, self.keys.status, status)
 
@@ -320,6 +482,37 @@ class PlannerService:
         except PlannerError as exc:
             self._send(q, key, ErrorReply(exc.code, exc.message))
 
+    def _on_voi(self, q: zenoh.Query) -> None:
+        key = str(q.key_expr)
+        try:
+            map_id = self.keys.chunk(key, 1)
+            with self._lock:
+                graph = self.engine.graph(map_id)
+                tasks = self.engine.fleet_tasks(map_id)
+                kn = self.engine.maps[map_id].knowledge
+                knowledge, version = kn.knowledge, kn.version
+                budget = self.engine.config.default_budget
+        except PlannerError as exc:
+            self._send(q, key, ErrorReply(exc.code, exc.message))
+            return
+
+        def compute() -> None:
+            from planner_svc.trial.voi import fleet_voi
+
+            try:
+                report = fleet_voi(graph, knowledge, tasks, map_id=map_id, version=version, budget=budget)
+                self._send(q, self.rkeys.voi(map_id), report)
+            except PlannerError as exc:
+                self._send(q, key, ErrorReply(exc.code, exc.message))
+            except Exception as exc:  # a bug: answer it, keep serving
+                log.exception("value of information for %s failed", map_id)
+                self._send(q, key, ErrorReply("internal", f"{type(exc).__name__}: {exc}"))
+
+        try:
+            self._voi_pool.submit(compute)
+        except RuntimeError:
+            self._send(q, key, ErrorReply("unavailable", "the planner service is stopping"))
+
     def _on_live(self, sample: zenoh.Sample) -> None:
         try:
             agent = self.keys.chunk(str(sample.key_expr), 2)
@@ -330,6 +523,269 @@ class PlannerService:
                 self._live.add(agent)
             else:
                 self._live.discard(agent)
+
+    # ------------------------------------------------------------------ replication: leader
+
+    def _replicate(self, event: Event) -> None:
+        """Append ``event`` to the log and wait for the followers' acknowledgements (lock held)."""
+        entry = ReplicaEntry(self.log.last + 1, self.term, self.service_id, event)
+        self.log.append(entry)
+        self._track(event, False)
+        try:  # (no follower: zero replies at once)
+            replies = self.session.get(
+                self.rkeys.all_append,
+                payload=encode(entry),
+                encoding=JSON,
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=self.replica_timeout,
+            )
+            for r in replies:
+                if r.ok is None:
+                    log.warning("a follower refused log entry %s: %s", entry.seq, _err_text(r))
+        except zenoh.ZError as exc:
+            log.warning("could not replicate log entry %s: %s", entry.seq, exc)
+
+    def _track(self, event: Event, follower: bool) -> None:
+        if isinstance(event, Inbound):
+            if event.rid is not None and event.rid > self._max_rid:
+                self._max_rid = event.rid
+            if follower and isinstance(event.request, SwitchReport) and event.rid is None:
+                self._reports.logged(event.agent, event.request)
+
+    def _held(self) -> int:
+        """The last seq this replica holds without a gap (applied, or waiting in the inbox)."""
+        last = self.log.last
+        return last + len(self._inbox.following(last))
+
+    def _on_state(self, q: zenoh.Query) -> None:
+        # no engine lock: a follower may be planning in place, and the leader waits for nobody
+        info = ReplicaInfo(self.service_id, self.role, self.term, self._held(), self.leader, self._max_rid)
+        self._send(q, self.rkeys.state(self.service_id), info)
+
+    def _on_log(self, q: zenoh.Query) -> None:
+        try:
+            first = int(q.parameters.get("from", "1") or "1")
+        except ValueError:
+            self._send(q, str(q.key_expr), ErrorReply("invalid_request", "from= must be an integer"))
+            return
+        entries = self.log.page(first, LOG_PAGE)
+        last = self.log.last
+        if len(entries) < LOG_PAGE:  # entries held but not applied yet count too (a promotion needs them)
+            more = [e for e in self._inbox.following(last) if e.seq >= first]
+            entries = (*entries, *more[: LOG_PAGE - len(entries)])
+        held = entries[-1].seq if entries else last
+        self._send(q, self.rkeys.log(self.service_id), ReplicaLog(self.service_id, max(last, held), entries))
+
+    # ------------------------------------------------------------------ replication: follower
+
+    def _on_append(self, q: zenoh.Query) -> None:
+        key = self.rkeys.append(self.service_id)
+        try:
+            payload = q.payload
+            entry = decode(REPLICA_DECODER, None if payload is None else payload.to_bytes(), "log entry")
+        except PlannerError as exc:
+            self._send(q, key, ErrorReply(exc.code, exc.message))
+            return
+        with self._electing_state:  # not the engine lock: the leader waits for this answer
+            if self.role == "leader" or entry.term < self.term:
+                self._send(q, key, ErrorReply("stale_term", f"term {entry.term} < {self.term} ({self.role})"))
+                return
+            if entry.term > self.term:
+                self.term, self.leader = entry.term, entry.leader
+        self._inbox.put([entry], self.log.last)
+        self._send(q, key, ReplicaInfo(self.service_id, self.role, self.term, entry.seq, self.leader))
+
+    def _apply_loop(self) -> None:
+        """The follower's applier: entries in seq order; fetches a gap from a peer."""
+        gap_since: float | None = None
+        while not self._stop.is_set():
+            with self._inbox.cv:
+                ready = self._inbox.ready(self.log.last)
+                if not ready:
+                    gap = self._inbox.gap(self.log.last)
+                    if gap is None:
+                        gap_since = None
+                        self._inbox.cv.wait(0.2)
+                        continue
+            if ready:
+                for e in ready:
+                    self._apply_entry(e)
+                continue
+            now = time.monotonic()
+            if gap_since is None:
+                gap_since = now
+            elif now - gap_since > 0.5 and self.leader is not None:
+                self._fetch(self.leader, self.log.last + 1, self._inbox.highest())
+                gap_since = None
+            time.sleep(0.02)
+
+    def _apply_entry(self, e: ReplicaEntry) -> None:
+        with self._lock:
+            if e.seq != self.log.last + 1 or self.role == "leader":
+                return
+            outs = self.engine.apply(e.event)  # planning jobs run here, in place
+            self.log.append(e)
+            self._track(e.event, True)
+            if self.recorder is not None:
+                self.recorder(e.event, outs)
+
+    def _fetch(self, replica: str, first: int, upto: int | None = None) -> int:
+        """Fetch log entries from ``replica`` from ``first`` on (up to ``upto`` or its end) into
+        the inbox; returns the last seq received (``first - 1`` if none)."""
+        got = first - 1
+        while not self._stop.is_set():
+            try:
+                replies = list(
+                    self.session.get(
+                        f"{self.rkeys.log(replica)}?from={got + 1}", timeout=self.replica_timeout
+                    )
+                )
+            except zenoh.ZError as exc:
+                log.warning("cannot fetch the log of %s: %s", replica, exc)
+                return got
+            ok = next((r.ok for r in replies if r.ok is not None), None)
+            if ok is None:
+                return got
+            try:
+                page = decode(REPLICA_ANSWER_DECODER, ok.payload.to_bytes(), f"log of {replica}")
+            except PlannerError as exc:
+                log.warning("%s", exc.message)
+                return got
+            if not isinstance(page, ReplicaLog) or not page.entries:
+                return got
+            self._inbox.put(page.entries, self.log.last)
+            got = page.entries[-1].seq
+            if (upto is not None and got >= upto) or got >= page.last:
+                return got
+        return got
+
+    def _wait_applied(self, seq: int, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while self.log.last < seq:
+            if time.monotonic() > end or self._stop.is_set():
+                return False
+            time.sleep(0.005)
+        return True
+
+    def _states(self) -> list[ReplicaInfo]:
+        """Every other live replica's :class:`ReplicaInfo`."""
+        out = []
+        try:
+            replies = self.session.get(
+                self.rkeys.all_state,
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=self.replica_timeout,
+            )
+            for r in replies:
+                if r.ok is None:
+                    continue
+                with contextlib.suppress(PlannerError):
+                    info = decode(REPLICA_ANSWER_DECODER, r.ok.payload.to_bytes(), "replica state")
+                    if isinstance(info, ReplicaInfo) and info.replica != self.service_id:
+                        out.append(info)
+        except zenoh.ZError as exc:
+            log.warning("cannot ask the replicas' states: %s", exc)
+        return sorted(out, key=lambda i: i.replica)
+
+    def _join(self) -> None:
+        """Find the leader and catch up with its log, or become the leader (module doc)."""
+        end = time.monotonic() + self.join_timeout
+        while time.monotonic() < end and not self._stop.is_set():
+            states = self._states()
+            leaders = [s for s in states if s.role == "leader"]
+            if leaders:
+                lead = max(leaders, key=lambda s: (s.term, s.seq))
+                with self._electing_state:
+                    self.term = max(self.term, lead.term)
+                    self.leader = lead.replica
+                got = self._fetch(lead.replica, self.log.last + 1)
+                if self._wait_applied(got, self.join_timeout):
+                    with self._lock:
+                        if self.role == "joining":
+                            self.role = "follower"
+                    log.info("replica %s follows %s from seq %s", self.service_id, lead.replica, got)
+                    return
+                continue
+            others = {s.replica for s in states} | (self._replicas - {self.service_id})
+            if elect(others | {self.service_id}) == self.service_id:
+                time.sleep(0.05)  # a replica that started at the same moment may be declaring
+                if not any(s.role == "leader" for s in self._states()):
+                    self._promote(None)
+                    return
+            time.sleep(0.1)
+        raise Unavailable(f"replica {self.service_id} found no leader and was not elected")
+
+    def _on_replica(self, sample: zenoh.Sample) -> None:
+        try:
+            replica = self.keys.chunk(str(sample.key_expr), 2)
+        except PlannerError:
+            return
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._replicas.add(replica)
+            return
+        self._replicas.discard(replica)
+        if replica == self.leader and self.role == "follower" and self._state == "serving":
+            threading.Thread(target=self._elect, args=(replica,), name="planner-elect", daemon=True).start()
+
+    def _elect(self, dead: str) -> None:
+        with self._electing:
+            if self.role != "follower" or self.leader != dead:
+                return
+            winner = elect(self._replicas | {self.service_id}, {dead})
+            log.info("leader %s is gone; %s is elected", dead, winner)
+            if winner == self.service_id:
+                self._promote(dead)
+            else:
+                with self._electing_state:
+                    self.leader = winner  # its first entry (a new term) confirms it
+
+    def _promote(self, dead: str | None) -> None:
+        """Become the leader: catch up with the most advanced peer, take a new term, serve."""
+        for s in self._states():
+            if s.seq > self.log.last and s.replica != dead:
+                self._fetch(s.replica, self.log.last + 1, s.seq)
+        self._wait_applied(self._inbox.highest(), self.replica_timeout)
+        with self._lock, self._electing_state:
+            self.role = "leader"
+            self.term += 1
+            self.leader = self.service_id
+            self.failovers += dead is not None
+            self._rid = itertools.count(self._max_rid + 1)
+            pending = [self.engine.job(j) for j in sorted(self.engine.jobs)]
+            maps = [
+                (m, spec)
+                for m, spec in self._deferred_maps
+                if m not in self.engine.maps or self.engine.maps[m].graph.spec != spec
+            ]  # (the others came with the log)
+            self._deferred_maps = []
+            reports = self._reports.drain()
+        if self._append_entity is not None:
+            _undeclare(self._append_entity)
+            self._append_entity = None
+        self._serve_agents()
+        log.info(
+            "replica %s leads (term %s) from seq %s: %s jobs resumed, %s reports applied",
+            self.service_id,
+            self.term,
+            self.log.last,
+            len(pending),
+            len(reports),
+        )
+        self._start_jobs(pending)
+        for map_id, spec in maps:
+            try:
+                self.load_map(map_id, spec)
+            except PlannerError as exc:
+                log.warning("deferred map %s: %s", map_id, exc.message)
+        for agent, req in reports:
+            self.submit(Inbound(self.clock(), agent, req))
+
+
+def _err_text(r: zenoh.Reply) -> str:
+    err = r.err
+    return "" if err is None else bytes(err.payload.to_bytes()).decode("utf-8", "replace")
 
 
 def _undeclare(entity: Any) -> None:

@@ -20,11 +20,20 @@ task says ``share: false`` (then with its own observations only).
 **When is a plan still good?**  A plan made from vertex ``o`` with knowledge ``K0`` accounts for
 ``K0``, for the switches at ``o``, and for those at each decision point the agent has reached by
 following it (the policy contract: observations happen at the start and at the end of each
-route).  While every known switch is accounted for, the plan's policy answers from its cache.
-Any other known switch (a discovery by another agent, or something the agent saw on the way)
-*invalidates* the plan: the engine replans from the agent's vertex, and, for discoveries by
-others, compares the new decision with the route the agent is walking and publishes a
-:class:`~planner_svc.messages.PlanUpdate` only if the route or its expected cost changed.
+route).  It *rests on* the statuses it was given or used at a decision point (its *basis*).
+While every known switch is accounted for and every status of the basis is still known,
+unchanged, the plan's policy answers from its cache.  Anything else *invalidates* the plan:
+a switch learnt that it did not account for (a discovery by another agent, or something the
+agent saw on the way), a status of its basis replaced (conflict policy ``latest``) or
+forgotten (a lifetime ended, see :mod:`.knowledge`).  The engine then replans from the agent's
+vertex, and, for changes made by others, compares the new decision with the route the agent
+is walking and publishes a :class:`~planner_svc.messages.PlanUpdate` only if the route or its
+expected cost changed.  Agents whose plans still hold are not disturbed.
+
+**Knowledge changes** come from observations in requests and reports (:meth:`_learn`) and from
+expiry: before every event the engine forgets the statuses whose lifetime ended at or before
+the event's time (times come from events, so replay is exact).  Every answer and job names
+the knowledge version it used.
 
 **Positions.**  An agent may ask at any vertex of a route it was given (a re-ask at the same
 vertex, or mid-route); at the route's end it gets the plan's next decision, mid-route the rest
@@ -61,7 +70,7 @@ from planner_svc.fleet.errors import (
     UnknownSwitch,
 )
 from planner_svc.fleet.jobs import EngineConfig, JobResult, PlanJob, summarize
-from planner_svc.fleet.knowledge import SharedKnowledge, conflicts_with
+from planner_svc.fleet.knowledge import CONFLICT_POLICIES, SharedKnowledge, conflicts_with, consistent
 from planner_svc.fleet.records import (
     MEMO_LIMIT,
     REL_TOL,
@@ -123,6 +132,11 @@ class Engine:
     def __init__(self, config: EngineConfig | None = None, *, raise_internal: bool = False) -> None:
         self.config = config or EngineConfig()
         planner_from_spec(self.config.default_planner)  # raises InvalidRequest for a bad spec
+        if self.config.conflict_policy not in CONFLICT_POLICIES:
+            raise InvalidRequest(
+                f"unknown conflict policy {self.config.conflict_policy!r};"
+                f" expected one of {', '.join(CONFLICT_POLICIES)}"
+            )
         self.raise_internal = raise_internal
         self.maps: dict[str, MapEntry] = {}
         self.tasks: dict[str, AgentTask] = {}
@@ -135,6 +149,7 @@ class Engine:
         self._next_job = 1
         self._next_plan = 1
         self._next_decision = 1
+        self._basis: dict[str, Knowledge] = {}  # agent -> the statuses its current plan rests on
 
     # ------------------------------------------------------------------ public API
 
@@ -147,6 +162,7 @@ class Engine:
         self.events += 1
         out: list[Output] = []
         try:
+            self._expire(event.time_ns, out)
             if isinstance(event, Inbound):
                 self._inbound(event, out)
             elif isinstance(event, PlanFinished):
@@ -207,7 +223,20 @@ class Engine:
     def knowledge_snapshot(self, map_id: str) -> KnowledgeSnapshot:
         m = self._map(map_id)
         k = m.knowledge
-        return KnowledgeSnapshot(map_id, m.graph.digest, k.version, k.states(), k.conflicts)
+        return KnowledgeSnapshot(
+            map_id, m.graph.digest, k.version, k.states(), k.conflicts, k.policy, k.recent_conflicts()
+        )
+
+    def fleet_tasks(self, map_id: str) -> list[tuple[str, int, int]]:
+        """``(agent, vertex, goal)`` of every agent with a live task on ``map_id`` that plans
+        with the fleet's knowledge, sorted by agent (the vertex is its last reported one).
+        Raises :class:`~planner_svc.fleet.errors.UnknownMap`."""
+        self._map(map_id)
+        return [
+            (a, t.pos, t.goal)
+            for a, t in sorted(self.tasks.items())
+            if t.map_id == map_id and t.share and not t.state.terminal
+        ]
 
     def map_document(self, map_id: str) -> MapDocument:
         m = self._map(map_id)
@@ -287,7 +316,7 @@ class Engine:
             raise TooManyAgents(f"this service already serves {len(self.tasks)} agents (its maximum)")
         obs = self._observations(m, req.observations, start)
         if req.share:
-            self._check_conflicts(m, m.knowledge.knowledge, obs)
+            self._check_conflicts(m, m.knowledge.knowledge, obs, ev.agent, start, ev.time_ns)
         # -- validated: change state from here on
         if prev is not None and not prev.state.terminal:
             self._end(prev, f"task {prev.task_id} was superseded by a new assignment", out)
@@ -308,7 +337,7 @@ class Engine:
         self._next_task += 1
         self.tasks[ev.agent] = task
         task.own = with_obs(task.own, obs)
-        self._learn(m, obs, ev.agent, start, ev.time_ns, ev.agent, out)
+        self._learn(m, obs, ev.agent, start, ev.time_ns, ev.agent, out, _ttls(m, req.observations))
         task.pending.append(Pending(ev.rid, "assign", start))
         self._start_job(task, start, "assign", out)
 
@@ -337,7 +366,7 @@ class Engine:
             )
         obs = self._observations(m, req.observations, at)
         k = self._knowledge(task)
-        self._check_conflicts(m, k, obs)
+        self._check_conflicts(m, k, obs, ev.agent, at, ev.time_ns)
         after = with_obs(k, obs)
         missing = g.incident[at] & ~after.known
         if missing and at != task.goal:
@@ -347,7 +376,7 @@ class Engine:
             )
         # -- validated
         task.own = with_obs(task.own, obs)
-        self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out)
+        self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out, _ttls(m, req.observations))
         task.pos = at
         if task.state in (TaskState.PLANNING, TaskState.REPLANNING) or task.job is not None:
             task.pending.append(Pending(ev.rid, "next", at))
@@ -379,11 +408,13 @@ class Engine:
             if not g.incident[at] >> s & 1:
                 raise InvalidObservation(f"switch {req.switch!r} cannot be observed from {req.at!r}")
         obs = [(s, req.open)]
-        self._check_conflicts(m, m.knowledge.knowledge, obs)
+        seen = ev.time_ns if req.time_ns is None else req.time_ns
+        self._check_conflicts(m, m.knowledge.knowledge, obs, ev.agent, at, seen)
         if task is not None and task.map_id == m.map_id and not task.state.terminal:
-            self._check_conflicts(m, task.own, obs)
+            self._check_conflicts(m, task.own, obs, ev.agent, at, seen)
             task.own = with_obs(task.own, obs)
-        self._learn(m, obs, ev.agent, at, ev.time_ns if req.time_ns is None else req.time_ns, None, out)
+        ttl = {} if req.ttl_ns is None else {s: req.ttl_ns}
+        self._learn(m, obs, ev.agent, at, seen, None, out, ttl, ev.time_ns)
 
     def _plan_finished(self, ev: PlanFinished, outcome: JobResult | None, out: list[Output]) -> None:
         job = self.jobs.pop(ev.job, None)
@@ -496,7 +527,8 @@ class Engine:
             self._new_plan_id(), task.planner, result, g.vertex_ids[origin], version, task.budget
         )
         accounted = planned.knowledge.known | g.incident[origin]
-        if self._knowledge(task).known & ~accounted:
+        now = self._knowledge(task)
+        if now.known & ~accounted or not consistent(now, planned.knowledge):
             out.append(
                 PlanDone(task.agent, task.task_id, summary, False, job, cached, "knowledge changed meanwhile")
             )
@@ -531,6 +563,7 @@ class Engine:
                     )
             return
         task.plan = PlanRec(summary.plan, result, origin, accounted, summary, memo)
+        self._basis[task.agent] = planned.knowledge
         task.point = origin
         task.state = step(task.state, Trigger.PLAN_READY)
         if reason == "update" and task.route is not None and not any(p.kind == "next" for p in pending):
@@ -573,7 +606,7 @@ class Engine:
             return
         k = self._knowledge(task)
         at_point = at == task.point
-        if not k.known & ~(plan.accounted | (g.incident[at] if at_point else 0)):
+        if self._holds(task, k, g.incident[at] if at_point else 0):
             if at_point:
                 self._decision(task, at, "answer", rid, out)
                 return
@@ -608,6 +641,7 @@ class Engine:
         m = self.maps[task.map_id]
         k = self._knowledge(task)
         plan.accounted |= m.graph.incident[at]
+        self._basis[task.agent] = Knowledge(k.known & plan.accounted, k.on & plan.accounted)
         config = Config(at, k.known, k.on)
         if task.planner in self.config.inline_decisions:
             hit = plan.memo.get(config)
@@ -736,44 +770,90 @@ class Engine:
         t: int,
         exclude: str | None,
         out: list[Output],
+        ttl: dict[int, int] | None = None,
+        now: int | None = None,
     ) -> None:
+        """Merge ``obs`` seen by ``source`` at vertex ``at`` (observation time ``t``; event time
+        ``now``, default ``t``) into the map's knowledge; publish what changed, report
+        conflicts, and replan every other agent whose plan no longer holds (``exclude``: the
+        requester, whose own request decides what it does next)."""
         if not obs:
             return
         kn = m.knowledge
-        if all(kn.known >> s & 1 and bool(kn.on >> s & 1) == o for s, o in obs):
+        if not ttl and all(kn.known >> s & 1 and bool(kn.on >> s & 1) == o for s, o in obs):
             return  # duplicates only
-        merge = kn.merge(obs, source, at, t)
-        for c in merge.conflicts:  # only possible for agents that plan without sharing
-            g = m.graph
+        merge = kn.merge(obs, source, at, t, now_ns=now, ttl_ns=ttl)
+        g = m.graph
+        for c in merge.conflicts:
+            sw = g.switches[c.switch].id
+            seen = "open" if c.reported else "closed"
+            if c.outcome == "applied":  # policy latest: recorded, and said in the log
+                out.append(
+                    Logged(
+                        "knowledge_conflict",
+                        f"map {m.map_id!r}: {source!r} saw switch {sw!r} {seen}, replacing the record of"
+                        f" {c.known_by.source!r} (version {c.known_by.version}): version {c.version}",
+                    )
+                )
+                continue
+            why = (
+                f"the fleet's record ({c.known_by.source!r}, version {c.known_by.version}) stands"
+                if c.outcome == "kept"
+                else f"an observation of {source!r} made later (version {c.known_by.version}) stands"
+            )
             out.append(
                 SendUpdate(
                     source,
-                    Notice(
-                        "knowledge_conflict",
-                        f"{source!r} saw switch {g.switches[c.switch].id!r}"
-                        f" {'open' if c.reported else 'closed'}; the fleet's record"
-                        f" ({c.known_by.source!r}, version {c.known_by.version}) stands",
-                        source,
-                    ),
+                    Notice("knowledge_conflict", f"{source!r} saw switch {sw!r} {seen}; {why}", source),
                 )
             )
-        if not merge.learnt:
+        updated = merge.updated
+        if not updated:
             return
-        out.append(
-            SendKnowledge(KnowledgeUpdate(m.map_id, m.knowledge.version, m.knowledge.states(merge.learnt)))
-        )
+        out.append(SendKnowledge(KnowledgeUpdate(m.map_id, kn.version, kn.states(updated))))
+        self._replan_affected(m, exclude, out)
+
+    def _expire(self, now: int, out: list[Output]) -> None:
+        """Forget the statuses whose lifetime ended by ``now`` (module doc)."""
+        due = [i for i, m in self.maps.items() if (t := m.knowledge.next_expiry()) is not None and t <= now]
+        for map_id in sorted(due):
+            m = self.maps[map_id]
+            gone = m.knowledge.expire(now)
+            ids = tuple(m.graph.switches[s].id for s in gone)
+            out.append(SendKnowledge(KnowledgeUpdate(map_id, m.knowledge.version, (), ids)))
+            self._replan_affected(m, None, out)
+
+    def _replan_affected(self, m: MapEntry, exclude: str | None, out: list[Output]) -> None:
+        """Replan every active agent on ``m`` that plans with the fleet's knowledge and whose
+        plan no longer holds; the others are not disturbed."""
         k = m.knowledge.knowledge
         for name in sorted(self.tasks):
             t2 = self.tasks[name]
             if name == exclude or t2.map_id != m.map_id or not t2.share or t2.state is not TaskState.ACTIVE:
                 continue
-            assert t2.plan is not None
-            if k.known & ~t2.plan.accounted:
+            if not self._holds(t2, k):
                 t2.state = step(t2.state, Trigger.INVALIDATE)
                 t2.replans += 1
                 self._start_job(t2, t2.pos, "update", out)
 
-    def _check_conflicts(self, m: MapEntry, k: Knowledge, obs: list[tuple[int, bool]]) -> None:
+    def _holds(self, task: AgentTask, k: Knowledge, extra: int = 0) -> bool:
+        """True if ``task``'s plan still holds under knowledge ``k`` (module doc); ``extra``:
+        switches it accounts for in the decision about to be made."""
+        plan = task.plan
+        assert plan is not None
+        if k.known & ~(plan.accounted | extra):
+            return False
+        basis = self._basis.get(task.agent)
+        return basis is None or consistent(k, basis)
+
+    def _check_conflicts(
+        self, m: MapEntry, k: Knowledge, obs: list[tuple[int, bool]], source: str, at: int, t: int
+    ) -> None:
+        """Refuse (policy ``first``) observations that contradict ``k``, what the reporter plans
+        with: the conflicts are recorded and the request is answered ``knowledge_conflict``.
+        Under ``latest`` nothing is refused here: :meth:`_learn` applies the policy."""
+        if m.knowledge.policy != "first":
+            return
         bad = conflicts_with(k, obs)
         if bad:
             prov = m.knowledge.provenance
@@ -782,7 +862,7 @@ class Engine:
                 sw = m.graph.switches[s]
                 src = f" (reported by {prov[s].source!r} at version {prov[s].version})" if s in prov else ""
                 parts.append(f"{sw.id!r} is known {'open' if k.on >> s & 1 else 'closed'}{src}")
-            m.knowledge.conflicts += len(bad)
+            m.knowledge.reject([(s, not bool(k.on >> s & 1)) for s in bad], source, at, t)
             raise KnowledgeConflict("observation contradicts the known status: " + "; ".join(parts))
 
     def _observations(self, m: MapEntry, obs: tuple[SwitchObs, ...], at: int) -> list[tuple[int, bool]]:
@@ -852,6 +932,11 @@ class Engine:
         while len(self.cache) > self.config.plan_cache:
             self.cache.popitem(last=False)
         return memo
+
+
+def _ttls(m: MapEntry, obs: tuple[SwitchObs, ...]) -> dict[int, int]:
+    """The lifetimes given with observations, by switch index (checked by :meth:`Engine._observations`)."""
+    return {m.switch_of[o.switch]: o.ttl_ns for o in obs if o.ttl_ns is not None}
 
 
 def _cache_key(t: Task, planner: str, seed: int, budget: int) -> tuple[object, ...]:

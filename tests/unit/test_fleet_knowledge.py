@@ -61,4 +61,4 @@ def test_states_are_in_index_order_with_provenance() -> None:
 
 def test_unknown_policy_is_rejected() -> None:
     with pytest.raises(ValueError, match="policy"):
-        SharedKnowledge(G, policy="latest")
+        SharedKnowledge(G, policy="loudest")  # (first and latest are the policies)

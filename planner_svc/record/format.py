@@ -1,0 +1,194 @@
+"""The recording format, ``planner-svc/recording@1``: what is in a file, and how it evolves.
+
+Layout of one file (an MCAP file; a rotated recording is several, one per *segment*)
+-------------------------------------------------------------------------------------
+While the service runs, a file is written unchunked (every record appended as it happens,
+:mod:`.mcapwrite`); when it is finished it gets a summary and is *compacted*: rewritten by the
+official ``mcap`` writer in compressed chunks with chunk and message indexes
+(:mod:`.recover`).  The records are the same either way:
+
+- Header: profile ``""``, library ``planner-svc/<version>`` (``+ mcap-python/<version>``
+  once compacted).
+- Metadata ``run`` (first record after the header), string values:
+
+  ================== ==========================================================================
+  ``format``         ``planner-svc/recording@1`` (:data:`FORMAT`)
+  ``software``       the planner-svc version that wrote the file
+  ``protocol``       the bus message contract (:data:`planner_svc.messages.PROTOCOL`)
+  ``run_id``         the same in every segment of one recording
+  ``segment``        0, 1, 2, ... (the file's place in the recording)
+  ``first_event``    the ``seq`` of the segment's first event (1 in segment 0)
+  ``engine_config``  the full :class:`~planner_svc.fleet.jobs.EngineConfig`, canonical JSON
+                     (every field, sorted keys, no spaces)
+  ``engine_config_sha256``  sha256 of those bytes (hex)
+  ``seeds``          JSON object of the run's seeds (for example the demo's world seed; task
+                     seeds are in the recorded requests)
+  ``maps``           JSON object ``{map id: sha256}`` of the maps loaded before this segment
+  ``service_id``, ``python``, ``msgspec``, ``writer``, ``created_utc``, ``recorder``
+                     informational (``recorder``: the flush, rotation and compaction settings)
+  ================== ==========================================================================
+
+- Metadata ``map`` after each map that loaded: ``map``, ``sha256``, ``event`` (its seq),
+  ``name``, ``version``.  Metadata ``recovered`` in a file that ``recover`` rebuilt:
+  ``source``, ``events``, ``dropped``, ``problem``.
+- Channel :data:`EVENTS_TOPIC` (schema :data:`EVENT_SCHEMA`): one :class:`EventRecord` per
+  event the engine acted on, in the engine's order.
+- Channel :data:`OUTPUTS_TOPIC` (schema :data:`OUTPUT_SCHEMA`): one :class:`OutputRecord` per
+  output, right after the event that produced it, in the engine's order.
+- Both channels: ``message_encoding`` ``json``, ``jsonschema`` schemas (the same as
+  ``schemas/record_event.schema.json`` and ``record_output.schema.json``).  MCAP ``sequence``
+  is the record's ``seq`` (per channel, from 1, continuing across segments; modulo 2^32).
+  ``log_time`` is the event's ``time_ns`` (the service's receive or decision time), raised to
+  the previous log time if the clock stepped back, so the file is in log-time order; ties
+  keep file order, and nothing depends on them.  ``publish_time`` is the event's own
+  ``time_ns``.  Outputs carry their event's times.
+
+The JSON of every record is written with :data:`CANONICAL` (msgspec, deterministic order), so
+the ``output`` bytes inside an :class:`OutputRecord` are exactly what a replay compares.
+
+Versioning
+----------
+``FORMAT`` changes (``@2``) only when this layout changes incompatibly (channels, envelope
+fields, metadata keys that a reader needs).  Within a format version, records evolve by
+msgspec's rules: new fields get defaults that reproduce the old behaviour, nothing is renamed,
+removed or re-tagged (see :mod:`planner_svc.messages`).  Hence:
+
+- an *older* file replays with newer code: its events decode (missing fields take their
+  defaults), its engine configuration decodes (new ``EngineConfig`` fields take defaults that
+  keep old behaviour), and a reader keeps accepting every older format version;
+- a *newer* file is refused with ``recording_too_new`` and a message naming the file's format
+  and software version: a format version above :data:`FORMAT_VERSION`, or a record or
+  configuration with a field this version does not know;
+- a file that is not a recording at all (not MCAP, or no ``run`` metadata) is
+  ``recording_invalid``.
+
+Whether the *decisions* replay equal is another matter: a newer planner may decide
+differently.  ``planner-replay check`` compares every output and says, with the versions, when
+they differ.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+import msgspec
+
+from planner_svc.fleet.jobs import EngineConfig
+from planner_svc.messages import Action, Event, Output, PlanUpdate, SendReply, SendUpdate, TaskAssigned
+from planner_svc.record.errors import RecordingError, RecordingTooNew
+
+FORMAT_NAME = "planner-svc/recording"
+FORMAT_VERSION = 1
+FORMAT = f"{FORMAT_NAME}@{FORMAT_VERSION}"
+"""The format this code writes; it reads every version up to it."""
+
+EVENTS_TOPIC = "/planner/events"
+OUTPUTS_TOPIC = "/planner/outputs"
+EVENT_SCHEMA = "planner_svc.record.EventRecord"
+OUTPUT_SCHEMA = "planner_svc.record.OutputRecord"
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+RUN_METADATA = "run"
+MAP_METADATA = "map"
+RECOVERED_METADATA = "recovered"
+FILE_SUFFIX = ".mcap"
+
+CANONICAL = msgspec.json.Encoder(order="deterministic")
+"""The encoder of every recorded record (struct fields in declaration order, dict keys sorted)."""
+_SORTED = msgspec.json.Encoder(order="sorted")
+
+
+class EventRecord(msgspec.Struct, frozen=True):
+    """One event the engine acted on: ``seq`` (1, 2, ... over the whole recording), how many
+    outputs it produced (``outputs``: the :class:`OutputRecord` that follow), and the event."""
+
+    seq: int
+    outputs: int
+    event: Event
+
+
+class OutputRecord(msgspec.Struct, frozen=True):
+    """One output: ``seq`` (1, 2, ... over the recording), the ``event`` seq that produced it,
+    its ``index`` among that event's outputs (from 0), and the output."""
+
+    seq: int
+    event: int
+    index: int
+    output: Output
+
+
+class RawOutputRecord(msgspec.Struct, frozen=True):
+    """:class:`OutputRecord` as read for a comparison: ``output`` keeps its exact bytes."""
+
+    seq: int
+    event: int
+    index: int
+    output: msgspec.Raw
+
+
+EVENT_RECORD_DECODER = msgspec.json.Decoder(EventRecord)
+RAW_OUTPUT_DECODER = msgspec.json.Decoder(RawOutputRecord)
+
+
+def canonical_config(config: EngineConfig) -> bytes:
+    """The canonical JSON of ``config``: every field, keys sorted, no whitespace."""
+    return _SORTED.encode(msgspec.to_builtins(config))
+
+
+def config_sha256(config_json: bytes | str) -> str:
+    data = config_json.encode() if isinstance(config_json, str) else config_json
+    return hashlib.sha256(data).hexdigest()
+
+
+def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
+    """The recorded engine configuration; raises :class:`RecordingError` if it does not match
+    its hash, :class:`RecordingTooNew` if it has fields this version does not know."""
+    if sha256 is not None and config_sha256(text) != sha256:
+        raise RecordingError(f"{where}: the engine configuration does not match its sha256 (corrupt)")
+    try:
+        return msgspec.json.decode(text, type=EngineConfig)
+    except msgspec.ValidationError as exc:
+        if "unknown field" in str(exc).lower():
+            raise RecordingTooNew(
+                f"{where}: the engine configuration has a field this version does not know ({exc});"
+                " it was recorded by a newer planner-svc"
+            ) from None
+        raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
+    except msgspec.DecodeError as exc:
+        raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
+
+
+def parse_format(value: str | None, where: str, software: str | None = None) -> int:
+    """The format version of a ``run`` record's ``format`` value (module doc for the rules)."""
+    name, at, version = (value or "").partition("@")
+    if name != FORMAT_NAME or not at or not version.isdigit():
+        raise RecordingError(f"{where}: not a planner-svc recording (format {value!r}, expected {FORMAT})")
+    n = int(version)
+    if n > FORMAT_VERSION or n < 1:
+        by = f" by planner-svc {software}" if software else ""
+        raise RecordingTooNew(
+            f"{where}: written in format {value}{by}; this planner-svc reads up to {FORMAT}:"
+            " upgrade planner-svc to replay it"
+        )
+    return n
+
+
+def json_text(value: Any) -> str:
+    """Canonical JSON text of a plain value (metadata values are strings)."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+
+
+def record_schema(tp: Any) -> bytes:
+    """The ``jsonschema`` schema bytes of a record type (the normalised, Foxglove form)."""
+    from planner_svc.schemagen import normalized_schema  # (schemagen imports this module)
+
+    return json.dumps(normalized_schema(tp), sort_keys=True, separators=(",", ":")).encode()
+
+
+def is_decision(output: Output) -> bool:
+    """Whether ``output`` tells an agent what to do (an answer or a plan update)."""
+    if isinstance(output, SendReply):
+        return isinstance(output.answer, Action | TaskAssigned)
+    return isinstance(output, SendUpdate) and isinstance(output.update, PlanUpdate)

@@ -1,0 +1,327 @@
+"""Read recordings: one file, several, or a directory of rotated segments, as one recording.
+
+Every file is read in one streaming pass in file order (:mod:`.mcapread`, chunk CRCs
+checked), so a file whose writer was killed reads as far as its last complete chunk: the
+reader stops there and says so (:attr:`Segment.problem`) instead of failing.  Records are
+grouped into :class:`Entry` values: an event with the raw bytes of its outputs.  A final
+event whose outputs were cut off is marked incomplete (its answers cannot have left: the
+recorder flushes before the service dispatches).
+
+:func:`open_recordings` groups files by ``run_id`` and orders each run's segments; a missing
+segment is :class:`~.errors.RecordingIncomplete`, a duplicate or foreign file
+:class:`~.errors.RecordingError`, a newer format :class:`~.errors.RecordingTooNew`.  MCAP and
+msgspec errors never escape untranslated.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from planner_svc.fleet.jobs import EngineConfig
+from planner_svc.messages import Event
+from planner_svc.record.errors import RecordingError, RecordingIncomplete, RecordingTooNew
+from planner_svc.record.format import (
+    EVENT_RECORD_DECODER,
+    EVENTS_TOPIC,
+    FILE_SUFFIX,
+    MAP_METADATA,
+    OUTPUTS_TOPIC,
+    RAW_OUTPUT_DECODER,
+    RECOVERED_METADATA,
+    RUN_METADATA,
+    config_from_json,
+    parse_format,
+)
+from planner_svc.record.mcapread import BadRecord, Channel, Footer, Header, McapRecords, Message, Metadata
+
+Progress = Callable[[int], None]
+"""Called with the number of bytes read so far (of :attr:`Recording.total_bytes`)."""
+
+
+@dataclass(frozen=True, slots=True)
+class RunInfo:
+    """The ``run`` metadata of one segment, checked and parsed (:mod:`.format`)."""
+
+    format: str
+    version: int
+    software: str
+    protocol: str
+    run_id: str
+    segment: int
+    first_event: int
+    config: EngineConfig
+    config_json: str
+    config_sha256: str
+    seeds: dict[str, Any]
+    maps: dict[str, str]
+    raw: dict[str, str]
+
+    @staticmethod
+    def parse(meta: dict[str, str], where: str) -> RunInfo:
+        software = meta.get("software", "?")
+        version = parse_format(meta.get("format"), where, software)
+        try:
+            seeds = json.loads(meta.get("seeds", "{}"))
+            maps = json.loads(meta.get("maps", "{}"))
+            segment = int(meta["segment"])
+            first = int(meta["first_event"])
+            config_json = meta["engine_config"]
+            sha = meta["engine_config_sha256"]
+            run_id = meta["run_id"]
+        except (KeyError, ValueError) as exc:
+            raise RecordingError(f"{where}: bad run metadata ({type(exc).__name__}: {exc})") from None
+        return RunInfo(
+            format=meta["format"],
+            version=version,
+            software=software,
+            protocol=meta.get("protocol", "?"),
+            run_id=run_id,
+            segment=segment,
+            first_event=first,
+            config=config_from_json(config_json, sha, where),
+            config_json=config_json,
+            config_sha256=sha,
+            seeds=seeds,
+            maps=maps,
+            raw=dict(meta),
+        )
+
+
+@dataclass(slots=True)
+class Entry:
+    """One recorded event (decoded) and its outputs (their exact bytes, in order)."""
+
+    seq: int
+    log_time: int
+    event: Event
+    expected: int
+    outputs: list[bytes] = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        return len(self.outputs) == self.expected
+
+
+class Segment:
+    """One recording file.  :meth:`open` reads its header and ``run`` metadata; :meth:`entries`
+    streams its events; afterwards :attr:`finished`, :attr:`problem`, :attr:`maps` and
+    :attr:`recovered` describe what the pass found."""
+
+    def __init__(self, path: Path, run: RunInfo, size: int) -> None:
+        self.path = path
+        self.run = run
+        self.size = size
+        self.finished = False
+        self.problem: str | None = None
+        self.maps: list[dict[str, str]] = []
+        self.recovered: dict[str, str] | None = None
+        self.header: Header | None = None
+
+    @staticmethod
+    def open(path: str | Path) -> Segment:
+        """Raises :class:`RecordingError` (or a subclass) if ``path`` is not a readable recording,
+        ``OSError`` if it cannot be opened."""
+        p = Path(path)
+        size = p.stat().st_size
+        for rec in guarded(McapRecords(p), str(p)):
+            if isinstance(rec, Metadata) and rec.name == RUN_METADATA:
+                return Segment(p, RunInfo.parse(dict(rec.metadata), str(p)), size)
+            if isinstance(rec, Message | Footer):
+                break
+        raise RecordingError(f"{p}: no run metadata: not a planner-svc recording")
+
+    def entries(self, progress: Progress | None = None, offset: int = 0) -> Iterator[Entry]:
+        """The file's events in order (see the module doc); ``progress(offset + bytes read)``."""
+        where = str(self.path)
+        topics: dict[int, str] = {}
+        current: Entry | None = None
+        self.finished = False
+        self.problem = None
+        self.maps = []
+        n = 0
+        stream = McapRecords(self.path)
+        try:
+            for rec in guarded(stream, where):
+                if isinstance(rec, Message):
+                    topic = topics.get(rec.channel_id)
+                    if topic == OUTPUTS_TOPIC:
+                        out = _decode_output(rec.data, where)
+                        if current is None or out.event != current.seq or out.index != len(current.outputs):
+                            raise RecordingError(
+                                f"{where}: output {out.seq} (event {out.event}, index {out.index}) is out"
+                                " of place (corrupt)"
+                            )
+                        current.outputs.append(bytes(out.output))
+                        continue
+                    if topic != EVENTS_TOPIC:
+                        continue  # another channel: not ours to replay
+                    if current is not None:
+                        yield current
+                    current = _decode_event(rec, where)
+                    n += 1
+                    if progress is not None and n % 512 == 0:
+                        progress(offset + stream.position)
+                elif isinstance(rec, Channel):
+                    topics[rec.id] = rec.topic
+                elif isinstance(rec, Metadata):
+                    if rec.name == MAP_METADATA:
+                        self.maps.append(dict(rec.metadata))
+                    elif rec.name == RECOVERED_METADATA:
+                        self.recovered = dict(rec.metadata)
+                elif isinstance(rec, Header):
+                    self.header = rec
+        finally:
+            self.finished = stream.finished
+            if stream.problem is not None:
+                self.problem = (
+                    f"the file ends without its summary ({stream.problem}): its writer was stopped"
+                    " (killed?); planner-replay recover makes it a valid indexed file"
+                )
+            if progress is not None:
+                progress(offset + stream.position)
+        if current is not None:
+            yield current
+
+
+def guarded(stream: McapRecords, where: str) -> Iterator[Any]:
+    """``stream``'s records, with its errors translated (:class:`RecordingError`)."""
+    try:
+        yield from stream
+    except BadRecord as exc:
+        raise RecordingError(f"{where}: {exc}") from None
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{where}: a corrupt record ({exc})") from None
+
+
+def _decode_event(rec: Message, where: str) -> Entry:
+    try:
+        r = EVENT_RECORD_DECODER.decode(rec.data)
+    except msgspec.DecodeError as exc:
+        raise _decode_error(exc, where, "event") from None
+    return Entry(r.seq, rec.log_time, r.event, r.outputs)
+
+
+def _decode_output(data: bytes, where: str) -> Any:
+    try:
+        return RAW_OUTPUT_DECODER.decode(data)
+    except msgspec.DecodeError as exc:
+        raise _decode_error(exc, where, "output") from None
+
+
+def _decode_error(exc: msgspec.DecodeError, where: str, what: str) -> RecordingError:
+    if "unknown field" in str(exc).lower() or "invalid value" in str(exc).lower():
+        return RecordingTooNew(
+            f"{where}: an {what} record this version cannot decode ({exc}); it was probably recorded"
+            " by a newer planner-svc: upgrade to replay it"
+        )
+    return RecordingError(f"{where}: a corrupt {what} record ({exc})")
+
+
+# --------------------------------------------------------------------------- recordings
+
+
+class Recording:
+    """The segments of one run, in order (:func:`open_recordings` makes them)."""
+
+    def __init__(self, segments: list[Segment]) -> None:
+        self.segments = segments
+        self.run = segments[0].run
+        self.total_bytes = sum(s.size for s in segments)
+        self.notes: list[str] = []
+
+    @property
+    def label(self) -> str:
+        s = self.segments
+        return (
+            str(s[0].path) if len(s) == 1 else f"{s[0].path.parent}/ (run {self.run.run_id}, {len(s)} files)"
+        )
+
+    def entries(self, progress: Progress | None = None) -> Iterator[Entry]:
+        """Every event of every segment in order; checks that sequence numbers continue.
+
+        An incomplete event (outputs cut off) can only be the very last: one elsewhere is
+        :class:`RecordingError`.  :attr:`notes` collects what the pass noticed."""
+        self.notes = []
+        expect = 1
+        offset = 0
+        pending: Entry | None = None
+        for seg in self.segments:
+            for e in seg.entries(progress, offset):
+                if pending is not None:
+                    raise RecordingError(
+                        f"{seg.path}: event {pending.seq} has {len(pending.outputs)} of its"
+                        f" {pending.expected} outputs, and more events follow (corrupt)"
+                    )
+                if e.seq != expect:
+                    raise RecordingIncomplete(
+                        f"{seg.path}: event {e.seq} follows event {expect - 1}: events"
+                        f" {expect}..{e.seq - 1} are missing"
+                    )
+                expect += 1
+                if not e.complete:
+                    pending = e
+                    continue
+                yield e
+            if seg.problem is not None:
+                self.notes.append(f"{seg.path}: {seg.problem}")
+                if seg is not self.segments[-1]:
+                    raise RecordingIncomplete(f"{seg.path}: a truncated segment followed by more segments")
+            offset += seg.size
+        if pending is not None:
+            self.notes.append(
+                f"event {pending.seq}: only {len(pending.outputs)} of its {pending.expected} outputs were"
+                " recorded before the writer stopped (none of them had left the service); not replayed"
+            )
+
+
+def expand(paths: Iterable[str | Path]) -> list[Path]:
+    """Files named, and the ``*.mcap`` files of directories named (sorted)."""
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(x for x in p.iterdir() if x.suffix == FILE_SUFFIX and x.is_file())
+            if not found:
+                raise RecordingError(f"{p}: no {FILE_SUFFIX} files in this directory")
+            out.extend(found)
+        else:
+            out.append(p)
+    return out
+
+
+def open_recordings(paths: Sequence[str | Path]) -> list[Recording]:
+    """The recordings in ``paths`` (files or directories), one per ``run_id``, in the order
+    their first file was named; raises :class:`RecordingError` (subclasses: too new, missing
+    segments) or ``OSError``."""
+    runs: dict[str, list[Segment]] = {}
+    for p in expand(paths):
+        seg = Segment.open(p)
+        runs.setdefault(seg.run.run_id, []).append(seg)
+    out = []
+    for run_id, segs in runs.items():
+        segs.sort(key=lambda s: s.run.segment)
+        seen: dict[int, Path] = {}
+        for s in segs:
+            if s.run.segment in seen:
+                raise RecordingError(
+                    f"run {run_id}: segment {s.run.segment} twice: {seen[s.run.segment]} and {s.path}"
+                )
+            seen[s.run.segment] = s.path
+        have = [s.run.segment for s in segs]
+        missing = sorted(set(range(max(have) + 1)) - set(have))
+        if missing:
+            raise RecordingIncomplete(
+                f"run {run_id}: segment(s) {missing} missing (have {have} in"
+                f" {sorted({str(s.path.parent) for s in segs})}); replay needs every segment from 0"
+            )
+        shas = {s.run.config_sha256 for s in segs}
+        if len(shas) != 1:
+            raise RecordingError(f"run {run_id}: segments disagree on the engine configuration")
+        out.append(Recording(segs))
+    return out

@@ -1,0 +1,184 @@
+"""Rewrite recordings: make a killed writer's file a valid indexed one; compact finished files.
+
+:func:`recover` streams the damaged file (:mod:`.reader`: every whole record), and writes a
+new file with the same header, metadata records, schemas and channels, and every message of
+every *complete* event (an event whose outputs were cut off is dropped: none of its answers
+had left the service), then the summary and index.  A metadata record ``recovered`` says what
+was done: ``source``, ``events``, ``dropped``, ``problem``.  The new file is written next to
+the target and renamed into place only when complete; in place, the damaged original is kept
+as ``FILE.mcap.orig`` (not a ``.mcap`` file: a directory scan skips it).
+
+The new file is written by the official ``mcap`` Python writer, in chunks (1 MiB, zstd by
+default) with chunk and message indexes.  :func:`compact` is the same pass over a finished
+file: the recorder writes live files unchunked (:mod:`.mcapwrite`) and compacts each one
+when it is finished, so that indexed readers can seek in it.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from planner_svc.record.errors import RecordingError
+from planner_svc.record.format import (
+    EVENT_RECORD_DECODER,
+    EVENTS_TOPIC,
+    MAP_METADATA,
+    OUTPUTS_TOPIC,
+    RECOVERED_METADATA,
+)
+from planner_svc.record.mcapread import Channel, Footer, Header, McapRecords, Message, Metadata, Schema
+from planner_svc.record.reader import Segment, guarded
+
+
+@dataclass(frozen=True, slots=True)
+class RecoverReport:
+    """What :func:`recover` did.  ``written`` None: the file was finished already."""
+
+    source: Path
+    written: Path | None
+    events: int
+    messages: int
+    dropped: int
+    problem: str | None
+    backup: Path | None = None
+    size_before: int = 0
+    size_after: int = 0
+
+    def describe(self) -> str:
+        if self.written is None:
+            return f"{self.source}: a finished recording ({self.events} events): nothing to recover"
+        sizes = f"{self.size_before:,} -> {self.size_after:,} bytes"
+        if self.problem is None:
+            return f"{self.source}: compacted {self.events} events ({sizes}) -> {self.written}"
+        drop = f"; dropped {self.dropped} message(s) of an event cut off mid-way" if self.dropped else ""
+        kept = f" (the damaged file is kept as {self.backup})" if self.backup else ""
+        return (
+            f"{self.source}: recovered {self.events} events ({self.messages} messages){drop}"
+            f" -> {self.written}, {sizes}{kept}"
+        )
+
+
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+def compact(path: str | Path, *, compression: str = "zstd", chunk_size: int = 1 << 20) -> RecoverReport:
+    """Rewrite the recording ``path`` in place in ``chunk_size`` chunks compressed with
+    ``compression``, with indexes (what the recorder does with every finished file)."""
+    return recover(path, compact=True, compression=compression, chunk_size=chunk_size)
+
+
+def recover(
+    source: str | Path,
+    target: str | Path | None = None,
+    *,
+    compact: bool = False,
+    compression: str = "zstd",
+    chunk_size: int = 1 << 20,
+) -> RecoverReport:
+    """Recover ``source`` into ``target`` (default: in place, a damaged original kept as
+    ``.orig``), written in ``chunk_size`` chunks with ``compression`` and indexes.
+
+    A finished file is left alone unless ``compact``: then it is rewritten too.  Raises
+    :class:`RecordingError` if ``source`` is not a recording (``OSError`` for I/O)."""
+    src = Path(source)
+    seg = Segment.open(src)
+    where = str(src)
+    # pass 1: which events are complete (their outputs all present)
+    complete: set[int] = set()
+    events = 0
+    for e in seg.entries():
+        events += 1
+        if e.complete:
+            complete.add(e.seq)
+    if seg.finished and seg.problem is None and not compact:
+        return RecoverReport(src, None, events, 0, 0, None)
+    dst = Path(target) if target is not None else src
+    tmp = dst.with_name(dst.name + ".rewriting")
+    messages = dropped = 0
+    with open(tmp, "wb") as out:
+        w: Writer | None = None
+        topics: dict[int, str] = {}
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        current = 0
+        try:
+            for rec in guarded(McapRecords(src), where):
+                if isinstance(rec, Header):
+                    w = Writer(out, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+                    w.start(profile=rec.profile, library=_library(rec.library))
+                    continue
+                if w is None:
+                    raise RecordingError(f"{where}: no MCAP header")
+                if isinstance(rec, Metadata):
+                    meta = dict(rec.metadata)
+                    if rec.name != MAP_METADATA or _int(meta.get("event")) in complete:
+                        w.add_metadata(rec.name, meta)
+                elif isinstance(rec, Schema):
+                    if rec.id not in schema_ids:
+                        schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel) and rec.id not in channel_ids:
+                    topics[rec.id] = rec.topic
+                    channel_ids[rec.id] = w.register_channel(
+                        rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0), dict(rec.metadata)
+                    )
+                elif isinstance(rec, Message):
+                    topic = topics.get(rec.channel_id)
+                    if topic == EVENTS_TOPIC:
+                        current = EVENT_RECORD_DECODER.decode(rec.data).seq
+                    keep = topic not in (EVENTS_TOPIC, OUTPUTS_TOPIC) or current in complete
+                    if not keep:
+                        dropped += 1
+                        continue
+                    w.add_message(
+                        channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence
+                    )
+                    messages += 1
+                elif isinstance(rec, Footer):
+                    break
+            if w is None:
+                raise RecordingError(f"{where}: no MCAP header")
+            if not seg.finished or seg.problem is not None:
+                w.add_metadata(
+                    RECOVERED_METADATA,
+                    {
+                        "source": src.name,
+                        "events": str(len(complete)),
+                        "dropped": str(dropped),
+                        "problem": seg.problem or "",
+                    },
+                )
+            w.finish()  # type: ignore[no-untyped-call]
+            out.flush()
+            os.fsync(out.fileno())
+        except (McapError, ValueError, KeyError) as exc:  # KeyError: an unknown compression
+            tmp.unlink(missing_ok=True)
+            raise RecordingError(f"{where}: cannot rewrite it ({type(exc).__name__}: {exc})") from None
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+    backup = None
+    before = src.stat().st_size
+    if dst == src and seg.problem is not None:
+        backup = src.with_name(src.name + ".orig")
+        os.replace(src, backup)
+    os.replace(tmp, dst)
+    after = dst.stat().st_size
+    return RecoverReport(src, dst, len(complete), messages, dropped, seg.problem, backup, before, after)
+
+
+def _library(library: str) -> str:
+    """The header's library, naming the writer of the compacted file once."""
+    mark = f" + {LIBRARY_IDENTIFIER}"
+    return library if library.endswith(mark) else library + mark
+
+
+def _int(text: str | None) -> int:
+    try:
+        return int(text or "")
+    except ValueError:
+        return -1

@@ -1,0 +1,95 @@
+"""One service replica in its own process: ``python -m planner_svc.trial.replica ...``.
+
+Used by ``planner-svc trial --processes`` and by the tests that kill a replica with SIGKILL.
+It connects as a zenoh client (``--connect``, loopback by default, multicast scouting off),
+serves as one replica of a replicated service (:mod:`planner_svc.bus.service`) under
+``--prefix`` with id ``--id``, records to ``--record DIR`` (MCAP, :mod:`planner_svc.record`),
+loads ``--map ID=PATH`` if it leads, prints ``ready ROLE`` once it serves, and stops cleanly on
+SIGTERM or SIGINT (exit 0).  Errors: ``error [code]: message`` on stderr, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from types import FrameType
+
+from planner_svc.bus.config import close_session, make_config, open_session
+from planner_svc.bus.service import PlannerService
+from planner_svc.errors import PlannerError
+from planner_svc.fleet.engine import Engine
+from planner_svc.fleet.jobs import EngineConfig
+from planner_svc.model.mapfile import load_map
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m planner_svc.trial.replica", description=__doc__)
+    ap.add_argument("--connect", action="append", required=True, metavar="ENDPOINT")
+    ap.add_argument("--prefix", required=True)
+    ap.add_argument("--id", required=True, help="this replica's id (unique, stable)")
+    ap.add_argument("--map", action="append", default=[], metavar="ID=PATH")
+    ap.add_argument("--record", metavar="DIR", help="record to MCAP files in DIR")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--policy", default="first", help="conflict policy: first or latest")
+    ap.add_argument("--seed", type=int, default=0, help="the trial's seed (recorded)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    recorder = None
+    try:
+        config = EngineConfig(conflict_policy=args.policy)
+        engine = Engine(config)
+        maps = []
+        for text in args.map:
+            map_id, _, path = text.partition("=")
+            maps.append((map_id, load_map(path).spec))
+        if args.record:
+            from planner_svc.record.writer import Recorder
+
+            recorder = Recorder(args.record, config, seeds={"trial": args.seed}, service_id=args.id)
+        session = open_session(make_config(mode="client", connect=args.connect))
+    except (PlannerError, OSError) as exc:
+        print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
+        return 2
+    try:
+        svc = PlannerService(
+            session,
+            engine,
+            prefix=args.prefix,
+            workers=args.workers,
+            service_id=args.id,
+            recorder=recorder,
+            replicate=True,
+        )
+        try:
+            svc.start()
+            for map_id, spec in maps:
+                svc.load_map(map_id, spec)
+            print(f"ready {svc.role}", flush=True)
+            while not stop.wait(0.1):
+                pass
+        finally:
+            svc.close()
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    finally:
+        close_session(session)
+        if recorder is not None:
+            recorder.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

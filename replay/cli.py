@@ -1,0 +1,164 @@
+"""``planner-replay``: check, inspect, export and recover planner-svc recordings.
+
+::
+
+    planner-replay check FILE|DIR ...     replay against a fresh engine; exit 1 on any mismatch
+    planner-replay info FILE|DIR ...      versions, configuration, maps, agents, counts, time span
+    planner-replay export FILE|DIR --format jsonl|csv [-o OUT] [--errors]
+    planner-replay recover FILE|DIR ... [-o OUT]
+    planner-replay compact FILE|DIR ... [-o OUT]  rewrite finished files in large zstd chunks
+
+A directory is every ``*.mcap`` file in it; the files of one run (``run_id``) are joined as
+one recording, in segment order.  Exit codes: 0 success, 1 a replay mismatch, 2 the input
+cannot be used (``error [code]: message`` on stderr: ``recording_invalid``,
+``recording_too_new``, ``recording_incomplete``, ``io``).  Run as ``python -m replay.cli``
+where the console script is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from planner_svc import __version__
+from planner_svc.errors import PlannerError
+from planner_svc.record.reader import Recording, expand, open_recordings
+from planner_svc.record.recover import recover
+from replay import check as check_mod
+from replay import export as export_mod
+from replay import info as info_mod
+from replay.progress import ProgressBar
+
+
+def _progress_arg(ap: argparse.ArgumentParser) -> None:
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument(
+        "--progress", dest="progress", action="store_true", default=None, help="always draw a progress bar"
+    )
+    g.add_argument("--no-progress", dest="progress", action="store_false", help="never draw one")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="planner-replay", description="check and inspect planner-svc recordings"
+    )
+    ap.add_argument("--version", action="version", version=f"planner-replay (planner-svc {__version__})")
+    sub = ap.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("check", help="replay recordings against a fresh engine and compare every output")
+    c.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    c.add_argument("--max-diffs", type=int, default=10, help="mismatching events to show (default 10)")
+    _progress_arg(c)
+    i = sub.add_parser("info", help="what a recording holds")
+    i.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    i.add_argument("--json", action="store_true", help="one JSON object per recording")
+    _progress_arg(i)
+    e = sub.add_parser("export", help="the decisions of a recording as a table")
+    e.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    e.add_argument("--format", choices=("jsonl", "csv"), default="jsonl")
+    e.add_argument("-o", "--output", help="write here (default: stdout)")
+    e.add_argument("--errors", action="store_true", help="also error replies")
+    _progress_arg(e)
+    r = sub.add_parser("recover", help="make a file whose writer was killed a valid indexed file")
+    r.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    r.add_argument("-o", "--output", help="write here (one file only; default: in place, keeping FILE.orig)")
+    k = sub.add_parser("compact", help="rewrite recordings in large compressed chunks (smaller files)")
+    k.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    k.add_argument("-o", "--output", help="write here (one file only; default: in place)")
+    k.set_defaults(compact=True)
+    r.set_defaults(compact=False)
+    return ap
+
+
+def _bar(rec: Recording, what: str, enabled: bool | None) -> ProgressBar:
+    return ProgressBar(rec.total_bytes, f"{what} {rec.label}", enabled=enabled)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    code = 0
+    for rec in open_recordings(args.paths):
+        bar = _bar(rec, "check", args.progress)
+        try:
+            report = check_mod.check(rec, max_shown=args.max_diffs, progress=bar)
+        finally:
+            bar.close()
+        for line in report.lines():
+            print(line, flush=True)
+        code = max(code, 0 if report.ok else 1)
+    return code
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    for rec in open_recordings(args.paths):
+        bar = _bar(rec, "info", args.progress)
+        try:
+            s = info_mod.summarize(rec, bar)
+        finally:
+            bar.close()
+        if args.json:
+            print(json.dumps(s, sort_keys=True))
+        else:
+            print("\n".join(info_mod.render(s)))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    recs = open_recordings(args.paths)
+    if len(recs) != 1:
+        print(f"error [invalid_request]: export takes one recording; found {len(recs)} runs", file=sys.stderr)
+        return 2
+    rec = recs[0]
+    write: Callable[..., int] = export_mod.write_csv if args.format == "csv" else export_mod.write_jsonl
+    bar = _bar(rec, "export", args.progress)
+    try:
+        rows = export_mod.rows(rec, errors=args.errors, progress=bar)
+        if args.output:
+            with open(args.output, "w", encoding="utf-8", newline="") as f:
+                n = write(rows, f)
+        else:
+            n = write(rows, sys.stdout)
+    finally:
+        bar.close()
+    if args.output:
+        print(f"wrote {n} rows to {args.output}", file=sys.stderr)
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    files = expand(args.paths)
+    if args.output and len(files) != 1:
+        print("error [invalid_request]: --output needs exactly one input file", file=sys.stderr)
+        return 2
+    for f in files:
+        report = recover(f, Path(args.output) if args.output else None, compact=args.compact)
+        print(report.describe(), flush=True)
+    return 0
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "check": cmd_check,
+    "info": cmd_info,
+    "export": cmd_export,
+    "recover": cmd_recover,
+    "compact": cmd_recover,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # e.g. export | head
+        return 0
+    except OSError as exc:
+        print(f"error [io]: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,253 @@
+"""Service replicas on one zenoh network (loopback, a Python router): catching up, sharing,
+failover, and recordings that replay (:mod:`planner_svc.bus.service`, :mod:`planner_svc.bus.replica`)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.replica import EventLog, Inbox, ReportBuffer, elect
+from planner_svc.bus.service import PlannerService
+from planner_svc.client import PlannerClient
+from planner_svc.fleet.engine import Engine
+from planner_svc.messages import (
+    STATUS_DECODER,
+    Inbound,
+    PlanFinished,
+    ReplicaEntry,
+    SwitchReport,
+    encode,
+)
+from planner_svc.trial.harness import TrialOptions, memory_report, run_trial
+
+from .conftest import OFFICE, endpoint, free_port
+
+# --------------------------------------------------------------------------- bookkeeping (no zenoh)
+
+
+def entry(seq: int) -> ReplicaEntry:
+    return ReplicaEntry(seq, 1, "r1", PlanFinished(seq, seq))
+
+
+def test_the_log_inbox_and_report_buffer() -> None:
+    log = EventLog()
+    log.append(entry(1))
+    with pytest.raises(ValueError):
+        log.append(entry(3))
+    assert log.last == 1 and log.page(1) == (entry(1),) and log.page(2) == ()
+    box = Inbox()
+    box.put([entry(3), entry(2), entry(1), entry(5)], applied=1)  # 1 is applied already
+    with box.cv:
+        assert box.ready(1) == [entry(2), entry(3)] and box.gap(3) == 4
+    assert box.following(3) == [] and box.highest() == 5
+    buf = ReportBuffer()
+    r1, r2 = SwitchReport("lab-door", True), SwitchReport("yard-gate", False)
+    buf.received("a", r1)
+    buf.logged("b", r2)  # logged before it arrived here
+    buf.received("b", r2)
+    buf.received("a", r2)
+    buf.logged("a", r1)
+    assert buf.drain() == [("a", r2)] and len(buf) == 0
+    assert elect(["r3", "r1", "r2"], ["r1"]) == "r2" and elect([], []) is None
+
+
+# --------------------------------------------------------------------------- a cluster on loopback
+
+
+class Cluster:
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix
+        self.ep = endpoint(free_port())
+        self.router = zenoh.open(make_config(mode="router", listen=[self.ep]))
+        self.sessions: list[zenoh.Session] = []
+        self.services: list[PlannerService] = []
+        self.agents = self.session()
+
+    def session(self) -> zenoh.Session:
+        s = zenoh.open(make_config(mode="client", connect=[self.ep]))
+        self.sessions.append(s)
+        return s
+
+    def replica(self, rid: str, **kw: Any) -> PlannerService:
+        svc = PlannerService(
+            self.session(), Engine(), prefix=self.prefix, service_id=rid, replicate=True, **kw
+        )
+        self.services.append(svc)
+        return svc.start()
+
+    def statuses(self) -> dict[str, Any]:
+        out = {}
+        for r in self.agents.get(
+            f"{self.prefix}/status",
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=5,
+        ):
+            assert r.ok is not None
+            s = STATUS_DECODER.decode(r.ok.payload.to_bytes())
+            out[s.service] = s
+        return out
+
+    def close(self) -> None:
+        for svc in reversed(self.services):
+            svc.close()
+        for s in reversed(self.sessions):
+            close_session(s)
+        close_session(self.router)
+
+
+@contextmanager
+def cluster(prefix: str) -> Iterator[Cluster]:
+    c = Cluster(prefix)
+    try:
+        yield c
+    finally:
+        c.close()
+
+
+def until(cond: Callable[[], bool], timeout: float = 10.0) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.01)
+
+
+def same_state(a: PlannerService, b: PlannerService) -> bool:
+    return a.log.last == b.log.last and encode(a.engine.status()) == encode(b.engine.status())
+
+
+def test_a_late_replica_obtains_knowledge_and_tasks_and_then_shares_discoveries(prefix: str) -> None:
+    with cluster(prefix) as c:
+        r1 = c.replica("r1")
+        assert (r1.role, r1.term) == ("leader", 1)
+        r1.load_map("office", OFFICE.spec)
+        with PlannerClient(c.agents, "a", prefix=prefix, timeout=10) as a:
+            a.assign("office", "lobby", "lab")
+            a.next_action("lobby", [("yard-gate", False)])
+            r2 = c.replica("r2")  # starts late
+            assert (r2.role, r2.leader, r2.term) == ("follower", "r1", 1)
+            assert same_state(r1, r2)  # tasks, plans, counters
+            k1, k2 = r1.engine.knowledge_snapshot("office"), r2.engine.knowledge_snapshot("office")
+            assert encode(k1) == encode(k2) and k2.switches[0].switch == "yard-gate"
+            with PlannerClient(c.agents, "b", prefix=prefix, timeout=10) as b:
+                b.assign("office", "storage", "hall_w")
+                b.next_action("storage", [("storage-door", False)])  # a discovery, at the leader
+            until(lambda: not r1.engine.jobs and same_state(r1, r2))  # (a's replan included)
+            assert encode(r1.engine.knowledge_snapshot("office")) == encode(
+                r2.engine.knowledge_snapshot("office")
+            )
+            st = c.statuses()
+            assert {k: (v.role, v.leader) for k, v in st.items()} == {
+                "r1": ("leader", "r1"),
+                "r2": ("follower", "r1"),
+            }
+            assert st["r1"].log_seq == st["r2"].log_seq == r1.log.last
+            # followers answer read-only gets with the same knowledge
+            replies = list(
+                c.agents.get(
+                    f"{prefix}/knowledge/office",
+                    target=zenoh.QueryTarget.ALL,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                    timeout=5,
+                )
+            )
+            assert len(replies) == 2 and len({r.ok.payload.to_bytes() for r in replies if r.ok}) == 1
+
+
+def test_the_next_leader_resumes_a_pending_job_and_answers_the_waiting_agent(
+    prefix: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with cluster(prefix) as c:
+        r1 = c.replica("r1")
+        r1.load_map("office", OFFICE.spec)
+        r2 = c.replica("r2")
+        with (
+            PlannerClient(c.agents, "a", prefix=prefix, timeout=10, grace=5.0) as a,
+            PlannerClient(c.agents, "scout", prefix=prefix, timeout=10) as scout,
+        ):
+            a.assign("office", "lobby", "lab")
+            assert a.next_action("lobby", [("yard-gate", False)]).path == ("lobby", "hall_w", "storage")
+            monkeypatch.setattr(r1, "_start_jobs", lambda jobs: None)  # r1 will die before planning
+            scout.report("lab-door", False, at="hall_e", map_id="office")  # a's plan must be redone
+            until(lambda: r1.engine.jobs != {} and r2.log.last == r1.log.last)
+            assert r2.engine.jobs.keys() == r1.engine.jobs.keys()  # the follower knows it is pending
+            got: list[Any] = []
+            t = threading.Thread(
+                target=lambda: got.append(a.next_action("storage", [("storage-door", False)]))
+            )
+            t.start()
+            until(lambda: r2.log.last == r1.log.last and r1.engine.tasks["a"].pending != [])
+            close_session(r1.session)  # the leader crashes with a's request waiting for the job
+            t.join(20)
+            assert not t.is_alive()
+            (ans,) = got  # lab door, storage door, yard gate closed: the long way, 80
+            assert (
+                ans.path == ("storage", "hall_w", "hall_e", "stairs", "workshop", "lab")
+                and ans.purpose == "goal"
+            )
+            assert (r2.role, r2.term, r2.failovers) == ("leader", 2, 1) and r2.engine.jobs == {}
+            assert a.next_action("lab").kind == "arrived"
+
+
+def test_a_report_the_dead_leader_never_applied_is_applied_by_the_next(
+    prefix: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with cluster(prefix) as c:
+        r1 = c.replica("r1")
+        r1.load_map("office", OFFICE.spec)
+        r2 = c.replica("r2")
+        submit = r1.submit
+
+        def lossy(event: Any, *args: Any, **kw: Any) -> Any:
+            if isinstance(event, Inbound) and isinstance(event.request, SwitchReport):
+                return []  # received, but the leader dies before applying it
+            return submit(event, *args, **kw)
+
+        monkeypatch.setattr(r1, "submit", lossy)
+        with PlannerClient(c.agents, "scout", prefix=prefix, timeout=10) as s:
+            s.report("fire-door", False, at="yard", map_id="office")
+            until(lambda: len(r2._reports) == 1)
+        close_session(r1.session)
+        until(lambda: r2.role == "leader")
+        until(lambda: r2.engine.knowledge_snapshot("office").version == 1)
+        (st,) = r2.engine.knowledge_snapshot("office").switches
+        assert (st.switch, st.open, st.source, st.at) == ("fire-door", False, "scout", "yard")
+
+
+def test_kill_the_leader_mid_trial_agents_finish_nothing_is_lost_recordings_replay(tmp_path: Path) -> None:
+    """The issue's check: two replicas in their own processes, the leader SIGKILLed mid-trial.
+    Every agent finishes, every walk is the one the in-memory reference makes (nothing was
+    lost or repeated), and both recordings replay with zero mismatches."""
+    opts = TrialOptions(
+        agents=12, seed=5, replicas=2, processes=True, record=tmp_path / "rec", kill_leader_at=14
+    )
+    rep = run_trial(OFFICE, "office", opts, plot=False)
+    ref = memory_report(OFFICE, "office", TrialOptions(agents=12, seed=5))
+    assert rep.killed == ("r1",) and rep.failovers == 1
+    assert all(a.outcome == "arrived" for a in (*rep.shared.agents, *rep.solo.agents))
+    for got, want in zip(
+        (*rep.shared.agents, *rep.solo.agents), (*ref.shared.agents, *ref.solo.agents), strict=True
+    ):
+        assert (got.agent, got.route, got.realised, got.updates) == (
+            want.agent,
+            want.route,
+            want.realised,
+            want.updates,
+        )
+    assert (rep.shared.total, rep.solo.total) == (ref.shared.total, ref.solo.total)
+    from planner_svc.record import open_recordings
+    from replay.check import check
+
+    for d in rep.recordings:
+        (rec,) = open_recordings([d])
+        result = check(rec)
+        assert result.ok, "\n".join(result.lines())
+    assert len(list(Path(rep.recordings[0]).iterdir())) == 1

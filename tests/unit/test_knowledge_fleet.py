@@ -1,0 +1,237 @@
+"""Shared knowledge in the fleet engine: who replans, who is told, what is recorded.
+
+Office map (``planner_svc/examples/office.json``): lobby - hall_w 10, hall_w - hall_e 20,
+hall_w - storage 20, hall_e - stairs 10, stairs - workshop 20, workshop - lab 10, yard - stairs 25;
+switches lab-door (hall_e - lab 20, p 0.5), storage-door (storage - lab 20, p 0.8), yard-gate
+(lobby - yard 15, p 0.7), fire-door (yard -> workshop 10, p 0.9).  Expected costs below are
+worked out by hand from these numbers.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import pytest
+
+from planner_svc.errors import InvalidRequest
+from planner_svc.fleet.driver import SyncDriver, output_bytes, replay
+from planner_svc.fleet.engine import Engine
+from planner_svc.fleet.jobs import EngineConfig
+from planner_svc.messages import (
+    EVENT_DECODER,
+    Action,
+    AssignTask,
+    ErrorReply,
+    KnowledgeUpdate,
+    Logged,
+    NextAction,
+    Notice,
+    PlanDone,
+    PlanUpdate,
+    SendKnowledge,
+    SwitchObs,
+    SwitchReport,
+    TaskAssigned,
+    encode,
+)
+from planner_svc.model import load_map
+
+OFFICE = load_map("planner_svc/examples/office.json")
+
+
+def office(policy: str = "first", **kw: Any) -> SyncDriver:
+    d = SyncDriver(config=EngineConfig(conflict_policy=policy), **kw)
+    d.load("office", OFFICE.spec)
+    return d
+
+
+def obs(**status: bool) -> tuple[SwitchObs, ...]:
+    return tuple(SwitchObs(k.replace("_", "-"), v) for k, v in status.items())
+
+
+def assign(d: SyncDriver, agent: str, start: str, goal: str) -> TaskAssigned:
+    a = d.request(agent, AssignTask("office", start, goal))
+    assert isinstance(a, TaskAssigned), a
+    return a
+
+
+def act(d: SyncDriver, agent: str, at: str, o: tuple[SwitchObs, ...] = ()) -> Action:
+    a = d.request(agent, NextAction(at, o))
+    assert isinstance(a, Action), a
+    return a
+
+
+def uses(path: tuple[str, ...], u: str, v: str) -> bool:
+    return any({a, b} == {u, v} for a, b in itertools.pairwise(path))
+
+
+def test_a_closed_switch_found_by_a_on_bs_route_reroutes_b_without_b_observing_it() -> None:
+    """The issue's check: B plans through the storage door; A finds it closed; B gets a plan
+    update, and B's next answer avoids the door although B never saw it.  C, whose plan
+    cannot change, hears nothing."""
+    d = office()
+    assign(d, "b", "lobby", "lab")
+    b1 = act(d, "b", "lobby", obs(yard_gate=False))
+    assert b1.path == ("lobby", "hall_w", "storage") and b1.purpose == "explore"
+    assign(d, "c", "stairs", "lobby")
+    assert act(d, "c", "stairs").path == ("stairs", "hall_e", "hall_w", "lobby")
+    assign(d, "a", "storage", "hall_w")
+    act(d, "a", "storage", obs(storage_door=False))
+    (u,) = d.updates("b")
+    assert isinstance(u, PlanUpdate) and u.supersedes == b1.decision and u.reason == "route_changed"
+    assert u.action.path == ("lobby", "hall_w", "hall_e") and u.action.knowledge_version == 2
+    assert u.action.expected_cost == pytest.approx(30 + 0.5 * 20 + 0.5 * 40)
+    assert d.updates("c") == []
+    b2 = act(d, "b", "hall_w")  # no observations from B: the door's status came from A
+    assert b2.path == ("hall_w", "hall_e") and not uses(b2.path, "storage", "lab")
+    b3 = act(d, "b", "hall_e", obs(lab_door=False))
+    assert b3.path == ("hall_e", "stairs", "workshop", "lab") and b3.purpose == "goal"
+    snap = d.engine.knowledge_snapshot("office")
+    door = next(s for s in snap.switches if s.switch == "storage-door")
+    assert (door.open, door.source, door.at) == (False, "a", "storage")
+
+
+def _lab_door_known_open(policy: str) -> tuple[SyncDriver, Action]:
+    """B at hall_w heading for the lab through the lab door, which a scout reported open;
+    D on its way from the lobby to the stairs."""
+    d = office(policy)
+    d.publish("scout", SwitchReport("lab-door", True, map="office", at="hall_e", time_ns=5))
+    assign(d, "b", "hall_w", "lab")
+    b1 = act(d, "b", "hall_w")
+    assert b1.path == ("hall_w", "hall_e", "lab") and b1.expected_cost == 40
+    assign(d, "d", "lobby", "stairs")
+    assert act(d, "d", "lobby", obs(yard_gate=False)).path == ("lobby", "hall_w", "hall_e", "stairs")
+    return d, b1
+
+
+def test_latest_policy_applies_a_contradiction_and_replans_the_agents_it_affects() -> None:
+    d, b1 = _lab_door_known_open("latest")
+    outs = d.publish("c", SwitchReport("lab-door", False, map="office", at="lab"))
+    (log,) = [o for o in outs if isinstance(o, Logged)]
+    assert log.code == "knowledge_conflict" and "replacing the record of 'scout'" in log.message
+    (k,) = [o.update for o in outs if isinstance(o, SendKnowledge)]
+    assert k.version == 3 and [(s.switch, s.open, s.source) for s in k.changed] == [("lab-door", False, "c")]
+    (u,) = d.updates("b")
+    assert isinstance(u, PlanUpdate) and u.supersedes == b1.decision
+    # lab door closed: try the storage door, 20 + 0.8 * 20 + 0.2 * (20 + 60) = 52
+    assert u.action.path == ("hall_w", "storage") and u.action.expected_cost == pytest.approx(52)
+    assert d.updates("d") == []  # replanned (its plan rested on the old status) but unchanged
+    snap = d.engine.knowledge_snapshot("office")
+    (c,) = snap.recent_conflicts
+    assert (snap.policy, snap.conflicts, c.outcome, c.source, c.known_source, c.version) == (
+        "latest",
+        1,
+        "applied",
+        "c",
+        "scout",
+        3,
+    )
+
+
+def test_first_policy_keeps_the_status_tells_the_reporter_and_disturbs_nobody() -> None:
+    d, _ = _lab_door_known_open("first")
+    outs = d.publish("c", SwitchReport("lab-door", False, map="office", at="lab"))
+    assert not [o for o in outs if isinstance(o, SendKnowledge)]
+    (n,) = d.updates("c")
+    assert isinstance(n, Notice) and n.code == "knowledge_conflict" and "'scout'" in n.message
+    assert d.updates("b") == [] and d.updates("d") == []
+    snap = d.engine.knowledge_snapshot("office")
+    assert snap.version == 2 and snap.conflicts == 1
+    assert [(c.outcome, c.switch, c.reported) for c in snap.recent_conflicts] == [("kept", "lab-door", False)]
+
+
+def test_first_policy_refuses_a_contradicting_observation_and_records_it() -> None:
+    d, _ = _lab_door_known_open("first")
+    a = d.request("b", NextAction("hall_e", obs(lab_door=False)))
+    assert isinstance(a, ErrorReply) and a.code == "knowledge_conflict"
+    snap = d.engine.knowledge_snapshot("office")
+    assert snap.conflicts == 1 and snap.recent_conflicts[0].source == "b"
+    assert next(s for s in snap.switches if s.switch == "lab-door").open is True
+
+
+def test_latest_policy_replans_the_requester_who_sees_the_change() -> None:
+    d, _ = _lab_door_known_open("latest")
+    b2 = act(d, "b", "hall_e", obs(lab_door=False))  # B finds the door shut after all
+    assert b2.path == ("hall_e", "stairs", "workshop", "lab") and b2.expected_cost == 40
+    assert d.engine.knowledge_snapshot("office").recent_conflicts[0].outcome == "applied"
+    assert act(d, "b", "lab").kind == "arrived"
+
+
+def test_latest_policy_ignores_a_stale_report_of_the_same_source() -> None:
+    d = office("latest")
+    d.publish("r1", SwitchReport("yard-gate", False, map="office", at="lobby", time_ns=100))
+    d.publish("r1", SwitchReport("yard-gate", True, map="office", at="lobby", time_ns=50))
+    (n,) = d.updates("r1")
+    assert isinstance(n, Notice) and "made later" in n.message
+    snap = d.engine.knowledge_snapshot("office")
+    assert snap.version == 1 and snap.switches[0].open is False
+    assert snap.recent_conflicts[0].outcome == "stale"
+
+
+def test_an_expired_status_is_forgotten_published_and_replanned_around() -> None:
+    d = office()
+    d.publish("scout", SwitchReport("fire-door", False, map="office", at="yard", ttl_ns=5_000))
+    expires = d.engine.knowledge_snapshot("office").switches[0].expires_ns
+    assign(d, "r", "lobby", "lab")
+    r1 = act(d, "r", "lobby", obs(yard_gate=True))
+    assert r1.path == ("lobby", "hall_w", "storage") and r1.expected_cost == 60  # the yard is no use
+    outs: list[Any] = []
+    while d._time < (expires or 0):
+        outs = d.load("office", OFFICE.spec)  # any event moves time on
+    (k,) = [o.update for o in outs if isinstance(o, SendKnowledge)]
+    assert k == KnowledgeUpdate("office", 3, (), ("fire-door",))
+    (u,) = d.updates("r")
+    # the fire door may be open again: 15 + 0.9 * 20 + 0.1 * 55 = 38.5 through the yard
+    assert isinstance(u, PlanUpdate) and u.action.path == ("lobby", "yard") and u.action.expected_cost == 38.5
+    assert d.engine.knowledge_snapshot("office").switches[0].switch == "yard-gate"
+
+
+def test_a_reobservation_keeps_a_changeable_status_alive() -> None:
+    d = office()
+    assign(d, "r", "hall_e", "stairs")
+    act(d, "r", "hall_e", (SwitchObs("lab-door", True, ttl_ns=3_000),))
+    first = d.engine.knowledge_snapshot("office").switches[0].expires_ns
+    act(d, "r", "hall_e", (SwitchObs("lab-door", True, ttl_ns=3_000),))  # a duplicate that refreshes
+    snap = d.engine.knowledge_snapshot("office")
+    assert snap.version == 1 and (snap.switches[0].expires_ns or 0) > (first or 0)
+
+
+def test_a_plan_computed_while_a_status_changed_is_not_used() -> None:
+    d = office("latest", auto_plan=False)
+    d.publish("scout", SwitchReport("lab-door", True, map="office", at="hall_e"))
+    d.request("b", AssignTask("office", "hall_w", "lab"))
+    d.publish("c", SwitchReport("lab-door", False, map="office", at="lab"))  # while B's plan runs
+    outs = d.finish()
+    (done,) = [o for o in outs if isinstance(o, PlanDone)]
+    assert not done.used and done.note == "knowledge changed meanwhile"
+    outs = d.finish()
+    (reply,) = [o.answer for o in outs if hasattr(o, "answer")]
+    assert isinstance(reply, TaskAssigned) and reply.summary.knowledge_version == 2
+    # lab door closed, yard gate unknown: the storage door first, then (if shut) back to hall_w
+    # and through the yard, 10 + 0.7 * (15 + 0.9 * 20 + 0.1 * 55) + 0.3 * 70 = 57.95, beats 60:
+    # 20 + 0.8 * 20 + 0.2 * (20 + 57.95) = 51.59
+    assert reply.summary.expected_cost == pytest.approx(51.59)
+
+
+def test_runs_with_conflicts_and_lifetimes_replay_byte_for_byte() -> None:
+    d, _ = _lab_door_known_open("latest")
+    d.publish("c", SwitchReport("lab-door", False, map="office", at="lab", ttl_ns=4_000))
+    act(d, "b", "hall_w")
+    act(d, "b", "storage", obs(storage_door=True))
+    for _ in range(6):
+        d.load("office", OFFICE.spec)
+    kinds = {type(o).__name__ for outs in d.outputs for o in outs}
+    assert {"Logged", "SendKnowledge", "SendUpdate"} <= kinds
+    assert any(isinstance(o, SendKnowledge) and o.update.expired for outs in d.outputs for o in outs), (
+        "the lab door's status expired"
+    )
+    events = [EVENT_DECODER.decode(encode(e)) for e in d.events]
+    cfg = EngineConfig(conflict_policy="latest")
+    assert output_bytes(replay(events, cfg)) == output_bytes(d.outputs)
+    assert output_bytes(replay(events)) != output_bytes(d.outputs)  # the policy matters
+
+
+def test_an_unknown_conflict_policy_is_an_invalid_request() -> None:
+    with pytest.raises(InvalidRequest, match="conflict policy"):
+        Engine(EngineConfig(conflict_policy="loudest"))
