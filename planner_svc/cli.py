@@ -111,18 +111,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0 if report["status"] == "solved" else 3
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    from planner_svc.bus.commands import demo_main
-
-    return demo_main(args.rest)
-
-
-def cmd_serve(args: argparse.Namespace) -> int:
-    from planner_svc.bus.commands import serve_main
-
-    return serve_main(args.rest)
-
-
 def cmd_validate(args: argparse.Namespace) -> int:
     graph = _load(args.map, args.format)
     print(
@@ -160,18 +148,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_plan)
 
-    d = sub.add_parser(
+    sub.add_parser(
         "demo",
-        help="the main job on an embedded default: the service plus simulated agents on the office map",
         add_help=False,
-    )
-    d.add_argument("rest", nargs=argparse.REMAINDER, help="options of the demo (see: demo --help)")
-    d.set_defaults(func=cmd_demo)
-
-    sv = sub.add_parser("serve", help="run the planning service on zenoh (see: serve --help)", add_help=False)
-    sv.add_argument("rest", nargs=argparse.REMAINDER)
-    sv.set_defaults(func=cmd_serve)
-
+        help="the main job on an embedded default: the service plus simulated agents on the office map",
+    )  # main() hands the arguments of these commands to their own parsers
+    sub.add_parser("serve", add_help=False, help="run the planning service on zenoh (see: serve --help)")
     sub.add_parser(
         "evaluate",
         add_help=False,
@@ -197,14 +179,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     rest = sys.argv[1:] if argv is None else list(argv)
-    if rest[:1] == ["evaluate"]:  # it has its own parser
+    command, args_rest = (rest[0], rest[1:]) if rest else ("", [])
+    if command in ("demo", "serve"):  # these commands have their own parsers
+        from planner_svc.bus.commands import demo_main, serve_main
+
+        return demo_main(args_rest) if command == "demo" else serve_main(args_rest)
+    if command == "evaluate":
         from planner_svc.planning.evaluate import evaluate_main
 
-        return evaluate_main(rest[1:])
-    if rest[:1] in (["trial"], ["voi"]):  # they have their own parsers
+        return evaluate_main(args_rest)
+    if command in ("trial", "voi"):
         from planner_svc.trial import trial_main, voi_main
 
-        return trial_main(rest[1:]) if rest[0] == "trial" else voi_main(rest[1:])
+        return trial_main(args_rest) if command == "trial" else voi_main(args_rest)
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
