@@ -125,12 +125,25 @@ class KeyGraph:
         Dijkstra, O(n^2); ties go to the lowest key index, so results are deterministic.  With
         ``known`` given, paths never pass through a key with switches outside ``known``.
         """
+        return self._dijkstra(src, usable, known, self.certain, self.switch_adj)
+
+    def shortest_to(self, dst: int, usable: int) -> list[float]:
+        """Distances *to* key ``dst`` from every key, using certain segments and ``usable`` switches."""
+        return self._dijkstra(dst, usable, None, self.certain_rev, self.switch_radj)[0]
+
+    def _dijkstra(
+        self,
+        src: int,
+        usable: int,
+        known: int | None,
+        certain: Sequence[Sequence[float]],
+        switch_adj: Sequence[Sequence[tuple[int, float, int]]],
+    ) -> tuple[list[float], list[tuple[int, int]]]:
         n = self.n
         dist = [INF] * n
         pred: list[tuple[int, int]] = [(-1, -1)] * n
         done = [False] * n
         dist[src] = 0.0
-        certain = self.certain
         for _ in range(n):
             u = -1
             du = INF
@@ -148,41 +161,13 @@ class KeyGraph:
                 if nd < dist[j]:
                     dist[j] = nd
                     pred[j] = (u, -1)
-            for j, w, s in self.switch_adj[u]:
+            for j, w, s in switch_adj[u]:
                 if usable >> s & 1:
                     nd = du + w
                     if nd < dist[j]:
                         dist[j] = nd
                         pred[j] = (u, s)
         return dist, pred
-
-    def shortest_to(self, dst: int, usable: int) -> list[float]:
-        """Distances *to* key ``dst`` from every key, using certain segments and ``usable`` switches."""
-        n = self.n
-        dist = [INF] * n
-        done = [False] * n
-        dist[dst] = 0.0
-        rev = self.certain_rev
-        for _ in range(n):
-            u = -1
-            du = INF
-            for j in range(n):
-                if not done[j] and dist[j] < du:
-                    du, u = dist[j], j
-            if u < 0:
-                break
-            done[u] = True
-            row = rev[u]
-            for j in range(n):
-                nd = du + row[j]
-                if nd < dist[j]:
-                    dist[j] = nd
-            for j, w, s in self.switch_radj[u]:
-                if usable >> s & 1:
-                    nd = du + w
-                    if nd < dist[j]:
-                        dist[j] = nd
-        return dist
 
     def expand(self, pred: Sequence[tuple[int, int]], src: int, dst: int) -> tuple[list[int], list[int]]:
         """The map path (vertex indices, ``src`` to ``dst`` inclusive) and the local switches used."""
