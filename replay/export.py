@@ -18,34 +18,6 @@ import msgspec
 
 from planner_svc.record.reader import Progress, Recording
 
-COLUMNS = (
-    "event",
-    "log_time_ns",
-    "agent",
-    "via",
-    "rid",
-    "type",
-    "decision",
-    "task",
-    "kind",
-    "at",
-    "next_hop",
-    "path",
-    "purpose",
-    "path_cost",
-    "expected_cost",
-    "p_success",
-    "optimal",
-    "plan",
-    "planner",
-    "map",
-    "knowledge_version",
-    "state",
-    "supersedes",
-    "reason",
-    "code",
-    "message",
-)
 _ACTION_FIELDS = (
     "decision",
     "task",
@@ -64,6 +36,19 @@ _ACTION_FIELDS = (
     "knowledge_version",
     "state",
     "reason",
+)
+COLUMNS = (
+    "event",
+    "log_time_ns",
+    "agent",
+    "via",
+    "rid",
+    "type",
+    *_ACTION_FIELDS[:-1],
+    "supersedes",
+    "reason",
+    "code",
+    "message",
 )
 
 

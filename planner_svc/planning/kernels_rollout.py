@@ -56,27 +56,9 @@ def usable(status: Any, s: int, optimistic: bool) -> bool:
 def dist_to_goal(
     n: int, goal: int, rptr: Any, rfrom: Any, rw: Any, rsw: Any, status: Any, optimistic: bool, dist: Any
 ) -> None:
-    """Fill ``dist[i]`` with the shortest distance from key ``i`` to ``goal`` (dense Dijkstra)."""
-    done = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        dist[i] = INF
-    dist[goal] = 0.0
-    for _ in range(n):
-        u = -1
-        du = INF
-        for j in range(n):
-            if not done[j] and dist[j] < du:
-                du = dist[j]
-                u = j
-        if u < 0:
-            break
-        done[u] = True
-        for k in range(rptr[u], rptr[u + 1]):
-            if usable(status, rsw[k], optimistic):
-                nd = du + rw[k]
-                v = rfrom[k]
-                if nd < dist[v]:
-                    dist[v] = nd
+    """Fill ``dist[i]`` with the shortest distance from key ``i`` to ``goal``: :func:`dist_from`
+    over the reversed arrays (``rptr``, ``rfrom``, ...)."""
+    dist_from(n, goal, rptr, rfrom, rw, rsw, status, optimistic, dist)
 
 
 @_jit
