@@ -261,10 +261,10 @@ def serve_main(argv: list[str] | None = None) -> int:
         svc.recorder = rec  # (before start: no event has been applied yet)
         if rec is not None:
             print(rec.describe(), flush=True)
-        svc.start()
         try:
-            for map_id, spec in maps:
+            for map_id, spec in maps:  # before start: the first answer already knows every map
                 print(svc.load_map(map_id, spec), flush=True)
+            svc.start()
             print(
                 f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id},"
                 f" {describe(cfg)}",
@@ -481,9 +481,9 @@ def demo_main(argv: list[str] | None = None) -> int:
             svc.recorder = rec  # (before start: no event has been applied yet)
             if rec is not None:
                 print(rec.describe())
-            svc.start()
             for map_id, spec in load_maps([], True):
                 svc.load_map(map_id, spec)
+            svc.start()
             print(f"planner-svc {__version__} demo: embedded service on {listen[0]}, prefix {args.prefix!r}")
             cfg = make_config(mode="client", connect=[listen[0].replace("0.0.0.0", "127.0.0.1")], listen=[])
         session = open_session(cfg)

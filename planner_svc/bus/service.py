@@ -292,7 +292,8 @@ class PlannerService:
 
     def load_map(self, map_id: str, spec: MapSpec) -> str:
         """Load ``spec`` as ``map_id`` (through the engine, so it is an event); returns the log
-        message; raises :class:`PlannerError` if the engine refused it.  A follower keeps the
+        message; raises :class:`PlannerError` if the engine refused it.  Call it before
+        :meth:`start` to have the maps loaded before the first query is answered.  A follower keeps the
         map and loads it if it becomes leader (it has the leader's maps from the log)."""
         if self.role in ("follower", "joining"):
             with self._lock:

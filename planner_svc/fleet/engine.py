@@ -37,7 +37,8 @@ the knowledge version it used.
 
 **Positions.**  An agent may ask at any vertex of a route it was given (a re-ask at the same
 vertex, or mid-route); at the route's end it gets the plan's next decision, mid-route the rest
-of the route (nothing new learnt) or a new plan (something new learnt).  Anywhere else is
+of the route (nothing new learnt) or a new plan (something new learnt, or the route was given
+under a plan that has since been replaced).  Anywhere else is
 ``position_inconsistent``.  At the goal the answer is always ``arrived``.
 
 Errors are raised as :class:`~planner_svc.errors.PlannerError` by the handlers *before* they
@@ -610,8 +611,11 @@ class Engine:
             if at_point:
                 self._decision(task, at, "answer", rid, out)
                 return
+            # Mid-route: the rest of the route, if the current plan issued (or endorsed) it.  A
+            # route the plan never issued (the agent walked on while its replacement was being
+            # planned from an earlier vertex) is not the plan's, and nor is its end: replan.
             r = task.route
-            if r is not None and at in r.path:
+            if r is not None and r.plan_id == plan.plan_id and at in r.path[:-1]:
                 i = r.path.index(at)
                 base = r.cum[i]
                 tail = tuple(c - base for c in r.cum[i:])

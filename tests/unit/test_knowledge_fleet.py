@@ -30,6 +30,7 @@ from planner_svc.messages import (
     PlanDone,
     PlanUpdate,
     SendKnowledge,
+    SendReply,
     SwitchObs,
     SwitchReport,
     TaskAssigned,
@@ -235,3 +236,28 @@ def test_runs_with_conflicts_and_lifetimes_replay_byte_for_byte() -> None:
 def test_an_unknown_conflict_policy_is_an_invalid_request() -> None:
     with pytest.raises(InvalidRequest, match="conflict policy"):
         Engine(EngineConfig(conflict_policy="loudest"))
+
+
+def test_reaching_the_end_of_an_old_route_while_its_replacement_is_planned() -> None:
+    """B walks its route to the storage door while the replan caused by A's discovery (made
+    from where B last asked, the lobby) is still running.  The new plan never issued B's route,
+    so at its end B gets a fresh plan from where it stands, not an empty move.  (Found by the
+    recorded multi-agent integration test, where this interleaving happens under load.)"""
+    d = office()
+    assign(d, "b", "lobby", "lab")
+    b1 = act(d, "b", "lobby", obs(yard_gate=False))
+    assert b1.path == ("lobby", "hall_w", "storage")
+    assign(d, "a", "storage", "hall_w")
+    d.auto_plan = False
+    d.publish("a", SwitchReport("storage-door", False, map="office", at="storage"))
+    assert len(d.jobs) == 1  # B's replan from the lobby
+    assert d.request("b", NextAction("storage", obs(storage_door=False))) is None  # waits
+    outs = d.finish()
+    assert not [o for o in outs if isinstance(o, SendReply)]  # a plan from the lobby is no answer here
+    outs = d.finish()  # the plan from the storage room
+    (reply,) = [o for o in outs if isinstance(o, SendReply)]
+    b2 = reply.answer
+    assert isinstance(b2, Action) and b2.kind == "move"
+    # door closed, yard gate closed: 20 + 20 to hall_e, then the lab door 20 or round by the stairs 40
+    assert b2.path == ("storage", "hall_w", "hall_e")
+    assert b2.expected_cost == pytest.approx(40 + 0.5 * 20 + 0.5 * 40)
