@@ -8,7 +8,9 @@ the size of a next-action answer.  The measuring process is a zenoh client.
 1. **Latency, known plan**: median and p99 of next-action answers when the plan is known, in
    two flavours (a re-ask on the route; a walk through the decision points of a known plan,
    re-assigning from the plan cache at each arrival), measured in alternating blocks with the
-   bare get/reply round trip, and the ratio of the medians.
+   bare get/reply round trip, and the ratio of the medians.  The bare round trip is measured
+   twice: waiting for the end of the query (``list(get(...))``, the ratios' reference), and
+   done at the first reply, as ``planner_svc.client`` is (a few us less).
 2. **Concurrency**: N agents (threads over a few client sessions) walking tasks in one hidden
    world for T seconds: throughput, p50/p99, errors, and the service's RSS over the run.
 3. **Replan latency**: an agent's route is invalidated by another agent's report; time from
@@ -123,7 +125,7 @@ def latency(session: zenoh.Session, n: int, block: int) -> dict[str, list[float]
     g = load_map(OFFICE)
     world = sample_world(g, random.Random(11))
     c = PlannerClient(session, "lat", prefix=PREFIX, timeout=10)
-    out: dict[str, list[float]] = {"bare": [], "reask": [], "walk": []}
+    out: dict[str, list[float]] = {"bare": [], "bare_first": [], "reask": [], "walk": []}
     walk_once(c, "office", world, "lobby", "lab", None)  # warm: the plan is in the cache now
     req = b'{"type":"next","at":"lobby"}'
     for _ in range(max(1, n // block)):
@@ -134,6 +136,11 @@ def latency(session: zenoh.Session, n: int, block: int) -> dict[str, list[float]
             replies = list(bare.get(payload=req))
             out["bare"].append(time.perf_counter() - t)
             assert replies and replies[0].ok is not None
+        for _ in range(block):  # as the client library does: done at the first good reply
+            t = time.perf_counter()
+            r = next(iter(bare.get(payload=req)))
+            out["bare_first"].append(time.perf_counter() - t)
+            assert r.ok is not None
         for _ in range(block):
             t = time.perf_counter()
             a = c.next_action("lobby")
@@ -285,7 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"| bare zenoh get/reply | {len(lat['bare'])} | {med['bare']:.0f} us | {p99['bare']:.0f} us | 1.00 |"
     )
-    for k, label in (("reask", "next-action, known plan: re-ask on the route"),
+    for k, label in (("bare_first", "bare zenoh get, done at the first reply (as the client library is)"),
+                     ("reask", "next-action, known plan: re-ask on the route"),
                      ("walk", "next-action, known plan: decision points of a walk")):  # fmt: skip
         print(f"| {label} | {len(lat[k])} | {med[k]:.0f} us | {p99[k]:.0f} us | {med[k] / med['bare']:.2f} |")
     print(

@@ -80,13 +80,18 @@ def _get(
     timeout: float,
     grace: float = 0.0,
 ) -> bytes:
-    """One get: the first reply's bytes; error replies raise (module doc).  With no replies at
+    """One get: the first successful reply's bytes, as soon as it arrives (the service's final
+    message, which ends the query, is not waited for); error replies raise (module doc).  With no replies at
     all (no service matched, so nothing was done) it tries again for up to ``grace`` seconds:
     a session that has just connected may not know the service's declarations yet."""
     end = time.monotonic() + grace
     while True:
+        replies = []
         try:
-            replies = list(getter(payload))
+            for r in getter(payload):
+                if r.ok is not None:  # done: no need to wait for the end of the query
+                    return cast(bytes, r.ok.payload.to_bytes())
+                replies.append(r)
         except zenoh.ZError as exc:
             raise Unavailable(f"{what}: {exc}") from None
         if replies:
@@ -94,9 +99,6 @@ def _get(
         if time.monotonic() >= end:
             raise Unavailable(f"{what}: no planner service answers (is one running on this prefix?)")
         time.sleep(0.02)
-    ok = next((r.ok for r in replies if r.ok is not None), None)
-    if ok is not None:
-        return cast(bytes, ok.payload.to_bytes())
     err = replies[0].err
     data = b"" if err is None else err.payload.to_bytes()
     try:

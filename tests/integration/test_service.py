@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import msgspec
@@ -248,3 +249,32 @@ def test_only_requests_nobody_received_are_retried() -> None:
     with pytest.raises(Unavailable):
         _get(lambda p: [], b"x", "next", 1.0, grace=0.1)
     assert 0.1 <= time.perf_counter() - t < 1.0
+
+
+def test_the_client_takes_the_first_good_reply_without_waiting_for_the_rest() -> None:
+    from planner_svc.client import _get
+
+    def reply(data: bytes | None, error: bytes | None = None) -> object:
+        def payload(b: bytes) -> object:
+            return type("P", (), {"payload": type("B", (), {"to_bytes": staticmethod(lambda: b)})})
+
+        return type(
+            "R",
+            (),
+            {"ok": None if data is None else payload(data), "err": None if error is None else payload(error)},
+        )
+
+    taken: list[int] = []
+
+    def replies(p: bytes | None) -> Iterator[object]:
+        for i, r in enumerate(
+            [reply(None, b'{"code":"unavailable","message":"not the leader"}'), reply(b"good")]
+        ):
+            taken.append(i)
+            yield r
+        raise AssertionError("waited for the end of the query")
+
+    assert _get(replies, b"x", "next", 1.0) == b"good" and taken == [0, 1]
+    with pytest.raises(ServiceError) as err:  # only error replies: the first one is raised
+        _get(lambda p: [reply(None, b'{"code":"unavailable","message":"not the leader"}')], b"x", "next", 1.0)
+    assert err.value.code == "unavailable"
