@@ -202,6 +202,11 @@ def serve_parser() -> argparse.ArgumentParser:
         "--max-budget", type=int, default=EngineConfig().max_budget, help="largest budget accepted"
     )
     ap.add_argument("--service-id", help="this replica's id (default: svc-<zenoh id>)")
+    ap.add_argument(
+        "--replicate",
+        action="store_true",
+        help="run as one replica of a replicated service (active/standby; give each a --service-id)",
+    )
     ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
     _record_args(ap, env_default=True)
     return ap
@@ -251,7 +256,12 @@ def serve_main(argv: list[str] | None = None) -> int:
     rec = None
     try:
         svc = PlannerService(
-            session, engine, prefix=args.prefix, workers=args.workers, service_id=args.service_id
+            session,
+            engine,
+            prefix=args.prefix,
+            workers=args.workers,
+            service_id=args.service_id,
+            replicate=args.replicate,
         )
         try:
             rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
@@ -262,11 +272,16 @@ def serve_main(argv: list[str] | None = None) -> int:
         if rec is not None:
             print(rec.describe(), flush=True)
         try:
-            for map_id, spec in maps:  # before start: the first answer already knows every map
-                print(svc.load_map(map_id, spec), flush=True)
+            if not args.replicate:
+                for map_id, spec in maps:  # before start: the first answer already knows every map
+                    print(svc.load_map(map_id, spec), flush=True)
             svc.start()
+            if args.replicate:  # after joining: a follower keeps them for when it leads
+                for map_id, spec in maps:
+                    print(svc.load_map(map_id, spec), flush=True)
+            role = f", replica ({svc.role})" if args.replicate else ""
             print(
-                f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id},"
+                f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id}{role},"
                 f" {describe(cfg)}",
                 flush=True,
             )

@@ -7,6 +7,8 @@ import signal
 import subprocess
 import sys
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -81,4 +83,68 @@ def test_service_process_behind_a_router(prefix: str, tmp_path: Path) -> None:
                 proc.wait(10)
             if proc.stdout is not None:
                 proc.stdout.close()
+        close_session(router)
+
+
+def _serve(port: int, prefix: str, sid: str) -> subprocess.Popen[str]:
+    args = ["serve", "--replicate", "--service-id", sid, "--mode", "client", "--connect", endpoint(port)]
+    return subprocess.Popen(  # fork+exec, as above
+        [sys.executable, "-m", "planner_svc.bus.commands", *args, "--prefix", prefix, "--no-record"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+
+
+def _until(pred: Callable[[], bool], timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.05)
+
+
+def test_serve_replicate_two_processes_the_follower_takes_over(prefix: str) -> None:
+    """``serve --replicate`` twice: one leads, the other follows; the leader stops (SIGTERM)
+    mid-task and the agent finishes with the one left, which knew the task."""
+    port = free_port()
+    router = zenoh.open(make_config(mode="router", listen=[endpoint(port)]))
+    procs: list[subprocess.Popen[str]] = []
+    lines: dict[str, list[str]] = {"r1": [], "r2": []}
+    agents = None
+    try:
+        for sid in ("r1", "r2"):
+            p = _serve(port, prefix, sid)
+            procs.append(p)
+            threading.Thread(target=lambda p=p, sid=sid: lines[sid].extend(p.stdout), daemon=True).start()  # type: ignore[misc, arg-type]
+            if sid == "r1":
+                _until(lambda: any("serving" in x for x in lines["r1"]), 30)
+        _until(lambda: any("serving" in x for x in lines["r2"]), 30)
+        assert "replica (leader)" in "".join(lines["r1"]) and "replica (follower)" in "".join(lines["r2"])
+        agents = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
+        wait_for_service(agents, prefix, timeout=30)
+        w = World(OFFICE, (1 << OFFICE.switch_index("yard-gate")))  # only the gate open
+        with PlannerClient(agents, "far", prefix=prefix, timeout=20, grace=10) as c:
+            assert c.assign("office", "lobby", "lab").summary.expected_cost == pytest.approx(44.95)
+            first = c.next_action("lobby", w.observe("lobby"))
+            assert first.path == ("lobby", "yard")
+            procs[0].send_signal(signal.SIGTERM)
+            assert procs[0].wait(timeout=20) == 0
+            _until(lambda: status(agents, prefix=prefix).leader == "r2", 30)
+            res = walk(lambda at, o: c.next_action(at, o), w, "yard")
+        assert res.outcome == "arrived" and res.visited == ["yard", "stairs", "workshop", "lab"]
+    finally:
+        if agents is not None:
+            close_session(agents)
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(10)
+            if p.stdout is not None:
+                p.stdout.close()
         close_session(router)
