@@ -567,34 +567,36 @@ class Engine:
         self._basis[task.agent] = planned.knowledge
         task.point = origin
         task.state = step(task.state, Trigger.PLAN_READY)
-        if reason == "update" and task.route is not None and not any(p.kind == "next" for p in pending):
+        if (
+            reason == "update"
+            and task.route is not None
+            and not any(p.kind == "next" for p in pending)
+            and not g.incident[task.pos] & ~now.known  # (else the agent must look again first)
+        ):
             self._decision(task, task.pos, "refresh", None, out)
         self._serve(task, pending, out)
 
     def _serve(self, task: AgentTask, pending: list[Pending], out: list[Output]) -> None:
-        """Answer waiting requests in order, until one of them needs a job (the rest waits)."""
+        """Answer waiting requests in order, until one of them needs a job (the rest waits).
+        A request that cannot be answered any more gets its error; the others are still served."""
         for i, p in enumerate(pending):
             if task.job is not None:
                 task.pending.extend(pending[i:])
                 return
-            if p.kind == "assign":
-                summary = task.plan.summary if task.plan is not None else task.failure
-                assert summary is not None
-                self._reply(
-                    task,
-                    p.rid,
-                    self._assigned(task, summary),
-                    out,
-                )
-            elif task.state is TaskState.ACTIVE:
-                self._answer(task, p.at, p.rid, out)
-            else:
-                self._reply(
-                    task,
-                    p.rid,
-                    self._terminal(task, p.at),
-                    out,
-                )
+            try:
+                self._serve_one(task, p, out)
+            except PlannerError as exc:
+                self._reply_error(task, p.rid, exc, out)
+
+    def _serve_one(self, task: AgentTask, p: Pending, out: list[Output]) -> None:
+        if p.kind == "assign":
+            summary = task.plan.summary if task.plan is not None else task.failure
+            assert summary is not None
+            self._reply(task, p.rid, self._assigned(task, summary), out)
+        elif task.state is TaskState.ACTIVE:
+            self._answer(task, p.at, p.rid, out)
+        else:
+            self._reply(task, p.rid, self._terminal(task, p.at), out)
 
     def _answer(self, task: AgentTask, at: int, rid: int | None, out: list[Output]) -> None:
         """Answer a next-action at ``at`` from the current plan, or replan from ``at``."""
@@ -606,6 +608,13 @@ class Engine:
             self._reply(task, rid, self._action(task, route, 0), out)
             return
         k = self._knowledge(task)
+        forgotten = g.incident[at] & ~k.known
+        if forgotten:  # a waiting request, and a lifetime ended meanwhile (checked on arrival)
+            names = [s.id for s in g.switches if forgotten >> s.index & 1]
+            raise ObservationsMissing(
+                f"the status of switches {names} at {g.vertex_ids[at]!r} was forgotten before the answer"
+                " (its lifetime ended): observe them again and ask again"
+            )
         at_point = at == task.point
         if self._holds(task, k, g.incident[at] if at_point else 0):
             if at_point:

@@ -261,3 +261,28 @@ def test_reaching_the_end_of_an_old_route_while_its_replacement_is_planned() -> 
     # door closed, yard gate closed: 20 + 20 to hall_e, then the lab door 20 or round by the stairs 40
     assert b2.path == ("storage", "hall_w", "hall_e")
     assert b2.expected_cost == pytest.approx(40 + 0.5 * 20 + 0.5 * 40)
+
+
+def test_a_waiting_request_whose_statuses_expire_is_answered_not_dropped() -> None:
+    """B asks at hall_e (seeing the lab door open, as a scout reported it with a lifetime)
+    while its plan is still being made; the scout's record expires before the plan is ready.
+    B's request is answered ``observations_missing`` (it must look again), never left
+    unanswered; asked again with its observation, it gets a move.  (Found by the random
+    interleavings in test_fleet_interleavings.py: the request used to be lost.)"""
+    d = office()
+    d.auto_plan = False
+    d.publish("scout", SwitchReport("lab-door", True, map="office", at="hall_e", ttl_ns=3_000))
+    assert d.request("b", AssignTask("office", "hall_e", "workshop")) is None
+    rid_assign = d.last_rid
+    assert d.request("b", NextAction("hall_e", obs(lab_door=True))) is None  # waits for the plan
+    rid_next = d.last_rid
+    d.publish("c", SwitchReport("yard-gate", True, map="office"))  # time passes: the lifetime ends
+    for _ in range(5):
+        if not d.jobs:
+            break
+        d.finish()
+    assert isinstance(d.answer(rid_assign), TaskAssigned)
+    err = d.answer(rid_next)
+    assert isinstance(err, ErrorReply) and err.code == "observations_missing" and "lab-door" in err.message
+    again = act(d, "b", "hall_e", obs(lab_door=True))
+    assert again.kind == "move" and again.at == "hall_e"
