@@ -720,8 +720,9 @@ class Engine:
             task.route = replace(old, plan_id=task.plan.plan_id)
             task.point = old.path[-1]
             return
+        walking = task.allowed  # the agent may be anywhere on the route it is walking
         route = self._issue(task, d, cum)
-        task.allowed |= set(route.path)
+        task.allowed = walking | set(route.path)  # (also when the new decision ends the task)
         action = self._action(task, route, 0)
         reason = "cost_changed" if same_route else "route_changed"
         out.append(SendUpdate(task.agent, PlanUpdate(task.agent, task.task_id, old.decision, reason, action)))

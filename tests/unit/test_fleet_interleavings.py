@@ -32,7 +32,8 @@ from planner_svc.messages import (
     SwitchReport,
     TaskAssigned,
 )
-from planner_svc.model import load_map
+from planner_svc.model import UGraph, load_map
+from tests.randmaps import random_case
 
 OFFICE = load_map("planner_svc/examples/office.json")
 
@@ -75,18 +76,26 @@ def take(a: Agent, answer: object, world: World) -> None:
     a.route, a.hop = answer.path, 0
 
 
-def run(seed: int, n_agents: int, policy: str = "first") -> tuple[SyncDriver, list[Agent], World]:
+def run(
+    seed: int,
+    n_agents: int,
+    policy: str = "first",
+    graph: UGraph = OFFICE,
+    planner: str | None = None,
+    budget: int | None = None,
+) -> tuple[SyncDriver, list[Agent], World]:
     rng = random.Random(seed)
-    world = sample_world(OFFICE, rng)
+    world = sample_world(graph, rng)
     d = SyncDriver(auto_plan=False, config=EngineConfig(conflict_policy=policy))
-    d.load("office", OFFICE.spec)
-    names = list(OFFICE.vertex_ids)
+    d.load("office", graph.spec)
+    names = list(graph.vertex_ids)
     agents, assigned = [], []
     for i in range(n_agents):
         start, goal = rng.sample(names, 2)
         a = Agent(f"a{i}", start, goal)
         share = rng.random() < 0.8  # now and then an agent that plans with its own observations only
-        assert d.request(a.name, AssignTask("office", start, goal, share=share)) is None
+        task = AssignTask("office", start, goal, planner=planner, budget=budget, share=share, seed=seed)
+        assert d.request(a.name, task) is None
         agents.append(a)
         assigned.append(d.last_rid)
     while d.jobs:  # the initial plans
@@ -106,7 +115,9 @@ def run(seed: int, n_agents: int, policy: str = "first") -> tuple[SyncDriver, li
         if choice < 0.25 and d.jobs:
             d.finish(rng.choice(d.jobs))
         elif choice < 0.35:
-            s = rng.choice(OFFICE.switches)
+            if not graph.switches:
+                continue
+            s = rng.choice(graph.switches)
             ttl = rng.choice([None, None, 2_000, 20_000])  # some statuses are forgotten again
             d.publish("scout", SwitchReport(s.id, bool(world.on >> s.index & 1), map="office", ttl_ns=ttl))
         else:
@@ -130,9 +141,36 @@ def run(seed: int, n_agents: int, policy: str = "first") -> tuple[SyncDriver, li
 @pytest.mark.parametrize("seed", range(100))
 def test_any_order_of_requests_discoveries_and_jobs_gives_valid_answers(seed: int, policy: str) -> None:
     d, agents, world = run(seed, 4, policy)
-    for a in agents:
+    for a in agents:  # the office is undirected: the goal is reached whenever the world allows it
         reachable = world.distance(a.answers[0].at, a.goal) < float("inf")
         assert a.outcome == ("arrived" if reachable else "unreachable"), (a.name, a.outcome)
         if a.outcome == "arrived":
             assert a.at == a.goal
+    assert output_bytes(replay(d.events, d.engine.config)) == output_bytes(d.outputs)
+
+
+@pytest.mark.parametrize("planner", ["optimistic", "hop", "ucto"])
+@pytest.mark.parametrize("seed", range(15))
+def test_planners_deciding_in_jobs_under_any_order(seed: int, planner: str) -> None:
+    """Planners whose decisions are jobs of their own (not answered from a cache) add one more
+    kind of job to the interleavings."""
+    d, agents, world = run(seed, 3, graph=OFFICE, planner=planner, budget=64)
+    for a in agents:
+        assert a.outcome in ("arrived", "unreachable"), (a.name, a.outcome)
+        assert (a.at == a.goal) if a.outcome == "arrived" else world.distance(a.at, a.goal) == float("inf")
+    assert output_bytes(replay(d.events, d.engine.config)) == output_bytes(d.outputs)
+
+
+@pytest.mark.parametrize("seed", range(80))
+def test_random_maps_under_any_order(seed: int) -> None:
+    """Random small maps (one-way connections, p 0 and 1, unreachable goals): an agent may
+    strand itself behind a one-way connection, so the check is the sound one: ``arrived`` at
+    the goal, or ``unreachable`` from where the agent stands in the world."""
+    case = random_case(seed)
+    if case.graph.n_vertices < 2:
+        return
+    d, agents, world = run(seed, 3, graph=case.graph)
+    for a in agents:
+        assert a.outcome in ("arrived", "unreachable"), (a.name, a.outcome)
+        assert (a.at == a.goal) if a.outcome == "arrived" else world.distance(a.at, a.goal) == float("inf")
     assert output_bytes(replay(d.events, d.engine.config)) == output_bytes(d.outputs)
