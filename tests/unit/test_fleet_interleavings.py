@@ -26,11 +26,13 @@ from planner_svc.fleet.sim import World, sample_world
 from planner_svc.messages import (
     Action,
     AssignTask,
+    CancelTask,
     ErrorReply,
     NextAction,
     PlanUpdate,
     SwitchReport,
     TaskAssigned,
+    TaskCancelled,
 )
 from planner_svc.model import UGraph, load_map
 from tests.randmaps import random_case
@@ -49,6 +51,8 @@ class Agent:
     ask: bool = False  # ask at the current vertex before moving on
     outcome: str | None = None
     answers: list[Action] = field(default_factory=list)
+    start: str = ""  # of its current task
+    tasks: list[int] = field(default_factory=list)  # the assignments' request ids
 
 
 def request(d: SyncDriver, a: Agent, world: World) -> None:
@@ -83,6 +87,7 @@ def run(
     graph: UGraph = OFFICE,
     planner: str | None = None,
     budget: int | None = None,
+    retask: float = 0.0,
 ) -> tuple[SyncDriver, list[Agent], World]:
     rng = random.Random(seed)
     world = sample_world(graph, rng)
@@ -92,12 +97,13 @@ def run(
     agents, assigned = [], []
     for i in range(n_agents):
         start, goal = rng.sample(names, 2)
-        a = Agent(f"a{i}", start, goal)
+        a = Agent(f"a{i}", start, goal, start=start)
         share = rng.random() < 0.8  # now and then an agent that plans with its own observations only
         task = AssignTask("office", start, goal, planner=planner, budget=budget, share=share, seed=seed)
         assert d.request(a.name, task) is None
         agents.append(a)
         assigned.append(d.last_rid)
+        a.tasks.append(d.last_rid)
     while d.jobs:  # the initial plans
         d.finish(rng.choice(d.jobs))
     for a, rid in zip(agents, assigned, strict=True):
@@ -114,7 +120,21 @@ def run(
         choice = rng.random()
         if choice < 0.25 and d.jobs:
             d.finish(rng.choice(d.jobs))
-        elif choice < 0.35:
+        elif retask and choice < 0.25 + retask:  # cancel a task, give a new one from where it stands
+            a = rng.choice(agents)
+            cancelled = d.request(a.name, CancelTask("changed plans"))
+            assert isinstance(cancelled, TaskCancelled), cancelled
+            if a.rid is not None:  # its waiting request is answered, not dropped
+                gone = d.answer(a.rid)
+                assert isinstance(gone, ErrorReply) and gone.code == "no_active_task", gone
+                a.rid = None
+            a.goal = rng.choice([v for v in names if v != a.at])
+            share = rng.random() < 0.8
+            task = AssignTask("office", a.at, a.goal, planner=planner, budget=budget, share=share, seed=seed)
+            d.request(a.name, task)
+            a.tasks.append(d.last_rid)
+            a.start, a.route, a.hop, a.ask, a.outcome = a.at, (), 0, True, None
+        elif choice < 0.35 + retask:
             if not graph.switches:
                 continue
             s = rng.choice(graph.switches)
@@ -134,6 +154,12 @@ def run(
                 a.ask = True  # mid-route, as after an update
     else:
         pytest.fail(f"seed {seed}: not every agent finished: {[(a.name, a.outcome) for a in agents]}")
+    for a in agents:  # every assignment was answered (or refused: cancelled before its plan was ready)
+        *old, last = [d.answer(rid) for rid in a.tasks]
+        assert isinstance(last, TaskAssigned), (a.name, last)
+        for r in old:
+            refused = isinstance(r, ErrorReply) and r.code == "no_active_task"
+            assert isinstance(r, TaskAssigned) or refused, r
     return d, agents, world
 
 
@@ -142,10 +168,23 @@ def run(
 def test_any_order_of_requests_discoveries_and_jobs_gives_valid_answers(seed: int, policy: str) -> None:
     d, agents, world = run(seed, 4, policy)
     for a in agents:  # the office is undirected: the goal is reached whenever the world allows it
-        reachable = world.distance(a.answers[0].at, a.goal) < float("inf")
+        reachable = world.distance(a.start, a.goal) < float("inf")
         assert a.outcome == ("arrived" if reachable else "unreachable"), (a.name, a.outcome)
         if a.outcome == "arrived":
             assert a.at == a.goal
+    assert output_bytes(replay(d.events, d.engine.config)) == output_bytes(d.outputs)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_cancelled_and_new_tasks_mid_walk_under_any_order(seed: int) -> None:
+    """Agents are also cancelled and given new goals from wherever they stand (mid-route,
+    waiting for an answer, or done): waiting requests get ``no_active_task``, every new task
+    is assigned and walked to its end."""
+    d, agents, world = run(seed, 4, retask=0.03)
+    for a in agents:
+        reachable = world.distance(a.start, a.goal) < float("inf")
+        assert a.outcome == ("arrived" if reachable else "unreachable"), (a.name, a.outcome)
+        assert a.at == a.goal or not reachable
     assert output_bytes(replay(d.events, d.engine.config)) == output_bytes(d.outputs)
 
 
