@@ -231,9 +231,11 @@ class PlanUpdate(_Answer, frozen=True, tag="plan_update"):
     """Published to an agent whose plan changed because of someone else's discovery.
 
     ``action`` is the new decision from ``action.at`` (the vertex of the agent's last request);
-    ``supersedes`` is the decision it replaces; ``reason`` is ``route_changed`` or
-    ``cost_changed``.  An agent that has already left ``action.at`` asks :class:`NextAction` at
-    its current vertex.
+    ``supersedes`` is the decision it replaces; ``reason`` is ``route_changed``,
+    ``cost_changed`` or ``no_plan``.  An agent that has already left ``action.at`` asks
+    :class:`NextAction` at its current vertex.  An ``unreachable`` action ends the task
+    (``action.state``) only when the goal cannot be reached from anywhere the agent may be;
+    otherwise the task stays ``active`` and the agent's next request decides where it stands.
     """
 
     agent: str

@@ -28,7 +28,12 @@ agent saw on the way), a status of its basis replaced (conflict policy ``latest`
 forgotten (a lifetime ended, see :mod:`.knowledge`).  The engine then replans from the agent's
 vertex, and, for changes made by others, compares the new decision with the route the agent
 is walking and publishes a :class:`~planner_svc.messages.PlanUpdate` only if the route or its
-expected cost changed.  Agents whose plans still hold are not disturbed.
+expected cost changed.  Agents whose plans still hold are not disturbed.  The new decision is
+made where the agent last asked, and the agent may have walked on: an update saying the goal
+is unreachable ends the task only if no vertex the agent may be at can still reach it (with
+doors that change, one it walked through may have closed behind it); a planning job still
+running for the agent is superseded by the replan, and a decision computed on knowledge that
+has changed since is not used (the waiting requests are answered afresh).
 
 **Knowledge changes** come from observations in requests and reports (:meth:`_learn`) and from
 expiry: before every event the engine forgets the statuses whose lifetime ended at or before
@@ -459,6 +464,7 @@ class Engine:
     # ------------------------------------------------------------------ planning
 
     def _start_job(self, task: AgentTask, origin: int, reason: str, out: list[Output]) -> None:
+        task.job = None  # a job still running for the task is superseded (its result is ignored)
         m = self.maps[task.map_id]
         k = self._knowledge(task)
         t = Task(m.graph, origin, task.goal, k)
@@ -686,6 +692,13 @@ class Engine:
     def _decided(self, task: AgentTask, job: PlanJob, result: JobResult, out: list[Output]) -> None:
         assert job.config is not None
         pending, task.pending = task.pending, []
+        k = self._knowledge(task)
+        if (k.known, k.on) != (job.config.known, job.config.on):
+            # Knowledge changed while the decision was computed, in a way that did not replan
+            # the agent (its own observations or reports): the decision may be stale, so the
+            # waiting requests are answered afresh (a refresh is simply dropped).
+            self._serve(task, pending, out)
+            return
         rid = None
         if job.reason == "answer":
             first = pending.pop(0)
@@ -720,11 +733,25 @@ class Engine:
             task.route = replace(old, plan_id=task.plan.plan_id)
             task.point = old.path[-1]
             return
+        reason = "cost_changed" if same_route else "route_changed"
+        g = self.maps[task.map_id].graph
+        ending = d.kind not in ("explore", "goal")
+        if ending and _can_reach(g, task.goal, self._knowledge(task)) & task.allowed:
+            # Unreachable from the vertex where the agent last asked, which it may have left for
+            # one from which the goal can still be reached (statuses that change: lifetimes, the
+            # latest policy): say so, but do not end the task.  Its next request decides,
+            # wherever it stands (the route it walks is not this plan's: it replans from there).
+            if cum is None:
+                cum = path_costs(self.maps[task.map_id].graph, d, self._knowledge(task))
+            plan_id = task.plan.plan_id
+            note = Route(self._new_decision(), d.kind, d.path, cum, d.expected_cost, d.p_success, plan_id)
+            update = PlanUpdate(task.agent, task.task_id, old.decision, reason, self._action(task, note, 0))
+            out.append(SendUpdate(task.agent, update))
+            return
         walking = task.allowed  # the agent may be anywhere on the route it is walking
         route = self._issue(task, d, cum)
         task.allowed = walking | set(route.path)  # (also when the new decision ends the task)
         action = self._action(task, route, 0)
-        reason = "cost_changed" if same_route else "route_changed"
         out.append(SendUpdate(task.agent, PlanUpdate(task.agent, task.task_id, old.decision, reason, action)))
 
     def _issue(self, task: AgentTask, d: Decision, cum: tuple[float, ...] | None = None) -> Route:
@@ -946,6 +973,25 @@ class Engine:
         while len(self.cache) > self.config.plan_cache:
             self.cache.popitem(last=False)
         return memo
+
+
+def _can_reach(g: UGraph, goal: int, k: Knowledge) -> set[int]:
+    """The vertices from which ``goal`` can be reached if every unknown switch is open."""
+    into: list[list[int]] = [[] for _ in range(g.n_vertices)]
+    for u in range(g.n_vertices):
+        for w, _ in g.certain_out[u]:
+            into[w].append(u)
+        for w, _, s in g.switch_out[u]:
+            if not (k.known >> s & 1) or k.on >> s & 1:
+                into[w].append(u)
+    seen = {goal}
+    todo = [goal]
+    while todo:
+        for u in into[todo.pop()]:
+            if u not in seen:
+                seen.add(u)
+                todo.append(u)
+    return seen
 
 
 def _ttls(m: MapEntry, obs: tuple[SwitchObs, ...]) -> dict[int, int]:

@@ -36,7 +36,7 @@ from planner_svc.messages import (
     TaskAssigned,
     encode,
 )
-from planner_svc.model import load_map
+from planner_svc.model import load_map, validate
 
 OFFICE = load_map("planner_svc/examples/office.json")
 
@@ -286,3 +286,90 @@ def test_a_waiting_request_whose_statuses_expire_is_answered_not_dropped() -> No
     assert isinstance(err, ErrorReply) and err.code == "observations_missing" and "lab-door" in err.message
     again = act(d, "b", "hall_e", obs(lab_door=True))
     assert again.kind == "move" and again.at == "hall_e"
+
+
+def _answers(d: SyncDriver) -> dict[int, list[str]]:
+    """Every request's replies (kind or error code), to see that each got exactly one."""
+    got: dict[int, list[str]] = {}
+    for outs in d.outputs:
+        for o in outs:
+            if isinstance(o, SendReply):
+                a = o.answer
+                got.setdefault(o.rid, []).append(a.code if isinstance(a, ErrorReply) else type(a).__name__)
+    return got
+
+
+def test_a_replan_from_the_plan_cache_supersedes_a_running_decision() -> None:
+    """B's decision (hop planner: decisions are jobs) is being computed when the fire door's
+    lifetime ends; the replan that follows comes from the plan cache.  The running decision is
+    superseded (it used to stay in charge, and its stale path dropped B's request)."""
+    d = office()
+    d.publish("scout", SwitchReport("yard-gate", True, map="office", at="lobby"))
+    d.request("b", AssignTask("office", "lobby", "lab", planner="hop"))  # (lobby, {yard-gate}) cached
+    d.publish("scout", SwitchReport("fire-door", True, map="office", ttl_ns=4_000))
+    d.auto_plan = False
+    assert d.request("b", NextAction("lobby", obs(yard_gate=True))) is None  # a decide job
+    rid = d.last_rid
+    d.now(), d.now()  # the fire door's lifetime ends before the decision comes back
+    while d.jobs:
+        d.finish()
+    assert _answers(d)[rid] == ["Action"]
+    assert not [o for outs in d.outputs for o in outs if isinstance(o, Logged) and o.code == "internal"]
+
+
+def test_a_decision_computed_before_the_agents_own_report_is_not_used() -> None:
+    """An agent planning with its own observations (share false, policy latest) reports the
+    lab door closed while the decision it asked for, made with the door open, is computed:
+    the request is answered afresh, through the stairs."""
+    d = office("latest")
+    d.request("b", AssignTask("office", "hall_e", "lab", planner="hop", share=False))
+    d.auto_plan = False
+    assert d.request("b", NextAction("hall_e", obs(lab_door=True))) is None
+    rid = d.last_rid
+    d.publish("b", SwitchReport("lab-door", False, at="hall_e"))
+    while d.jobs:
+        d.finish()
+    (reply,) = [o.answer for outs in d.outputs for o in outs if isinstance(o, SendReply) and o.rid == rid]
+    assert isinstance(reply, Action) and reply.path == ("hall_e", "stairs", "workshop", "lab")
+
+
+LINE = validate(
+    {
+        "name": "line",
+        "vertices": [{"id": v} for v in ("a", "b", "c", "goal")],
+        "edges": [{"from": "a", "to": "b", "weight": 1}, {"from": "c", "to": "goal", "weight": 1}],
+        "switches": [{"id": "door", "from": "b", "to": "c", "p_open": 0.5, "weight": 1}],
+    }
+)
+
+
+def test_unreachable_from_where_the_agent_asked_does_not_end_a_task_it_may_have_walked_on_from() -> None:
+    """X was sent a -> b -> c -> goal through a door reported open with a lifetime.  After the
+    lifetime ends someone finds the door closed: from a the goal is now unreachable, but X may
+    be past the door.  X is told (an update from a), the task is not ended, and at c it gets
+    the rest of the way.  (In a world whose doors never change, such an update ends the task:
+    test_fleet_engine.py::test_a_discovery_that_proves_the_goal_unreachable_stops_the_agent.)"""
+    d = SyncDriver()
+    d.load("line", LINE)
+    d.publish("scout", SwitchReport("door", True, map="line", ttl_ns=5_000))
+    d.request("x", AssignTask("line", "a", "goal"))
+    first = d.request("x", NextAction("a"))
+    assert isinstance(first, Action) and first.path == ("a", "b", "c", "goal")
+    for _ in range(3):
+        d.now()
+    d.publish("y", SwitchReport("door", False, map="line", at="b"))
+    (u,) = d.updates("x")
+    assert isinstance(u, PlanUpdate) and u.action.kind == "unreachable" and u.action.at == "a"
+    assert u.action.state == "active"
+    at_c = d.request("x", NextAction("c"))
+    assert isinstance(at_c, Action) and at_c.kind == "move" and at_c.path == ("c", "goal")
+    back_at_a = SyncDriver()  # the same, but X had not moved: asking at a ends the task
+    back_at_a.load("line", LINE)
+    back_at_a.publish("scout", SwitchReport("door", True, map="line", ttl_ns=5_000))
+    back_at_a.request("x", AssignTask("line", "a", "goal"))
+    back_at_a.request("x", NextAction("a"))
+    for _ in range(3):
+        back_at_a.now()
+    back_at_a.publish("y", SwitchReport("door", False, map="line", at="b"))
+    at_a = back_at_a.request("x", NextAction("a"))
+    assert isinstance(at_a, Action) and at_a.kind == "unreachable" and at_a.state == "unreachable"
