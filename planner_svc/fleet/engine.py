@@ -426,16 +426,21 @@ class Engine:
         job = self.jobs.pop(ev.job, None)
         if job is None:
             raise InternalError(f"plan_finished for job {ev.job}, which is not running")
+        wrong = None  # an outcome that cannot be this job's (a bug of the caller): recomputed
+        if outcome is None:
+            pass
+        elif job.kind == "decide" and not isinstance(outcome, Decision | PlannerError):
+            wrong = f"the outcome given for decide job {ev.job} is not a decision"
+        elif job.kind == "plan" and (
+            isinstance(outcome, Decision)
+            or (not isinstance(outcome, PlannerError) and outcome.task != job.task)
+        ):
+            wrong = f"the outcome given for job {ev.job} is not for its task"
+        if wrong is not None:
+            out.append(Logged("internal", wrong + "; computed here instead"))
+            outcome = None
         if outcome is None:
             outcome = job.run()
-        elif job.kind == "decide" and not isinstance(outcome, Decision | PlannerError):
-            raise InternalError(f"the outcome given for decide job {ev.job} is not a decision")
-        elif (
-            job.kind == "plan"
-            and not isinstance(outcome, PlannerError | Decision)
-            and outcome.task != job.task
-        ):
-            raise InternalError(f"the outcome given for job {ev.job} is not for its task")
         task = self.tasks.get(job.agent)
         current = task is not None and task.task_id == job.task_id and task.job == job.job
         if job.kind == "decide":

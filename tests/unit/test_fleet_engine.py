@@ -27,6 +27,7 @@ from planner_svc.messages import (
     NextAction,
     Notice,
     PlanDone,
+    PlanFinished,
     PlanUpdate,
     SendKnowledge,
     SendReply,
@@ -561,3 +562,20 @@ def test_random_maps_realise_the_announced_cost(seed: int) -> None:
         total += p * res.cost
     assert announced is not None
     assert total == pytest.approx(announced, rel=1e-9, abs=1e-9), case
+
+
+def test_an_outcome_that_is_not_the_jobs_is_recomputed_and_said() -> None:
+    """A caller bug (the service handing a job another job's result) must not leave the agent
+    waiting forever: the engine says so and computes the job itself."""
+    from planner_svc.planning.base import Decision
+
+    d = office(auto_plan=False)
+    assert d.request("r1", AssignTask("office", "lobby", "lab")) is None
+    rid = d.last_rid
+    (job,) = d.jobs
+    wrong = Decision("arrived", (0,), 0.0, 0.0, 1.0)
+    outs = d.engine.apply(PlanFinished(d.now(), job), wrong)
+    assert [o.code for o in outs if isinstance(o, Logged)] == ["internal"]
+    (reply,) = [o for o in outs if isinstance(o, SendReply) and o.rid == rid]
+    assert isinstance(reply.answer, TaskAssigned)
+    assert reply.answer.summary.expected_cost == pytest.approx(44.95)
