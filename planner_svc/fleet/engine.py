@@ -70,6 +70,7 @@ from planner_svc.fleet.errors import (
     ObservationsMissing,
     PositionInconsistent,
     StaleTask,
+    Superseded,
     TooManyAgents,
     UnknownAgent,
     UnknownMap,
@@ -429,8 +430,13 @@ class Engine:
         wrong = None  # an outcome that cannot be this job's (a bug of the caller): recomputed
         if outcome is None:
             pass
-        elif job.kind == "decide" and not isinstance(outcome, Decision | PlannerError):
-            wrong = f"the outcome given for decide job {ev.job} is not a decision"
+        elif job.kind == "decide" and (
+            not isinstance(outcome, Decision | PlannerError)
+            or (
+                isinstance(outcome, Decision) and job.config is not None and outcome.path[0] != job.config.pos
+            )
+        ):
+            wrong = f"the outcome given for decide job {ev.job} is not a decision at its configuration"
         elif job.kind == "plan" and (
             isinstance(outcome, Decision)
             or (not isinstance(outcome, PlannerError) and outcome.task != job.task)
@@ -584,17 +590,28 @@ class Engine:
             and not any(p.kind == "next" for p in pending)
             and not g.incident[task.pos] & ~now.known  # (else the agent must look again first)
         ):
-            self._decision(task, task.pos, "refresh", None, out)
+            try:
+                self._decision(task, task.pos, "refresh", None, out)
+            except PlannerError as exc:  # (the waiting requests are still served)
+                out.append(Logged(exc.code, f"{task.agent!r}: {exc.message}"))
         self._serve(task, pending, out)
 
     def _serve(self, task: AgentTask, pending: list[Pending], out: list[Output]) -> None:
         """Answer waiting requests in order, until one of them needs a job (the rest waits).
-        A request that cannot be answered any more gets its error; the others are still served."""
+        A request that cannot be answered any more gets its error; the others are still served.
+        A next-action followed by a later one of the same agent at another vertex is superseded:
+        the agent has moved on, and only where it stands is answered with an action (a repeat at
+        the same vertex, a retry, gets the same answer)."""
+        moved = _moved_on(pending)
         for i, p in enumerate(pending):
             if task.job is not None:
                 task.pending.extend(pending[i:])
                 return
             try:
+                if moved[i]:
+                    raise Superseded(
+                        f"a later request of {task.agent!r} from another vertex replaced this one"
+                    )
                 self._serve_one(task, p, out)
             except PlannerError as exc:
                 self._reply_error(task, p.rid, exc, out)
@@ -704,16 +721,23 @@ class Engine:
             # waiting requests are answered afresh (a refresh is simply dropped).
             self._serve(task, pending, out)
             return
+        if job.reason == "answer" and _moved_on(pending)[0]:
+            self._serve(task, pending, out)  # the agent moved on meanwhile: answered where it is
+            return
         rid = None
         if job.reason == "answer":
             first = pending.pop(0)
             rid = first.rid
-        if isinstance(result, PlannerError):
-            self._reply_error(task, rid, result, out)
-        elif not isinstance(result, Decision):
-            raise InternalError(f"decide job {job.job} produced a {type(result).__name__}")
-        else:
+        try:
+            if isinstance(result, PlannerError):
+                raise result
+            if not isinstance(result, Decision):
+                raise InternalError(f"decide job {job.job} produced a {type(result).__name__}")
             self._use_decision(task, job.config.pos, job.reason, rid, result, out)
+        except PlannerError as exc:  # the request it was for gets the error; the others are served
+            if rid is None:
+                out.append(Logged(exc.code, f"{task.agent!r}: {exc.message}"))
+            self._reply_error(task, rid, exc, out)
         self._serve(task, pending, out)
 
     def _use_decision(
@@ -978,6 +1002,18 @@ class Engine:
         while len(self.cache) > self.config.plan_cache:
             self.cache.popitem(last=False)
         return memo
+
+
+def _moved_on(pending: list[Pending]) -> list[bool]:
+    """For each waiting request: is it a next-action followed by one at another vertex?"""
+    out = [False] * len(pending)
+    later: set[int] = set()
+    for i in range(len(pending) - 1, -1, -1):
+        p = pending[i]
+        if p.kind == "next":
+            out[i] = bool(later - {p.at})
+            later.add(p.at)
+    return out
 
 
 def _can_reach(g: UGraph, goal: int, k: Knowledge) -> set[int]:

@@ -64,6 +64,13 @@ class StaleTask(InputError):
     code = "stale_task"
 
 
+class Superseded(InputError):
+    """A waiting request that a later request of the same agent replaced (it moved on, or it
+    asked again): only the latest one is answered with an action."""
+
+    code = "superseded"
+
+
 class PositionInconsistent(InputError):
     code = "position_inconsistent"
 

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 from planner_svc.fleet.driver import SyncDriver
+from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.fleet.sim import World, walk
 from planner_svc.fleet.states import TaskState
@@ -579,3 +580,40 @@ def test_an_outcome_that_is_not_the_jobs_is_recomputed_and_said() -> None:
     (reply,) = [o for o in outs if isinstance(o, SendReply) and o.rid == rid]
     assert isinstance(reply.answer, TaskAssigned)
     assert reply.answer.summary.expected_cost == pytest.approx(44.95)
+
+
+def _decide_job_waiting() -> tuple[SyncDriver, int, int]:
+    """B asked at the lobby; its decision (hop planner: a job) is being computed."""
+    d = SyncDriver(Engine(EngineConfig()))  # raise_internal false, as in the service
+    d.load("office", OFFICE.spec)
+    d.request("b", AssignTask("office", "lobby", "lab", planner="hop"))
+    d.auto_plan = False
+    assert d.request("b", NextAction("lobby", obs(yard_gate=True))) is None
+    (job,) = d.jobs
+    return d, d.last_rid, job
+
+
+def test_a_decision_for_another_configuration_is_not_used() -> None:
+    from planner_svc.planning.base import Decision
+
+    d, rid, job = _decide_job_waiting()
+    hw, he = OFFICE.vertex("hall_w"), OFFICE.vertex("hall_e")
+    outs = d.engine.apply(PlanFinished(d.now(), job), Decision("goal", (hw, he), 20.0, 20.0, 1.0))
+    assert [o.code for o in outs if isinstance(o, Logged)] == ["internal"]
+    (reply,) = [o.answer for o in outs if isinstance(o, SendReply) and o.rid == rid]
+    assert isinstance(reply, Action) and reply.at == "lobby" and reply.path == ("lobby", "yard")
+
+
+def test_a_decision_that_fails_its_checks_answers_the_request_with_the_error() -> None:
+    from planner_svc.planning.base import Decision
+
+    d, rid, job = _decide_job_waiting()
+    lobby, hw = OFFICE.vertex("lobby"), OFFICE.vertex("hall_w")
+    outs = d.engine.apply(PlanFinished(d.now(), job), Decision("goal", (lobby, hw), 99.0, 99.0, 1.0))
+    (reply,) = [o.answer for o in outs if isinstance(o, SendReply) and o.rid == rid]
+    assert isinstance(reply, ErrorReply) and reply.code == "internal"
+    again = d.request("b", NextAction("lobby", obs(yard_gate=True)))  # and the agent can go on
+    assert again is None or isinstance(again, Action)
+    while d.jobs:
+        d.finish()
+    assert isinstance(d.answer(d.last_rid), Action)

@@ -13,8 +13,10 @@ What must hold whatever the order, checked against the world (not the planner): 
 is answered exactly once, nothing is logged as an internal error, every answer is for the vertex
 asked at, a move goes somewhere along connections the world allows (while doors do not change),
 every agent ends with ``arrived`` at its goal or ``unreachable`` from where it stands, and every
-run replays byte for byte.  (A one-vertex move under one such order is how the recorded
-integration test once failed in CI; the others were lost requests and a wrong ``unreachable``.)
+run replays byte for byte.  Agents may also walk on while a request waits and ask further on:
+the earlier request is then ``superseded``.  (A one-vertex move under one such order is how the
+recorded integration test once failed in CI; the others were lost requests, a wrong
+``unreachable`` and ``position_inconsistent`` for an agent that only walked its routes.)
 """
 
 from __future__ import annotations
@@ -86,6 +88,7 @@ class Agent:
     answers: list[Action] = field(default_factory=list)
     start: str = ""  # of its current task
     tasks: list[int] = field(default_factory=list)  # the assignments' request ids
+    deaf: bool = False  # often misses plan updates
 
 
 @dataclass
@@ -115,6 +118,7 @@ class Sim:
             return
         assert isinstance(answer, Action), f"{a.name} at {a.at}: {answer}"
         assert answer.at == a.at, answer
+        assert a.at != a.goal or answer.kind == "arrived", answer  # at the goal: always arrived
         a.answers.append(answer)
         if answer.kind != "move":
             a.outcome = answer.kind
@@ -152,8 +156,12 @@ def run(
     planner: str | None = None,
     budget: int | None = None,
     retask: float = 0.0,
+    heavy: bool = False,
 ) -> tuple[CheckedDriver, list[Agent], World]:
+    """``heavy``: many more reports and door changes, agents that walk on while waiting or do
+    not hear updates, and planning jobs of superseded plans left to the end."""
     rng = random.Random(seed)
+    p_job, p_scout, p_rep, impatient = (0.15, 0.4, 0.45, 0.3) if heavy else (0.25, 0.33, 0.36, 0.1)
     world = sample_world(graph, rng)
     d = CheckedDriver(auto_plan=False, config=EngineConfig(conflict_policy=policy))
     sim = Sim(rng, d, world, flips=policy == "latest")
@@ -169,7 +177,7 @@ def run(
 
     for i in range(n_agents):
         start, goal = rng.sample(names, 2)
-        a = Agent(f"a{i}", start, goal, start=start)
+        a = Agent(f"a{i}", start, goal, start=start, deaf=heavy and rng.random() < 0.5)
         assign(a)
         agents.append(a)
     while d.jobs:  # the initial plans
@@ -185,31 +193,33 @@ def run(
             ups = [u for u in d.updates(a.name) if isinstance(u, PlanUpdate)]
             if ups and not a.outcome:
                 u = ups[-1].action
-                if u.kind == "move" and u.at == a.at and a.rid is None and rng.random() < 0.7:
+                if a.deaf and a.hop < len(a.route) - 1 and rng.random() < 0.8:
+                    pass  # did not hear it: walks on
+                elif u.kind == "move" and u.at == a.at and a.rid is None and rng.random() < 0.7:
                     sim.take(a, u)  # follow the update from here
                 else:
                     a.ask = True
         choice = rng.random()
-        if choice < 0.25 and d.jobs:
-            d.finish(rng.choice(d.jobs))
-        elif retask and choice < 0.25 + retask:  # cancel a task, give a new one from where it stands
+        if choice < p_job and d.jobs:
+            live = [j for j in d.jobs if any(t.job == j for t in d.engine.tasks.values())]
+            d.finish(rng.choice(live) if heavy and live and rng.random() < 0.8 else rng.choice(d.jobs))
+        elif retask and choice < p_job + retask:  # cancel a task, give a new one from where it stands
             a = rng.choice(agents)
             cancelled = d.request(a.name, CancelTask("changed plans"))
             assert isinstance(cancelled, TaskCancelled), cancelled
-            if a.rid is not None:  # its waiting request is answered, not dropped
-                gone = d.answer(a.rid)
-                assert isinstance(gone, ErrorReply) and gone.code == "no_active_task", gone
+            if a.rid is not None:  # its waiting request is answered, not dropped (mostly no_active_task;
+                assert d.answer(a.rid) is not None  # a lifetime ending first may have answered it)
                 a.rid = None
             a.goal = rng.choice([v for v in names if v != a.at])
             assign(a)
             a.start, a.route, a.hop, a.ask, a.outcome = a.at, (), 0, True, None
-        elif choice < 0.33 + retask and graph.switches:
+        elif choice < p_scout + retask and graph.switches:
             s = rng.choice(graph.switches)
-            if sim.flips and rng.random() < 0.3:
+            if sim.flips and rng.random() < (0.5 if heavy else 0.3):
                 world = sim.world = World(graph, world.on ^ (1 << s.index))  # the door changes
             ttl = rng.choice([None, None, 2_000, 20_000])  # some statuses are forgotten again
             d.publish("scout", SwitchReport(s.id, bool(world.on >> s.index & 1), map="office", ttl_ns=ttl))
-        elif choice < 0.36 + retask and graph.switches:  # an agent reports what it sees where it is
+        elif choice < p_rep + retask and graph.switches:  # an agent reports what it sees where it is
             a = rng.choice(agents)
             for o in sim.observe(a.at):
                 d.publish(a.name, SwitchReport(o.switch, o.open, at=a.at, ttl_ns=o.ttl_ns))
@@ -217,6 +227,16 @@ def run(
             waiting = [a for a in agents if a.outcome is None and a.rid is not None]
             if waiting and rng.random() < 0.1:  # a client retries a request that takes long
                 sim.request(rng.choice(waiting))
+                continue
+            walkers = [a for a in waiting if a.hop < len(a.route) - 1]
+            if walkers and rng.random() < impatient:  # or walks on along its route meanwhile, and asks there
+                a = rng.choice(walkers)
+                keep, before = a.rid, a.at
+                sim.step(a)
+                if a.at != before:
+                    sim.request(a)  # both requests wait in the engine
+                else:
+                    a.rid, a.ask = keep, False  # blocked: keeps waiting where it is
                 continue
             movable = [a for a in agents if a.outcome is None and a.rid is None]
             if not movable:
@@ -296,3 +316,16 @@ def test_random_maps_under_any_order(seed: int) -> None:
         return
     _, agents, world = run(seed, 3, "latest" if seed % 3 == 0 else "first", graph=case.graph, retask=0.02)
     ended_well(agents, world, changing=seed % 3 == 0)
+
+
+@pytest.mark.parametrize("policy", ["first", "latest"])
+@pytest.mark.parametrize("seed", range(40))
+def test_heavy_traffic_impatient_and_deaf_agents(seed: int, policy: str) -> None:
+    """Many reports and door changes; agents that walk on while a request waits and ask further
+    on (the earlier request is superseded), or miss updates.  Office and random maps."""
+    _, agents, world = run(seed, 3, policy, retask=0.03, heavy=True)
+    ended_well(agents, world, changing=policy == "latest")
+    case = random_case(seed)
+    if case.graph.n_vertices >= 2:
+        _, agents, world = run(seed, 3, policy, graph=case.graph, retask=0.03, heavy=True)
+        ended_well(agents, world, changing=policy == "latest")

@@ -373,3 +373,73 @@ def test_unreachable_from_where_the_agent_asked_does_not_end_a_task_it_may_have_
     back_at_a.publish("y", SwitchReport("door", False, map="line", at="b"))
     at_a = back_at_a.request("x", NextAction("a"))
     assert isinstance(at_a, Action) and at_a.kind == "unreachable" and at_a.state == "unreachable"
+
+
+def test_an_agent_that_walked_on_while_waiting_is_answered_where_it_stands() -> None:
+    """X asks at b and, while that waits for a replan, walks on through the door and asks at c
+    and at its goal; the door closes behind it (policy latest).  The requests at b and c are
+    ``superseded`` (error replies: X is not there any more), the one at the goal is ``arrived``
+    (it used to be 'unreachable', worked out from b, for all three)."""
+    d = SyncDriver(config=EngineConfig(conflict_policy="latest"))
+    d.load("line", LINE)
+    d.publish("scout", SwitchReport("door", True, map="line", ttl_ns=5_000))
+    d.request("x", AssignTask("line", "a", "goal"))
+    assert d.request("x", NextAction("a")).path == ("a", "b", "c", "goal")  # type: ignore[union-attr]
+    d.auto_plan = False
+    for _ in range(5):
+        d.now()  # the door's lifetime ends: X is replanned from a (held)
+    d.publish("scout", SwitchReport("door", True, map="line"))  # seen open again
+    assert d.request("x", NextAction("b", obs(door=True))) is None
+    rid_b = d.last_rid
+    d.publish("y", SwitchReport("door", False, map="line", at="b"))  # closed behind X
+    assert d.request("x", NextAction("c", obs(door=False))) is None
+    rid_c = d.last_rid
+    assert d.request("x", NextAction("goal")) is None
+    rid_goal = d.last_rid
+    while d.jobs:
+        d.finish()
+    got = _answers(d)
+    assert got[rid_b] == ["superseded"] and got[rid_c] == ["superseded"] and got[rid_goal] == ["Action"]
+    at_goal = d.answer(rid_goal)
+    assert isinstance(at_goal, Action) and at_goal.kind == "arrived" and at_goal.state == "arrived"
+
+
+FORK = validate(
+    {
+        "name": "fork",
+        "vertices": [{"id": v} for v in ("a", "b", "c", "d", "goal")],
+        "edges": [
+            {"from": "a", "to": "b", "weight": 1},
+            {"from": "b", "to": "c", "weight": 1},
+            {"from": "b", "to": "d", "weight": 5},
+            {"from": "d", "to": "goal", "weight": 5},
+        ],
+        "switches": [{"id": "door", "from": "c", "to": "goal", "p_open": 0.5, "weight": 1}],
+    }
+)
+
+
+def test_a_retry_where_the_agent_waits_is_not_position_inconsistent() -> None:
+    """Requests at b and then c wait (X walked on); answering b's used to narrow X's allowed
+    positions to the route from b, so a retry at c, where X was still waiting, was refused."""
+    d = SyncDriver()
+    d.load("fork", FORK)
+    d.publish("scout", SwitchReport("door", True, map="fork", ttl_ns=5_000))
+    d.request("x", AssignTask("fork", "a", "goal"))
+    assert d.request("x", NextAction("a")).path == ("a", "b", "c", "goal")  # type: ignore[union-attr]
+    d.auto_plan = False
+    for _ in range(5):
+        d.now()  # the door's lifetime ends: X is replanned from a (held)
+    assert d.request("x", NextAction("b")) is None
+    rid_b = d.last_rid
+    assert d.request("x", NextAction("c", obs(door=False))) is None
+    rid_c = d.last_rid
+    d.finish()
+    retry = d.request("x", NextAction("c", obs(door=False)))
+    while d.jobs:
+        d.finish()
+    got = _answers(d)
+    assert got[rid_b] == ["superseded"] and got[rid_c] == ["Action"]
+    if retry is None:
+        retry = d.answer(d.last_rid)
+    assert isinstance(retry, Action) and retry.path == ("c", "b", "d", "goal")
