@@ -76,6 +76,14 @@ class Inbox:
             nxt += 1
         return out
 
+    def peek(self, applied: int) -> ReplicaEntry | None:
+        """The entry that follows ``applied``, left in place until it is applied (so that what
+        a replica holds is always visible, also while it applies); drops older ones (caller
+        holds ``cv``)."""
+        for s in [s for s in self._waiting if s <= applied]:
+            del self._waiting[s]
+        return self._waiting.get(applied + 1)
+
     def gap(self, applied: int) -> int | None:
         """The first missing seq if later entries are waiting (caller holds ``cv``), else ``None``."""
         if self._waiting and min(self._waiting) > applied + 1:

@@ -315,6 +315,9 @@ class PlannerService:
         start its jobs.  A follower refuses (its engine follows the leader's log)."""
         jobs: list[PlanJob] = []
         with self._lock:
+            if query is not None and self._state != "serving":  # close() has answered the others
+                self._send(query[0], query[1], ErrorReply("unavailable", "the planner service is stopping"))
+                return []
             if self.role not in ("single", "leader"):
                 if query is not None:
                     self._send(
@@ -600,18 +603,17 @@ class PlannerService:
     def _apply_loop(self) -> None:
         """The follower's applier: entries in seq order; fetches a gap from a peer."""
         gap_since: float | None = None
-        while not self._stop.is_set():
+        while not self._stop.is_set() and self.role != "leader":
             with self._inbox.cv:
-                ready = self._inbox.ready(self.log.last)
-                if not ready:
+                e = self._inbox.peek(self.log.last)
+                if e is None:
                     gap = self._inbox.gap(self.log.last)
                     if gap is None:
                         gap_since = None
                         self._inbox.cv.wait(0.2)
                         continue
-            if ready:
-                for e in ready:
-                    self._apply_entry(e)
+            if e is not None:
+                self._apply_entry(e)
                 continue
             now = time.monotonic()
             if gap_since is None:
@@ -660,6 +662,24 @@ class PlannerService:
             if (upto is not None and got >= upto) or got >= page.last:
                 return got
         return got
+
+    def _catch_up(self) -> None:
+        """Before leading, apply every entry this replica holds (it acknowledged them: the old
+        leader may have answered agents with them).  Applying is local work, planning in place
+        included, so there is no time limit; it stops only at a gap no live peer could fill."""
+        while not self._stop.is_set():
+            target = self._inbox.highest()
+            if self.log.last >= target:
+                return
+            if not self._inbox.following(self.log.last):
+                log.warning(
+                    "replica %s leads from seq %s: entries after a gap (up to %s) are lost",
+                    self.service_id,
+                    self.log.last,
+                    target,
+                )
+                return
+            time.sleep(0.005)
 
     def _wait_applied(self, seq: int, timeout: float) -> bool:
         end = time.monotonic() + timeout
@@ -747,7 +767,7 @@ class PlannerService:
         for s in self._states():
             if s.seq > self.log.last and s.replica != dead:
                 self._fetch(s.replica, self.log.last + 1, s.seq)
-        self._wait_applied(self._inbox.highest(), self.replica_timeout)
+        self._catch_up()
         with self._lock, self._electing_state:
             self.role = "leader"
             self.term += 1

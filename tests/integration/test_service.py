@@ -278,3 +278,52 @@ def test_the_client_takes_the_first_good_reply_without_waiting_for_the_rest() ->
     with pytest.raises(ServiceError) as err:  # only error replies: the first one is raised
         _get(lambda p: [reply(None, b'{"code":"unavailable","message":"not the leader"}')], b"x", "next", 1.0)
     assert err.value.code == "unavailable"
+
+
+def test_a_request_caught_by_close_is_answered_unavailable(prefix: str) -> None:
+    """A request whose callback is past the service's state check when close() runs used to be
+    held after close() had answered the others: the agent waited its whole timeout."""
+    import zenoh
+
+    from planner_svc.bus.config import close_session, make_config
+    from planner_svc.bus.service import PlannerService
+
+    from .conftest import endpoint, free_port, wait_for_service
+
+    slow = threading.Event()
+
+    def clock() -> int:  # widens the window between the state check and the engine lock
+        if slow.is_set() and threading.current_thread() is not threading.main_thread():
+            time.sleep(0.5)
+        return time.time_ns()
+
+    port = free_port()
+    ss = zenoh.open(make_config(mode="peer", listen=[endpoint(port)]))
+    ag = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
+    try:
+        svc = PlannerService(ss, prefix=prefix, clock=clock)
+        svc.load_map("office", OFFICE.spec)
+        svc.start()
+        wait_for_service(ag, prefix)
+        got: dict[str, Any] = {}
+        with PlannerClient(ag, "a", prefix=prefix, timeout=5) as c:
+
+            def ask() -> None:
+                t0 = time.monotonic()
+                try:
+                    got["answer"] = c.assign("office", "lobby", "lab")
+                except PlannerError as exc:
+                    got["answer"] = exc
+                got["seconds"] = time.monotonic() - t0
+
+            slow.set()
+            t = threading.Thread(target=ask)
+            t.start()
+            time.sleep(0.2)
+            svc.close()
+            t.join(10)
+        assert isinstance(got["answer"], ServiceError) and got["answer"].code == "unavailable"
+        assert got["seconds"] < 3 and not svc._queries
+    finally:
+        close_session(ag)
+        close_session(ss)
