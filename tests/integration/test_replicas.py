@@ -256,3 +256,69 @@ def test_kill_the_leader_mid_trial_agents_finish_nothing_is_lost_recordings_repl
         result = check(rec)
         assert result.ok, "\n".join(result.lines())
     assert len(list(Path(rep.recordings[0]).iterdir())) == 1
+
+
+class _SlowInPlace(Engine):
+    """A follower on a big map: applying a PlanFinished without its outcome (planning in place)
+    takes a while, so it lags behind a leader that plans on its workers."""
+
+    def apply(self, event: Any, outcome: Any = None) -> Any:
+        if isinstance(event, PlanFinished) and outcome is None:
+            time.sleep(0.5)
+        return super().apply(event, outcome)
+
+
+def test_a_lagging_follower_applies_everything_it_acknowledged_before_it_leads(prefix: str) -> None:
+    """It used to wait at most replica_timeout, lead with a shorter log and drop entries whose
+    answers the agents already had (found by review: replicas diverged, agents were refused)."""
+    ep = endpoint(free_port())
+    router = zenoh.open(make_config(mode="router", listen=[ep]))
+    sessions: list[zenoh.Session] = []
+
+    def session() -> zenoh.Session:
+        s = zenoh.open(make_config(mode="client", connect=[ep]))
+        sessions.append(s)
+        return s
+
+    r1 = r2 = None
+    clients: list[PlannerClient] = []
+    try:
+        r1 = PlannerService(session(), Engine(), prefix=prefix, service_id="r1", replicate=True).start()
+        r1.load_map("office", OFFICE.spec)
+        r2 = PlannerService(  # (replica_timeout: how long the old code waited for its backlog)
+            session(), _SlowInPlace(), prefix=prefix, service_id="r2", replicate=True, replica_timeout=0.3
+        )
+        r2.start()
+        agents = session()
+        starts = ["storage", "hall_w", "stairs", "workshop"]
+        clients = [PlannerClient(agents, f"a{i}", prefix=prefix, timeout=20, grace=20) for i in range(4)]
+        from planner_svc.fleet.sim import World
+
+        world = World(OFFICE, (1 << OFFICE.n_switches) - 1)  # every door open
+        routes = {}
+        for i, c in enumerate(clients):
+            c.assign("office", starts[i], "lab", seed=i)
+            routes[c.agent] = c.next_action(starts[i], world.observe(starts[i])).path
+        assert r2.log.last < r1.log.last  # r2 is still planning in place
+        before = r1.log.last
+        decided = {a.agent: a.decisions for a in r1.engine.status().agents}
+        close_session(r1.session)  # the leader crashes
+        end = time.monotonic() + 30
+        while r2.role != "leader":
+            assert time.monotonic() < end, "r2 did not take over"
+            time.sleep(0.01)
+        assert r2.log.last >= before
+        assert {a.agent: a.decisions for a in r2.engine.status().agents} == decided
+        for c in clients:  # each agent goes on from where the old leader sent it
+            path = routes[c.agent]
+            a = c.next_action(path[1], world.observe(path[1])) if len(path) > 1 else None
+            assert a is None or a.kind in ("move", "arrived"), a
+    finally:
+        for c in clients:
+            c.close()
+        for svc in (r2, r1):
+            if svc is not None:
+                svc.close()
+        for s in reversed(sessions):
+            close_session(s)
+        close_session(router)
