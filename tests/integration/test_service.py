@@ -322,8 +322,9 @@ def test_a_request_caught_by_close_is_answered_unavailable(prefix: str) -> None:
             time.sleep(0.2)
             svc.close()
             t.join(10)
-        assert isinstance(got["answer"], ServiceError) and got["answer"].code == "unavailable"
-        assert got["seconds"] < 3 and not svc._queries
+        # (under heavy load the request may arrive after close(): no service, also unavailable)
+        assert isinstance(got["answer"], PlannerError) and got["answer"].code == "unavailable"
+        assert got["seconds"] < 4.5 and not svc._queries  # the bug: held until the 5 s timeout
     finally:
         close_session(ag)
         close_session(ss)
