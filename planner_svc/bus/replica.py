@@ -65,17 +65,6 @@ class Inbox:
                     self._waiting.setdefault(e.seq, e)
             self.cv.notify_all()
 
-    def ready(self, applied: int) -> list[ReplicaEntry]:
-        """Take the entries that follow ``applied`` without a gap, in order (caller holds ``cv``)."""
-        out = []
-        for s in [s for s in self._waiting if s <= applied]:
-            del self._waiting[s]
-        nxt = applied + 1
-        while nxt in self._waiting:
-            out.append(self._waiting.pop(nxt))
-            nxt += 1
-        return out
-
     def peek(self, applied: int) -> ReplicaEntry | None:
         """The entry that follows ``applied``, left in place until it is applied (so that what
         a replica holds is always visible, also while it applies); drops older ones (caller

@@ -427,23 +427,8 @@ class Engine:
         job = self.jobs.pop(ev.job, None)
         if job is None:
             raise InternalError(f"plan_finished for job {ev.job}, which is not running")
-        wrong = None  # an outcome that cannot be this job's (a bug of the caller): recomputed
-        if outcome is None:
-            pass
-        elif job.kind == "decide" and (
-            not isinstance(outcome, Decision | PlannerError)
-            or (
-                isinstance(outcome, Decision) and job.config is not None and outcome.path[0] != job.config.pos
-            )
-        ):
-            wrong = f"the outcome given for decide job {ev.job} is not a decision at its configuration"
-        elif job.kind == "plan" and (
-            isinstance(outcome, Decision)
-            or (not isinstance(outcome, PlannerError) and outcome.task != job.task)
-        ):
-            wrong = f"the outcome given for job {ev.job} is not for its task"
-        if wrong is not None:
-            out.append(Logged("internal", wrong + "; computed here instead"))
+        if outcome is not None and not _outcome_fits(job, outcome):  # a bug of the caller
+            out.append(Logged("internal", f"the outcome given for job {ev.job} is not its own: recomputed"))
             outcome = None
         if outcome is None:
             outcome = job.run()
@@ -770,10 +755,7 @@ class Engine:
             # one from which the goal can still be reached (statuses that change: lifetimes, the
             # latest policy): say so, but do not end the task.  Its next request decides,
             # wherever it stands (the route it walks is not this plan's: it replans from there).
-            if cum is None:
-                cum = path_costs(self.maps[task.map_id].graph, d, self._knowledge(task))
-            plan_id = task.plan.plan_id
-            note = Route(self._new_decision(), d.kind, d.path, cum, d.expected_cost, d.p_success, plan_id)
+            note = self._route(task, d, cum)
             update = PlanUpdate(task.agent, task.task_id, old.decision, reason, self._action(task, note, 0))
             out.append(SendUpdate(task.agent, update))
             return
@@ -786,10 +768,7 @@ class Engine:
     def _issue(self, task: AgentTask, d: Decision, cum: tuple[float, ...] | None = None) -> Route:
         """Make ``d`` the agent's route (a new decision id) and follow its state consequences.
         ``cum``: the path's cumulative costs, if known (else computed and checked here)."""
-        if cum is None:
-            cum = path_costs(self.maps[task.map_id].graph, d, self._knowledge(task))
-        plan_id = task.plan.plan_id if task.plan is not None else 0
-        route = Route(self._new_decision(), d.kind, d.path, cum, d.expected_cost, d.p_success, plan_id)
+        route = self._route(task, d, cum)
         task.route = route
         task.point = d.path[-1]
         task.decisions += 1
@@ -800,6 +779,13 @@ class Engine:
             task.state = step(task.state, Trigger.PROVE_UNREACHABLE)
             task.allowed = {d.path[0]}
         return route
+
+    def _route(self, task: AgentTask, d: Decision, cum: tuple[float, ...] | None = None) -> Route:
+        """``d`` as a route with a new decision id (``cum`` as in :meth:`_issue`)."""
+        if cum is None:
+            cum = path_costs(self.maps[task.map_id].graph, d, self._knowledge(task))
+        plan_id = task.plan.plan_id if task.plan is not None else 0
+        return Route(self._new_decision(), d.kind, d.path, cum, d.expected_cost, d.p_success, plan_id)
 
     # ------------------------------------------------------------------ answers
 
@@ -1004,6 +990,16 @@ class Engine:
         return memo
 
 
+def _outcome_fits(job: PlanJob, outcome: JobResult) -> bool:
+    """Could ``outcome`` be ``job``'s?  (A decision at its configuration, or a plan outcome for
+    its task; an error fits either.)"""
+    if isinstance(outcome, PlannerError):
+        return True
+    if job.kind == "decide":
+        return isinstance(outcome, Decision) and job.config is not None and outcome.path[0] == job.config.pos
+    return not isinstance(outcome, Decision) and outcome.task == job.task
+
+
 def _moved_on(pending: list[Pending]) -> list[bool]:
     """For each waiting request: is it a next-action followed by one at another vertex?"""
     out = [False] * len(pending)
@@ -1023,7 +1019,7 @@ def _can_reach(g: UGraph, goal: int, k: Knowledge) -> set[int]:
         for w, _ in g.certain_out[u]:
             into[w].append(u)
         for w, _, s in g.switch_out[u]:
-            if not (k.known >> s & 1) or k.on >> s & 1:
+            if not k.off >> s & 1:  # open or unknown
                 into[w].append(u)
     seen = {goal}
     todo = [goal]

@@ -45,14 +45,11 @@ def test_the_log_inbox_and_report_buffer() -> None:
     assert log.last == 1 and log.page(1) == (entry(1),) and log.page(2) == ()
     box = Inbox()
     box.put([entry(3), entry(2), entry(1), entry(5)], applied=1)  # 1 is applied already
-    with box.cv:
-        assert box.ready(1) == [entry(2), entry(3)] and box.gap(3) == 4
+    assert box.following(1) == [entry(2), entry(3)] and box.highest() == 5
+    with box.cv:  # an entry stays held (visible to peers and to failover) until it is applied
+        assert box.peek(1) == entry(2) and box.peek(1) == entry(2)
+        assert box.peek(2) == entry(3) and box.peek(3) is None and box.gap(3) == 4
     assert box.following(3) == [] and box.highest() == 5
-    held = Inbox()  # what the applier uses: an entry stays held (visible) until it is applied
-    held.put([entry(2), entry(3)], applied=1)
-    with held.cv:
-        assert held.peek(1) == entry(2) and held.peek(1) == entry(2)
-        assert held.peek(2) == entry(3) and held.highest() == 3  # 2 applied: dropped, 3 still held
     buf = ReportBuffer()
     r1, r2 = SwitchReport("lab-door", True), SwitchReport("yard-gate", False)
     buf.received("a", r1)

@@ -601,7 +601,11 @@ def test_a_decision_for_another_configuration_is_not_used() -> None:
     outs = d.engine.apply(PlanFinished(d.now(), job), Decision("goal", (hw, he), 20.0, 20.0, 1.0))
     assert [o.code for o in outs if isinstance(o, Logged)] == ["internal"]
     (reply,) = [o.answer for o in outs if isinstance(o, SendReply) and o.rid == rid]
-    assert isinstance(reply, Action) and reply.at == "lobby" and reply.path == ("lobby", "yard")
+    fresh, _, job2 = _decide_job_waiting()  # the same job, left to the engine to run
+    done = fresh.engine.apply(PlanFinished(fresh.now(), job2))
+    (own,) = [o.answer for o in done if isinstance(o, SendReply)]
+    assert isinstance(reply, Action) and isinstance(own, Action) and reply.at == "lobby"
+    assert (reply.kind, reply.path, reply.expected_cost) == (own.kind, own.path, own.expected_cost)
 
 
 def test_a_decision_that_fails_its_checks_answers_the_request_with_the_error() -> None:
