@@ -7,32 +7,57 @@ from planner_svc.fleet.records import AgentTask, MapEntry, Route
 from planner_svc.fleet.states import TaskState
 from planner_svc.messages import Action, PlanSummary, TaskAssigned
 
+ACTION_FIELDS = (
+    "agent",
+    "task",
+    "decision",
+    "kind",
+    "at",
+    "state",
+    "plan",
+    "planner",
+    "map",
+    "knowledge_version",
+    "next_hop",
+    "path",
+    "purpose",
+    "path_cost",
+    "expected_cost",
+    "p_success",
+    "optimal",
+    "map_version",
+)
+"""The fields :func:`action` gives, in :class:`Action`'s order (it builds the answer of every
+next-action positionally: a tenth of the time of keywords; a test checks this order)."""
+
 
 def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
     """The answer for route ``r`` from its ``i``-th vertex."""
     g = m.graph
     plan = task.plan
-    path = tuple(map(g.vertex_ids.__getitem__, r.path[i:]))
-    moving = r.kind in ("explore", "goal")
+    path = tuple(map(g.vertex_ids.__getitem__, r.path[i:] if i else r.path))
+    kind = r.kind
+    moving = kind == "explore" or kind == "goal"
+    base = r.cum[i]
     return Action(
-        agent=task.agent,
-        task=task.task_id,
-        decision=r.decision,
-        kind="move" if moving else ("arrived" if r.kind == "arrived" else "unreachable"),
-        at=path[0],
-        state=task.state.value,
-        plan=r.plan_id,
-        planner=plan.summary.planner if plan else task.planner,
-        map=task.map_id,
-        knowledge_version=m.knowledge.version,
-        next_hop=path[1] if moving and len(path) > 1 else None,
-        path=path,
-        purpose="explore" if r.kind == "explore" else ("goal" if r.kind == "goal" else None),
-        path_cost=r.cum[-1] - r.cum[i],
-        expected_cost=r.expected - r.cum[i],
-        p_success=r.p_success,
-        optimal=plan.plan.optimal if plan else False,
-        map_version=g.spec.version,
+        task.agent,
+        task.task_id,
+        r.decision,
+        "move" if moving else ("arrived" if kind == "arrived" else "unreachable"),
+        path[0],
+        task.state.value,
+        r.plan_id,
+        plan.summary.planner if plan else task.planner,
+        task.map_id,
+        m.knowledge.version,
+        path[1] if moving and len(path) > 1 else None,
+        path,
+        ("explore" if kind == "explore" else "goal") if moving else None,  # purpose
+        r.cum[-1] - base,
+        r.expected - base,
+        r.p_success,
+        plan.plan.optimal if plan else False,
+        g.spec.version,
     )
 
 

@@ -54,9 +54,9 @@ hashing of strings.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
-from dataclasses import replace
 
 import msgspec
 
@@ -88,7 +88,9 @@ from planner_svc.fleet.records import (
     PlanRec,
     Route,
     check_name,
+    obs_masks,
     path_costs,
+    with_masks,
     with_obs,
 )
 from planner_svc.fleet.states import TaskState, Trigger, step
@@ -371,10 +373,15 @@ class Engine:
             raise PositionInconsistent(
                 f"{ev.agent!r} reports position {req.at!r}, which is not on the route it was given: {route}"
             )
-        obs = self._observations(m, req.observations, at)
         k = self._knowledge(task)
-        self._check_conflicts(m, k, obs, ev.agent, at, ev.time_ns)
-        after = with_obs(k, obs)
+        obs: list[tuple[int, bool]] = []
+        after = k
+        if req.observations:
+            obs = self._observations(m, req.observations, at)
+            mask, on = obs_masks(obs)
+            if k.known & mask & (k.on ^ on):  # (some contradict what the agent plans with)
+                self._check_conflicts(m, k, obs, ev.agent, at, ev.time_ns)
+            after = with_masks(k, mask, on)
         missing = g.incident[at] & ~after.known
         if missing and at != task.goal:
             names = [s.id for s in g.switches if missing >> s.index & 1]
@@ -382,8 +389,10 @@ class Engine:
                 f"the status of switches {names} at {req.at!r} must be observed (send them as observations)"
             )
         # -- validated
-        task.own = with_obs(task.own, obs)
-        self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out, _ttls(m, req.observations))
+        if obs:  # (nothing to learn from a request without observations: a re-ask)
+            task.own = after if task.own is k else with_masks(task.own, mask, on)
+            ttl = _ttls(m, req.observations) if any(o.ttl_ns is not None for o in req.observations) else None
+            self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out, ttl)
         task.pos = at
         if task.state in (TaskState.PLANNING, TaskState.REPLANNING) or task.job is not None:
             task.pending.append(Pending(ev.rid, "next", at))
@@ -617,7 +626,7 @@ class Engine:
         assert plan is not None
         g = self.maps[task.map_id].graph
         if at == task.goal:
-            route = self._issue(task, Decision("arrived", (at,), 0.0, 0.0, 1.0))
+            route = self._issue(task, _arrival(at), (0.0,))
             self._reply(task, rid, self._action(task, route, 0), out)
             return
         k = self._knowledge(task)
@@ -744,7 +753,7 @@ class Engine:
         assert old is not None and task.plan is not None
         same_route = d.kind == old.kind and d.path == old.path
         if same_route and math.isclose(d.expected_cost, old.expected, rel_tol=REL_TOL, abs_tol=REL_TOL):
-            task.route = replace(old, plan_id=task.plan.plan_id)
+            task.route = msgspec.structs.replace(old, plan_id=task.plan.plan_id)
             task.point = old.path[-1]
             return
         reason = "cost_changed" if same_route else "route_changed"
@@ -836,8 +845,10 @@ class Engine:
         if not obs:
             return
         kn = m.knowledge
-        if not ttl and all(kn.known >> s & 1 and bool(kn.on >> s & 1) == o for s, o in obs):
-            return  # duplicates only
+        if not ttl:
+            mask, on = obs_masks(obs)
+            if kn.known & mask == mask and kn.on & mask == on:
+                return  # duplicates only
         merge = kn.merge(obs, source, at, t, now_ns=now, ttl_ns=ttl)
         g = m.graph
         for c in merge.conflicts:
@@ -872,6 +883,8 @@ class Engine:
     def _expire(self, now: int, out: list[Output]) -> None:
         """Forget the statuses whose lifetime ended by ``now`` (module doc)."""
         due = [i for i, m in self.maps.items() if (t := m.knowledge.next_expiry()) is not None and t <= now]
+        if not due:  # (every event passes here)
+            return
         for map_id in sorted(due):
             m = self.maps[map_id]
             gone = m.knowledge.expire(now)
@@ -988,6 +1001,12 @@ class Engine:
         while len(self.cache) > self.config.plan_cache:
             self.cache.popitem(last=False)
         return memo
+
+
+@functools.lru_cache(maxsize=4096)
+def _arrival(at: int) -> Decision:
+    """The decision at the goal ``at`` (one per goal vertex, shared: a Decision is immutable)."""
+    return Decision("arrived", (at,), 0.0, 0.0, 1.0)
 
 
 def _outcome_fits(job: PlanJob, outcome: JobResult) -> bool:

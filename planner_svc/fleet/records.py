@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import msgspec
+
 from planner_svc.errors import InternalError, InvalidRequest
 from planner_svc.fleet.knowledge import SharedKnowledge
 from planner_svc.fleet.states import TaskState
@@ -55,9 +57,10 @@ class PlanRec:
     memo: Memo
 
 
-@dataclass(frozen=True, slots=True)
-class Route:
-    """The last route an agent was given (it starts at the agent's last reported vertex)."""
+class Route(msgspec.Struct, frozen=True):
+    """The last route an agent was given (it starts at the agent's last reported vertex).
+    (Route and Pending are msgspec Structs, not frozen dataclasses, because one or two are
+    made for every answer: a Struct is made in a tenth of the time.)"""
 
     decision: int
     kind: str  # a Decision kind: explore, goal, arrived, unreachable
@@ -68,8 +71,7 @@ class Route:
     plan_id: int
 
 
-@dataclass(frozen=True, slots=True)
-class Pending:
+class Pending(msgspec.Struct, frozen=True):
     """A request waiting for a job: ``kind`` ``assign`` or ``next`` (at vertex ``at``)."""
 
     rid: int | None
@@ -102,6 +104,21 @@ class AgentTask:
     pending: list[Pending] = field(default_factory=list)
     decisions: int = 0
     replans: int = 0
+
+
+def obs_masks(obs: list[tuple[int, bool]]) -> tuple[int, int]:
+    """The switches of ``obs`` and those of them seen open, as bit masks."""
+    mask = on = 0
+    for s, is_open in obs:
+        mask |= 1 << s
+        if is_open:
+            on |= 1 << s
+    return mask, on
+
+
+def with_masks(k: Knowledge, mask: int, on: int) -> Knowledge:
+    """``k`` with the statuses of the switches in ``mask`` set to ``on``'s bits (:func:`obs_masks`)."""
+    return Knowledge(k.known | mask, (k.on & ~mask) | on)
 
 
 def with_obs(k: Knowledge, obs: list[tuple[int, bool]]) -> Knowledge:

@@ -621,3 +621,13 @@ def test_a_decision_that_fails_its_checks_answers_the_request_with_the_error() -
     while d.jobs:
         d.finish()
     assert isinstance(d.answer(d.last_rid), Action)
+
+
+def test_actions_are_built_in_the_order_of_their_fields() -> None:
+    """``answers.action`` builds every Action positionally (for speed): the order it assumes
+    must be the Struct's own, so that a field added or moved breaks here, not on the wire."""
+    from planner_svc.fleet.answers import ACTION_FIELDS
+    from planner_svc.messages import Action
+
+    assert Action.__struct_fields__[: len(ACTION_FIELDS)] == ACTION_FIELDS
+    assert set(Action.__struct_fields__[len(ACTION_FIELDS) :]) == {"reason"}  # (never set by action)
