@@ -64,9 +64,9 @@ import itertools
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Literal, cast
+from typing import Any, Literal, Protocol, cast
 
 import msgspec
 import zenoh
@@ -105,13 +105,24 @@ from planner_svc.messages import (
     encode,
 )
 from planner_svc.model.spec import MapSpec
+from planner_svc.record.format import CANONICAL
 
 from .keys import DEFAULT_PREFIX, Keys
 from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
-Recorder = Callable[[Event, list[Output]], None]
+
+
+class Recorder(Protocol):
+    """What records events (:class:`planner_svc.record.Recorder`): called with each event, its
+    outputs and the JSON of its replies by ``rid`` (each answer is encoded once)."""
+
+    def __call__(
+        self, event: Event, outputs: list[Output], answers: Mapping[int, bytes] | None = None, /
+    ) -> None: ...
+
+
 Role = Literal["single", "leader", "follower", "joining"]
 
 
@@ -329,15 +340,18 @@ class PlannerService:
             outs = self.engine.apply(event, outcome)
             if self.role == "leader":
                 self._replicate(event)
-            if self.recorder is not None:
-                self.recorder(event, outs)
+            wire = None
+            if self.recorder is not None:  # (each answer encoded once, for the file and the reply)
+                wire = {o.rid: CANONICAL.encode(o.answer) for o in outs if type(o) is SendReply}
+                self.recorder(event, outs, wire)
             for o in outs:  # answers first: a reply never waits for publications
                 if isinstance(o, SendReply):
-                    self._dispatch(o, jobs)
+                    self._dispatch(o, jobs, wire)
             for o in outs:
                 if not isinstance(o, SendReply):
                     self._dispatch(o, jobs)
-        self._start_jobs(jobs)
+        if jobs:
+            self._start_jobs(jobs)
         return outs
 
     def _start_jobs(self, jobs: list[PlanJob]) -> None:
@@ -347,11 +361,11 @@ class PlannerService:
             with contextlib.suppress(RuntimeError):  # the pool shut down meanwhile
                 self._pool.submit(self._run, job)
 
-    def _dispatch(self, o: Output, jobs: list[PlanJob]) -> None:
+    def _dispatch(self, o: Output, jobs: list[PlanJob], wire: dict[int, bytes] | None = None) -> None:
         if isinstance(o, SendReply):
             held = self._queries.pop(o.rid, None)
             if held is not None:
-                self._send(held[0], held[1], o.answer)
+                self._send(held[0], held[1], o.answer, None if wire is None else wire.get(o.rid))
         elif isinstance(o, SendUpdate):
             self._put(self.keys.updates(o.agent), o.update)
         elif isinstance(o, SendKnowledge):
@@ -370,12 +384,15 @@ class PlannerService:
         except Exception:  # a bug: keep the worker and the service alive, and say so
             log.exception("planning job %s failed", job.job)
 
-    def _send(self, q: zenoh.Query, key: str, answer: msgspec.Struct) -> None:
+    def _send(self, q: zenoh.Query, key: str, answer: msgspec.Struct, data: bytes | None = None) -> None:
+        """Answer ``q`` with ``answer`` (``data``: its JSON, if encoded already) and end it."""
         try:
+            if data is None:
+                data = encode(answer)
             if isinstance(answer, ErrorReply):
-                q.reply_err(encode(answer), encoding=JSON)
+                q.reply_err(data, encoding=JSON)
             else:
-                q.reply(key, encode(answer), encoding=JSON)
+                q.reply(key, data, encoding=JSON)
         except zenoh.ZError as exc:
             log.warning("could not answer %s: %s", key, exc)
         finally:

@@ -208,26 +208,37 @@ class Recorder:
         self._compactions: list[threading.Thread] = []
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
+        self._flush_every = self.options.flush_every
+        self._fsync = self.options.fsync
 
     # ------------------------------------------------------------------ recording
 
-    def __call__(self, event: Event, outputs: list[Output]) -> None:
+    def __call__(
+        self, event: Event, outputs: list[Output], answers: Mapping[int, bytes] | None = None, /
+    ) -> None:
+        """Record ``event`` and its ``outputs``.  ``answers``: the JSON the caller sends for
+        the :class:`SendReply` outputs, by ``rid``, if it has encoded them already (with
+        :data:`~planner_svc.record.format.CANONICAL`): they are recorded as they are, not
+        encoded again."""
         with self._lock:
             if self._closed or self.failed is not None:
                 self.lost += 1
                 return
             before = self.events
             try:
-                self._record(event, outputs)
+                self._record(event, outputs, answers)
             except (OSError, ValueError) as exc:  # ValueError: a write to a closed file
                 self._fail(exc)
                 self.lost += self.events == before  # (an event that failed at its flush is counted)
 
-    def _record(self, event: Event, outputs: list[Output]) -> None:
+    def _record(self, event: Event, outputs: list[Output], answers: Mapping[int, bytes] | None) -> None:
         """Record one event (on the engine lock: kept lean; ``bench_record.py`` measures it)."""
         t = event.time_ns if event.time_ns > self._last_time else self._last_time
-        if self._writer is None:
+        w = self._writer
+        if w is None:
             self._open_segment(t)
+            w = self._writer
+            assert w is not None
         self._last_time = t
         visible = False
         for o in outputs:
@@ -235,25 +246,24 @@ class Recorder:
                 visible = True
                 break
         seq = self.events + 1
-        every = self.options.flush_every
+        oseq = self.outputs + 1
+        every = self._flush_every
         if every != 1:  # encoded at the next flush, off the answers' path (module doc)
-            self._pending.append((t, event, outputs, seq, self.outputs + 1))
+            self._pending.append((t, event, outputs, seq, oseq))
             self.events = seq
             self.outputs += len(outputs)
             self._unflushed += visible
             if (every and self._unflushed >= every) or len(self._pending) >= MAX_PENDING:
                 self._flush()
         else:
-            w = self._writer
-            assert w is not None
-            ev, data = self._encode(event, outputs, seq, self.outputs + 1)
+            ev, data = self._encode(event, outputs, seq, oseq, answers)
             if visible and type(event) is not MapLoaded:
-                w.write_event(t, event.time_ns, self._channels, (seq, self.outputs + 1), ev, data)  # 1 write
-                if self.options.fsync:
+                w.write_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)  # 1 write
+                if self._fsync:
                     assert self._file is not None
                     os.fsync(self._file.fileno())
             else:
-                w.add_event(t, event.time_ns, self._channels, (seq, self.outputs + 1), ev, data)
+                w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)
                 if type(event) is MapLoaded:
                     self._map_loaded(w, event, outputs, seq)
                 if visible or w.buffered >= self.options.chunk_size:
@@ -264,15 +274,21 @@ class Recorder:
             self._close_segment()
 
     @staticmethod
-    def _encode(event: Event, outputs: list[Output], seq: int, oseq: int) -> tuple[bytes, list[bytes]]:
+    def _encode(
+        event: Event, outputs: list[Output], seq: int, oseq: int, answers: Mapping[int, bytes] | None = None
+    ) -> tuple[bytes, list[bytes]]:
         """The envelopes' JSON, built around the canonical bytes of each record: exactly what
         msgspec writes for :class:`EventRecord` and :class:`OutputRecord` (a test checks it),
-        with less work."""
+        with less work.  A reply whose answer is in ``answers`` is framed around those bytes
+        (:class:`SendReply`'s fields in order: its tag, ``rid``, ``agent``, ``answer``)."""
         encode = CANONICAL.encode
-        data = [
-            b'{"seq":%d,"event":%d,"index":%d,"output":%b}' % (oseq + i, seq, i, encode(o))
-            for i, o in enumerate(outputs)
-        ]
+        data = []
+        for i, o in enumerate(outputs):
+            if answers is not None and type(o) is SendReply and (a := answers.get(o.rid)) is not None:
+                body = b'{"type":"reply","rid":%d,"agent":%b,"answer":%b}' % (o.rid, encode(o.agent), a)
+            else:
+                body = encode(o)
+            data.append(b'{"seq":%d,"event":%d,"index":%d,"output":%b}' % (oseq + i, seq, i, body))
         return b'{"seq":%d,"outputs":%d,"event":%b}' % (seq, len(outputs), encode(event)), data
 
     def _drain(self) -> None:
@@ -324,6 +340,7 @@ class Recorder:
 
     def _open_segment(self, t: int) -> None:
         self._segment += 1
+        f: IO[bytes]
         if self._stream_sink is not None:
             if self._segment > 0:
                 raise ValueError("a stream recorder writes one segment only")

@@ -476,17 +476,24 @@ def test_our_mcap_writer_agrees_with_the_official_readers(flush_each: bool) -> N
     assert len(list(NonSeekingReader(io.BytesIO(raw)).iter_messages())) == n
 
 
-def test_the_fast_envelopes_are_what_msgspec_writes() -> None:
+@pytest.mark.parametrize("answers", [False, True], ids=["encoded-here", "answers-given"])
+def test_the_fast_envelopes_are_what_msgspec_writes(answers: bool) -> None:
     """The recorder builds the envelopes' JSON around the records' canonical bytes; it must be
-    exactly ``CANONICAL.encode(EventRecord(...))`` and ``OutputRecord(...)``."""
+    exactly ``CANONICAL.encode(EventRecord(...))`` and ``OutputRecord(...)``, also when the
+    service hands it the replies' JSON (``answers``: what it sends, encoded once)."""
+    from planner_svc.messages import SendReply
     from planner_svc.record.format import EventRecord, OutputRecord
 
     d = fleet_run()
     buf = io.BytesIO()
     rec = Recorder(None, d.engine.config, stream=buf, options=RecordOptions(compact=False))
+    replies = 0
     for ev, outs in zip(d.events, d.outputs, strict=True):
-        rec(ev, outs)
+        given = {o.rid: CANONICAL.encode(o.answer) for o in outs if isinstance(o, SendReply)}
+        replies += len(given)
+        rec(ev, outs, given if answers else None)
     rec.close()
+    assert replies >= 10
     buf.seek(0)
     msgs = [(c.topic, m.data) for _, c, m in make_reader(buf).iter_messages(log_time_order=False)]
     want = []
