@@ -10,7 +10,10 @@ the size of a next-action answer.  The measuring process is a zenoh client.
    re-assigning from the plan cache at each arrival), measured in alternating blocks with the
    bare get/reply round trip, and the ratio of the medians.  The bare round trip is measured
    twice: waiting for the end of the query (``list(get(...))``, the ratios' reference), and
-   done at the first reply, as ``planner_svc.client`` is (a few us less).
+   done at the first reply, as ``planner_svc.client`` is (a few us less).  ``--rounds`` fresh
+   service processes (default 3; the last one also runs parts 2 and 3): which core a process
+   lands on moves a single run's ratio by several per cent, so the table gives the medians
+   over all rounds' samples, and each round's own ratio.
 2. **Concurrency**: N agents (threads over a few client sessions) walking tasks in one hidden
    world for T seconds: throughput, p50/p99, errors, and the service's RSS over the run.
 3. **Replan latency**: an agent's route is invalidated by another agent's report; time from
@@ -228,22 +231,11 @@ def replans(session: zenoh.Session, trials: int) -> list[float]:
 # --------------------------------------------------------------------------- main
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--queries", type=int, default=2000, help="latency samples per kind (default 2000)")
-    ap.add_argument("--block", type=int, default=100, help="samples per alternating block")
-    ap.add_argument("--agents", type=int, default=20, help="concurrent agents (issue target: 200)")
-    ap.add_argument("--seconds", type=float, default=5.0, help="concurrent run time (issue target: 30)")
-    ap.add_argument("--sessions", type=int, default=4, help="client sessions the agents share")
-    ap.add_argument("--replans", type=int, default=30, help="replan trials")
-    ap.add_argument("--workers", type=int, default=2, help="service planning workers")
-    ap.add_argument("--json", action="store_true", help="also print the raw figures as JSON")
-    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
-    if args.child:
-        return child(args.port, args.replans, args.workers)
-
+def run_service(
+    args: argparse.Namespace, full: bool
+) -> tuple[dict[str, list[float]], dict[str, Any], list[float], Any] | None:
+    """Start a service process, measure (latency; with ``full`` also the concurrent run and the
+    replans), stop it."""
     port = free_port()
     proc = subprocess.Popen(
         [sys.executable, __file__, "--child", "--port", str(port), "--replans", str(args.replans),
@@ -257,11 +249,13 @@ def main(argv: list[str] | None = None) -> int:
     if proc.stdout.readline().strip() != "READY":
         proc.kill()
         print("the service process did not start", file=sys.stderr)
-        return 1
+        return None
     sessions = [
         zenoh.open(make_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
-        for _ in range(args.sessions)
+        for _ in range(args.sessions if full else 1)
     ]
+    conc: dict[str, Any] = {}
+    rep: list[float] = []
     try:
         end = time.monotonic() + 20
         while True:
@@ -273,8 +267,9 @@ def main(argv: list[str] | None = None) -> int:
                     raise
                 time.sleep(0.1)
         lat = latency(sessions[0], args.queries, args.block)
-        conc = concurrent(sessions, args.agents, args.seconds, proc.pid)
-        rep = replans(sessions[0], args.replans)
+        if full:
+            conc = concurrent(sessions, args.agents, args.seconds, proc.pid)
+            rep = replans(sessions[0], args.replans)
         st = status(sessions[0], prefix=PREFIX)
     finally:
         for s in sessions:
@@ -282,12 +277,52 @@ def main(argv: list[str] | None = None) -> int:
         proc.send_signal(signal.SIGTERM)
         proc.wait(30)
         proc.stdout.close()
+    return lat, conc, rep, st
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--queries", type=int, default=2000, help="latency samples per kind and round (default 2000)"
+    )
+    ap.add_argument(
+        "--rounds", type=int, default=3, help="fresh service processes for the latency part (default 3)"
+    )
+    ap.add_argument("--block", type=int, default=100, help="samples per alternating block")
+    ap.add_argument("--agents", type=int, default=20, help="concurrent agents (issue target: 200)")
+    ap.add_argument("--seconds", type=float, default=5.0, help="concurrent run time (issue target: 30)")
+    ap.add_argument("--sessions", type=int, default=4, help="client sessions the agents share")
+    ap.add_argument("--replans", type=int, default=30, help="replan trials")
+    ap.add_argument("--workers", type=int, default=2, help="service planning workers")
+    ap.add_argument("--json", action="store_true", help="also print the raw figures as JSON")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        return child(args.port, args.replans, args.workers)
+
+    lat: dict[str, list[float]] = {}
+    rounds: list[dict[str, float]] = []
+    conc: dict[str, Any] = {}
+    rep: list[float] = []
+    for r in range(max(1, args.rounds)):  # a fresh service process per round; the last one also
+        full = r == max(1, args.rounds) - 1  # runs the concurrent and replan parts
+        got = run_service(args, full)
+        if got is None:
+            return 1
+        lat_r, conc_r, rep_r, st = got
+        for k, v in lat_r.items():
+            lat.setdefault(k, []).extend(v)
+        base = statistics.median(lat_r["bare"])
+        rounds.append({k: statistics.median(v) / base for k, v in lat_r.items()})
+        if full:
+            conc, rep = conc_r, rep_r
 
     med = {k: statistics.median(v) * 1e6 for k, v in lat.items()}
     p99 = {k: pct(v, 0.99) * 1e6 for k, v in lat.items()}
     rss = conc["rss_kb"]
     print(f"planner-svc service benchmark ({os.cpu_count()} cores; service in its own process, loopback)\n")
-    print("| measurement | n | median | p99 | ratio to bare (median) |")
+    print("| measurement | n | median | p99 | ratio to bare (median; per round) |")
     print("|---|---:|---:|---:|---:|")
     print(
         f"| bare zenoh get/reply | {len(lat['bare'])} | {med['bare']:.0f} us | {p99['bare']:.0f} us | 1.00 |"
@@ -295,7 +330,9 @@ def main(argv: list[str] | None = None) -> int:
     for k, label in (("bare_first", "bare zenoh get, done at the first reply (as the client library is)"),
                      ("reask", "next-action, known plan: re-ask on the route"),
                      ("walk", "next-action, known plan: decision points of a walk")):  # fmt: skip
-        print(f"| {label} | {len(lat[k])} | {med[k]:.0f} us | {p99[k]:.0f} us | {med[k] / med['bare']:.2f} |")
+        per = ", ".join(f"{r[k]:.2f}" for r in rounds)
+        ratio = f"{med[k] / med['bare']:.2f} ({per})"
+        print(f"| {label} | {len(lat[k])} | {med[k]:.0f} us | {p99[k]:.0f} us | {ratio} |")
     print(
         f"| {conc['agents']} agents for {conc['seconds']} s: {conc['per_second']:.0f} answers/s,"
         f" {len(conc['errors'])} errors | {conc['answers']} | {conc['p50_us']:.0f} us"
@@ -316,7 +353,12 @@ def main(argv: list[str] | None = None) -> int:
     if conc["errors"]:
         print("errors:", *conc["errors"][:5], sep="\n  ")
     if args.json:
-        print(json.dumps({"median_us": med, "p99_us": p99, "concurrent": conc, "replan_s": rep}, indent=1))
+        print(
+            json.dumps(
+                {"median_us": med, "p99_us": p99, "rounds": rounds, "concurrent": conc, "replan_s": rep},
+                indent=1,
+            )
+        )
     return 0 if not conc["errors"] and len(rep) == args.replans else 1
 
 
