@@ -1,0 +1,224 @@
+"""Where recording's latency goes: service variants side by side; prints a markdown table.
+
+Each variant is a planner service in its own process (peer session on a free 127.0.0.1 port,
+multicast scouting off) with a different recorder in place:
+
+- ``off``: no recorder;
+- ``noop``: a recorder that does nothing (the service still encodes each answer once for it);
+- ``spin:N``: a recorder that busy-waits N microseconds (what any N us before the reply costs);
+- ``encode``: one that only builds the records' bytes (``Recorder._encode``), writes nothing;
+- ``record``: the real recorder, default policy (flushed before every answer), files in a
+  temporary directory;
+- ``record10``: the real recorder with ``flush_every=10``.
+
+A variant given twice needs a tag (``off off#2``: an A/A pair, the noise floor).
+
+One client walks the office map (the decision points of a known plan, re-assigning at each
+arrival) and re-asks on a route, in alternating blocks over all variants, so that each sees the
+same machine load; the table gives each variant's medians and their ratios to the first one.
+``--pin`` puts the services on CPU 1 and this client on CPU 0 (Linux ``taskset``), which
+removes most of the process-placement noise between variants (A/A within 2 % here); run it with
+``PYTHONHASHSEED=0`` for the same reason.  For the recording target itself, use
+``bench_record.py`` (real ``serve`` processes, unpinned).
+
+    PYTHONHASHSEED=0 python benchmarks/probe_recording.py off off#2 noop spin:2 spin:5 encode record --pin
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.service import PlannerService
+from planner_svc.client import PlannerClient, status
+from planner_svc.errors import PlannerError
+from planner_svc.fleet.sim import World, sample_world
+from planner_svc.model import load_map
+from planner_svc.record import Recorder, RecordOptions
+
+ROOT = Path(__file__).resolve().parents[1]
+OFFICE = ROOT / "planner_svc" / "examples" / "office.json"
+PREFIX = "probe/planner"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def make_recorder(variant: str, svc: PlannerService, tmp: Path) -> Any:
+    """The recorder a variant puts in the service (``None`` for ``off``)."""
+    variant = variant.split("#")[0]
+    if variant == "off":
+        return None
+    if variant == "noop":
+        return lambda event, outputs, answers=None: None
+    if variant.startswith("spin:"):
+        seconds = float(variant[5:]) * 1e-6
+        clock = time.perf_counter
+
+        def spin(event: Any, outputs: Any, answers: Any = None) -> None:
+            end = clock() + seconds
+            while clock() < end:
+                pass
+
+        return spin
+    if variant == "encode":
+        encode = Recorder._encode
+        return lambda event, outputs, answers=None: encode(event, outputs, 1, 1, answers)
+    if variant in ("record", "record10"):
+        every = 10 if variant == "record10" else 1
+        return Recorder(tmp, svc.engine.config, options=RecordOptions(flush_every=every, compact=False))
+    raise SystemExit(f"unknown variant {variant!r}")
+
+
+def child(port: int, variant: str) -> int:
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    sys.setswitchinterval(0.001)  # as planner-svc serve does
+    tmp = Path(tempfile.mkdtemp(prefix="probe-recording-"))
+    session = zenoh.open(make_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]))
+    svc = PlannerService(session, prefix=PREFIX, workers=2)
+    svc.recorder = make_recorder(variant, svc, tmp)
+    svc.load_map("office", load_map(OFFICE).spec)
+    svc.start()
+    print("READY", flush=True)
+    while not stop.wait(0.2):
+        pass
+    svc.close()
+    if isinstance(svc.recorder, Recorder):
+        svc.recorder.close()
+    close_session(session)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+def walk_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
+    got = 0
+    while got < n:
+        c.assign("office", "lobby", "lab")
+        at = "lobby"
+        for _ in range(50):
+            t = time.perf_counter()
+            a = c.next_action(at, world.observe(at))
+            out.append(time.perf_counter() - t)
+            got += 1
+            if a.kind != "move":
+                break
+            at = a.path[-1]
+
+
+def reask_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
+    c.assign("office", "lobby", "lab")
+    c.next_action("lobby", world.observe("lobby"))
+    for _ in range(n):
+        t = time.perf_counter()
+        c.next_action("lobby")
+        out.append(time.perf_counter() - t)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    default = ["off", "off#2", "noop", "spin:2", "spin:5", "encode", "record"]
+    ap.add_argument("variants", nargs="*", default=default, help=f"default: {' '.join(default)}")
+    ap.add_argument("--blocks", type=int, default=20, help="alternating blocks (default 20)")
+    ap.add_argument("--block", type=int, default=100, help="samples per block and kind (default 100)")
+    ap.add_argument("--pin", action="store_true", help="services on CPU 1, this client on CPU 0")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        return child(args.port, args.child)
+    for v in args.variants:
+        kind = v.split("#")[0]
+        if kind not in ("off", "noop", "encode", "record", "record10") and not kind.startswith("spin:"):
+            ap.error(f"unknown variant {v!r}")
+    if len(set(args.variants)) != len(args.variants):
+        ap.error("a variant twice: tag the second one, e.g. off#2 (an A/A pair)")
+    pin = ["taskset", "-c", "1"] if args.pin else []
+    if args.pin:
+        os.sched_setaffinity(0, {0})
+    ports = {v: free_port() for v in args.variants}
+    procs = {
+        v: subprocess.Popen(
+            [*pin, sys.executable, __file__, "--child", v, "--port", str(ports[v])],
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
+        for v in args.variants
+    }
+    sessions: dict[str, zenoh.Session] = {}
+    walk: dict[str, list[float]] = {v: [] for v in args.variants}
+    reask: dict[str, list[float]] = {v: [] for v in args.variants}
+    try:
+        for v, p in procs.items():
+            assert p.stdout is not None
+            if p.stdout.readline().strip() != "READY":
+                print(f"variant {v}: the service did not start", file=sys.stderr)
+                return 1
+            sessions[v] = zenoh.open(make_config(mode="client", connect=[f"tcp/127.0.0.1:{ports[v]}"]))
+            wait_ready(sessions[v])
+        clients = {v: PlannerClient(s, "probe", prefix=PREFIX, timeout=10) for v, s in sessions.items()}
+        world = sample_world(load_map(OFFICE), random.Random(11))
+        for c in clients.values():  # warm: plans cached, kernels compiled
+            walk_block(c, world, 300, [])
+        order = list(args.variants)
+        for b in range(args.blocks):
+            turn = order[b % len(order) :] + order[: b % len(order)]  # each goes first in turn
+            for v in turn:
+                walk_block(clients[v], world, args.block, walk[v])
+            for v in turn:
+                reask_block(clients[v], world, args.block, reask[v])
+        for c in clients.values():
+            c.close()
+    finally:
+        for s in sessions.values():
+            close_session(s)
+        for p in procs.values():
+            p.send_signal(signal.SIGTERM)
+        for p in procs.values():
+            p.wait(30)
+            if p.stdout is not None:
+                p.stdout.close()
+    base = args.variants[0]
+    mw, mr = statistics.median(walk[base]), statistics.median(reask[base])
+    print(f"recording probe ({os.cpu_count()} cores{', pinned' if args.pin else ''})\n")
+    print("| variant | walk median | ratio | re-ask median | ratio |")
+    print("|---|---:|---:|---:|---:|")
+    for v in args.variants:
+        w, r = statistics.median(walk[v]), statistics.median(reask[v])
+        print(f"| {v} | {w * 1e6:.1f} us | {w / mw:.3f} | {r * 1e6:.1f} us | {r / mr:.3f} |")
+    return 0
+
+
+def wait_ready(session: zenoh.Session) -> None:
+    end = time.monotonic() + 30
+    while True:
+        try:
+            status(session, prefix=PREFIX, timeout=1)
+            return
+        except PlannerError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
