@@ -64,7 +64,7 @@ import itertools
 import logging
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Literal, Protocol, cast
 
@@ -116,10 +116,10 @@ JSON = zenoh.Encoding.APPLICATION_JSON
 
 class Recorder(Protocol):
     """What records events (:class:`planner_svc.record.Recorder`): called with each event, its
-    outputs and the JSON of its replies by ``rid`` (each answer is encoded once)."""
+    outputs and, beside each reply, the JSON of its answer (each answer is encoded once)."""
 
     def __call__(
-        self, event: Event, outputs: list[Output], answers: Mapping[int, bytes] | None = None, /
+        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None = None, /
     ) -> None: ...
 
 
@@ -342,11 +342,11 @@ class PlannerService:
                 self._replicate(event)
             wire = None
             if self.recorder is not None:  # (each answer encoded once, for the file and the reply)
-                wire = {o.rid: CANONICAL.encode(o.answer) for o in outs if type(o) is SendReply}
+                wire = [CANONICAL.encode(o.answer) if type(o) is SendReply else None for o in outs]
                 self.recorder(event, outs, wire)
-            for o in outs:  # answers first: a reply never waits for publications
+            for i, o in enumerate(outs):  # answers first: a reply never waits for publications
                 if isinstance(o, SendReply):
-                    self._dispatch(o, jobs, wire)
+                    self._dispatch(o, jobs, None if wire is None else wire[i])
             for o in outs:
                 if not isinstance(o, SendReply):
                     self._dispatch(o, jobs)
@@ -361,11 +361,12 @@ class PlannerService:
             with contextlib.suppress(RuntimeError):  # the pool shut down meanwhile
                 self._pool.submit(self._run, job)
 
-    def _dispatch(self, o: Output, jobs: list[PlanJob], wire: dict[int, bytes] | None = None) -> None:
+    def _dispatch(self, o: Output, jobs: list[PlanJob], data: bytes | None = None) -> None:
+        """Act on one output (``data``: a reply's answer, encoded already)."""
         if isinstance(o, SendReply):
             held = self._queries.pop(o.rid, None)
             if held is not None:
-                self._send(held[0], held[1], o.answer, None if wire is None else wire.get(o.rid))
+                self._send(held[0], held[1], o.answer, data)
         elif isinstance(o, SendUpdate):
             self._put(self.keys.updates(o.agent), o.update)
         elif isinstance(o, SendKnowledge):

@@ -61,7 +61,7 @@ import os
 import platform
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO
@@ -214,12 +214,12 @@ class Recorder:
     # ------------------------------------------------------------------ recording
 
     def __call__(
-        self, event: Event, outputs: list[Output], answers: Mapping[int, bytes] | None = None, /
+        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None = None, /
     ) -> None:
-        """Record ``event`` and its ``outputs``.  ``answers``: the JSON the caller sends for
-        the :class:`SendReply` outputs, by ``rid``, if it has encoded them already (with
-        :data:`~planner_svc.record.format.CANONICAL`): they are recorded as they are, not
-        encoded again."""
+        """Record ``event`` and its ``outputs``.  ``answers``: beside each output (same
+        length), for a :class:`SendReply` the JSON of its answer as the caller sends it,
+        encoded already with :data:`~planner_svc.record.format.CANONICAL` (recorded as it is,
+        not encoded again), else ``None``."""
         with self._lock:
             if self._closed or self.failed is not None:
                 self.lost += 1
@@ -231,7 +231,7 @@ class Recorder:
                 self._fail(exc)
                 self.lost += self.events == before  # (an event that failed at its flush is counted)
 
-    def _record(self, event: Event, outputs: list[Output], answers: Mapping[int, bytes] | None) -> None:
+    def _record(self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None) -> None:
         """Record one event (on the engine lock: kept lean; ``bench_record.py`` measures it)."""
         t = event.time_ns if event.time_ns > self._last_time else self._last_time
         w = self._writer
@@ -275,16 +275,20 @@ class Recorder:
 
     @staticmethod
     def _encode(
-        event: Event, outputs: list[Output], seq: int, oseq: int, answers: Mapping[int, bytes] | None = None
+        event: Event,
+        outputs: list[Output],
+        seq: int,
+        oseq: int,
+        answers: Sequence[bytes | None] | None = None,
     ) -> tuple[bytes, list[bytes]]:
         """The envelopes' JSON, built around the canonical bytes of each record: exactly what
         msgspec writes for :class:`EventRecord` and :class:`OutputRecord` (a test checks it),
-        with less work.  A reply whose answer is in ``answers`` is framed around those bytes
+        with less work.  A reply whose answer is given in ``answers`` is framed around those bytes
         (:class:`SendReply`'s fields in order: its tag, ``rid``, ``agent``, ``answer``)."""
         encode = CANONICAL.encode
         data = []
         for i, o in enumerate(outputs):
-            if answers is not None and type(o) is SendReply and (a := answers.get(o.rid)) is not None:
+            if answers is not None and type(o) is SendReply and (a := answers[i]) is not None:
                 body = b'{"type":"reply","rid":%d,"agent":%b,"answer":%b}' % (o.rid, encode(o.agent), a)
             else:
                 body = encode(o)

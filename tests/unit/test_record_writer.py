@@ -489,8 +489,8 @@ def test_the_fast_envelopes_are_what_msgspec_writes(answers: bool) -> None:
     rec = Recorder(None, d.engine.config, stream=buf, options=RecordOptions(compact=False))
     replies = 0
     for ev, outs in zip(d.events, d.outputs, strict=True):
-        given = {o.rid: CANONICAL.encode(o.answer) for o in outs if isinstance(o, SendReply)}
-        replies += len(given)
+        given = [CANONICAL.encode(o.answer) if isinstance(o, SendReply) else None for o in outs]
+        replies += sum(a is not None for a in given)
         rec(ev, outs, given if answers else None)
     rec.close()
     assert replies >= 10
