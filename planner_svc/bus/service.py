@@ -64,9 +64,9 @@ import itertools
 import logging
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Literal, Protocol, cast
+from typing import Any, Literal, cast
 
 import msgspec
 import zenoh
@@ -114,13 +114,11 @@ log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 
-class Recorder(Protocol):
-    """What records events (:class:`planner_svc.record.Recorder`): called with each event, its
-    outputs and, beside each reply, the JSON of its answer (each answer is encoded once)."""
-
-    def __call__(
-        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None = None, /
-    ) -> None: ...
+Recorder = Callable[[Event, list[Output]], None]
+"""What records events: ``recorder(event, outputs)`` after every event.  A recorder whose
+``takes_answers`` attribute is true (:class:`planner_svc.record.Recorder`) is called with a
+third argument instead: beside each output, the JSON of a reply's answer, which the service
+then sends as it is (each answer encoded once)."""
 
 
 Role = Literal["single", "leader", "follower", "joining"]
@@ -341,9 +339,12 @@ class PlannerService:
             if self.role == "leader":
                 self._replicate(event)
             wire = None
-            if self.recorder is not None:  # (each answer encoded once, for the file and the reply)
+            rec = self.recorder
+            if rec is not None and getattr(rec, "takes_answers", False):  # (encoded once, for both)
                 wire = [CANONICAL.encode(o.answer) if type(o) is SendReply else None for o in outs]
-                self.recorder(event, outs, wire)
+                cast(Any, rec)(event, outs, wire)
+            elif rec is not None:
+                rec(event, outs)
             for i, o in enumerate(outs):  # answers first: a reply never waits for publications
                 if isinstance(o, SendReply):
                     self._dispatch(o, jobs, None if wire is None else wire[i])

@@ -213,8 +213,11 @@ class Recorder:
 
     # ------------------------------------------------------------------ recording
 
+    takes_answers = True
+    """The service may pass the replies' JSON as a third argument (:meth:`__call__`)."""
+
     def __call__(
-        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None = None, /
+        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None = None
     ) -> None:
         """Record ``event`` and its ``outputs``.  ``answers``: beside each output (same
         length), for a :class:`SendReply` the JSON of its answer as the caller sends it,

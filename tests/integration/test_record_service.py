@@ -19,7 +19,7 @@ from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.sim import sample_world, walk
-from planner_svc.messages import ANSWER_DECODER, Action, Answer, TaskAssigned
+from planner_svc.messages import ANSWER_DECODER, Action, Answer, Event, Output, TaskAssigned
 from planner_svc.record import Recorder, open_recordings
 from replay.check import check
 
@@ -109,3 +109,35 @@ def test_a_recorded_multi_agent_run_replays_exactly(prefix: str, tmp_path: Path)
         check=False,
     )
     assert p.returncode == 0 and "OK:" in p.stdout, p.stdout + p.stderr
+
+
+def test_any_two_argument_recorder_still_works(prefix: str) -> None:
+    """The service passes the replies' JSON only to recorders that say they take it
+    (``takes_answers``); a plain ``recorder(event, outputs)`` sees every event, as before."""
+    seen: list[tuple[str, int]] = []
+
+    def recorder(event: Event, outputs: list[Output]) -> None:
+        seen.append((type(event).__name__, len(outputs)))
+
+    port = free_port()
+    ss = zenoh.open(make_config(mode="peer", listen=[endpoint(port)]))
+    agents = None
+    try:
+        svc = PlannerService(ss, prefix=prefix, workers=1, recorder=recorder).start()
+        try:
+            svc.load_map("office", OFFICE.spec)
+            agents = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
+            wait_for_service(agents, prefix)
+            world = sample_world(OFFICE, random.Random(5))
+            with PlannerClient(agents, "plain", prefix=prefix, timeout=20) as c:
+                assert isinstance(c.assign("office", "lobby", "lab"), TaskAssigned)
+                a = c.next_action("lobby", world.observe("lobby"))
+                assert a.kind in ("move", "arrived", "unreachable")
+        finally:
+            svc.close()
+    finally:
+        if agents is not None:
+            close_session(agents)
+        close_session(ss)
+    kinds = [k for k, _ in seen]
+    assert kinds[0] == "MapLoaded" and kinds.count("Inbound") == 2, seen
