@@ -112,15 +112,11 @@ from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
-
-
 Recorder = Callable[[Event, list[Output]], None]
 """What records events: ``recorder(event, outputs)`` after every event.  A recorder whose
 ``takes_answers`` attribute is true (:class:`planner_svc.record.Recorder`) is called with a
 third argument instead: beside each output, the JSON of a reply's answer, which the service
 then sends as it is (each answer encoded once)."""
-
-
 Role = Literal["single", "leader", "follower", "joining"]
 
 

@@ -7,35 +7,13 @@ from planner_svc.fleet.records import AgentTask, MapEntry, Route
 from planner_svc.fleet.states import TaskState
 from planner_svc.messages import Action, PlanSummary, TaskAssigned
 
-ACTION_FIELDS = (
-    "agent",
-    "task",
-    "decision",
-    "kind",
-    "at",
-    "state",
-    "plan",
-    "planner",
-    "map",
-    "knowledge_version",
-    "next_hop",
-    "path",
-    "purpose",
-    "path_cost",
-    "expected_cost",
-    "p_success",
-    "optimal",
-    "map_version",
-)
-"""The fields :func:`action` gives, in :class:`Action`'s order (it builds the answer of every
-next-action positionally: a tenth of the time of keywords; a test checks this order)."""
-
 
 def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
-    """The answer for route ``r`` from its ``i``-th vertex."""
+    """The answer for route ``r`` from its ``i``-th vertex.  (Built positionally, in
+    :class:`Action`'s field order: a tenth of the time of 18 keywords, on every answer.)"""
     g = m.graph
     plan = task.plan
-    path = tuple(map(g.vertex_ids.__getitem__, r.path[i:] if i else r.path))
+    path = tuple(map(g.vertex_ids.__getitem__, r.path[i:]))
     kind = r.kind
     moving = kind == "explore" or kind == "goal"
     base = r.cum[i]

@@ -163,31 +163,13 @@ class McapWriter:
         outputs: list[bytes],
     ) -> None:
         """:meth:`add_event` then :meth:`flush`, as one ``write`` of just these records when
-        nothing else is buffered (the recorder's path with its default flush policy, before
-        every answer: one function, kept tight)."""
+        nothing else is buffered (the recorder's path with its default flush policy)."""
         if self._parts:
             self.add_event(log_time, publish_time, channels, sequences, event, outputs)
             self.flush()
             return
-        pack = _MSG.pack
-        ev_ch, out_ch = channels
-        seq, oseq = sequences
-        t, p = log_time, publish_time
-        parts = [pack(_OP_MESSAGE, 22 + len(event), ev_ch, seq & 0xFFFFFFFF, t, p), event]
-        for data in outputs:
-            parts += (pack(_OP_MESSAGE, 22 + len(data), out_ch, oseq & 0xFFFFFFFF, t, p), data)
-            oseq += 1
-        blob = b"".join(parts)
-        n = len(outputs)
-        if self._n_messages == 0 or log_time < self._start_time:
-            self._start_time = log_time
-        if log_time > self._end_time:
-            self._end_time = log_time
-        self._n_messages += 1 + n
-        counts = self._counts
-        counts[ev_ch] += 1
-        counts[out_ch] += n
-        self._write(blob)
+        parts, _ = self._event_records(log_time, publish_time, channels, sequences, event, outputs)
+        self._write(b"".join(parts))
 
     def _event_records(
         self,

@@ -208,8 +208,6 @@ class Recorder:
         self._compactions: list[threading.Thread] = []
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
-        self._flush_every = self.options.flush_every
-        self._fsync = self.options.fsync
 
     # ------------------------------------------------------------------ recording
 
@@ -250,7 +248,7 @@ class Recorder:
                 break
         seq = self.events + 1
         oseq = self.outputs + 1
-        every = self._flush_every
+        every = self.options.flush_every
         if every != 1:  # encoded at the next flush, off the answers' path (module doc)
             self._pending.append((t, event, outputs, seq, oseq))
             self.events = seq
@@ -262,7 +260,7 @@ class Recorder:
             ev, data = self._encode(event, outputs, seq, oseq, answers)
             if visible and type(event) is not MapLoaded:
                 w.write_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)  # 1 write
-                if self._fsync:
+                if self.options.fsync:
                     assert self._file is not None
                     os.fsync(self._file.fileno())
             else:
@@ -347,7 +345,6 @@ class Recorder:
 
     def _open_segment(self, t: int) -> None:
         self._segment += 1
-        f: IO[bytes]
         if self._stream_sink is not None:
             if self._segment > 0:
                 raise ValueError("a stream recorder writes one segment only")

@@ -125,6 +125,9 @@ def test_office_walk_in_one_world_step_by_step() -> None:
     )
     assert a.path_cost == 30 and a.expected_cost == pytest.approx(30 + 0.8 * 20 + 0.2 * 70)
     assert a.knowledge_version == 1 and a.plan == 1 and a.state == "active"
+    # every other field too (answers.action builds an Action positionally):
+    assert (a.agent, a.task, a.at, a.map, a.planner, a.optimal) == ("r1", 1, "lobby", "office", "exact", True)
+    assert (a.map_version, a.p_success, a.reason) == (OFFICE.spec.version, 1.0, None)
     a = action(d, "r1", "storage", storage_door=False)
     assert a.path == ("storage", "hall_w", "hall_e") and a.expected_cost == pytest.approx(
         40 + 0.5 * 20 + 0.5 * 40
@@ -621,13 +624,3 @@ def test_a_decision_that_fails_its_checks_answers_the_request_with_the_error() -
     while d.jobs:
         d.finish()
     assert isinstance(d.answer(d.last_rid), Action)
-
-
-def test_actions_are_built_in_the_order_of_their_fields() -> None:
-    """``answers.action`` builds every Action positionally (for speed): the order it assumes
-    must be the Struct's own, so that a field added or moved breaks here, not on the wire."""
-    from planner_svc.fleet.answers import ACTION_FIELDS
-    from planner_svc.messages import Action
-
-    assert Action.__struct_fields__[: len(ACTION_FIELDS)] == ACTION_FIELDS
-    assert set(Action.__struct_fields__[len(ACTION_FIELDS) :]) == {"reason"}  # (never set by action)
