@@ -44,7 +44,7 @@ import zenoh
 
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
-from planner_svc.client import PlannerClient, status
+from planner_svc.client import PlannerClient, status, wait_for_service
 from planner_svc.errors import PlannerError
 from planner_svc.fleet.sim import World, sample_world
 from planner_svc.messages import PlanUpdate
@@ -257,15 +257,7 @@ def run_service(
     conc: dict[str, Any] = {}
     rep: list[float] = []
     try:
-        end = time.monotonic() + 20
-        while True:
-            try:
-                status(sessions[0], prefix=PREFIX, timeout=1)
-                break
-            except PlannerError:
-                if time.monotonic() > end:
-                    raise
-                time.sleep(0.1)
+        wait_for_service(sessions[0], prefix=PREFIX, timeout=20)
         lat = latency(sessions[0], args.queries, args.block)
         if full:
             conc = concurrent(sessions, args.agents, args.seconds, proc.pid)

@@ -262,6 +262,22 @@ def status(session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX, timeout: flo
     return _expect(data, STATUS_DECODER, ServiceStatus, "status")
 
 
+def wait_for_service(
+    session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX, timeout: float = 10.0, poll: float = 0.1
+) -> ServiceStatus:
+    """Ask for the status until a service on ``prefix`` answers (a session that has just
+    connected, or a service still starting); its status.  After ``timeout`` seconds the last
+    error is raised (:class:`~planner_svc.fleet.errors.Unavailable` when nobody answered)."""
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            return status(session, prefix=prefix, timeout=min(2.0, max(timeout, 0.1)))
+        except PlannerError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(poll)
+
+
 def knowledge(
     session: zenoh.Session, map_id: str, *, prefix: str = DEFAULT_PREFIX, timeout: float = 5.0
 ) -> KnowledgeSnapshot:

@@ -49,7 +49,7 @@ from planner_svc import __version__
 from planner_svc.bus.config import close_session, describe, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService
-from planner_svc.client import PlannerClient, map_document, status
+from planner_svc.client import PlannerClient, map_document, status, wait_for_service
 from planner_svc.errors import PlannerError
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
@@ -503,7 +503,9 @@ def demo_main(argv: list[str] | None = None) -> int:
             cfg = make_config(mode="client", connect=[listen[0].replace("0.0.0.0", "127.0.0.1")], listen=[])
         session = open_session(cfg)
         try:
-            _wait_service(session, args.prefix, args.wait if args.no_service else 5.0)
+            wait_for_service(
+                session, prefix=args.prefix, timeout=args.wait if args.no_service else 5.0, poll=0.5
+            )
             return run_demo(session, args, [])
         finally:
             close_session(session)
@@ -521,18 +523,6 @@ def demo_main(argv: list[str] | None = None) -> int:
         _close_recorder(rec)
         if rec is not None and rec.paths:
             print(f"replay it: planner-replay check {rec.directory}")
-
-
-def _wait_service(session: zenoh.Session, prefix: str, timeout: float) -> None:
-    end = time.monotonic() + timeout
-    while True:
-        try:
-            status(session, prefix=prefix, timeout=2.0)
-            return
-        except PlannerError:
-            if time.monotonic() > end:
-                raise
-            time.sleep(0.5)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import os
 import socket
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -13,10 +12,9 @@ from dataclasses import dataclass
 import pytest
 import zenoh
 
+from planner_svc import client
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
-from planner_svc.client import status
-from planner_svc.errors import PlannerError
 from planner_svc.fleet.engine import Engine
 from planner_svc.model import MapSpec, load_map
 
@@ -40,15 +38,7 @@ def prefix() -> str:
 
 
 def wait_for_service(session: zenoh.Session, prefix: str, timeout: float = 10.0) -> None:
-    end = time.monotonic() + timeout
-    while True:
-        try:
-            status(session, prefix=prefix, timeout=1.0)
-            return
-        except PlannerError:
-            if time.monotonic() > end:
-                raise
-            time.sleep(0.05)
+    client.wait_for_service(session, prefix=prefix, timeout=timeout, poll=0.05)
 
 
 @dataclass

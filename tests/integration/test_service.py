@@ -10,7 +10,7 @@ from typing import Any
 import msgspec
 import pytest
 
-from planner_svc.client import PlannerClient, knowledge, map_document, status
+from planner_svc.client import PlannerClient, knowledge, map_document, status, wait_for_service
 from planner_svc.errors import PlannerError
 from planner_svc.fleet.driver import SyncDriver
 from planner_svc.fleet.errors import ServiceError, Unavailable
@@ -92,6 +92,10 @@ def test_errors_are_typed_replies_and_the_service_keeps_serving(prefix: str) -> 
         r.service.close()
         with pytest.raises(Unavailable):  # nobody serves this prefix any more
             status(s, prefix=prefix, timeout=1.0)
+        t = time.monotonic()
+        with pytest.raises(Unavailable):  # waiting for one gives up after its timeout
+            wait_for_service(s, prefix=prefix, timeout=0.3, poll=0.05)
+        assert time.monotonic() - t < 5
 
 
 def test_a_discovery_reaches_another_agent_as_a_plan_update(prefix: str) -> None:
