@@ -43,15 +43,15 @@ from typing import Any
 import zenoh
 
 from planner_svc.bus.config import close_session, make_config
-from planner_svc.client import PlannerClient, status
-from planner_svc.errors import PlannerError
+from planner_svc.client import PlannerClient, wait_for_service
 from planner_svc.fleet.driver import SyncDriver
 from planner_svc.fleet.sim import World, sample_world, walk, worlds
-from planner_svc.messages import Action, AssignTask, NextAction
+from planner_svc.messages import Action, AssignTask, NextAction, SendReply
 from planner_svc.model import load_map
 from planner_svc.model.generate import grid_task, grid_with_doors
 from planner_svc.model.ugraph import UGraph
 from planner_svc.record import Recorder, RecordOptions, compact
+from planner_svc.record.format import CANONICAL
 
 ROOT = Path(__file__).resolve().parents[1]
 OFFICE = ROOT / "planner_svc" / "examples" / "office.json"
@@ -71,7 +71,7 @@ def pct(xs: list[float], q: float) -> float:
 # --------------------------------------------------------------------------- 1. overhead
 
 
-def _serve(port: int, prefix: str, record: list[str]) -> subprocess.Popen[str]:
+def _serve(port: int, prefix: str, record: list[str]) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
         [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--listen", f"tcp/127.0.0.1:{port}",
          "--prefix", prefix, *(record or ["--no-record"])],
@@ -93,19 +93,7 @@ def _connect(port: int) -> zenoh.Session:
             time.sleep(0.2)
 
 
-def _wait(session: zenoh.Session, prefix: str) -> None:
-    end = time.monotonic() + 30
-    while True:
-        try:
-            status(session, prefix=prefix, timeout=1)
-            return
-        except PlannerError:
-            if time.monotonic() > end:
-                raise
-            time.sleep(0.1)
-
-
-def _walk_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
+def walk_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
     got = 0
     while got < n:
         c.assign("office", "lobby", "lab")
@@ -120,7 +108,7 @@ def _walk_block(c: PlannerClient, world: World, n: int, out: list[float]) -> Non
             at = a.path[-1]
 
 
-def _reask_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
+def reask_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
     c.assign("office", "lobby", "lab")
     first = c.next_action("lobby", world.observe("lobby"))
     for _ in range(n):
@@ -173,19 +161,19 @@ def _overhead_round(queries: int, block: int, aa: bool) -> dict[str, Any]:
     try:
         for m, port in ports.items():
             sessions[m] = _connect(port)
-            _wait(sessions[m], f"bench-{m}/planner")
+            wait_for_service(sessions[m], prefix=f"bench-{m}/planner", timeout=30)
         world = sample_world(load_map(OFFICE), random.Random(11))
         clients = {
             m: PlannerClient(s, "lat", prefix=f"bench-{m}/planner", timeout=10) for m, s in sessions.items()
         }
         for c in clients.values():  # warm: plans cached, kernels compiled
-            _walk_block(c, world, 50, [])
+            walk_block(c, world, 50, [])
         for i in range(max(1, queries // block)):
             order = modes[i % len(modes) :] + modes[: i % len(modes)]  # each goes first in turn
             for m in order:
-                _walk_block(clients[m], world, block, lat[f"walk/{m}"])
+                walk_block(clients[m], world, block, lat[f"walk/{m}"])
             for m in order:
-                _reask_block(clients[m], world, block, lat[f"reask/{m}"])
+                reask_block(clients[m], world, block, lat[f"reask/{m}"])
         for c in clients.values():
             c.close()
     finally:
@@ -230,9 +218,13 @@ def _office_run(tasks_per_world: int, agents_per_world: int = 4) -> SyncDriver:
 def recorder_cost(d: SyncDriver) -> list[dict[str, Any]]:
     """Per policy: microseconds per event on the engine lock and live bytes per event; then
     the compaction of the finished file (a background thread in the service): its time and
-    the compacted bytes per event."""
+    the compacted bytes per event.  Each call gets the replies' JSON beside the outputs, as
+    the service passes it (it encodes each answer once, for the reply and the file)."""
     pairs = list(zip(d.events, d.outputs, strict=True))
-    out = []
+    given = [
+        [CANONICAL.encode(o.answer) if isinstance(o, SendReply) else None for o in outs] for _, outs in pairs
+    ]
+    out: list[dict[str, Any]] = []
     for label, opts, n in (
         ("flush before every answer (default)", RecordOptions(), len(pairs)),
         ("flush every 10 answered events", RecordOptions(flush_every=10), len(pairs)),
@@ -242,13 +234,14 @@ def recorder_cost(d: SyncDriver) -> list[dict[str, Any]]:
         tmp = Path(tempfile.mkdtemp(prefix="bench-rec-cost-"))
         rec = Recorder(tmp, d.engine.config, options=replace(opts, max_bytes=0, compact=False))
         t = time.perf_counter()
-        for ev, outs in pairs[:n]:
-            rec(ev, outs)
+        for (ev, outs), answers in zip(pairs[:n], given, strict=False):
+            rec(ev, outs, answers)
         dt = time.perf_counter() - t
         rec.close()
         (path,) = rec.paths
         live = path.stat().st_size
-        row = {"label": label, "events": n, "us": dt / n * 1e6, "live": live / n, "compacted": {}}
+        row: dict[str, Any] = {"label": label, "events": n, "us": dt / n * 1e6, "live": live / n}
+        row["compacted"] = {}
         for comp in ("zstd", "lz4", "none"):
             copy = tmp / f"{comp}.mcap"
             shutil.copyfile(path, copy)
@@ -374,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     gen = time.perf_counter() - t
     print("### The recorder's own cost (in process, the cached-plan run below)\n")
     print(
-        "| flush policy | events | us per event (engine lock) | live bytes per event"
+        "| flush policy | events | us per event (engine lock, answers given) | live bytes per event"
         " | compaction us per event (background) | compacted bytes per event: zstd / lz4 / none |"
     )
     print("|---|---:|---:|---:|---:|---|")

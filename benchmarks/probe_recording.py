@@ -38,16 +38,18 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import zenoh
+from bench_record import reask_block, walk_block  # (this folder: the same walks)
 
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
-from planner_svc.client import PlannerClient, status
-from planner_svc.errors import PlannerError
-from planner_svc.fleet.sim import World, sample_world
+from planner_svc.client import PlannerClient, wait_for_service
+from planner_svc.fleet.sim import sample_world
+from planner_svc.messages import Event, Output
 from planner_svc.model import load_map
 from planner_svc.record import Recorder, RecordOptions
 
@@ -62,26 +64,42 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+Answers = Sequence[bytes | None] | None
+
+
+class Stand:
+    """A stand-in recorder: like the real one it takes the replies' JSON (``takes_answers``),
+    so the service encodes each answer once for it; ``work`` is what it does with an event."""
+
+    takes_answers = True
+
+    def __init__(self, work: Callable[[Event, list[Output], Answers], object]) -> None:
+        self.work = work
+
+    def __call__(self, event: Event, outputs: list[Output], answers: Answers = None) -> None:
+        self.work(event, outputs, answers)
+
+
 def make_recorder(variant: str, svc: PlannerService, tmp: Path) -> Any:
     """The recorder a variant puts in the service (``None`` for ``off``)."""
     variant = variant.split("#")[0]
     if variant == "off":
         return None
     if variant == "noop":
-        return lambda event, outputs, answers=None: None
+        return Stand(lambda event, outputs, answers: None)
     if variant.startswith("spin:"):
         seconds = float(variant[5:]) * 1e-6
         clock = time.perf_counter
 
-        def spin(event: Any, outputs: Any, answers: Any = None) -> None:
+        def spin(event: Event, outputs: list[Output], answers: Answers) -> None:
             end = clock() + seconds
             while clock() < end:
                 pass
 
-        return spin
+        return Stand(spin)
     if variant == "encode":
         encode = Recorder._encode
-        return lambda event, outputs, answers=None: encode(event, outputs, 1, 1, answers)
+        return Stand(lambda event, outputs, answers: encode(event, outputs, 1, 1, answers))
     if variant in ("record", "record10"):
         every = 10 if variant == "record10" else 1
         return Recorder(tmp, svc.engine.config, options=RecordOptions(flush_every=every, compact=False))
@@ -107,30 +125,6 @@ def child(port: int, variant: str) -> int:
     close_session(session)
     shutil.rmtree(tmp, ignore_errors=True)
     return 0
-
-
-def walk_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
-    got = 0
-    while got < n:
-        c.assign("office", "lobby", "lab")
-        at = "lobby"
-        for _ in range(50):
-            t = time.perf_counter()
-            a = c.next_action(at, world.observe(at))
-            out.append(time.perf_counter() - t)
-            got += 1
-            if a.kind != "move":
-                break
-            at = a.path[-1]
-
-
-def reask_block(c: PlannerClient, world: World, n: int, out: list[float]) -> None:
-    c.assign("office", "lobby", "lab")
-    c.next_action("lobby", world.observe("lobby"))
-    for _ in range(n):
-        t = time.perf_counter()
-        c.next_action("lobby")
-        out.append(time.perf_counter() - t)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -174,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"variant {v}: the service did not start", file=sys.stderr)
                 return 1
             sessions[v] = zenoh.open(make_config(mode="client", connect=[f"tcp/127.0.0.1:{ports[v]}"]))
-            wait_ready(sessions[v])
+            wait_for_service(sessions[v], prefix=PREFIX, timeout=30)
         clients = {v: PlannerClient(s, "probe", prefix=PREFIX, timeout=10) for v, s in sessions.items()}
         world = sample_world(load_map(OFFICE), random.Random(11))
         for c in clients.values():  # warm: plans cached, kernels compiled
@@ -206,18 +200,6 @@ def main(argv: list[str] | None = None) -> int:
         w, r = statistics.median(walk[v]), statistics.median(reask[v])
         print(f"| {v} | {w * 1e6:.1f} us | {w / mw:.3f} | {r * 1e6:.1f} us | {r / mr:.3f} |")
     return 0
-
-
-def wait_ready(session: zenoh.Session) -> None:
-    end = time.monotonic() + 30
-    while True:
-        try:
-            status(session, prefix=PREFIX, timeout=1)
-            return
-        except PlannerError:
-            if time.monotonic() > end:
-                raise
-            time.sleep(0.1)
 
 
 if __name__ == "__main__":
