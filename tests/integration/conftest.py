@@ -5,9 +5,12 @@ from __future__ import annotations
 import itertools
 import os
 import socket
+import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -35,6 +38,21 @@ def endpoint(port: int) -> str:
 @pytest.fixture
 def prefix() -> str:
     return f"it{os.getpid()}x{next(_count)}/planner"
+
+
+def serve_process(port: int, prefix: str, *args: str, output: bool = False) -> subprocess.Popen[str]:
+    """``planner-svc serve`` in its own process, a zenoh client of the router on ``port``
+    (fork+exec: no Python runs in the child before exec); ``output``: its stdout and stderr on
+    a pipe (else discarded)."""
+    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--mode", "client"]
+    return subprocess.Popen(
+        [*cmd, "--connect", endpoint(port), "--prefix", prefix, *args],
+        cwd=Path(__file__).resolve().parents[2],
+        stdout=subprocess.PIPE if output else subprocess.DEVNULL,
+        stderr=subprocess.STDOUT if output else subprocess.DEVNULL,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
 
 
 def wait_for_service(session: zenoh.Session, prefix: str, timeout: float = 10.0) -> None:

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -18,7 +16,7 @@ from planner_svc.bus.config import close_session, make_config
 from planner_svc.client import PlannerClient, status
 from planner_svc.fleet.sim import World, walk
 
-from .conftest import OFFICE, endpoint, free_port, wait_for_service
+from .conftest import OFFICE, endpoint, free_port, serve_process, wait_for_service
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -29,29 +27,9 @@ def test_service_process_behind_a_router(prefix: str, tmp_path: Path) -> None:
     proc = None
     lines: list[str] = []
     try:
-        proc = subprocess.Popen(  # fork+exec: no Python runs in the child before exec
-            [
-                sys.executable,
-                "-m",
-                "planner_svc.bus.commands",
-                "serve",
-                "--mode",
-                "client",
-                "--connect",
-                endpoint(port),
-                "--prefix",
-                prefix,
-                "--workers",
-                "2",
-            ],
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"),
-        )
+        proc = serve_process(port, prefix, "--workers", "2", output=True)
         assert proc.stdout is not None
-        reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)  # type: ignore[arg-type, union-attr]
+        reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)  # type: ignore[arg-type]
         reader.start()
         agents = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
         try:
@@ -87,15 +65,7 @@ def test_service_process_behind_a_router(prefix: str, tmp_path: Path) -> None:
 
 
 def _serve(port: int, prefix: str, sid: str) -> subprocess.Popen[str]:
-    args = ["serve", "--replicate", "--service-id", sid, "--mode", "client", "--connect", endpoint(port)]
-    return subprocess.Popen(  # fork+exec, as above
-        [sys.executable, "-m", "planner_svc.bus.commands", *args, "--prefix", prefix, "--no-record"],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
+    return serve_process(port, prefix, "--replicate", "--service-id", sid, "--no-record", output=True)
 
 
 def _until(pred: Callable[[], bool], timeout: float) -> None:
@@ -117,7 +87,7 @@ def test_serve_replicate_two_processes_the_follower_takes_over(prefix: str) -> N
         for sid in ("r1", "r2"):
             p = _serve(port, prefix, sid)
             procs.append(p)
-            threading.Thread(target=lambda p=p, sid=sid: lines[sid].extend(p.stdout), daemon=True).start()  # type: ignore[misc, arg-type]
+            threading.Thread(target=lambda p=p, sid=sid: lines[sid].extend(p.stdout), daemon=True).start()
             if sid == "r1":
                 _until(lambda: any("serving" in x for x in lines["r1"]), 30)
         _until(lambda: any("serving" in x for x in lines["r2"]), 30)

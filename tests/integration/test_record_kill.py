@@ -4,7 +4,6 @@ and the recovered file replays with zero mismatches (default flush policy)."""
 
 from __future__ import annotations
 
-import os
 import random
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from planner_svc.messages import ANSWER_DECODER, Action, Answer
 from planner_svc.record import open_recordings
 from planner_svc.record.reader import Segment
 
-from .conftest import OFFICE, endpoint, free_port, wait_for_service
+from .conftest import OFFICE, endpoint, free_port, serve_process, wait_for_service
 
 ROOT = Path(__file__).resolve().parents[2]
 VERTICES = list(OFFICE.vertex_ids)
@@ -64,28 +63,7 @@ def test_kill_9_loses_nothing_that_was_answered(prefix: str, tmp_path: Path) -> 
     port = free_port()
     router = zenoh.open(make_config(mode="router", listen=[endpoint(port)]))
     rec_dir = tmp_path / "rec"
-    proc = subprocess.Popen(  # fork+exec: no Python runs in the child before exec
-        [
-            sys.executable,
-            "-m",
-            "planner_svc.bus.commands",
-            "serve",
-            "--mode",
-            "client",
-            "--connect",
-            endpoint(port),
-            "--prefix",
-            prefix,
-            "--record",
-            str(rec_dir),
-            "--workers",
-            "2",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
+    proc = serve_process(port, prefix, "--record", str(rec_dir), "--workers", "2")
     agents = None
     received: list[Answer] = []
     lock = threading.Lock()
