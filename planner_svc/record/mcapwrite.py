@@ -145,61 +145,37 @@ class McapWriter:
         sequences: tuple[int, int],
         event: bytes,
         outputs: list[bytes],
+        flush: bool = False,
     ) -> None:
-        """:meth:`add_messages` for the recorder's one shape, an event and its outputs, on
-        the engine lock: ``event`` on ``channels[0]`` with sequence ``sequences[0]``, then each
-        of ``outputs`` on ``channels[1]`` with sequences from ``sequences[1]`` (mod 2^32)."""
-        parts, n = self._event_records(log_time, publish_time, channels, sequences, event, outputs)
-        self._parts.extend(parts)
-        self._buffered += n
-
-    def write_event(
-        self,
-        log_time: int,
-        publish_time: int,
-        channels: tuple[int, int],
-        sequences: tuple[int, int],
-        event: bytes,
-        outputs: list[bytes],
-    ) -> None:
-        """:meth:`add_event` then :meth:`flush`, as one ``write`` of just these records when
-        nothing else is buffered (the recorder's path with its default flush policy)."""
-        if self._parts:
-            self.add_event(log_time, publish_time, channels, sequences, event, outputs)
-            self.flush()
-            return
-        parts, _ = self._event_records(log_time, publish_time, channels, sequences, event, outputs)
-        self._write(b"".join(parts))
-
-    def _event_records(
-        self,
-        log_time: int,
-        publish_time: int,
-        channels: tuple[int, int],
-        sequences: tuple[int, int],
-        event: bytes,
-        outputs: list[bytes],
-    ) -> tuple[list[bytes], int]:
-        """The Message records of one event and its outputs, and their size; counted as written."""
-        if self._n_messages == 0 or log_time < self._start_time:
-            self._start_time = log_time
-        if log_time > self._end_time:
-            self._end_time = log_time
+        """Append the recorder's one shape, an event and its outputs, that share their times:
+        ``event`` on ``channels[0]`` with sequence ``sequences[0]``, then each of ``outputs``
+        on ``channels[1]`` with sequences from ``sequences[1]`` (mod 2^32).  With ``flush``,
+        then :meth:`flush`: when nothing else is buffered (the recorder's path with its default
+        flush policy, on the engine lock before every answer) that is one ``write`` of just
+        these records, so it is kept lean."""
         pack = _MSG.pack
         ev_ch, out_ch = channels
         seq, oseq = sequences
         parts = [pack(_OP_MESSAGE, 22 + len(event), ev_ch, seq & 0xFFFFFFFF, log_time, publish_time), event]
-        n = 31 + len(event)
         for data in outputs:
             parts.append(pack(_OP_MESSAGE, 22 + len(data), out_ch, oseq & 0xFFFFFFFF, log_time, publish_time))
             parts.append(data)
-            n += 31 + len(data)
             oseq += 1
+        if self._n_messages == 0 or log_time < self._start_time:
+            self._start_time = log_time
+        if log_time > self._end_time:
+            self._end_time = log_time
         self._n_messages += 1 + len(outputs)
         counts = self._counts
         counts[ev_ch] += 1
         counts[out_ch] += len(outputs)
-        return parts, n
+        if flush and not self._parts:
+            self._write(b"".join(parts))
+            return
+        self._parts.extend(parts)
+        self._buffered += sum(map(len, parts))
+        if flush:
+            self.flush()
 
     def add_message(
         self, channel_id: int, log_time: int, publish_time: int, sequence: int, data: bytes

@@ -57,6 +57,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import logging
+import math
 import os
 import platform
 import threading
@@ -64,7 +65,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, cast
 
 import msgspec
 
@@ -111,6 +112,8 @@ _VISIBLE = frozenset((SendReply, SendUpdate, SendKnowledge))
 MIB = 1 << 20
 MAX_PENDING = 1024
 """Events deferred at most (flush policies other than 1): then they are encoded and written."""
+NEVER = 1 << 63
+"""A rotation threshold that is never reached (no rotation by that measure)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,10 +204,12 @@ class Recorder:
         self._segment = -1
         self._channels = (0, 0)
         self._last_time = 0
-        self._segment_start = 0
+        self._rotate_time = NEVER  # (the thresholds of the current segment: _open_segment)
+        self._rotate_bytes = NEVER
         self._unflushed = 0
         self._pending: list[tuple[int, Event, list[Output], int, int]] = []
-        self._rotation = stream is None and bool(self.options.max_bytes or self.options.max_seconds)
+        self._direct = self.options.flush_every == 1
+        self._fsync = self.options.fsync
         self._compactions: list[threading.Thread] = []
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
@@ -226,14 +231,39 @@ class Recorder:
                 self.lost += 1
                 return
             before = self.events
+            visible = False
+            for o in outputs:
+                if type(o) in _VISIBLE:
+                    visible = True
+                    break
             try:
-                self._record(event, outputs, answers)
+                w = self._writer
+                if visible and self._direct and w is not None and type(event) is not MapLoaded:
+                    # The default policy's path: an answered event, written before its answers
+                    # leave, in one system call.  Its cost is on every answer, so it is all here
+                    # (bench_record.py measures it); anything else goes through _record.
+                    t = event.time_ns if event.time_ns > self._last_time else self._last_time
+                    seq = before + 1
+                    oseq = self.outputs + 1
+                    ev, data = self._encode(event, outputs, seq, oseq, answers)
+                    w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data, True)  # 1 write
+                    if self._fsync:
+                        os.fsync(cast(IO[bytes], self._file).fileno())
+                    self._last_time = t
+                    self.events = seq
+                    self.outputs += len(outputs)
+                    if t >= self._rotate_time or w.position >= self._rotate_bytes:
+                        self._close_segment()
+                else:
+                    self._record(event, outputs, answers, visible)
             except (OSError, ValueError) as exc:  # ValueError: a write to a closed file
                 self._fail(exc)
                 self.lost += self.events == before  # (an event that failed at its flush is counted)
 
-    def _record(self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None) -> None:
-        """Record one event (on the engine lock: kept lean; ``bench_record.py`` measures it)."""
+    def _record(
+        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None, visible: bool
+    ) -> None:
+        """Record one event that is not an answered one under the default policy (__call__)."""
         t = event.time_ns if event.time_ns > self._last_time else self._last_time
         w = self._writer
         if w is None:
@@ -241,11 +271,6 @@ class Recorder:
             w = self._writer
             assert w is not None
         self._last_time = t
-        visible = False
-        for o in outputs:
-            if type(o) in _VISIBLE:
-                visible = True
-                break
         seq = self.events + 1
         oseq = self.outputs + 1
         every = self.options.flush_every
@@ -258,20 +283,14 @@ class Recorder:
                 self._flush()
         else:
             ev, data = self._encode(event, outputs, seq, oseq, answers)
-            if visible and type(event) is not MapLoaded:
-                w.write_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)  # 1 write
-                if self.options.fsync:
-                    assert self._file is not None
-                    os.fsync(self._file.fileno())
-            else:
-                w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)
-                if type(event) is MapLoaded:
-                    self._map_loaded(w, event, outputs, seq)
-                if visible or w.buffered >= self.options.chunk_size:
-                    self._flush()
+            w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)
+            if type(event) is MapLoaded:
+                self._map_loaded(w, event, outputs, seq)
+            if visible or w.buffered >= self.options.chunk_size:
+                self._flush()
             self.events = seq  # (counted once handed to the writer and, when due, flushed)
             self.outputs += len(outputs)
-        if self._rotation and not self._pending and self._should_rotate(t):
+        if not self._pending and self._should_rotate(t):
             self._close_segment()
 
     @staticmethod
@@ -325,12 +344,8 @@ class Recorder:
         w.add_metadata(MAP_METADATA, meta)
 
     def _should_rotate(self, t: int) -> bool:
-        if self._stream_sink is not None:
-            return False
-        o = self.options
-        if o.max_seconds and t - self._segment_start >= o.max_seconds * 1e9:
-            return True
-        return bool(o.max_bytes) and self._writer is not None and self._writer.size >= o.max_bytes
+        w = self._writer
+        return t >= self._rotate_time or (w is not None and w.size >= self._rotate_bytes)
 
     def _flush(self) -> None:
         assert self._writer is not None and self._file is not None
@@ -367,7 +382,10 @@ class Recorder:
         )
         w.flush()  # the header, run metadata, schemas and channels are on disk before any event
         self._writer = w
-        self._segment_start = t
+        o = self.options
+        rotates = self._stream_sink is None
+        self._rotate_time = t + math.ceil(o.max_seconds * 1e9) if rotates and o.max_seconds else NEVER
+        self._rotate_bytes = o.max_bytes if rotates and o.max_bytes else NEVER
         self._unflushed = 0
 
     def run_metadata(self) -> dict[str, str]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import io
 import json
+import os
 import random
 from pathlib import Path
 from typing import Any
@@ -307,6 +308,31 @@ def test_flush_policy_bounds_what_a_kill_loses(tmp_path: Path, every: int) -> No
                 assert on_disk == 0
     rec.close()
     assert _events_on_disk(rec.paths[0]) == len(d.events)
+
+
+def test_fsync_after_every_answered_event(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``fsync`` (and the default flush policy) the file is synced once per answered
+    event, each time with that event already in it, and once when it is finished."""
+    d = fleet_run()
+    rec = Recorder(tmp_path, d.engine.config, options=RecordOptions(fsync=True, compact=False))
+    synced: list[int] = []
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append(_events_on_disk(rec.paths[0]))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    answered = []
+    for ev, outs in zip(d.events, d.outputs, strict=True):
+        rec(ev, outs)
+        if any(isinstance(o, SendReply | SendUpdate) or type(o).__name__ == "SendKnowledge" for o in outs):
+            answered.append(rec.events)
+    rec.close()
+    assert answered and synced == [*answered, len(d.events)]
+    (recording,) = open_recordings([tmp_path])
+    expected = [[CANONICAL.encode(o) for o in outs] for outs in d.outputs]
+    assert [e.outputs for e in recording.entries()] == expected
 
 
 class _FailingStream(io.BytesIO):
