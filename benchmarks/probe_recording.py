@@ -9,7 +9,12 @@ multicast scouting off) with a different recorder in place:
 - ``encode``: one that only builds the records' bytes (``Recorder._encode``), writes nothing;
 - ``record``: the real recorder, default policy (flushed before every answer), files in a
   temporary directory;
-- ``record10``: the real recorder with ``flush_every=10``.
+- ``record10``: the real recorder with ``flush_every=10``;
+- ``write``: one that only writes 780 bytes (a recorded walk step's size) with one ``write``
+  system call per event: what the system call itself costs;
+- ``onerecord``: what a recording format with one record per event would cost (not a format
+  this project has): the event and its outputs as one JSON message, the replies' answers
+  embedded as given, one msgspec encode, one header, one ``write``, in a temporary file.
 
 A variant given twice needs a tag (``off off#2``: an A/A pair, the noise floor).
 
@@ -33,6 +38,7 @@ import shutil
 import signal
 import socket
 import statistics
+import struct
 import subprocess
 import sys
 import tempfile
@@ -42,6 +48,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zenoh
 from bench_record import reask_block, walk_block  # (this folder: the same walks)
 
@@ -49,9 +56,10 @@ from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient, wait_for_service
 from planner_svc.fleet.sim import sample_world
-from planner_svc.messages import Event, Output
+from planner_svc.messages import Event, Output, SendReply
 from planner_svc.model import load_map
 from planner_svc.record import Recorder, RecordOptions
+from planner_svc.record.format import CANONICAL
 
 ROOT = Path(__file__).resolve().parents[1]
 OFFICE = ROOT / "planner_svc" / "examples" / "office.json"
@@ -80,6 +88,42 @@ class Stand:
         self.work(event, outputs, answers)
 
 
+class Step(msgspec.Struct):
+    """The ``onerecord`` variant's record: an event and its outputs in one message."""
+
+    seq: int
+    event: Event
+    outputs: list[Any]
+
+
+class OneRecord:
+    """The ``onerecord`` variant (module doc); single-threaded use is enough here (the
+    service calls its recorder under the engine lock)."""
+
+    header = struct.Struct("<BQHIQQ")  # an MCAP Message record's opcode ... publish time
+
+    def __init__(self, path: Path) -> None:
+        self.file = open(path, "xb", buffering=0)  # noqa: SIM115 (lives as long as the child)
+        self.seq = 0
+        self.last = 0
+
+    def __call__(self, event: Event, outputs: list[Output], answers: Answers) -> None:
+        encode = CANONICAL.encode
+        outs: list[Any] = []
+        for i, o in enumerate(outputs):
+            a = None if answers is None else answers[i]
+            if type(o) is SendReply and a is not None:  # (SendReply's fields in order)
+                reply = b'{"type":"reply","rid":%d,"agent":%b,"answer":%b}' % (o.rid, encode(o.agent), a)
+                outs.append(msgspec.Raw(reply))
+            else:
+                outs.append(o)
+        self.seq += 1
+        t = max(event.time_ns, self.last)
+        body = encode(Step(self.seq, event, outs))
+        self.file.write(self.header.pack(5, 22 + len(body), 1, self.seq, t, event.time_ns) + body)
+        self.last = t
+
+
 def make_recorder(variant: str, svc: PlannerService, tmp: Path) -> Any:
     """The recorder a variant puts in the service (``None`` for ``off``)."""
     variant = variant.split("#")[0]
@@ -100,6 +144,12 @@ def make_recorder(variant: str, svc: PlannerService, tmp: Path) -> Any:
     if variant == "encode":
         encode = Recorder._encode
         return Stand(lambda event, outputs, answers: encode(event, outputs, 1, 1, answers))
+    if variant == "write":
+        fd = os.open(tmp / "write.bin", os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+        blob = b"x" * 780
+        return Stand(lambda event, outputs, answers: os.write(fd, blob))
+    if variant == "onerecord":
+        return Stand(OneRecord(tmp / "onerecord.bin"))
     if variant in ("record", "record10"):
         every = 10 if variant == "record10" else 1
         return Recorder(tmp, svc.engine.config, options=RecordOptions(flush_every=every, compact=False))
@@ -127,6 +177,9 @@ def child(port: int, variant: str) -> int:
     return 0
 
 
+VARIANTS = ("off", "noop", "encode", "record", "record10", "write", "onerecord")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     default = ["off", "off#2", "noop", "spin:2", "spin:5", "encode", "record"]
@@ -141,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         return child(args.port, args.child)
     for v in args.variants:
         kind = v.split("#")[0]
-        if kind not in ("off", "noop", "encode", "record", "record10") and not kind.startswith("spin:"):
+        if kind not in VARIANTS and not kind.startswith("spin:"):
             ap.error(f"unknown variant {v!r}")
     if len(set(args.variants)) != len(args.variants):
         ap.error("a variant twice: tag the second one, e.g. off#2 (an A/A pair)")
