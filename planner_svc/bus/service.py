@@ -209,6 +209,7 @@ class PlannerService:
         self._stop = threading.Event()
         self._electing = threading.Lock()
         self._electing_state = threading.Lock()  # role and term changes vs. incoming entries
+        self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -247,14 +248,19 @@ class PlannerService:
         return self
 
     def _serve_agents(self) -> None:
+        """Declare the agents' queryables, unless :meth:`close` has begun (an election that
+        ends after it must not leave them declared on a session that stays open)."""
         k = self.keys
-        try:
-            self._agent_entities = [
-                self.session.declare_queryable(k.all_agents("task"), self._on_task),
-                self.session.declare_queryable(k.all_agents("next"), self._on_next),
-            ]
-        except zenoh.ZError as exc:
-            raise Unavailable(f"cannot declare the agent key expressions: {exc}") from None
+        with self._declaring:
+            if self._state != "serving":
+                return
+            try:
+                self._agent_entities = [
+                    self.session.declare_queryable(k.all_agents("task"), self._on_task),
+                    self.session.declare_queryable(k.all_agents("next"), self._on_next),
+                ]
+            except zenoh.ZError as exc:
+                raise Unavailable(f"cannot declare the agent key expressions: {exc}") from None
 
     def __enter__(self) -> PlannerService:
         return self.start() if self._state == "new" else self
@@ -268,12 +274,13 @@ class PlannerService:
             return
         self._state = "stopping"
         self._stop.set()
-        for e in (*self._agent_entities, *self._entities, self._append_entity):
-            if e is not None:
-                _undeclare(e)
-        self._agent_entities = []
-        self._entities = []
-        self._append_entity = None
+        with self._declaring:  # (after this, _serve_agents declares nothing)
+            for e in (*self._agent_entities, *self._entities, self._append_entity):
+                if e is not None:
+                    _undeclare(e)
+            self._agent_entities = []
+            self._entities = []
+            self._append_entity = None
         with self._inbox.cv:
             self._inbox.cv.notify_all()
         if self._applier is not None:
@@ -784,6 +791,8 @@ class PlannerService:
                 self._fetch(s.replica, self.log.last + 1, s.seq)
         self._catch_up()
         with self._lock, self._electing_state:
+            if self._state != "serving":  # closed while this election ran: lead nothing
+                return
             self.role = "leader"
             self.term += 1
             self.leader = self.service_id

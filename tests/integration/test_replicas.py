@@ -319,3 +319,35 @@ def test_a_lagging_follower_applies_everything_it_acknowledged_before_it_leads(p
         for s in reversed(sessions):
             close_session(s)
         close_session(router)
+
+
+def test_a_replica_closed_while_it_is_being_elected_does_not_start_serving_agents(
+    prefix: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The leader dies; the follower is elected, and is closed before it has caught up.  Its
+    election then finishes: it must not declare the agents' key expressions on the session it
+    was given (still open: an embedding program may start another service on it), or agents
+    would be answered "stopping" by a service that was closed."""
+    with cluster(prefix) as c:
+        r1 = c.replica("r1")
+        r1.load_map("office", OFFICE.spec)
+        r2 = c.replica("r2")
+        entered, go = threading.Event(), threading.Event()
+        catch_up = r2._catch_up
+
+        def held() -> None:
+            entered.set()
+            go.wait(10)
+            catch_up()
+
+        monkeypatch.setattr(r2, "_catch_up", held)
+        close_session(r1.session)  # the leader dies: r2 is elected and waits in _catch_up
+        assert entered.wait(10)
+        r2.close()
+        go.set()
+        for t in threading.enumerate():
+            if t.name == "planner-elect":
+                t.join(10)
+        assert r2.state == "stopped" and r2.role != "leader" and r2._agent_entities == []
+        replies = list(c.agents.get(f"{prefix}/agents/a/next", payload=b'{"at":"lobby"}', timeout=2))
+        assert replies == []  # nobody serves agents any more
