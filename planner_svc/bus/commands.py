@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import random
 import signal
@@ -50,7 +51,7 @@ from planner_svc.bus.config import close_session, describe, make_config, open_se
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient, map_document, status, wait_for_service
-from planner_svc.errors import PlannerError
+from planner_svc.errors import InvalidRequest, PlannerError
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.fleet.sim import World, sample_world
@@ -156,6 +157,8 @@ def make_recorder(
 
 def record_options(args: argparse.Namespace) -> RecordOptions:
     """The recording options of ``args``, checked (raises :class:`PlannerError`)."""
+    if not math.isfinite(args.record_max_mb):
+        raise InvalidRequest(f"recording: --record-max-mb must be a number of MB, not {args.record_max_mb}")
     return RecordOptions(
         max_bytes=int(args.record_max_mb * MIB),
         max_seconds=args.record_max_seconds,

@@ -136,6 +136,8 @@ class RecordOptions:
 
     def check(self) -> RecordOptions:
         """``self``; raises :class:`InvalidRequest` for a value that cannot work."""
+        if not math.isfinite(self.max_seconds):
+            raise InvalidRequest(f"recording: max_seconds must be a finite number, not {self.max_seconds}")
         if self.max_bytes < 0 or self.max_seconds < 0 or self.flush_every < 0 or self.chunk_size < 1:
             raise InvalidRequest(
                 "recording: max_bytes, max_seconds and flush_every must be >= 0, chunk_size >= 1"

@@ -366,6 +366,8 @@ def test_options_are_checked(tmp_path: Path) -> None:
         RecordOptions(flush_every=-1),
         RecordOptions(prefix="a_b"),
         RecordOptions(chunk_size=0),
+        RecordOptions(max_seconds=float("inf")),  # (0 is "never"; inf used to crash the recorder)
+        RecordOptions(max_seconds=float("nan")),
     ):
         with pytest.raises(InvalidRequest):
             bad.check()
@@ -411,8 +413,9 @@ def test_serve_and_demo_recording_options(tmp_path: Path) -> None:
         True,
         "zstd",
     )
-    with pytest.raises(InvalidRequest):
-        commands.record_options(p.parse_args(["--record-flush-every", "-2"]))
+    for bad in (["--record-flush-every", "-2"], ["--record-max-mb", "inf"], ["--record-max-seconds", "nan"]):
+        with pytest.raises(InvalidRequest):
+            commands.record_options(p.parse_args(bad))
     rec = commands.make_recorder(
         str(tmp_path / "r"), args, fleet_run().engine.config, seeds={"demo_world": 1}
     )
