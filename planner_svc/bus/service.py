@@ -248,19 +248,23 @@ class PlannerService:
         return self
 
     def _serve_agents(self) -> None:
-        """Declare the agents' queryables, unless :meth:`close` has begun (an election that
-        ends after it must not leave them declared on a session that stays open)."""
-        k = self.keys
+        """Declare the agents' queryables, unless :meth:`close` has begun."""
         with self._declaring:
-            if self._state != "serving":
-                return
-            try:
-                self._agent_entities = [
-                    self.session.declare_queryable(k.all_agents("task"), self._on_task),
-                    self.session.declare_queryable(k.all_agents("next"), self._on_next),
-                ]
-            except zenoh.ZError as exc:
-                raise Unavailable(f"cannot declare the agent key expressions: {exc}") from None
+            if self._state == "serving":
+                self._declare_agents()
+
+    def _declare_agents(self) -> None:
+        """(Holding ``_declaring``: close() undeclares under it, after it has set the state, so
+        an election that ends after close() began declares nothing on a session that may stay
+        open.)"""
+        k = self.keys
+        try:
+            self._agent_entities = [
+                self.session.declare_queryable(k.all_agents("task"), self._on_task),
+                self.session.declare_queryable(k.all_agents("next"), self._on_next),
+            ]
+        except zenoh.ZError as exc:
+            raise Unavailable(f"cannot declare the agent key expressions: {exc}") from None
 
     def __enter__(self) -> PlannerService:
         return self.start() if self._state == "new" else self
@@ -790,26 +794,29 @@ class PlannerService:
             if s.seq > self.log.last and s.replica != dead:
                 self._fetch(s.replica, self.log.last + 1, s.seq)
         self._catch_up()
-        with self._lock, self._electing_state:
-            if self._state != "serving":  # closed while this election ran: lead nothing
-                return
-            self.role = "leader"
-            self.term += 1
-            self.leader = self.service_id
-            self.failovers += dead is not None
-            self._rid = itertools.count(self._max_rid + 1)
-            pending = [self.engine.job(j) for j in sorted(self.engine.jobs)]
-            maps = [
-                (m, spec)
-                for m, spec in self._deferred_maps
-                if m not in self.engine.maps or self.engine.maps[m].graph.spec != spec
-            ]  # (the others came with the log)
-            self._deferred_maps = []
-            reports = self._reports.drain()
-        if self._append_entity is not None:
-            _undeclare(self._append_entity)
-            self._append_entity = None
-        self._serve_agents()
+        with self._declaring:  # close() either comes first (nothing is led) or undeclares after
+            with self._lock, self._electing_state:
+                if self._state != "serving":  # closed while this election ran: lead nothing
+                    return
+                self.role = "leader"
+                self.term += 1
+                self.leader = self.service_id
+                self.failovers += dead is not None
+                self._rid = itertools.count(self._max_rid + 1)
+                pending = [self.engine.job(j) for j in sorted(self.engine.jobs)]
+                maps = [
+                    (m, spec)
+                    for m, spec in self._deferred_maps
+                    if m not in self.engine.maps or self.engine.maps[m].graph.spec != spec
+                ]  # (the others came with the log)
+                self._deferred_maps = []
+                reports = self._reports.drain()
+            if self._append_entity is not None:
+                _undeclare(self._append_entity)
+                self._append_entity = None
+            self._declare_agents()
+        if self._state != "serving":
+            return  # closed meanwhile: the jobs, maps and reports are not worth starting
         log.info(
             "replica %s leads (term %s) from seq %s: %s jobs resumed, %s reports applied",
             self.service_id,

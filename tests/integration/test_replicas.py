@@ -321,33 +321,42 @@ def test_a_lagging_follower_applies_everything_it_acknowledged_before_it_leads(p
         close_session(router)
 
 
-def test_a_replica_closed_while_it_is_being_elected_does_not_start_serving_agents(
-    prefix: str, monkeypatch: pytest.MonkeyPatch
+@pytest.mark.parametrize("held", ["_catch_up", "drain"])
+def test_a_replica_closed_while_it_is_being_elected_does_not_serve_agents(
+    prefix: str, monkeypatch: pytest.MonkeyPatch, held: str
 ) -> None:
-    """The leader dies; the follower is elected, and is closed before it has caught up.  Its
-    election then finishes: it must not declare the agents' key expressions on the session it
-    was given (still open: an embedding program may start another service on it), or agents
-    would be answered "stopping" by a service that was closed."""
+    """The leader dies; the follower is elected, and close() begins while the election is held
+    before it takes the lead (``_catch_up``) or while it is taking it (``drain``, under its
+    locks).  Either way, once both are done, nobody may answer agents: the session it was
+    given stays open (an embedding program may start another service on it), and agents would
+    be answered "stopping" by a service that was closed."""
     with cluster(prefix) as c:
         r1 = c.replica("r1")
         r1.load_map("office", OFFICE.spec)
         r2 = c.replica("r2")
         entered, go = threading.Event(), threading.Event()
-        catch_up = r2._catch_up
+        owner: Any = r2 if held == "_catch_up" else r2._reports
+        real = getattr(owner, held)
 
-        def held() -> None:
+        def hold(*args: Any) -> Any:
             entered.set()
             go.wait(10)
-            catch_up()
+            return real(*args)
 
-        monkeypatch.setattr(r2, "_catch_up", held)
-        close_session(r1.session)  # the leader dies: r2 is elected and waits in _catch_up
+        monkeypatch.setattr(owner, held, hold)
+        close_session(r1.session)  # the leader dies: r2 is elected, and waits in `held`
         assert entered.wait(10)
-        r2.close()
+        closing = threading.Thread(target=r2.close)
+        closing.start()
+        until(lambda: r2.state != "serving")
         go.set()
-        for t in threading.enumerate():
-            if t.name == "planner-elect":
-                t.join(10)
-        assert r2.state == "stopped" and r2.role != "leader" and r2._agent_entities == []
+        closing.join(20)
+        elections = [t for t in threading.enumerate() if t.name == "planner-elect"]
+        for t in elections:
+            t.join(20)
+        assert not closing.is_alive() and not any(t.is_alive() for t in elections)
+        assert r2.state == "stopped" and r2._agent_entities == []
+        if held == "_catch_up":
+            assert r2.role != "leader"  # closed before it led
         replies = list(c.agents.get(f"{prefix}/agents/a/next", payload=b'{"at":"lobby"}', timeout=2))
         assert replies == []  # nobody serves agents any more
