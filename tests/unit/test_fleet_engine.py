@@ -433,6 +433,26 @@ def test_a_discovery_that_proves_the_goal_unreachable_stops_the_agent() -> None:
     assert d.engine.state_of("r") is TaskState.UNREACHABLE
 
 
+def test_under_latest_an_unreachable_task_stays_ended_when_a_door_reopens() -> None:
+    """``unreachable`` is terminal: with doors that change (``latest``) a door reopening later
+    does not revive the task (the agent is not told; it asks and hears ``unreachable``); the
+    agent assigns again and is planned with what is known now."""
+    d = SyncDriver(config=EngineConfig(conflict_policy="latest"))
+    d.load("t", TRAP.spec)
+    assert isinstance(d.request("r", AssignTask("t", "a", "c")), TaskAssigned)
+    assert action_of(d, "r", "a", obs(s2=False)).path == ("a", "b")
+    d.publish("scout", SwitchReport("s1", False, map="t"))  # both ways to c closed
+    assert d.engine.state_of("r") is TaskState.UNREACHABLE
+    d.updates("r")  # (the unreachable update)
+    d.publish("scout", SwitchReport("s1", True, map="t", at="b"))  # s1 reopens (replaces: latest)
+    known = {st.switch: st.open for st in d.engine.knowledge_snapshot("t").switches}
+    assert known == {"s1": True, "s2": False}
+    assert d.updates("r") == [] and d.engine.state_of("r") is TaskState.UNREACHABLE
+    assert action_of(d, "r", "b", ()).kind == "unreachable"
+    assert isinstance(d.request("r", AssignTask("t", "b", "c")), TaskAssigned)
+    assert action_of(d, "r", "b", ()).path == ("b", "c")
+
+
 # --------------------------------------------------------------------------- queues and jobs
 
 
