@@ -82,8 +82,11 @@ def _get(
 ) -> bytes:
     """One get: the first successful reply's bytes, as soon as it arrives (the service's final
     message, which ends the query, is not waited for); error replies raise (module doc).  With no replies at
-    all (no service matched, so nothing was done) it tries again for up to ``grace`` seconds:
-    a session that has just connected may not know the service's declarations yet."""
+    all it tries again for up to ``grace`` seconds: usually no service matched, so nothing was
+    done (a session that has just connected may not know the service's declarations yet); if a
+    leader died after applying the request, the next leader has it from the log and applies it
+    again, which the engine's rules make harmless (a re-ask at the same vertex; the same task
+    assigned again, under a new task id)."""
     end = time.monotonic() + grace
     while True:
         replies = []

@@ -453,6 +453,30 @@ def test_under_latest_an_unreachable_task_stays_ended_when_a_door_reopens() -> N
     assert action_of(d, "r", "b", ()).path == ("b", "c")
 
 
+def test_a_request_applied_twice_changes_nothing_the_agent_sees() -> None:
+    """What a retry after a failover does (planner_svc.client._get: the next leader has the
+    request from the log and applies it again): the same assignment again is the same task
+    under a new id and the same plan; the same next-action again is a re-ask, answered with
+    the same route."""
+    d = office()
+    first = d.request("r1", AssignTask("office", "lobby", "lab"))
+    again = d.request("r1", AssignTask("office", "lobby", "lab"))
+    assert isinstance(first, TaskAssigned) and isinstance(again, TaskAssigned)
+    assert again.task == first.task + 1 and d.engine.state_of("r1") is TaskState.ACTIVE
+    assert (again.summary.expected_cost, again.summary.p_success) == (
+        first.summary.expected_cost,
+        first.summary.p_success,
+    )
+    a1 = action(d, "r1", "lobby", yard_gate=True)
+    a2 = action(d, "r1", "lobby", yard_gate=True)
+    assert (a2.path, a2.purpose, a2.expected_cost, a2.task) == (
+        a1.path,
+        a1.purpose,
+        a1.expected_cost,
+        a1.task,
+    )
+
+
 # --------------------------------------------------------------------------- queues and jobs
 
 
