@@ -224,6 +224,36 @@ def test_a_report_the_dead_leader_never_applied_is_applied_by_the_next(
         assert (st.switch, st.open, st.source, st.at) == ("fire-door", False, "scout", "yard")
 
 
+def test_a_request_the_dead_leader_applied_but_never_answered_is_applied_again_harmlessly(
+    prefix: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The leader applies and replicates a next-action, and dies before its answer leaves.  The
+    agent's get ends with no reply at all, so the client tries again (planner_svc.client._get),
+    and the next leader, which has the request from the log, applies it a second time: a re-ask
+    at the same vertex, answered with the route the first one was given."""
+    with cluster(prefix) as c:
+        r1 = c.replica("r1")
+        r1.load_map("office", OFFICE.spec)
+        r2 = c.replica("r2")
+        with PlannerClient(c.agents, "a", prefix=prefix, timeout=10, grace=5.0) as a:
+            a.assign("office", "lobby", "lab")
+            held: list[Any] = []
+            monkeypatch.setattr(r1, "_send", lambda q, key, answer, data=None: held.append(q))
+            got: list[Any] = []
+            t = threading.Thread(target=lambda: got.append(a.next_action("lobby", [("yard-gate", False)])))
+            t.start()
+            until(lambda: held != [] and r2.log.last == r1.log.last)
+            applied = r1.log.last  # the request is in both logs; its answer never left
+            close_session(r1.session)
+            t.join(20)
+            held.clear()
+            assert not t.is_alive()
+            (ans,) = got
+            assert ans.path == ("lobby", "hall_w", "storage") and (ans.task, ans.purpose) == (1, "explore")
+            assert (r2.role, r2.log.last) == ("leader", applied + 1)  # applied again, once
+            assert a.next_action("storage", [("storage-door", True)]).path == ("storage", "lab")
+
+
 def test_kill_the_leader_mid_trial_agents_finish_nothing_is_lost_recordings_replay(tmp_path: Path) -> None:
     """The issue's check: two replicas in their own processes, the leader SIGKILLed mid-trial.
     Every agent finishes, every walk is the one the in-memory reference makes (nothing was
