@@ -65,7 +65,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import IO, cast
+from typing import IO
 
 import msgspec
 
@@ -210,8 +210,6 @@ class Recorder:
         self._rotate_bytes = NEVER
         self._unflushed = 0
         self._pending: list[tuple[int, Event, list[Output], int, int]] = []
-        self._direct = self.options.flush_every == 1
-        self._fsync = self.options.fsync
         self._compactions: list[threading.Thread] = []
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
@@ -233,39 +231,14 @@ class Recorder:
                 self.lost += 1
                 return
             before = self.events
-            visible = False
-            for o in outputs:
-                if type(o) in _VISIBLE:
-                    visible = True
-                    break
             try:
-                w = self._writer
-                if visible and self._direct and w is not None and type(event) is not MapLoaded:
-                    # The default policy's path: an answered event, written before its answers
-                    # leave, in one system call.  Its cost is on every answer, so it is all here
-                    # (bench_record.py measures it); anything else goes through _record.
-                    t = event.time_ns if event.time_ns > self._last_time else self._last_time
-                    seq = before + 1
-                    oseq = self.outputs + 1
-                    ev, data = self._encode(event, outputs, seq, oseq, answers)
-                    w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data, True)  # 1 write
-                    if self._fsync:
-                        os.fsync(cast(IO[bytes], self._file).fileno())
-                    self._last_time = t
-                    self.events = seq
-                    self.outputs += len(outputs)
-                    if t >= self._rotate_time or w.position >= self._rotate_bytes:
-                        self._close_segment()
-                else:
-                    self._record(event, outputs, answers, visible)
+                self._record(event, outputs, answers)
             except (OSError, ValueError) as exc:  # ValueError: a write to a closed file
                 self._fail(exc)
                 self.lost += self.events == before  # (an event that failed at its flush is counted)
 
-    def _record(
-        self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None, visible: bool
-    ) -> None:
-        """Record one event that is not an answered one under the default policy (__call__)."""
+    def _record(self, event: Event, outputs: list[Output], answers: Sequence[bytes | None] | None) -> None:
+        """Record one event (on the engine lock: kept lean; ``bench_record.py`` measures it)."""
         t = event.time_ns if event.time_ns > self._last_time else self._last_time
         w = self._writer
         if w is None:
@@ -273,6 +246,11 @@ class Recorder:
             w = self._writer
             assert w is not None
         self._last_time = t
+        visible = False
+        for o in outputs:
+            if type(o) in _VISIBLE:
+                visible = True
+                break
         seq = self.events + 1
         oseq = self.outputs + 1
         every = self.options.flush_every
@@ -285,11 +263,17 @@ class Recorder:
                 self._flush()
         else:
             ev, data = self._encode(event, outputs, seq, oseq, answers)
-            w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)
-            if type(event) is MapLoaded:
-                self._map_loaded(w, event, outputs, seq)
-            if visible or w.buffered >= self.options.chunk_size:
-                self._flush()
+            if visible and type(event) is not MapLoaded:  # answered: one write, before it leaves
+                w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data, flush=True)
+                if self.options.fsync:
+                    assert self._file is not None
+                    os.fsync(self._file.fileno())
+            else:
+                w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)
+                if type(event) is MapLoaded:
+                    self._map_loaded(w, event, outputs, seq)
+                if visible or w.buffered >= self.options.chunk_size:
+                    self._flush()
             self.events = seq  # (counted once handed to the writer and, when due, flushed)
             self.outputs += len(outputs)
         if not self._pending and self._should_rotate(t):
