@@ -122,12 +122,8 @@ def with_masks(k: Knowledge, mask: int, on: int) -> Knowledge:
 
 
 def with_obs(k: Knowledge, obs: list[tuple[int, bool]]) -> Knowledge:
-    """``k`` with the statuses ``(switch, open)`` of ``obs`` applied."""
-    known, on = k.known, k.on
-    for s, is_open in obs:
-        known |= 1 << s
-        on = on | 1 << s if is_open else on & ~(1 << s)
-    return Knowledge(known, on)
+    """``k`` with the statuses ``(switch, open)`` of ``obs`` applied (one per switch)."""
+    return with_masks(k, *obs_masks(obs))
 
 
 def path_costs(g: UGraph, d: Decision, k: Knowledge) -> tuple[float, ...]:
