@@ -118,6 +118,24 @@ def reask_block(c: PlannerClient, world: World, n: int, out: list[float]) -> Non
         assert a.path == first.path
 
 
+def alternate(
+    clients: dict[str, PlannerClient], world: World, blocks: int, block: int
+) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
+    """Walk and re-ask latencies of each client (by name), in ``blocks`` rounds of ``block``
+    samples per kind and client, a different client first in each round, so that every client
+    sees the same machine load; also used by ``probe_recording.py``."""
+    names = list(clients)
+    walks: dict[str, list[float]] = {n: [] for n in names}
+    reasks: dict[str, list[float]] = {n: [] for n in names}
+    for b in range(blocks):
+        order = names[b % len(names) :] + names[: b % len(names)]  # each goes first in turn
+        for n in order:
+            walk_block(clients[n], world, block, walks[n])
+        for n in order:
+            reask_block(clients[n], world, block, reasks[n])
+    return walks, reasks
+
+
 MODES = {
     "on": ("recording (default: flush before every answer)", ["--record", "{dir}/on"]),
     "on10": ("recording, --record-flush-every 10", ["--record", "{dir}/on10", "--record-flush-every", "10"]),
@@ -157,7 +175,7 @@ def _overhead_round(queries: int, block: int, aa: bool) -> dict[str, Any]:
     ports = {m: free_port() for m in modes}
     procs = {m: _serve(ports[m], f"bench-{m}/planner", args[m]) for m in modes}
     sessions: dict[str, zenoh.Session] = {}
-    lat: dict[str, list[float]] = {f"{k}/{m}": [] for k in KINDS for m in modes}
+    lat: dict[str, list[float]] = {}
     try:
         for m, port in ports.items():
             sessions[m] = _connect(port)
@@ -168,12 +186,8 @@ def _overhead_round(queries: int, block: int, aa: bool) -> dict[str, Any]:
         }
         for c in clients.values():  # warm: plans cached, kernels compiled
             walk_block(c, world, 50, [])
-        for i in range(max(1, queries // block)):
-            order = modes[i % len(modes) :] + modes[: i % len(modes)]  # each goes first in turn
-            for m in order:
-                walk_block(clients[m], world, block, lat[f"walk/{m}"])
-            for m in order:
-                reask_block(clients[m], world, block, lat[f"reask/{m}"])
+        walks, reasks = alternate(clients, world, max(1, queries // block), block)
+        lat = {**{f"walk/{m}": v for m, v in walks.items()}, **{f"reask/{m}": v for m, v in reasks.items()}}
         for c in clients.values():
             c.close()
     finally:

@@ -50,7 +50,7 @@ from typing import Any
 
 import msgspec
 import zenoh
-from bench_record import reask_block, walk_block  # (this folder: the same walks)
+from bench_record import alternate, walk_block  # (this folder: the same walks)
 
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
@@ -212,8 +212,6 @@ def main(argv: list[str] | None = None) -> int:
         for v in args.variants
     }
     sessions: dict[str, zenoh.Session] = {}
-    walk: dict[str, list[float]] = {v: [] for v in args.variants}
-    reask: dict[str, list[float]] = {v: [] for v in args.variants}
     try:
         for v, p in procs.items():
             assert p.stdout is not None
@@ -226,13 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         world = sample_world(load_map(OFFICE), random.Random(11))
         for c in clients.values():  # warm: plans cached, kernels compiled
             walk_block(c, world, 300, [])
-        order = list(args.variants)
-        for b in range(args.blocks):
-            turn = order[b % len(order) :] + order[: b % len(order)]  # each goes first in turn
-            for v in turn:
-                walk_block(clients[v], world, args.block, walk[v])
-            for v in turn:
-                reask_block(clients[v], world, args.block, reask[v])
+        walk, reask = alternate(clients, world, args.blocks, args.block)
         for c in clients.values():
             c.close()
     finally:
