@@ -119,11 +119,14 @@ def reask_block(c: PlannerClient, world: World, n: int, out: list[float]) -> Non
 
 
 def alternate(
-    clients: dict[str, PlannerClient], world: World, blocks: int, block: int
+    clients: dict[str, PlannerClient], world: World, blocks: int, block: int, warm: int
 ) -> tuple[dict[str, list[float]], dict[str, list[float]]]:
-    """Walk and re-ask latencies of each client (by name), in ``blocks`` rounds of ``block``
-    samples per kind and client, a different client first in each round, so that every client
-    sees the same machine load; also used by ``probe_recording.py``."""
+    """Walk and re-ask latencies of each client (by name), after ``warm`` unmeasured walk steps
+    each (plans cached, kernels compiled): ``blocks`` rounds of ``block`` samples per kind and
+    client, a different client first in each round, so that every client sees the same machine
+    load; also used by ``probe_recording.py``."""
+    for c in clients.values():
+        walk_block(c, world, warm, [])
     names = list(clients)
     walks: dict[str, list[float]] = {n: [] for n in names}
     reasks: dict[str, list[float]] = {n: [] for n in names}
@@ -184,9 +187,7 @@ def _overhead_round(queries: int, block: int, aa: bool) -> dict[str, Any]:
         clients = {
             m: PlannerClient(s, "lat", prefix=f"bench-{m}/planner", timeout=10) for m, s in sessions.items()
         }
-        for c in clients.values():  # warm: plans cached, kernels compiled
-            walk_block(c, world, 50, [])
-        walks, reasks = alternate(clients, world, max(1, queries // block), block)
+        walks, reasks = alternate(clients, world, max(1, queries // block), block, warm=50)
         lat = {**{f"walk/{m}": v for m, v in walks.items()}, **{f"reask/{m}": v for m, v in reasks.items()}}
         for c in clients.values():
             c.close()

@@ -50,7 +50,7 @@ from typing import Any
 
 import msgspec
 import zenoh
-from bench_record import alternate, walk_block  # (this folder: the same walks)
+from bench_record import alternate  # (this folder: the same walks)
 
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
@@ -222,9 +222,7 @@ def main(argv: list[str] | None = None) -> int:
             wait_for_service(sessions[v], prefix=PREFIX, timeout=30)
         clients = {v: PlannerClient(s, "probe", prefix=PREFIX, timeout=10) for v, s in sessions.items()}
         world = sample_world(load_map(OFFICE), random.Random(11))
-        for c in clients.values():  # warm: plans cached, kernels compiled
-            walk_block(c, world, 300, [])
-        walk, reask = alternate(clients, world, args.blocks, args.block)
+        walk, reask = alternate(clients, world, args.blocks, args.block, warm=300)
         for c in clients.values():
             c.close()
     finally:
