@@ -65,8 +65,12 @@ def _p_open(rng: random.Random) -> float:
     return rng.choice(P_OPEN) if rng.random() < 0.7 else round(rng.uniform(0.05, 0.95), 3)
 
 
-def random_map(rng: random.Random) -> tuple[dict[str, Any], int, int]:
-    """A raw map document and ``(start, goal)`` vertex positions, drawn from ``rng``."""
+def random_map(rng: random.Random, one_way: float = 0.25, sinks: int = 0) -> tuple[dict[str, Any], int, int]:
+    """A raw map document and ``(start, goal)`` vertex positions, drawn from ``rng``.
+
+    ``one_way``: the probability that a connection is directed.  ``sinks``: that many extra
+    vertices that certain one-way edges lead into and nothing leads out of (dead ends).
+    """
     n = rng.randint(3, 7)
     ids = rng.sample(NAMES, n)
     start = rng.randrange(n)
@@ -78,7 +82,7 @@ def random_map(rng: random.Random) -> tuple[dict[str, Any], int, int]:
         a, b = rng.sample(range(n), 2)
         if isolate_goal and goal in (a, b):
             continue
-        directed = rng.random() < 0.25
+        directed = rng.random() < one_way
         edges.append({"from": ids[a], "to": ids[b], "weight": _weight(rng), "directed": directed})
         covered.add((a, b))
         if not directed:
@@ -89,7 +93,7 @@ def random_map(rng: random.Random) -> tuple[dict[str, Any], int, int]:
     while len(switches) < want and tries < 50:
         tries += 1
         a, b = rng.sample(range(n), 2)
-        directed = rng.random() < 0.25
+        directed = rng.random() < one_way
         if (a, b) in covered or (not directed and (b, a) in covered):
             continue  # a connection is either certain or uncertain
         switches.append(
@@ -102,12 +106,18 @@ def random_map(rng: random.Random) -> tuple[dict[str, Any], int, int]:
                 "directed": directed,
             }
         )
-    raw = {"name": "random", "vertices": [{"id": i} for i in ids], "edges": edges, "switches": switches}
+    vertices = [{"id": i} for i in ids]
+    for j in range(sinks):
+        sink = f"sink{j}"
+        vertices.append({"id": sink})
+        for a in rng.sample(range(n), rng.randint(1, 2)):
+            edges.append({"from": ids[a], "to": sink, "weight": _weight(rng), "directed": True})
+    raw = {"name": "random", "vertices": vertices, "edges": edges, "switches": switches}
     return raw, start, goal
 
 
-def random_case(seed: int) -> Case:
-    """The random task for ``seed`` (always the same one)."""
-    raw, start, goal = random_map(random.Random(seed))
+def random_case(seed: int, one_way: float = 0.25, sinks: int = 0) -> Case:
+    """The random task for ``seed`` (always the same one for the same arguments)."""
+    raw, start, goal = random_map(random.Random(seed), one_way, sinks)
     spec = validate(raw, source=f"random map seed={seed}")
     return Case(seed, raw, spec, UGraph(spec), start, goal)

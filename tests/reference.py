@@ -310,6 +310,80 @@ def brute_force_value(
     return arrive(start, known, on)
 
 
+def brute_force_safe(
+    graph: UGraph, start: int, goal: int, known: int = 0, on: int = 0
+) -> tuple[float, float]:
+    """``(P(success), expected cost)`` of the safe objective's optimum, by brute force.
+
+    The safe objective (``semantics.md``): first the highest probability of reaching the goal,
+    then the lowest expected travel cost among the policies that reach it.  The policies are
+    *all* policies of single-edge moves that may stop anywhere: the state is (vertex, status of
+    every switch), the agent observes at every vertex it enters (the start included), and at
+    every vertex whose switches it knows it may stop (P 0, cost 0 from there), or take any arc
+    usable with what it knows.  Nothing here knows of terminals, key vertices or actions.
+
+    For one knowledge state the moves through vertices whose switches are known form a plain
+    graph; each such vertex's best is an *exit* it reaches through them: the goal (P 1, cost 0),
+    a vertex with unknown switches (observe there: the expectation over the outcomes, a larger
+    knowledge state, by recursion), or stopping where it stands.  Its value is the highest exit
+    P and, among the exits with that P (to ``TOL``), the lowest walking distance plus exit cost.
+    """
+    net = Net(graph)
+    memo: dict[tuple[int, int], list[tuple[float, float]]] = {}
+
+    def arrive(w: int, kn: int, kon: int) -> tuple[float, float]:
+        if w == goal:
+            return 1.0, 0.0
+        ps = 0.0
+        ev = 0.0
+        for q, k2, o2 in _outcomes(net, net.observe[w] & ~kn, kn, kon):
+            p, c = level(k2, o2)[w]
+            ps += q * p
+            ev += q * c
+        return ps, ev
+
+    def level(kn: int, kon: int) -> list[tuple[float, float]]:
+        hit = memo.get((kn, kon))
+        if hit is not None:
+            return hit
+        n = net.n
+        controlled = [not (net.observe[v] & ~kn) for v in range(n)]
+        exit_value: dict[int, tuple[float, float]] = {}
+        out: list[tuple[float, float]] = []
+        for v in range(n):
+            if not controlled[v] or v == goal:
+                out.append((1.0, 0.0) if v == goal else (0.0, 0.0))
+                continue
+            # Dijkstra from v through controlled vertices; goal and observing vertices are exits.
+            dist = [INF] * n
+            dist[v] = 0.0
+            heap = [(0.0, v)]
+            exits: list[tuple[int, float]] = []
+            while heap:
+                d, x = heapq.heappop(heap)
+                if d > dist[x]:
+                    continue
+                if x != v and (x == goal or not controlled[x]):
+                    exits.append((x, d))
+                    continue
+                for arc in net.out[x]:
+                    if net.usable(arc, kon) and d + arc.weight < dist[arc.dst]:
+                        dist[arc.dst] = d + arc.weight
+                        heapq.heappush(heap, (dist[arc.dst], arc.dst))
+            options = [(0.0, 0.0)]  # stop here
+            for x, d in exits:
+                if x not in exit_value:
+                    exit_value[x] = arrive(x, kn, kon)
+                p, c = exit_value[x]
+                options.append((p, d + c))
+            best_p = max(p for p, _ in options)
+            out.append((best_p, min(c for p, c in options if p >= best_p - TOL)))
+        memo[(kn, kon)] = out
+        return out
+
+    return arrive(start, known, on)
+
+
 # --------------------------------------------------------------------------------------------
 # Policy evaluation by world enumeration
 # --------------------------------------------------------------------------------------------
@@ -353,7 +427,12 @@ def _close(a: float, b: float, tol: float = TOL) -> bool:
 
 
 def evaluate_policy(
-    plan: Any, *, strict: bool = True, check_decision_values: bool = False, observe_en_route: bool = False
+    plan: Any,
+    *,
+    strict: bool = True,
+    check_decision_values: bool = False,
+    observe_en_route: bool = False,
+    zero_closed: bool = False,
 ) -> Evaluation:
     """Simulate ``plan.policy`` from ``plan.task`` in every world; its exact objective-A value.
 
@@ -442,7 +521,11 @@ def evaluate_policy(
             elif d.kind == "unreachable":
                 if net.dist_to(goal, world_on)[pos] < INF:
                     raise PolicyViolation(f"{where}: unreachable claimed at {cfg}, but the goal is reachable")
-                if strict and net.dist_to(goal, net.optimistic(known, on))[pos] < INF:
+                usable = net.optimistic(known, on)
+                if zero_closed:
+                    never = [i for i, p in enumerate(net.p_open) if p == 0.0 and not known >> i & 1]
+                    usable &= ~sum(1 << i for i in never)
+                if strict and net.dist_to(goal, usable)[pos] < INF:
                     raise PolicyViolation(f"{where}: unreachable claimed at {cfg} before it is proven")
             else:
                 raise PolicyViolation(f"{where}: unknown decision kind {d.kind!r}")

@@ -13,7 +13,12 @@ from planner_svc.model.spec import Edge, MapSpec, Switch, Vertex
 
 
 def grid_with_doors(
-    width: int = 100, height: int = 100, doors: int = 20, seed: int = 0, rooms: tuple[int, int] = (5, 4)
+    width: int = 100,
+    height: int = 100,
+    doors: int = 20,
+    seed: int = 0,
+    rooms: tuple[int, int] = (5, 4),
+    one_way: str = "none",
 ) -> MapSpec:
     """A building: a ``width`` x ``height`` grid of corridors (weight 1 per segment) divided by
     walls into ``rooms[0]`` x ``rooms[1]`` rooms.
@@ -23,7 +28,16 @@ def grid_with_doors(
     reachable, though by a long way; ``doors`` randomly placed doors in any wall are switches
     with ``p_open`` uniform in [0.2, 0.9], the short cuts worth trying.  Vertex ids are
     ``x,y``; the natural task is the corner ``0,0`` -> ``{width-1},{height-1}`` (:func:`grid_task`).
+
+    ``one_way``: ``none``; ``aisles``, every row of corridor segments one-way, alternating
+    direction from row to row (a warehouse; the columns stay two-way, so no agent can strand
+    itself); ``serpentine``, the aisles and also the certain openings of the serpentine one-way,
+    from the start's room towards the goal's (a one-way circulation: an agent that passes an
+    opening, or a door, cannot come back the way it came).  The same seed places the same doors
+    whatever ``one_way`` is.
     """
+    if one_way not in ("none", "aisles", "serpentine"):
+        raise ValueError(f"one_way must be none, aisles or serpentine, not {one_way!r}")
     rng = random.Random(seed)
     rx, ry = rooms
     wall_x = {width * k // rx for k in range(1, rx)}  # a wall between columns x-1 and x
@@ -46,7 +60,18 @@ def grid_with_doors(
                     inner.append((a, b))
                 else:
                     crossings.setdefault((ra, rb), []).append((a, b))
-    edges = [Edge(source=a, target=b, weight=1.0) for a, b in inner]
+
+    def aisle(a: str, b: str) -> Edge:
+        ya, yb = (int(v.split(",")[1]) for v in (a, b))
+        if one_way == "none" or ya != yb:
+            return Edge(source=a, target=b, weight=1.0)
+        forward = ya % 2 == 0  # even rows run towards larger x
+        return Edge(source=a if forward else b, target=b if forward else a, weight=1.0, directed=True)
+
+    def rank(r: tuple[int, int]) -> int:  # a room's place on the serpentine
+        return r[1] * rx + (r[0] if r[1] % 2 == 0 else rx - 1 - r[0])
+
+    edges = [aisle(a, b) for a, b in inner]
     candidates: list[tuple[str, str]] = []
     for wall in sorted(crossings):
         spots = crossings[wall]
@@ -55,7 +80,13 @@ def grid_with_doors(
         at_row_end = ax == bx and ax == (rx - 1 if ay % 2 == 0 else 0)
         if along_row or at_row_end:  # the certain route: a serpentine through the rooms
             opening = rng.randrange(len(spots))
-            edges.append(Edge(source=spots[opening][0], target=spots[opening][1], weight=1.0))
+            a, b = spots[opening]
+            if one_way == "serpentine":
+                if rank(room(*map(int, a.split(",")))) > rank(room(*map(int, b.split(",")))):
+                    a, b = b, a
+                edges.append(Edge(source=a, target=b, weight=1.0, directed=True))
+            else:
+                edges.append(Edge(source=a, target=b, weight=1.0))
             candidates.extend(spot for i, spot in enumerate(spots) if i != opening)
         else:
             candidates.extend(spots)
@@ -63,9 +94,8 @@ def grid_with_doors(
         Switch(id=f"door{i}", source=a, target=b, p_open=round(rng.uniform(0.2, 0.9), 3), weight=1.0)
         for i, (a, b) in enumerate(rng.sample(candidates, doors))
     ]
-    return MapSpec(
-        vertices=vertices, edges=edges, switches=switches, name=f"building{width}x{height}-d{doors}-s{seed}"
-    )
+    name = f"building{width}x{height}-d{doors}-s{seed}" + ("" if one_way == "none" else f"-{one_way}")
+    return MapSpec(vertices=vertices, edges=edges, switches=switches, name=name)
 
 
 def grid_task(width: int = 100, height: int = 100) -> tuple[str, str]:
@@ -123,13 +153,19 @@ def _delaunay(points: list[tuple[float, float]]) -> list[tuple[int, int]]:
 
 
 def delaunay_map(
-    n: int = 200, switch_fraction: float = 0.25, seed: int = 0, switches: int | None = None
+    n: int = 200,
+    switch_fraction: float = 0.25,
+    seed: int = 0,
+    switches: int | None = None,
+    one_way: float = 0.0,
 ) -> tuple[MapSpec, str, str]:
     """A Delaunay graph on ``n`` random points in the unit square (weights: Euclidean length x 100).
 
     A ``switch_fraction`` of the edges (or exactly ``switches`` of them) become switches with
     ``p_open`` uniform in [0, 1).  Returns the map and the two farthest-apart vertices (the task
-    of Aksakalli et al.).
+    of Aksakalli et al.).  ``one_way``: the fraction of the connections (certain or not) made
+    one-way, in a random direction (drawn from a second stream, so the undirected map of the
+    same seed is unchanged).
     """
     rng = random.Random(seed)
     pts = [(rng.random(), rng.random()) for _ in range(n)]
@@ -139,16 +175,25 @@ def delaunay_map(
     vertices = [Vertex(id=f"v{i}", x=round(x, 6), y=round(y, 6)) for i, (x, y) in enumerate(pts)]
     edges: list[Edge] = []
     sws: list[Switch] = []
+    turn = random.Random(f"one-way {seed}")
     for i, (a, b) in enumerate(tri):
         w = round(100 * math.dist(pts[a], pts[b]), 6) or 1e-6
+        directed = turn.random() < one_way
+        if directed and turn.random() < 0.5:
+            a, b = b, a
         if i in chosen:
             sws.append(
                 Switch(
-                    id=f"s{a}-{b}", source=f"v{a}", target=f"v{b}", p_open=round(rng.random(), 6), weight=w
+                    id=f"s{min(a, b)}-{max(a, b)}",
+                    source=f"v{a}",
+                    target=f"v{b}",
+                    p_open=round(rng.random(), 6),
+                    weight=w,
+                    directed=directed,
                 )
             )
         else:
-            edges.append(Edge(source=f"v{a}", target=f"v{b}", weight=w))
+            edges.append(Edge(source=f"v{a}", target=f"v{b}", weight=w, directed=directed))
     far = max(
         ((a, b) for a in range(n) for b in range(a + 1, n)), key=lambda ab: math.dist(pts[ab[0]], pts[ab[1]])
     )

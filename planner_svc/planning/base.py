@@ -71,8 +71,14 @@ class Policy(Protocol):
 class Plan:
     """A solved task: the policy, its value and provenance.
 
-    ``expected_cost`` is objective A (the paper's) from the initial configuration, before the
-    start's switches are observed; ``optimal`` says whether it is proven optimal.
+    ``expected_cost`` is the expected travel cost until the goal is reached or proven
+    unreachable (objective A's measure), from the initial configuration, before the start's
+    switches are observed; ``p_success`` the probability that the policy reaches the goal.
+    ``objective`` names what the planner optimised: ``safe`` (the highest ``p_success``, then
+    the lowest ``expected_cost``), ``A`` (the lowest ``expected_cost``), or another objective
+    of :mod:`.objectives`; ``optimal`` says whether the plan is proven optimal for it over
+    every policy of single-edge moves.  ``cost_if_success``: the expected cost in the worlds
+    where the policy reaches the goal, where the planner computes it (``None`` otherwise).
     """
 
     task: Task
@@ -83,6 +89,7 @@ class Plan:
     optimal: bool
     states_expanded: int
     objective: str = "A"
+    cost_if_success: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -56,6 +56,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+from numba import types
 from numba.typed import Dict
 
 from planner_svc.errors import InvalidRequest
@@ -73,6 +74,8 @@ from planner_svc.planning.base import (
     start_outcomes,
 )
 from planner_svc.planning.keygraph import INF, KeyGraph
+from planner_svc.planning.safe import Budget as SafeBudget
+from planner_svc.planning.safe import SafeSolver, if_success
 
 COMMIT = kernels.COMMIT
 STOP = kernels.STOP
@@ -157,6 +160,7 @@ class PySolver:
         self.budget = budget
         self.expanded = 0
         self.all_mask = (1 << kg.n_switches) - 1
+        self.possible = self.all_mask  # objective A: every unknown switch may be open
         self.memo: dict[tuple[int, int, int], Entry] = {}
         self.logp = [(-math.log(p) if p > 0 else INF) for p in kg.p_open]
 
@@ -290,11 +294,20 @@ class PySolver:
 
 
 class JitSolver:
-    """The compiled search (:func:`kernels.solve`) behind the same interface as :class:`PySolver`."""
+    """The compiled search (:func:`kernels.solve`) behind the same interface as :class:`PySolver`
+    (``safe_objective``: as :class:`~planner_svc.planning.safe.SafeSolver`)."""
 
-    def __init__(self, kg: KeyGraph, budget: int | None, safe: bool = True) -> None:
+    def __init__(
+        self, kg: KeyGraph, budget: int | None, safe: bool = True, *, safe_objective: bool = False
+    ) -> None:
         self.kg = kg
         k = kg.n_switches
+        if safe_objective:
+            mode = kernels.MODE_SAFE
+            self.possible = sum(1 << s for s, p in enumerate(kg.p_open) if p > 0.0)
+        else:
+            mode = kernels.MODE_TRAP_FREE if safe else kernels.MODE_A
+            self.possible = (1 << k) - 1
         ap = [0]
         aj: list[int] = []
         aw: list[float] = []
@@ -321,10 +334,12 @@ class JitSolver:
             (1 << k) - 1,
             np.empty(kg.n),
             np.empty(kg.n, dtype=np.bool_),
-            1 if safe else 0,
+            mode,
             *self._reverse(kg),
+            self.possible,
         )
         self.memo = Dict.empty(kernels.KEY_TYPE, kernels.VALUE_TYPE)
+        self.pmemo = Dict.empty(kernels.KEY_TYPE, types.float64)
         self.stats = np.array([0, -1 if budget is None else budget, 0], dtype=np.int64)
 
     @staticmethod
@@ -361,32 +376,42 @@ class JitSolver:
         self.stats[1] = -1 if value is None else value
 
     def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
-        r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats, -1.0)
+        r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats, -1.0, self.pmemo)
         if self.stats[2]:
             self.stats[2] = 0
             raise _Budget
         return (float(r[0]), bool(r[1]), float(r[2]), int(r[3]))
 
 
-Solver = PySolver | JitSolver
+Solver = PySolver | JitSolver | SafeSolver
 
 
-def make_solver(kg: KeyGraph, budget: int | None, safe: bool = True) -> Solver:
-    """The compiled solver when the switches fit in 62-bit masks, else the Python one.
+def make_solver(
+    kg: KeyGraph, budget: int | None, safe: bool = True, *, safe_objective: bool = False
+) -> Solver:
+    """The compiled solver when the switches fit in 62-bit masks, else the Python one
+    (:class:`PySolver`, or :class:`~planner_svc.planning.safe.SafeSolver` for ``safe_objective``).
 
     ``PLANNER_SVC_NO_JIT=1`` forces the Python solver (used by tests to compare the two).
     """
     if kg.n_switches <= MAX_JIT_SWITCHES and os.environ.get("PLANNER_SVC_NO_JIT") != "1":
-        return JitSolver(kg, budget, safe)
+        return JitSolver(kg, budget, safe, safe_objective=safe_objective)
+    if safe_objective:
+        return SafeSolver(kg, budget)
     return PySolver(kg, budget, safe)
 
 
 class ExactPolicy:
-    """The optimal policy of a solved task; answers any configuration (solving on demand)."""
+    """The optimal policy of a solved task; answers any configuration (solving on demand).
 
-    def __init__(self, kg: KeyGraph, solver: Solver) -> None:
+    ``possible``: the local switches that can be open in some world (the safe objective leaves
+    out those with ``p_open`` 0); by default all.
+    """
+
+    def __init__(self, kg: KeyGraph, solver: Solver, possible: int | None = None) -> None:
         self.kg = kg
         self.solver = solver
+        self.possible = (1 << kg.n_switches) - 1 if possible is None else possible
 
     def decide(self, config: Config) -> Decision:
         kg = self.kg
@@ -405,7 +430,7 @@ class ExactPolicy:
             return Decision("arrived", (here,), 0.0, 0.0, 1.0)
         restrict: int | None = known
         if act == COMMIT:
-            d_opt = kg.shortest(pos, (1 << kg.n_switches) - 1 & ~(known & ~on))[0][kg.goal]
+            d_opt = kg.shortest(pos, on | (self.possible & ~known))[0][kg.goal]
             if kg.shortest(pos, on)[0][kg.goal] <= d_opt * (1.0 + REL_TOL):
                 restrict = None  # a good terminal: any pessimistic shortest path will do
         dist, pred = kg.shortest(pos, on, restrict)
@@ -414,16 +439,38 @@ class ExactPolicy:
         return Decision("goal" if act == COMMIT else "explore", tuple(path), dist[target], v, p)
 
 
+OBJECTIVES = ("safe", "A")
+"""The exact planner's objectives: ``safe`` (the default: the highest P(success), then the
+lowest expected cost; :mod:`.safe`) and ``A`` (the paper's: the lowest expected cost until the
+goal is reached or proven unreachable)."""
+
+
 class ExactPlanner:
-    """Optimal plans for objective A (expected cost until the goal is reached or proven unreachable)."""
+    """Optimal plans for the safe objective (default) or objective A.
+
+    Where no agent can strand itself (:func:`trap_free`) and every relevant switch can be open,
+    the two objectives have the same optimum (the safe objective's module doc): both run the
+    compiled search of objective A, and give the same values and decisions bit for bit.
+    Elsewhere ``safe`` runs :class:`~planner_svc.planning.safe.SafeSolver`, and ``A`` runs the
+    compiled search without bounds; its plan is then optimal only among the paper's generic
+    transitions (a policy of single-edge moves may strand the agent more cheaply), so
+    ``optimal`` is false.
+    """
 
     name = "exact"
+
+    def __init__(self, objective: str = "safe") -> None:
+        if objective not in OBJECTIVES:
+            raise InvalidRequest(f"unknown objective {objective!r}; choose one of {OBJECTIVES}")
+        self.objective = objective
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         g = task.graph
         safe = trap_free(g)
         used = relevant_switches(g, task.start, task.goal) if safe else None
         kg = KeyGraph(g, task.start, task.goal, switches=used)
+        if self.objective == "safe" and not (safe and all(p > 0.0 for p in kg.p_open)):
+            return self._plan_safe(task, kg, budget)
         solver = make_solver(kg, budget, safe)
         ev = 0.0
         ps = 0.0
@@ -437,7 +484,32 @@ class ExactPlanner:
         except _Budget:
             return BudgetExceeded(task, self.name, budget or 0, solver.expanded)
         solver.budget = None  # the plan is proven; on-demand answers later are not budgeted
-        return Plan(task, ExactPolicy(kg, solver), ev, ps, self.name, True, solver.expanded)
+        optimal = safe or self.objective == "safe"
+        policy = ExactPolicy(kg, solver)
+        return Plan(task, policy, ev, ps, self.name, optimal, solver.expanded, self.objective)
+
+    def _plan_safe(self, task: Task, kg: KeyGraph, budget: int | None) -> PlanOutcome:
+        solver = make_solver(kg, budget, safe_objective=True)
+        ev = 0.0
+        ps = 0.0
+        succ = 0.0
+        memo: dict[tuple[int, int, int], float] = {}
+        try:
+            for q, k in start_outcomes(task.graph, task.start, task.knowledge):
+                known, on = kg.to_local(k.known), kg.to_local(k.on)
+                v, exact, p, _ = solver.solve(kg.start, known, on, INF)
+                if not exact:
+                    raise AssertionError("an unbounded search is always exact")
+                ev += q * v
+                ps += q * p
+                succ += q * if_success(solver, kg, kg.start, known, on, memo)
+        except (_Budget, SafeBudget):
+            return BudgetExceeded(task, self.name, budget or 0, solver.expanded)
+        solver.budget = None
+        policy = ExactPolicy(kg, solver, solver.possible)
+        return Plan(
+            task, policy, ev, ps, self.name, True, solver.expanded, "safe", succ / ps if ps > 0 else None
+        )
 
 
 __all__ = ["ExactPlanner", "ExactPolicy", "Knowledge", "outcome_list", "relevant_switches"]

@@ -22,6 +22,13 @@ import numpy as np
 from numba import types
 
 KEY_TYPE = types.UniTuple(types.int64, 3)
+P_TOL = 1e-12  # two probabilities of success closer than this are a tie (planning.safe)
+# g[12], the search mode: 0 objective A without bounds (maps with one-way traps), 1 objective A
+# with the trap-free bounds, 2 the safe objective (planning.safe: the same bounds, admissible on
+# every map, and only the actions with the highest P(success)).
+MODE_A = 0
+MODE_TRAP_FREE = 1
+MODE_SAFE = 2
 # (lower bound or value, exact?, P(success), action): action >= 0 explores that key,
 # COMMIT walks to the goal, STOP is a bad terminal.
 VALUE_TYPE = types.Tuple((types.float64, types.boolean, types.float64, types.int64))
@@ -134,8 +141,9 @@ def heuristic(pos, known, on, g, memo):
     key = (pos, known, on)
     if key in memo:
         return memo[key]
-    C, ap, aj, aw, asw, _p, lp, inc, goal, all_mask, dist, done, trap_free = g[:13]
-    opt_usable = all_mask & ~(known & ~on)
+    C, ap, aj, aw, asw, _p, lp, inc, goal, all_mask, dist, done, mode = g[:13]
+    possible = g[18]
+    opt_usable = on | (all_mask & ~known & possible)
     key_dist(pos, opt_usable, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
     d_opt = dist[goal]
     if d_opt == INF:
@@ -148,7 +156,7 @@ def heuristic(pos, known, on, g, memo):
         r = (d_pess, True, 1.0, COMMIT)
         memo[key] = r
         return r
-    if trap_free == 0:
+    if mode == MODE_A:
         r = (0.0, False, 0.0, 0)  # an agent may strand itself behind a one-way connection for free
     elif d_pess < INF:
         r = (d_opt, False, 0.0, 0)
@@ -194,7 +202,65 @@ def _outcomes(unk, known, on, p, bits):
 
 
 @_jit
-def solve(pos, known, on, bound, g, memo, stats, hint):
+def p_star(pos, known, on, g, pmemo, stats):
+    """The highest P(success) of any policy from a controlled configuration (planning.safe,
+    step 1).  Counts expansions in ``stats`` like :func:`solve`; on a budget stop it sets
+    ``stats[2]`` and returns 0 (the caller unwinds)."""
+    key = (pos, known, on)
+    if key in pmemo:
+        return pmemo[key]
+    C, ap, aj, aw, asw, p, _lp, inc, goal, all_mask, _, _, _mode = g[:13]
+    possible = g[18]
+    n = C.shape[0]
+    dist = np.empty(n)
+    done = np.empty(n, dtype=np.bool_)
+    key_dist(pos, on | (all_mask & ~known & possible), C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+    if dist[goal] == INF:
+        pmemo[key] = 0.0
+        return 0.0
+    key_dist(pos, on, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+    if dist[goal] < INF:  # a known-open path: walking it arrives whatever is observed on the way
+        pmemo[key] = 1.0
+        return 1.0
+    key_dist(pos, on, C, ap, aj, aw, asw, dist, done, -1, inc, known)
+    if stats[1] >= 0 and stats[0] >= stats[1]:
+        stats[2] = 1
+        return 0.0
+    stats[0] += 1
+    bits = np.empty(64, dtype=np.int64)
+    best = 0.0
+    for u in range(n):
+        unk = inc[u] & ~known
+        if dist[u] == INF or unk == 0:
+            continue
+        qs, kn, ons = _outcomes(unk, known, on, p, bits)
+        pu = 0.0
+        for i in range(qs.size):
+            pu += qs[i] * p_star(u, kn[i], ons[i], g, pmemo, stats)
+            if stats[2]:
+                return 0.0
+        if pu > best:
+            best = pu
+        if best >= 1.0 - P_TOL:
+            break
+    pmemo[key] = best
+    return best
+
+
+@_jit
+def _q_p(u, known, on, g, pmemo, stats, bits):
+    """P(success) of exploring key ``u`` and continuing with the highest P(success)."""
+    p = g[5]
+    inc = g[7]
+    qs, kn, ons = _outcomes(inc[u] & ~known, known, on, p, bits)
+    total = 0.0
+    for i in range(qs.size):
+        total += qs[i] * p_star(u, kn[i], ons[i], g, pmemo, stats)
+    return total
+
+
+@_jit
+def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
     """Bounded search: the exact value of ``(pos, known, on)`` if it is below ``bound``.
 
     Returns a memo entry; when not exact, its first field is a lower bound >= ``bound``.
@@ -215,8 +281,13 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
         stats[2] = 1
         return e
     stats[0] += 1
-    C, ap, aj, aw, asw, p, _lp, inc, goal, all_mask, _, _, trap_free = g[:13]
-    CT, rap, raj, raw, rasw = g[13:]
+    C, ap, aj, aw, asw, p, _lp, inc, goal, all_mask, _, _, mode = g[:13]
+    CT, rap, raj, raw, rasw, possible = g[13:]
+    p_best = 0.0
+    if mode == MODE_SAFE:
+        p_best = p_star(pos, known, on, g, pmemo, stats)
+        if stats[2]:
+            return e
     n = C.shape[0]
     dist = np.empty(n)
     done = np.empty(n, dtype=np.bool_)
@@ -230,8 +301,9 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
     # A cheap bound for every candidate first: with a pessimistic path (and no traps) every
     # child is solvable and at least as far from the goal as now in the optimistic graph.
     to_goal = np.zeros(n)
-    if trap_free == 1 and dg < INF:
-        key_dist(goal, all_mask & ~(known & ~on), CT, rap, raj, raw, rasw, to_goal, done, -1, inc, -1)
+    if mode != MODE_A and dg < INF:
+        opt = on | (all_mask & ~known & possible)
+        key_dist(goal, opt, CT, rap, raj, raw, rasw, to_goal, done, -1, inc, -1)
     # Candidates and all their children, in flat arrays: candidate c owns [start[c], start[c+1]).
     cand_u = np.empty(n, dtype=np.int64)
     cand_lb = np.empty(n)
@@ -243,6 +315,11 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
     for u in range(n):
         unk = inc[u] & ~known
         if dist[u] < INF and unk != 0:
+            if mode == MODE_SAFE:  # only the actions with the highest P(success) compete
+                if _q_p(u, known, on, g, pmemo, stats, bits) < p_best - P_TOL:
+                    continue
+                if stats[2]:
+                    return e
             cand_u[nc] = u
             cand_lb[nc] = dist[u] + to_goal[u]
             start[nc + 1] = start[nc] + (1 << _popcount(unk))
@@ -292,7 +369,7 @@ def solve(pos, known, on, bound, g, memo, stats, hint):
         for oj in range(hi - lo):
             i = lo + corder[oj]
             rest = total - cq[i] * clb[i]
-            r = solve(u, ck[i], co[i], (limit - du - rest) / cq[i], g, memo, stats, clb[i])
+            r = solve(u, ck[i], co[i], (limit - du - rest) / cq[i], g, memo, stats, clb[i], pmemo)
             if stats[2]:
                 return r
             total = rest + cq[i] * r[0]

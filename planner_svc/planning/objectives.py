@@ -242,7 +242,9 @@ class MinimaxPlanner:
             return BudgetExceeded(task, self.name, budget or 0, s.expanded)
         s.budget = None
         objective = "worst-solvable" if self.solvable_only else "worst"
-        return ObjectivePlan(task, MinimaxPolicy(s), ev, ps, self.name, True, s.expanded, objective, worst)
+        return ObjectivePlan(
+            task, MinimaxPolicy(s), ev, ps, self.name, True, s.expanded, objective, value=worst
+        )
 
 
 # ---- probability of arriving within a cost limit -------------------------------------------------
@@ -293,7 +295,7 @@ class WithinSolver(_Solver):
         if self._fallback is None:
             from planner_svc.planning.exact import ExactPlanner
 
-            out = ExactPlanner().plan(Task(self.task.graph, self.task.start, self.task.goal))
+            out = ExactPlanner("A").plan(Task(self.task.graph, self.task.start, self.task.goal))
             assert isinstance(out, Plan)
             self._fallback = out.policy
         return self._fallback
@@ -375,7 +377,7 @@ class WithinPlanner:
             return BudgetExceeded(task, self.name, budget or 0, s.expanded)
         s.budget = None
         return ObjectivePlan(
-            task, WithinPolicy(s), ev, ps, self.name, True, s.expanded, "within", p, self.limit
+            task, WithinPolicy(s), ev, ps, self.name, True, s.expanded, "within", value=p, limit=self.limit
         )
 
 

@@ -2,7 +2,8 @@
 
 ``PLANNERS`` maps a name to a factory taking ``seed`` and the planner's options as keywords::
 
-    get_planner("exact")                                   # Qi & Poole's optimum (objective A)
+    get_planner("exact")                                   # the safe objective's optimum
+    get_planner("exact", objective="A")                    # Qi & Poole's objective A
     get_planner("exact", objective="worst")                # minimax cost (objectives.py)
     get_planner("ucto", seed=7, rollouts=5000, condition="solvable")
     planner_from_spec("ucto:rollouts=5000,condition=solvable", seed=7)
@@ -26,7 +27,9 @@ auto        exact within ``exact_budget`` states, else ``fallback``     exact_bu
 ==========  ==========================================================  =========================
 
 ``condition="solvable"`` makes a sampling planner plan for worlds in which the goal is reachable
-(objective B/C, the CTP literature's scoring); the default plans for objective A.
+(objective B/C, the CTP literature's scoring); the default plans for the safe objective (the
+highest P(success), then the lowest expected cost; equal to objective A where no agent can
+strand itself, see :mod:`.safe`).
 
 Every planner is deterministic for a given seed and budget.  Unknown names and options raise
 :class:`~planner_svc.errors.InvalidRequest`.
@@ -46,13 +49,16 @@ from planner_svc.planning.optimistic import OptimisticPlanner
 from planner_svc.planning.uct import UCTPlanner
 
 
-def _exact(seed: int = 0, objective: str = "expected", limit: float | None = None) -> Planner:
-    """``objective``: ``expected`` (A), ``worst`` / ``worst-solvable`` (minimax), ``within`` (``limit``)."""
+def _exact(seed: int = 0, objective: str = "safe", limit: float | None = None) -> Planner:
+    """``objective``: ``safe`` (the default: the highest P(success), then the lowest expected
+    cost), ``A`` (alias ``expected``: the paper's lowest expected cost until the goal is reached
+    or proven unreachable; on maps with one-way traps it may strand the agent),
+    ``worst`` / ``worst-solvable`` (minimax), ``within`` (``limit``)."""
     del seed  # the exact planners draw nothing
-    if objective == "expected":
+    if objective in ("safe", "A", "expected"):
         if limit is not None:
             raise InvalidRequest("limit applies only to objective 'within'")
-        return ExactPlanner()
+        return ExactPlanner("A" if objective == "expected" else objective)
     from planner_svc.planning.objectives import objective_planner
 
     return objective_planner(objective, limit)
@@ -80,13 +86,20 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
 }
 
 
-def get_planner(name: str, *, seed: int = 0, **options: Any) -> Planner:
+def get_planner(name: str, *, seed: int = 0, objective: str | None = None, **options: Any) -> Planner:
     """A fresh planner called ``name`` with ``options``; raises :class:`InvalidRequest` for an
-    unknown name, an unknown option or a bad option value."""
+    unknown name, an unknown option or a bad option value.
+
+    ``objective`` (``safe`` or ``A``) is the task's objective: given to the planner unless its
+    options name one themselves (``exact:objective=worst``).
+    """
     try:
         factory = PLANNERS[name]
     except KeyError:
         raise InvalidRequest(f"unknown planner {name!r}; choose one of {sorted(PLANNERS)}") from None
+    takes_objective = "objective" in inspect.signature(factory).parameters
+    if objective is not None and "objective" not in options and takes_objective:
+        options["objective"] = objective
     try:
         inspect.signature(factory).bind(seed=seed, **options)
     except TypeError as exc:
@@ -122,6 +135,6 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name.strip(), options
 
 
-def planner_from_spec(spec: str, *, seed: int = 0) -> Planner:
+def planner_from_spec(spec: str, *, seed: int = 0, objective: str | None = None) -> Planner:
     name, options = parse_spec(spec)
-    return get_planner(name, seed=seed, **options)
+    return get_planner(name, seed=seed, objective=objective, **options)

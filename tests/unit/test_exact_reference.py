@@ -1,4 +1,5 @@
-"""The exact planner against the independent references, on hundreds of seeded random maps.
+"""The exact planner's objective A against the independent references, on hundreds of seeded
+random maps (the safe objective, the default, has its own: ``test_safe_objective.py``).
 
 Each random case (``tests/randmaps.py``; the test id and every message carry its seed) is solved
 by the planner and checked against:
@@ -48,7 +49,7 @@ def close(a: float, b: float) -> bool:
 
 
 def _plan(task: Task) -> Plan:
-    out = ExactPlanner().plan(task)
+    out = ExactPlanner("A").plan(task)
     assert isinstance(out, Plan)
     return out
 

@@ -30,7 +30,7 @@ needs_ctp = pytest.mark.skipif(not CTP.is_dir(), reason=f"public CTP instances n
 
 
 def _plan(task: Task, budget: int | None = None) -> Plan:
-    out = ExactPlanner().plan(task, budget)
+    out = ExactPlanner("A").plan(task, budget)
     assert isinstance(out, Plan)
     return out
 
@@ -42,7 +42,7 @@ def test_tiny_budget_gives_the_same_typed_outcome_every_time() -> None:
 
     g = load_map(CTP / "test00_11.graph")
     task = Task(g, 0, g.n_vertices - 1)
-    outs = [ExactPlanner().plan(task, budget=500) for _ in range(3)]
+    outs = [ExactPlanner("A").plan(task, budget=500) for _ in range(3)]
     assert all(isinstance(o, BudgetExceeded) for o in outs)
     assert {o.states_expanded for o in outs} == {500}
     assert all(o.budget == 500 and o.planner == "exact" for o in outs if isinstance(o, BudgetExceeded))

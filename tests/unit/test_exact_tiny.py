@@ -67,7 +67,9 @@ def _map(
 
 
 def _plan(tiny: Tiny) -> Plan:
-    out = ExactPlanner().plan(tiny.task())
+    """Objective A: the values written in the fixtures' docstrings are objective A's (the safe
+    objective differs only where a switch can never be open: ``test_safe_objective.py``)."""
+    out = ExactPlanner("A").plan(tiny.task())
     assert isinstance(out, Plan)
     return out
 

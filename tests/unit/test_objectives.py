@@ -34,7 +34,7 @@ def _plan(task: Task, **options: object) -> ObjectivePlan:
 
 def test_figure2_worst_case_commits_while_the_expected_optimum_explores() -> None:
     task = fig2(10, 1, 1, 1, 0.9)
-    a = get_planner("exact").plan(task)
+    a = get_planner("exact", objective="A").plan(task)
     assert isinstance(a, Plan)
     assert math.isclose(a.expected_cost, min(10, 1 + 0.9 * 2 + 0.1 * 11))  # explores: 3.0
     w = _plan(task, objective="worst")
@@ -109,7 +109,7 @@ def test_minimax_is_exact_and_no_other_policy_does_better(seed: int, objective: 
 def test_within_is_exact_and_no_other_policy_does_better(seed: int) -> None:
     case = random_case(seed)
     task = Task(case.graph, case.start, case.goal)
-    a = get_planner("exact").plan(task)
+    a = get_planner("exact", objective="A").plan(task)
     assert isinstance(a, Plan)
     others = {name: get_planner(name).plan(task) for name in ("exact", "optimistic")}
     others["worst"] = _plan(task, objective="worst")
