@@ -32,12 +32,25 @@ def _load(path: str, fmt: str | None) -> UGraph:
     return loads_map(Path(path).read_bytes(), fmt, source=path)
 
 
+OBJECTIVE_TEXT = {
+    "safe": "safe objective: the highest P(success) first, then the lowest cost",
+    "A": "objective A: cost until the goal is reached or proven unreachable",
+}
+
+
 def plan_report(
-    graph: UGraph, start: str, goal: str, planner: str, budget: int | None, max_nodes: int, seed: int = 0
+    graph: UGraph,
+    start: str,
+    goal: str,
+    planner: str,
+    budget: int | None,
+    max_nodes: int,
+    seed: int = 0,
+    objective: str = "safe",
 ) -> dict[str, Any]:
     """Plan and return the report printed by ``plan`` (the ``--json`` object)."""
     task = Task.by_ids(graph, start, goal)
-    p = planner_from_spec(planner, seed=seed)
+    p = planner_from_spec(planner, seed=seed, objective=objective)
     t0 = time.perf_counter()
     outcome = p.plan(task, budget)
     seconds = time.perf_counter() - t0
@@ -67,6 +80,7 @@ def plan_report(
         objective=outcome.objective,
         expected_cost=outcome.expected_cost,
         p_success=outcome.p_success,
+        cost_if_success=outcome.cost_if_success,
         optimal=outcome.optimal,
         plan=plan_tree(outcome, max_nodes),
     )
@@ -82,11 +96,11 @@ def _print_report(r: dict[str, Any]) -> None:
         print(f"seconds:         {r['seconds']:.3f}")
         return
     estimate = "" if r["optimal"] else "estimated by the planner, "
-    print(
-        f"expected cost:   {r['expected_cost']:.4f}"
-        f"  ({estimate}objective {r['objective']}: until the goal is reached or proven unreachable)"
-    )
+    what = OBJECTIVE_TEXT.get(r["objective"], f"objective {r['objective']}")
+    print(f"expected cost:   {r['expected_cost']:.4f}  ({estimate}{what})")
     print(f"P(success):      {r['p_success']:.4f}")
+    if r.get("cost_if_success") is not None and r["p_success"] < 1.0:
+        print(f"cost if it arrives: {r['cost_if_success']:.4f}  (expected, over the worlds where it does)")
     print(f"proven optimal:  {'yes' if r['optimal'] else 'no'}")
     print(f"states expanded: {r['states_expanded']}")
     print(f"seconds:         {r['seconds']:.3f}")
@@ -103,7 +117,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         goal = goal or graph.vertex_ids[-1]
     if start is None or goal is None:
         raise _Usage("--from and --to are required (they default to 1 and N only for CTP maps)")
-    report = plan_report(graph, start, goal, args.planner, args.budget, args.max_nodes, args.seed)
+    report = plan_report(
+        graph, start, goal, args.planner, args.budget, args.max_nodes, args.seed, args.objective
+    )
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -141,6 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--planner",
         default="exact",
         help=f"planner spec NAME[:key=value,...]; names: {', '.join(sorted(PLANNERS))}",
+    )
+    p.add_argument(
+        "--objective",
+        choices=("safe", "A"),
+        default="safe",
+        help="safe (default): the highest P(success), then the lowest expected cost; A: the paper's"
+        " lowest expected cost until the goal is reached or proven unreachable, which on maps with"
+        " one-way traps may walk into a dead end on purpose (it is charged nothing after that)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of randomised planners")
     p.add_argument("--budget", type=int, default=None, help="work budget in configurations expanded")

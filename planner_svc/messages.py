@@ -89,7 +89,7 @@ class AssignTask(_Request, frozen=True, tag="assign"):
     start: Name
     goal: Name
     planner: Name | None = None
-    objective: Name = "A"
+    objective: Literal["safe", "A"] | None = None
     budget: Budget | None = None
     observations: tuple[SwitchObs, ...] = ()
     share: bool = True

@@ -204,6 +204,13 @@ def serve_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--max-budget", type=int, default=EngineConfig().max_budget, help="largest budget accepted"
     )
+    ap.add_argument(
+        "--objective",
+        choices=("safe", "A"),
+        default="safe",
+        help="objective of tasks that name none: safe (default; the highest P(success), then the lowest"
+        " cost) or A (the paper's; may strand agents on maps with one-way traps)",
+    )
     ap.add_argument("--service-id", help="this replica's id (default: svc-<zenoh id>)")
     ap.add_argument(
         "--replicate",
@@ -241,7 +248,7 @@ def serve_main(argv: list[str] | None = None) -> int:
     try:
         maps = load_maps(args.map, not args.no_examples)
         cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
-        engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget))
+        engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget, objective=args.objective))
         recording = record_dir(args, dict(os.environ))
         record_options(args)
     except (PlannerError, OSError) as exc:

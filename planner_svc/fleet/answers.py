@@ -36,6 +36,7 @@ def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
         r.p_success,
         plan.plan.optimal if plan else False,
         g.spec.version,
+        task.unreachable_reason if kind == "unreachable" else None,
     )
 
 
@@ -63,7 +64,9 @@ def terminal_action(task: AgentTask, m: MapEntry, at: int, decision: int) -> Act
         p_success=None if failed else (1.0 if arrived else 0.0),
         optimal=f.optimal,
         map_version=g.spec.version,
-        reason=(f.status if f.error is None else f.error) if failed else None,
+        reason=(f.status if f.error is None else f.error)
+        if failed
+        else (None if arrived else task.unreachable_reason),
     )
 
 

@@ -129,6 +129,7 @@ from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.mapfile import validate
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import Decision, Plan, Task
+from planner_svc.planning.exact import trap_free
 from planner_svc.planning.registry import planner_from_spec
 
 
@@ -280,7 +281,9 @@ class Engine:
                 del self.tasks[a]  # finished tasks on the old map are forgotten with it
         version = 0 if old is None else old.knowledge.version + 1
         knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
-        self.maps[ev.map] = MapEntry(ev.map, graph, knowledge, {s.id: s.index for s in graph.switches})
+        self.maps[ev.map] = MapEntry(
+            ev.map, graph, knowledge, {s.id: s.index for s in graph.switches}, trap_free(graph)
+        )
         out.append(
             Logged(
                 "map_loaded",
@@ -307,11 +310,8 @@ class Engine:
         g = m.graph
         start = g.vertex(req.start, "start")
         goal = g.vertex(req.goal, "goal")
-        if req.objective != "A":
-            raise InvalidRequest(
-                f"unsupported objective {req.objective!r}: plans minimise objective 'A' (expected cost"
-                " until the goal is reached or proven unreachable)"
-            )
+        if req.objective not in (None, "safe", "A"):
+            raise InvalidRequest(f"unknown objective {req.objective!r}: choose 'safe' (the default) or 'A'")
         planner = self.config.default_planner if req.planner is None else req.planner
         if (planner, req.seed) not in self._valid_planners:
             planner_from_spec(planner, seed=req.seed)  # raises InvalidRequest for a bad spec
@@ -342,6 +342,7 @@ class Engine:
             state=step(None, Trigger.ASSIGN),
             pos=start,
             allowed={start},
+            objective=self.config.objective if req.objective is None else req.objective,
         )
         self._next_task += 1
         self.tasks[ev.agent] = task
@@ -450,7 +451,9 @@ class Engine:
             return
         if isinstance(outcome, Decision):
             raise InternalError(f"plan job {ev.job} produced a decision")
-        memo = self._cache_put(_cache_key(job.task, job.planner, job.seed, job.budget), outcome)
+        memo = self._cache_put(
+            _cache_key(job.task, job.planner, job.seed, job.budget, job.objective), outcome
+        )
         if task is None or not current:
             g = job.task.graph
             s = summarize(
@@ -473,7 +476,7 @@ class Engine:
         m = self.maps[task.map_id]
         k = self._knowledge(task)
         t = Task(m.graph, origin, task.goal, k)
-        key = _cache_key(t, task.planner, task.seed, task.budget)
+        key = _cache_key(t, task.planner, task.seed, task.budget, task.objective)
         hit = self.cache.get(key)
         if hit is not None:
             self.cache.move_to_end(key)
@@ -489,6 +492,7 @@ class Engine:
             task.budget,
             reason,
             m.knowledge.version,
+            objective=task.objective,
         )
         self._announce(task, job, out)
 
@@ -647,6 +651,13 @@ class Engine:
             # planned from an earlier vertex) is not the plan's, and nor is its end: replan.
             r = task.route
             if r is not None and r.plan_id == plan.plan_id and at in r.path[:-1]:
+                m = self.maps[task.map_id]
+                if not m.trap_free and at not in _can_reach(g, task.goal, k, task.objective == "safe"):
+                    # The plan walked the agent past a one-way connection into a dead end (only
+                    # objective A does that on purpose): the goal is unreachable from here.
+                    d = Decision("unreachable", (at,), 0.0, 0.0, 0.0)
+                    self._use_decision(task, at, "answer", rid, d, out, (0.0,))
+                    return
                 i = r.path.index(at)
                 base = r.cum[i]
                 tail = tuple(c - base for c in r.cum[i:])
@@ -702,6 +713,7 @@ class Engine:
             kind="decide",
             plan=plan.plan,
             config=config,
+            objective=task.objective,
         )
         self._announce(task, job, out)
 
@@ -787,7 +799,20 @@ class Engine:
         elif d.kind == "unreachable":
             task.state = step(task.state, Trigger.PROVE_UNREACHABLE)
             task.allowed = {d.path[0]}
+            if self.config.semantics >= 2:
+                task.unreachable_reason = self._why_unreachable(task)
         return route
+
+    def _why_unreachable(self, task: AgentTask) -> str:
+        """``unreachable_from_start``: no world consistent with what is known has a way from
+        the task's start to the goal (nothing the agent did lost it); else
+        ``stranded_by_move``: a one-way move made while the goal was still reachable cut the
+        agent off (a risk the plan took, or one objective A chose)."""
+        m = self.maps[task.map_id]
+        k = self._knowledge(task)
+        if task.start in _can_reach(m.graph, task.goal, k, task.objective == "safe"):
+            return "stranded_by_move"
+        return "unreachable_from_start"
 
     def _route(self, task: AgentTask, d: Decision, cum: tuple[float, ...] | None = None) -> Route:
         """``d`` as a route with a new decision id (``cum`` as in :meth:`_issue`)."""
@@ -1031,14 +1056,16 @@ def _moved_on(pending: list[Pending]) -> list[bool]:
     return out
 
 
-def _can_reach(g: UGraph, goal: int, k: Knowledge) -> set[int]:
-    """The vertices from which ``goal`` can be reached if every unknown switch is open."""
+def _can_reach(g: UGraph, goal: int, k: Knowledge, possible_only: bool = False) -> set[int]:
+    """The vertices from which ``goal`` can be reached if every unknown switch is open (with
+    ``possible_only``, the safe objective's reading: every unknown switch with ``p_open`` > 0)."""
     into: list[list[int]] = [[] for _ in range(g.n_vertices)]
     for u in range(g.n_vertices):
         for w, _ in g.certain_out[u]:
             into[w].append(u)
         for w, _, s in g.switch_out[u]:
-            if not k.off >> s & 1:  # open or unknown
+            impossible = possible_only and g.switches[s].p_open == 0.0
+            if k.on >> s & 1 or not (k.known >> s & 1 or impossible):
                 into[w].append(u)
     seen = {goal}
     todo = [goal]
@@ -1055,5 +1082,6 @@ def _ttls(m: MapEntry, obs: tuple[SwitchObs, ...]) -> dict[int, int]:
     return {m.switch_of[o.switch]: o.ttl_ns for o in obs if o.ttl_ns is not None}
 
 
-def _cache_key(t: Task, planner: str, seed: int, budget: int) -> tuple[object, ...]:
-    return (t.graph.digest, t.start, t.goal, t.knowledge.known, t.knowledge.on, planner, seed, budget)
+def _cache_key(t: Task, planner: str, seed: int, budget: int, objective: str) -> tuple[object, ...]:
+    k = t.knowledge
+    return (t.graph.digest, t.start, t.goal, k.known, k.on, planner, seed, budget, objective)

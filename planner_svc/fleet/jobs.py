@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import Literal
 
 import msgspec
 
@@ -37,6 +38,13 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     - ``inline_decisions``: planner specs whose policies answer from a cache (the exact policy:
       a dictionary look-up), so the engine asks them directly; other policies may search at
       every decision (UCT, rollouts), so their decisions run as jobs, off the engine.
+    - ``objective``: what plans optimise when a task names none: ``safe`` (the highest
+      P(success), then the lowest expected cost) or ``A`` (the paper's lowest expected cost;
+      on maps with one-way traps it may strand agents).
+    - ``semantics``: the version of the engine's rules.  2: the above, and every
+      ``unreachable`` answer says why (``reason``).  1: the rules before ``objective`` existed
+      (objective A, no reasons): recordings written then have no ``objective`` or
+      ``semantics`` field and replay as 1 (:func:`planner_svc.record.format.config_from_json`).
     """
 
     default_planner: str = "exact"
@@ -46,6 +54,8 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     plan_cache: int = 256
     conflict_policy: str = "first"
     inline_decisions: tuple[str, ...] = ("exact",)
+    objective: Literal["safe", "A"] = "safe"
+    semantics: Literal[1, 2] = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +76,7 @@ class PlanJob:
     kind: str = "plan"
     plan: Plan | None = None
     config: Config | None = None
+    objective: str = "safe"
 
     def run(self) -> JobResult:
         """Compute (thread-safe: a plan job reads only immutable data; decide jobs run one at a
@@ -78,7 +89,8 @@ class PlanJob:
                     raise InternalError("a decide job needs a plan and a configuration")
                 with _DECIDE_LOCK:  # a cached plan's policy may be shared; policies are not thread-safe
                     return self.plan.policy.decide(self.config)
-            return planner_from_spec(self.planner, seed=self.seed).plan(self.task, self.budget)
+            planner = planner_from_spec(self.planner, seed=self.seed, objective=self.objective)
+            return planner.plan(self.task, self.budget)
         except PlannerError as exc:
             return exc
         except Exception as exc:  # a bug in a planner must not take the service down

@@ -42,6 +42,7 @@ class MapEntry:
     graph: UGraph
     knowledge: SharedKnowledge
     switch_of: dict[str, int]
+    trap_free: bool = True  # no agent can strand itself (planning.exact.trap_free)
 
 
 @dataclass(slots=True)
@@ -94,6 +95,8 @@ class AgentTask:
     share: bool
     state: TaskState
     pos: int
+    objective: str = "safe"
+    unreachable_reason: str | None = None  # why the goal became unreachable (engine semantics 2)
     own: Knowledge = field(default_factory=Knowledge)
     plan: PlanRec | None = None
     failure: PlanSummary | None = None

@@ -148,7 +148,10 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
     if sha256 is not None and config_sha256(text) != sha256:
         raise RecordingError(f"{where}: the engine configuration does not match its sha256 (corrupt)")
     try:
-        return msgspec.json.decode(text, type=EngineConfig)
+        config = msgspec.json.decode(text, type=EngineConfig)
+        if '"semantics"' not in text:  # recorded before the field existed: the rules of then
+            config = msgspec.structs.replace(config, objective="A", semantics=1)
+        return config
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(
