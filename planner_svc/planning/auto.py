@@ -8,16 +8,20 @@ per decision, and its plan is returned (``planner`` names it, ``optimal`` False)
 ``planner`` field therefore always names the planner that produced it, never ``auto``.
 ``states_expanded`` counts the exact attempt's expansions plus the fallback's work.
 
+``objective`` (``safe``, the default, or ``A``) goes to both: the exact planner is
+``get_planner("exact", objective=objective)`` and the fallback plans for the same objective.
 With ``condition="solvable"`` the fallback plans for objective B (worlds where the goal is
-reachable); the exact planner always optimises objective A.
+reachable); the exact planner optimises ``objective`` regardless.
 """
 
 from __future__ import annotations
 
 from planner_svc.errors import InvalidRequest
-from planner_svc.planning.base import BudgetExceeded, Plan, PlanOutcome, Task
-from planner_svc.planning.exact import ExactPlanner
-from planner_svc.planning.rollout import check_condition, check_positive_int
+from planner_svc.planning.base import BudgetExceeded, Plan, Planner, PlanOutcome, Task
+from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
+from planner_svc.planning.optimistic import OptimisticPlanner
+from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int
+from planner_svc.planning.uct import UCTPlanner
 
 FALLBACKS = ("ucto", "oro", "hop", "optimistic")
 
@@ -32,7 +36,11 @@ class AutoPlanner:
         fallback: str = "ucto",
         rollouts: int = 2000,
         condition: str = "none",
+        objective: str = "safe",
+        exact: Planner | None = None,
     ) -> None:
+        """``exact``: the exact planner to try first (the registry passes
+        ``get_planner("exact", objective=objective)``); ``None`` builds that one."""
         if fallback not in FALLBACKS:
             raise InvalidRequest(f"fallback must be one of {list(FALLBACKS)}, got {fallback!r}")
         self.seed = seed
@@ -40,28 +48,31 @@ class AutoPlanner:
         self.fallback = fallback
         self.rollouts = check_positive_int("rollouts", rollouts)
         self.condition = check_condition(condition)
+        self.objective = check_objective(objective)
+        if exact is None:
+            from planner_svc.planning.registry import get_planner
 
-    def _fallback(self) -> object:
-        from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
-        from planner_svc.planning.optimistic import OptimisticPlanner
-        from planner_svc.planning.uct import UCTPlanner
+            exact = get_planner("exact", objective=self.objective)
+        self.exact = exact
 
+    def _fallback(self) -> Planner:
+        obj = self.objective
         if self.fallback == "ucto":
-            return UCTPlanner(self.seed, self.rollouts, condition=self.condition)
+            return UCTPlanner(self.seed, self.rollouts, condition=self.condition, objective=obj)
         if self.fallback == "oro":
-            return RolloutPlanner(self.seed, self.rollouts, self.condition)
+            return RolloutPlanner(self.seed, self.rollouts, self.condition, objective=obj)
         if self.fallback == "hop":
-            return HindsightPlanner(self.seed, self.rollouts, self.condition)
-        return OptimisticPlanner(self.seed, condition=self.condition)
+            return HindsightPlanner(self.seed, self.rollouts, self.condition, objective=obj)
+        return OptimisticPlanner(self.seed, condition=self.condition, objective=obj)
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         limit = check_positive_int("budget", budget) if budget is not None else self.exact_budget
-        exact = ExactPlanner().plan(task, limit)
+        exact = self.exact.plan(task, limit)
         if isinstance(exact, Plan):
             return exact
         assert isinstance(exact, BudgetExceeded)
         planner = self._fallback()
-        out = planner.plan(task)  # type: ignore[attr-defined]
+        out = planner.plan(task)
         assert isinstance(out, Plan)
         return Plan(
             out.task,

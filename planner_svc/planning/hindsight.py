@@ -19,6 +19,21 @@ every action: common random numbers).  They differ in what follows the action:
 is provably no worse than the optimistic one.  ``condition="solvable"`` samples only worlds in
 which the goal is reachable from the agent (the CTP literature's setting, objective B/C); the
 default samples the prior (objective A).
+
+Objective ``safe`` (the default) on a map where an agent can strand itself (not trap-free): a
+world in which the action's estimate does not reach the goal is a failure (HOP: the goal is
+unreachable from the action's end in that world; ORO: the optimistic rollout after the action
+ends at a bad terminal), and the action with the highest estimated P(success) is chosen, the
+lowest estimated cost among those (:func:`~planner_svc.planning.rollout.lex_best`).  With the
+exact expectations of ``enumerate_up_to`` ORO is then a policy-improvement step over the
+optimistic policy for the lexicographic order: every decision problem here is acyclic (each
+action observes something new or ends), and one-step improvement of a lexicographic value is
+monotone, so ORO's (P(success), cost) is at least as good as the optimistic policy's.  On such
+maps decisions announce as P(success) the weight of the worlds where the chosen action's estimate
+reaches the goal: ORO's is the P(success) of "this action, then the optimistic policy" (a lower
+bound on ORO's own in expectation); HOP's is its hindsight estimate, which assumes nothing is
+lost after the action (an upper bound).  Objective ``A`` keeps the cost-only choice.  On
+trap-free maps both objectives run the objective-A code unchanged.
 Decisions are deterministic for a given ``seed``: worlds are seeded by the configuration.
 ``plan`` averages the policy's decisions over the start's outcomes; ``optimal`` is False.
 """
@@ -39,7 +54,9 @@ from planner_svc.planning.rollout import (
     argmin_first,
     check_bias,
     check_condition,
+    check_objective,
     check_positive_int,
+    lex_best,
     plan_by_decisions,
 )
 
@@ -48,9 +65,15 @@ class HindsightPolicy(ActionPolicy):
     name = "hop"
 
     def __init__(
-        self, arrays: KeyArrays, seed: int, samples: int, condition: str, enumerate_up_to: int = 0
+        self,
+        arrays: KeyArrays,
+        seed: int,
+        samples: int,
+        condition: str,
+        enumerate_up_to: int = 0,
+        objective: str = "safe",
     ) -> None:
-        super().__init__(arrays, seed, condition)
+        super().__init__(arrays, seed, condition, objective)
         self.samples = samples
         self.enumerate_up_to = enumerate_up_to
 
@@ -60,13 +83,16 @@ class HindsightPolicy(ActionPolicy):
         a = self.arrays
         worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to)
         q = np.empty(len(targets))
+        succ = np.empty(len(targets))
         K.hindsight_q(
-            a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, worlds.rows, worlds.weights, targets, costs, q
+            a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, worlds.rows, worlds.weights, targets, costs, q, succ
         )
         commit = targets == a.goal
         q[commit] = costs[commit]  # committing is deterministic
-        best = argmin_first(q)
-        return best, float(q[best]), worlds.p_reach
+        succ[commit] = 1.0
+        best = lex_best(q, succ) if self.safe else argmin_first(q)
+        p = self.own_p_success(worlds, float(succ[best])) if self.own_p else worlds.p_reach
+        return best, float(q[best]), p
 
 
 class RolloutPolicy(ActionPolicy):
@@ -80,8 +106,9 @@ class RolloutPolicy(ActionPolicy):
         condition: str,
         enumerate_up_to: int = 0,
         rollout_bias: float = 0.0,
+        objective: str = "safe",
     ) -> None:
-        super().__init__(arrays, seed, condition)
+        super().__init__(arrays, seed, condition, objective)
         self.samples = samples
         self.enumerate_up_to = enumerate_up_to
         self.fmul, self.rmul = arrays.bias_multipliers(rollout_bias)
@@ -92,25 +119,34 @@ class RolloutPolicy(ActionPolicy):
         a = self.arrays
         worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to)
         q = np.empty(len(targets))
+        succ = np.empty(len(targets))
         commit = targets == a.goal
         K.rollout_q(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
-            status, worlds.rows, worlds.weights, targets, costs, commit, self.fmul, self.rmul, q,
+            status, worlds.rows, worlds.weights, targets, costs, commit, self.fmul, self.rmul, q, succ,
         )  # fmt: skip
-        best = argmin_first(q)
-        return best, float(q[best]), worlds.p_reach
+        best = lex_best(q, succ) if self.safe else argmin_first(q)
+        p = self.own_p_success(worlds, float(succ[best])) if self.own_p else worlds.p_reach
+        return best, float(q[best]), p
 
 
 class HindsightPlanner:
-    """HOP with ``samples`` worlds per decision (``budget`` overrides it)."""
+    """HOP with ``samples`` worlds per decision (``budget`` overrides it); ``objective`` is
+    ``safe`` (default) or ``A`` (see the module docstring)."""
 
     name = "hop"
     policy_class: type[HindsightPolicy | RolloutPolicy] = HindsightPolicy
 
     def __init__(
-        self, seed: int = 0, samples: int = 256, condition: str = "none", enumerate_up_to: int = 0
+        self,
+        seed: int = 0,
+        samples: int = 256,
+        condition: str = "none",
+        enumerate_up_to: int = 0,
+        objective: str = "safe",
     ) -> None:
         self.seed = seed
+        self.objective = check_objective(objective)
         self.samples = check_positive_int("samples", samples)
         self.condition = check_condition(condition)
         if (
@@ -123,12 +159,17 @@ class HindsightPlanner:
 
     def policy(self, task: Task, samples: int | None = None) -> HindsightPolicy | RolloutPolicy:
         return self.policy_class(
-            KeyArrays(task), self.seed, samples or self.samples, self.condition, self.enumerate_up_to
+            KeyArrays(task),
+            self.seed,
+            samples or self.samples,
+            self.condition,
+            self.enumerate_up_to,
+            objective=self.objective,
         )
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         m = check_positive_int("budget", budget) if budget is not None else self.samples
-        return plan_by_decisions(self.name, task, self.policy(task, m), m, self.condition)
+        return plan_by_decisions(self.name, task, self.policy(task, m), m, self.condition, self.objective)
 
 
 class RolloutPlanner(HindsightPlanner):
@@ -146,8 +187,9 @@ class RolloutPlanner(HindsightPlanner):
         condition: str = "none",
         enumerate_up_to: int = 0,
         rollout_bias: float = 0.0,
+        objective: str = "safe",
     ) -> None:
-        super().__init__(seed, samples, condition, enumerate_up_to)
+        super().__init__(seed, samples, condition, enumerate_up_to, objective)
         self.rollout_bias = check_bias(rollout_bias)
 
     def policy(self, task: Task, samples: int | None = None) -> RolloutPolicy:
@@ -158,4 +200,5 @@ class RolloutPlanner(HindsightPlanner):
             self.condition,
             self.enumerate_up_to,
             self.rollout_bias,
+            self.objective,
         )

@@ -207,6 +207,71 @@ def walk(
 
 
 @_jit
+def optimistic_episode(
+    n: int,
+    goal: int,
+    pos: int,
+    fptr: Any,
+    fto: Any,
+    fw: Any,
+    fsw: Any,
+    rptr: Any,
+    rfrom: Any,
+    rw: Any,
+    rsw: Any,
+    iptr: Any,
+    isw: Any,
+    status: Any,
+    world: Any,
+    ho: Any,
+    hp: Any,
+    bias: Any,
+) -> tuple[float, bool]:
+    """``(cost, reached)`` of the optimistic policy from the controlled configuration
+    ``(pos, status)`` in ``world`` (cost as objective A: until the goal is reached or proven
+    unreachable).  ``status`` is updated in place; ``ho``/``hp`` are scratch arrays.
+
+    At each decision point: bad terminal -> stop; good terminal -> walk the pessimistic path;
+    otherwise walk the optimistic path to the first key with unknown switches and observe there,
+    exactly as :class:`~planner_svc.planning.optimistic.OptimisticPolicy` decides.
+
+    ``bias`` is ``(fmul, rmul, hb)``: per-arc weight multipliers for unknown switches (forward and
+    reverse CSR) and a scratch array.  With ``fmul`` empty the walk is the optimistic policy's;
+    otherwise it walks the shortest path under the multiplied weights (terminals unchanged).
+
+    ``reached`` is False when the walk stops at a bad terminal: on a map with one-way
+    connections that can be a dead end the walk itself entered (the safe objective counts it as
+    a failure when the goal was reachable in ``world`` where the walk began)."""
+    fmul, rmul, hb = bias
+    biased = fmul.shape[0] > 0
+    cost = 0.0
+    v = pos
+    for _ in range(4 * n + status.shape[0] + 4):
+        dist_to_goal(n, goal, rptr, rfrom, rw, rsw, status, True, ho)
+        if ho[v] == INF:
+            return cost, False
+        dist_to_goal(n, goal, rptr, rfrom, rw, rsw, status, False, hp)
+        if hp[v] <= ho[v] * (1.0 + REL_TOL):
+            return cost + float(hp[v]), True
+        if biased:
+            dist_to_goal_biased(n, goal, rptr, rfrom, rw, rsw, rmul, status, hb)
+        # walk downhill (on ho, or the biased distances) to the first key with unknown switches
+        while True:
+            if biased:
+                k = greedy_arc_biased(v, hb, fptr, fto, fw, fsw, fmul, status)
+            else:
+                k = greedy_arc(v, ho, fptr, fto, fw, fsw, status, True)
+            cost += float(fw[k])
+            v = fto[k]
+            if v == goal:
+                return cost, True
+            if has_unknown(v, iptr, isw, status):
+                reveal(v, iptr, isw, status, world)
+                break
+    return INF, False  # unreachable in a correct graph: every round reveals a switch
+
+
+@_jit
 def optimistic_rollout(
     n: int,
     goal: int,
@@ -227,44 +292,12 @@ def optimistic_rollout(
     hp: Any,
     bias: Any,
 ) -> float:
-    """Cost of the optimistic policy from the controlled configuration ``(pos, status)`` in ``world``
-    (objective A: until the goal is reached or proven unreachable).  ``status`` is updated in place;
-    ``ho``/``hp`` are scratch arrays.
-
-    At each decision point: bad terminal -> stop; good terminal -> walk the pessimistic path;
-    otherwise walk the optimistic path to the first key with unknown switches and observe there,
-    exactly as :class:`~planner_svc.planning.optimistic.OptimisticPolicy` decides.
-
-    ``bias`` is ``(fmul, rmul, hb)``: per-arc weight multipliers for unknown switches (forward and
-    reverse CSR) and a scratch array.  With ``fmul`` empty the walk is the optimistic policy's;
-    otherwise it walks the shortest path under the multiplied weights (terminals unchanged)."""
-    fmul, rmul, hb = bias
-    biased = fmul.shape[0] > 0
-    cost = 0.0
-    v = pos
-    for _ in range(4 * n + status.shape[0] + 4):
-        dist_to_goal(n, goal, rptr, rfrom, rw, rsw, status, True, ho)
-        if ho[v] == INF:
-            return cost
-        dist_to_goal(n, goal, rptr, rfrom, rw, rsw, status, False, hp)
-        if hp[v] <= ho[v] * (1.0 + REL_TOL):
-            return cost + float(hp[v])
-        if biased:
-            dist_to_goal_biased(n, goal, rptr, rfrom, rw, rsw, rmul, status, hb)
-        # walk downhill (on ho, or the biased distances) to the first key with unknown switches
-        while True:
-            if biased:
-                k = greedy_arc_biased(v, hb, fptr, fto, fw, fsw, fmul, status)
-            else:
-                k = greedy_arc(v, ho, fptr, fto, fw, fsw, status, True)
-            cost += float(fw[k])
-            v = fto[k]
-            if v == goal:
-                return cost
-            if has_unknown(v, iptr, isw, status):
-                reveal(v, iptr, isw, status, world)
-                break
-    return INF  # unreachable in a correct graph: every round reveals a switch
+    """The cost of :func:`optimistic_episode` (objective A: until the goal is reached or proven
+    unreachable)."""
+    cost, _ = optimistic_episode(
+        n, goal, pos, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, status, world, ho, hp, bias
+    )
+    return cost
 
 
 @_jit
@@ -285,8 +318,10 @@ def rollouts_from(
     status: Any,
     worlds: Any,
     out: Any,
+    reached: Any,
 ) -> None:
-    """``out[i]``: optimistic-policy cost from ``pos`` in ``worlds[i]``, observing at ``pos`` first."""
+    """``out[i]``: optimistic-policy cost from ``pos`` in ``worlds[i]``, observing at ``pos`` first;
+    ``reached[i]``: whether that walk reached the goal."""
     ho = np.empty(n)
     hp = np.empty(n)
     work = np.empty_like(status)
@@ -294,7 +329,7 @@ def rollouts_from(
     for i in range(worlds.shape[0]):
         work[:] = status
         reveal(pos, iptr, isw, work, worlds[i])
-        out[i] = optimistic_rollout(
+        out[i], reached[i] = optimistic_episode(
             n, goal, pos, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work, worlds[i], ho, hp, nobias
         )
 
@@ -341,17 +376,22 @@ def hindsight_q(
     targets: Any,
     costs: Any,
     out: Any,
+    succ: Any,
 ) -> None:
     """HOP: ``out[a]`` = weighted mean over worlds of ``costs[a] + SD_world(targets[a], goal)``
-    (the distance counts 0 where the goal is unreachable)."""
+    (the distance counts 0 where the goal is unreachable); ``succ[a]`` = the weight of the worlds
+    in which the goal is reachable from ``targets[a]`` (hindsight: nothing is lost after ``a``)."""
     d = np.empty(n)
     for a in range(targets.shape[0]):
         out[a] = 0.0
+        succ[a] = 0.0
     for i in range(worlds.shape[0]):
         dist_to_goal(n, goal, rptr, rfrom, rw, rsw, worlds[i], False, d)
         for a in range(targets.shape[0]):
             t = d[targets[a]]
             out[a] += weights[i] * (costs[a] + (t if t < INF else 0.0))
+            if t < INF:
+                succ[a] += weights[i]
 
 
 @_jit
@@ -377,47 +417,34 @@ def rollout_q(
     fmul: Any,
     rmul: Any,
     out: Any,
+    succ: Any,
 ) -> None:
     """ORO: ``out[a]`` = weighted mean over worlds of ``costs[a]`` plus the optimistic policy's cost after
-    walking to ``targets[a]`` and observing there (``commit[a]``: the walk ends at the goal).
-    ``fmul``/``rmul``: the rollout bias of :func:`optimistic_rollout` (empty: none)."""
+    walking to ``targets[a]`` and observing there (``commit[a]``: the walk ends at the goal);
+    ``succ[a]`` = the weight of the worlds in which that walk reaches the goal.
+    ``fmul``/``rmul``: the rollout bias of :func:`optimistic_episode` (empty: none)."""
     ho = np.empty(n)
     hp = np.empty(n)
     bias = (fmul, rmul, np.empty(n))
     work = np.empty_like(status)
     for a in range(targets.shape[0]):
         out[a] = 0.0
+        succ[a] = 0.0
     for i in range(worlds.shape[0]):
         for a in range(targets.shape[0]):
             if commit[a]:
                 out[a] += weights[i] * costs[a]
+                succ[a] += weights[i]
                 continue
             work[:] = status
             u = targets[a]
             reveal(u, iptr, isw, work, worlds[i])
-            out[a] += weights[i] * (
-                costs[a]
-                + optimistic_rollout(
-                    n,
-                    goal,
-                    u,
-                    fptr,
-                    fto,
-                    fw,
-                    fsw,
-                    rptr,
-                    rfrom,
-                    rw,
-                    rsw,
-                    iptr,
-                    isw,
-                    work,
-                    worlds[i],
-                    ho,
-                    hp,
-                    bias,
-                )
+            tail, ok = optimistic_episode(
+                n, goal, u, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work, worlds[i], ho, hp, bias
             )
+            out[a] += weights[i] * (costs[a] + tail)
+            if ok:
+                succ[a] += weights[i]
 
 
 @_jit

@@ -16,17 +16,35 @@ bound on the optimum; the rollouts of ORO and UCTO simulate exactly this policy.
 seeded optimistic rollouts from the configuration (objective A, or B with
 ``condition="solvable"``).  ``plan`` reports the same estimate from the initial configuration
 with ``budget`` (default ``plan_samples``) rollouts; ``optimal`` is always False.
+
+Objectives: the policy is the free-space assumption under both ``safe`` (the default) and ``A``;
+it takes no risk into account, which makes it the base policy that ORO and UCTO improve on.  On a
+map where an agent can strand itself (not trap-free) its rollouts can end in a dead end the walk
+entered; those count as failures, so the announced P(success) is the fraction of its own
+rollouts that reach the goal (times P(goal reachable) when conditioned on solvable worlds), not
+the probability that the goal is reachable.  On trap-free maps the two coincide (the policy
+stops only on a proof) and the announcement is P(goal reachable) as before.  The plan's
+``objective`` names the objective asked for (``safe`` or ``A``; ``B`` when conditioned).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from planner_svc.model.knowledge import Config
 from planner_svc.planning import kernels_rollout as K
 from planner_svc.planning.base import Decision, Plan, PlanOutcome, Task, require_observed
 from planner_svc.planning.keygraph import INF
-from planner_svc.planning.rollout import I8, KeyArrays, check_condition, check_positive_int, rng_for
+from planner_svc.planning.rollout import (
+    I8,
+    KeyArrays,
+    Worlds,
+    check_condition,
+    check_objective,
+    check_positive_int,
+    rng_for,
+)
 
 
 class OptimisticPolicy:
@@ -68,11 +86,22 @@ class OptimisticPolicy:
         rng = rng_for("optimistic", self.seed, config.pos, config.known, config.on)
         worlds = a.sample_worlds(rng, status, self.samples, pos, self.condition)
         out = np.empty(len(worlds.rows))
+        reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, status, worlds.rows, out,
+            a.iptr, a.isw, status, worlds.rows, out, reached,
         )  # fmt: skip
-        return float(out.mean()), worlds.p_reach
+        return float(out.mean()), announced_p(a, worlds, reached)
+
+
+def announced_p(arrays: KeyArrays, worlds: Worlds, reached: npt.NDArray[np.bool_]) -> float:
+    """P(success) to announce: P(goal reachable) on trap-free maps (a correct policy attains it);
+    elsewhere the policy's own rate of reaching the goal in ``worlds`` (scaled by P(goal
+    reachable) when the worlds are conditioned on it)."""
+    if arrays.trap_free:
+        return worlds.p_reach
+    rate = float(reached.mean()) if len(reached) else 0.0
+    return rate * worlds.p_reach if worlds.conditioned else rate
 
 
 class OptimisticPlanner:
@@ -81,9 +110,15 @@ class OptimisticPlanner:
     name = "optimistic"
 
     def __init__(
-        self, seed: int = 0, samples: int = 64, plan_samples: int = 2000, condition: str = "none"
+        self,
+        seed: int = 0,
+        samples: int = 64,
+        plan_samples: int = 2000,
+        condition: str = "none",
+        objective: str = "safe",
     ) -> None:
         self.seed = seed
+        self.objective = check_objective(objective)
         self.samples = check_positive_int("samples", samples)
         self.plan_samples = check_positive_int("plan_samples", plan_samples)
         self.condition = check_condition(condition)
@@ -100,9 +135,11 @@ class OptimisticPlanner:
         rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
         worlds = a.sample_worlds(rng, st, m, a.start, self.condition)
         out = np.empty(len(worlds.rows))
+        reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, a.start, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, st, worlds.rows, out,
+            a.iptr, a.isw, st, worlds.rows, out, reached,
         )  # fmt: skip
-        objective = "B" if worlds.conditioned else "A"
-        return Plan(task, pol, float(out.mean()), worlds.p_reach, self.name, False, m, objective)
+        objective = "B" if worlds.conditioned else self.objective
+        p = announced_p(a, worlds, reached)
+        return Plan(task, pol, float(out.mean()), p, self.name, False, m, objective)

@@ -64,10 +64,19 @@ def _auto(
     fallback: str = "ucto",
     rollouts: int = 2000,
     condition: str = "none",
+    objective: str = "safe",
 ) -> Planner:
     from planner_svc.planning.auto import AutoPlanner
 
-    return AutoPlanner(seed, exact_budget, fallback, rollouts, condition)
+    return AutoPlanner(
+        seed,
+        exact_budget,
+        fallback,
+        rollouts,
+        condition,
+        objective,
+        get_planner("exact", objective=objective),
+    )
 
 
 PLANNERS: dict[str, Callable[..., Planner]] = {

@@ -10,6 +10,16 @@ path between their ends), so a walk through the arrays visits, and can observe a
 vertex its map path passes.  Maps with more than :data:`DIRECT_LIMIT` key vertices keep every
 segment (the walks then observe only at the ends of segments, which the policy contract allows).
 
+Objectives (``objective="safe"``, the default, or ``"A"``, the paper's): on a map where an agent
+can strand itself (not :func:`~planner_svc.planning.exact.trap_free`), the safe objective counts
+an estimate that ends in a dead end as a **failure**, not as cost 0, and the sampling planners
+compare actions by estimated P(success) first and cost second (:func:`lex_best` for HOP and ORO;
+UCTO adds :func:`failure_penalty` per failure).  On trap-free maps P(success) is the same for
+every policy that stops only on a proof, so both objectives run the objective-A code unchanged:
+same worlds, same decisions, same numbers.  On maps that are not trap-free every planner
+announces as P(success) its own estimate of how often *its* policy reaches the goal (from its
+rollouts; for HOP the hindsight estimate), not the probability that the goal is reachable.
+
 Randomness: every draw comes from a ``numpy`` PCG64 generator seeded by :func:`mix_seed`, a
 blake2b hash of integers and strings, so the same seed and configuration give the same worlds on
 every run and for any ``PYTHONHASHSEED``.
@@ -26,12 +36,16 @@ import numpy.typing as npt
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config
+from planner_svc.model.ugraph import UGraph
 from planner_svc.planning import kernels_rollout as K
 from planner_svc.planning.base import Decision, Plan, Policy, Task
+from planner_svc.planning.exact import trap_free
 from planner_svc.planning.keygraph import INF, KeyGraph
 
 DIRECT_LIMIT = 500
 CONDITIONS = ("none", "solvable")
+OBJECTIVES = ("safe", "A")
+P_TOL = 1e-9  # estimated P(success) within this are equal (lex_best)
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -54,6 +68,35 @@ def check_condition(condition: str) -> str:
     if condition not in CONDITIONS:
         raise InvalidRequest(f"condition must be one of {list(CONDITIONS)}, got {condition!r}")
     return condition
+
+
+def check_objective(objective: object) -> str:
+    if objective not in OBJECTIVES:
+        raise InvalidRequest(f"objective must be one of {list(OBJECTIVES)}, got {objective!r}")
+    assert isinstance(objective, str)
+    return objective
+
+
+def failure_penalty(graph: UGraph) -> float:
+    """The cost UCTO charges for one failure under the safe objective: ``(k + 2) * W + 1`` for
+    ``k`` switches and total connection weight ``W``.
+
+    Every walk of a planner's episode (its first action, each optimistic-rollout round, the
+    final pessimistic path) follows a shortest path of some graph over the map, hence a simple
+    map path costing at most ``W``; each round but the last observes a new switch, so an episode
+    costs at most ``(k + 2) * W``.  One failure therefore outweighs any episode's cost."""
+    spec = graph.spec
+    total = math.fsum(e.weight for e in spec.edges) + math.fsum(s.weight for s in spec.switches)
+    return (graph.n_switches + 2) * total + 1.0
+
+
+def lex_best(q: F64, succ: F64) -> int:
+    """The safe choice among actions with estimated costs ``q`` and P(success) ``succ``: the highest
+    ``succ`` (values within :data:`P_TOL` count as equal), then :func:`argmin_first` of ``q``
+    among those, i.e. the first index on ties."""
+    top = float(succ.max())
+    keep = np.flatnonzero(succ >= top - P_TOL)
+    return int(keep[argmin_first(q[keep])])
 
 
 def check_bias(value: object) -> float:
@@ -94,6 +137,7 @@ class KeyArrays:
         self.start = kg.start
         self.p: F64 = np.array([s.p_open for s in graph.switches], dtype=np.float64)
         self.directed = any(s.directed for s in graph.switches) or any(e.directed for e in graph.spec.edges)
+        self.trap_free = not self.directed or trap_free(graph)
         certain = np.array(kg.certain, dtype=np.float64).reshape(self.n, self.n)
         direct = _direct_segments(certain) if self.n <= DIRECT_LIMIT else np.isfinite(certain)
         fwd: list[list[tuple[int, float, int]]] = [[] for _ in range(self.n)]
@@ -307,15 +351,29 @@ class ActionPolicy:
     of :func:`~planner_svc.planning.kernels_rollout.actions_at` (commit first, then explore in key
     order) go to :meth:`choose`, whose answer becomes the decision.  Subclasses implement
     :meth:`choose`; everything they draw is seeded by ``(name, seed, configuration)``.
+
+    ``safe``: the safe objective is in force (``objective == "safe"`` on a map that is not
+    trap-free): :meth:`choose` ranks by estimated P(success) first.  ``own_p``: the map is not
+    trap-free, so decisions announce the policy's own P(success) estimate (:meth:`own_p_success`)
+    rather than P(goal reachable), which a correct policy attains only on trap-free maps.
     """
 
     name = "search"
 
-    def __init__(self, arrays: KeyArrays, seed: int, condition: str) -> None:
+    def __init__(self, arrays: KeyArrays, seed: int, condition: str, objective: str = "safe") -> None:
         self.arrays = arrays
         self.seed = seed
         self.condition = condition
+        self.objective = objective
+        self.safe = objective == "safe" and not arrays.trap_free
+        self.own_p = not arrays.trap_free
         self.prune = condition == "solvable" and not arrays.directed
+
+    @staticmethod
+    def own_p_success(worlds: Worlds, succ: float) -> float:
+        """P(success) from ``succ``, the weight of the worlds in which the policy's estimate reached
+        the goal: scaled by P(goal reachable) when the worlds are conditioned on it."""
+        return succ * worlds.p_reach if worlds.conditioned else succ
 
     def decide(self, config: Config) -> Decision:
         from planner_svc.planning.base import require_observed
@@ -361,10 +419,13 @@ def argmin_first(values: F64) -> int:
     return best
 
 
-def plan_by_decisions(name: str, task: Task, policy: Policy, work_per_decision: int, condition: str) -> Plan:
+def plan_by_decisions(
+    name: str, task: Task, policy: Policy, work_per_decision: int, condition: str, objective: str
+) -> Plan:
     """A plan whose value estimate averages the policy's own estimates over the start's outcomes.
 
-    Up to 64 outcomes are enumerated exactly; beyond, 64 sampled worlds stand for them."""
+    Up to 64 outcomes are enumerated exactly; beyond, 64 sampled worlds stand for them.  The plan
+    names ``objective`` (``safe`` or ``A``), or ``B`` with ``condition="solvable"``."""
     from planner_svc.planning.base import start_outcomes
 
     decide = policy.decide
@@ -389,7 +450,6 @@ def plan_by_decisions(name: str, task: Task, policy: Policy, work_per_decision: 
         ev += q * d.expected_cost
         ps += q * d.p_success
         ev_solvable += q * d.p_success * d.expected_cost
-    objective = "A"
     if condition == "solvable":  # decisions report estimates conditioned on solvability (B)
         objective = "B"
         ev = ev_solvable / ps if ps > 0 else ev

@@ -27,11 +27,22 @@ tree is explored in a fixed order, so decisions are reproducible for any ``PYTHO
 With ``condition="solvable"`` only worlds where the goal is reachable are drawn (objective B/C,
 the CTP literature's scoring); the default draws from the prior (objective A).  As the number of
 rollouts grows the choice converges to the optimal one; no finite-rollout guarantee is claimed.
+
+Objective ``safe`` (the default) on a map where an agent can strand itself (not trap-free): an
+iteration that ends without the goal in a world where the goal is reachable from the search's
+root is a failure and costs :func:`~planner_svc.planning.rollout.failure_penalty` on top of its
+travel, more than any episode can cost, so one failure outweighs any difference in cost
+(actions are compared by P(success) first wherever the estimates differ by one failure).  The
+tree keeps the failure part of every value apart, so a decision announces the objective-A cost
+of the chosen action and P(success) = P(goal reachable) minus its estimated failure rate, both
+from the search's own iterations.  Objective ``A`` charges nothing (the paper's objective); on
+trap-free maps both objectives run exactly the objective-A search.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -46,7 +57,9 @@ from planner_svc.planning.rollout import (
     KeyArrays,
     check_bias,
     check_condition,
+    check_objective,
     check_positive_int,
+    failure_penalty,
     rng_for,
 )
 
@@ -74,7 +87,9 @@ def uct_search(
     widen: float,
     fmul: Any,
     rmul: Any,
-) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any]:
+    root_reach: Any,
+    penalty: float,
+) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any]:
     """Run ``len(worlds)`` UCT iterations from ``(root_pos, root_status)`` (observing there first).
 
     Actions are stored in order of their optimistic lower bound; with ``widen > 0`` a node visited
@@ -83,11 +98,18 @@ def uct_search(
     return of ``a``); True backs up ``Q(a) = cost(a) + sum_o freq(o) V(o)`` with ``V(node) =
     min_a Q(a)`` over the tried actions (a partial Bellman backup, "MaxUCT" of Keller & Helmert).
 
+    Failures (the safe objective): an iteration whose episode ends without the goal although
+    ``root_reach[it]`` (the goal is reachable from the root in world ``it``) is a *miss* and
+    costs ``penalty`` on top of its travel.  Every value is then ``cost + penalty * miss``;
+    ``act_m`` / ``node_m`` carry the miss rate alone (mean or Bellman backup alike), so callers
+    can split a value into expected cost and P(success).  ``penalty == 0`` leaves every value
+    exactly as objective A (misses are still counted; all False ``root_reach`` counts none).
+
     Returns ``(node_act0, node_nact, node_reach, node_term, node_v, act_target, act_cost,
-    act_n, act_q, child_node, child_next, root_head)``: node ``j``'s actions are
+    act_n, act_q, child_node, child_next, root_head, act_m, node_m)``: node ``j``'s actions are
     ``node_act0[j] : node_act0[j] + node_nact[j]``; ``node_v`` is the node's value estimate
-    (exact at terminals); ``root_head`` starts the linked list (through ``child_next``) of the
-    root's outcome children."""
+    (exact at terminals, up to the world-dependent miss of a bad one); ``root_head`` starts the
+    linked list (through ``child_next``) of the root's outcome children."""
     iters = worlds.shape[0]
     cap_nodes = iters + 2
     cap_acts = cap_nodes * (n + 1) + 1
@@ -98,11 +120,16 @@ def uct_search(
     node_reach = np.empty(cap_nodes, dtype=np.int64)
     node_term = np.empty(cap_nodes, dtype=np.bool_)
     node_tval = np.empty(cap_nodes, dtype=np.float64)
+    node_tm = np.zeros(cap_nodes, dtype=np.float64)  # miss part of node_tval
+    node_msum = np.zeros(cap_nodes, dtype=np.float64)  # sum of misses over the node's visits
+    node_bad = np.zeros(cap_nodes, dtype=np.bool_)
     act_target = np.empty(cap_acts, dtype=np.int64)
     act_cost = np.empty(cap_acts, dtype=np.float64)
     act_n = np.empty(cap_acts, dtype=np.int64)
     act_sum = np.empty(cap_acts, dtype=np.float64)
     act_q = np.empty(cap_acts, dtype=np.float64)
+    act_msum = np.zeros(cap_acts, dtype=np.float64)
+    act_qm = np.zeros(cap_acts, dtype=np.float64)  # miss part of act_q
     act_head = np.empty(cap_acts, dtype=np.int64)
     act_commit = np.empty(cap_acts, dtype=np.bool_)
     child_code = np.empty(cap_nodes, dtype=np.int64)
@@ -137,6 +164,8 @@ def uct_search(
         path_act[0] = 0
         path_node[0] = -1
         tail = 0.0
+        miss = 0.0
+        can_reach = root_reach[it]
         while True:
             u = act_target[act]
             _, code = K.reveal(u, iptr, isw, status, world)
@@ -157,6 +186,7 @@ def uct_search(
                 node_nact[node] = max(m, 0)
                 node_term[node] = m < 0
                 node_tval[node] = tv
+                node_bad[node] = m < 0 and ho[u] == math.inf
                 # order the actions by their optimistic lower bound (stable): the optimistic
                 # policy's own action comes first, so a barely visited node follows it
                 for j in range(max(m, 0)):
@@ -186,8 +216,13 @@ def uct_search(
                 n_children += 1
                 if m < 0:
                     tail = tv
+                    if node_bad[node] and can_reach:
+                        miss = 1.0
+                        node_msum[node] = 1.0
+                        node_tm[node] = 1.0
+                        node_tval[node] = tv + penalty
                 else:
-                    tail = K.optimistic_rollout(
+                    tail, ok = K.optimistic_episode(
                         n,
                         goal,
                         u,
@@ -207,12 +242,22 @@ def uct_search(
                         hp,
                         bias,
                     )
-                    node_tval[node] = tail  # until expanded, a node's value is its first rollout
+                    if can_reach and not ok:
+                        miss = 1.0
+                        node_tm[node] = 1.0
+                    node_tval[node] = tail + penalty * miss  # until expanded: its first rollout
                 break
             node = child_node[c]
             node_reach[node] += 1
             if node_term[node]:
                 tail = node_tval[node]
+                if node_bad[node]:  # its miss depends on the world (tv is 0 here)
+                    tail = 0.0
+                    if can_reach:
+                        miss = 1.0
+                        node_msum[node] += 1.0
+                    node_tm[node] = node_msum[node] / node_reach[node]
+                    node_tval[node] = penalty * node_tm[node]
                 break
             # UCB1 for costs over the node's actions; untried actions first, in order
             a0 = node_act0[node]
@@ -242,38 +287,48 @@ def uct_search(
             if act_commit[best]:
                 break
             act = best
-        g = tail
+        g = tail + penalty * miss if miss > 0.0 else tail
         for d in range(depth, -1, -1):
             a2 = path_act[d]
             g += act_cost[a2]
             act_n[a2] += 1
             act_sum[a2] += g
+            act_msum[a2] += miss
             if act_commit[a2]:
                 act_q[a2] = act_cost[a2]
             elif not bellman:
                 act_q[a2] = act_sum[a2] / act_n[a2]
+                act_qm[a2] = act_msum[a2] / act_n[a2]
             else:  # cost plus the outcome-frequency-weighted values of the children
                 acc = 0.0
+                accm = 0.0
                 tot = 0
                 c = act_head[a2]
                 while c >= 0:
                     j = child_node[c]
                     acc += node_reach[j] * node_tval[j]
+                    accm += node_reach[j] * node_tm[j]
                     tot += node_reach[j]
                     c = child_next[c]
                 act_q[a2] = act_cost[a2] + acc / tot
+                act_qm[a2] = accm / tot
             if d > 0:
                 node = path_node[d]
                 node_visits[node] += 1
                 node_sum[node] += g
+                node_msum[node] += miss
                 if bellman:
                     best_q = math.inf
+                    best_m = 0.0
                     for a3 in range(node_act0[node], node_act0[node] + node_nact[node]):
                         if act_n[a3] > 0 and act_q[a3] < best_q:
                             best_q = act_q[a3]
+                            best_m = act_qm[a3]
                     node_tval[node] = best_q
+                    node_tm[node] = best_m
                 else:
                     node_tval[node] = node_sum[node] / node_visits[node]
+                    node_tm[node] = node_msum[node] / node_visits[node]
     return (
         node_act0[:n_nodes],
         node_nact[:n_nodes],
@@ -287,6 +342,8 @@ def uct_search(
         child_node[:n_children],
         child_next[:n_children],
         act_head[0],
+        act_qm[:n_acts],
+        node_tm[:n_nodes],
     )
 
 
@@ -322,36 +379,60 @@ class UCTPolicy(ActionPolicy):
         bellman: bool,
         widen: float,
         rollout_bias: float = 0.0,
+        objective: str = "safe",
     ) -> None:
-        super().__init__(arrays, seed, condition)
+        super().__init__(arrays, seed, condition, objective)
+        self.penalty = failure_penalty(arrays.graph) if self.safe else 0.0
         self.rollouts = rollouts
         self.c_explore = c_explore
         self.bellman = bellman
         self.widen = widen
         self.fmul, self.rmul = arrays.bias_multipliers(rollout_bias)
 
-    def search(self, rng: np.random.Generator, pos: int, status: I8) -> tuple[tuple[Any, ...], float]:
+    def search(
+        self, rng: np.random.Generator, pos: int, status: I8
+    ) -> tuple[tuple[Any, ...], float, Callable[[float, float], tuple[float, float]]]:
+        """Run the tree search; returns its arrays, P(goal reachable) and a function that splits a
+        value and its failure part into ``(objective-A cost, P(success))``."""
         a = self.arrays
         worlds = a.sample_worlds(rng, status, self.rollouts, pos, self.condition)
+        reach = np.zeros(len(worlds.rows), dtype=np.bool_)
+        if self.own_p:  # failures can happen (not trap-free): count them
+            K.reachable_in_worlds(a.n, a.goal, pos, a.fptr, a.fto, a.fsw, worlds.rows, reach)
         out = uct_search(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             pos, status, worlds.rows, self.c_explore, self.prune, self.bellman, self.widen,
-            self.fmul, self.rmul,
+            self.fmul, self.rmul, reach, self.penalty,
         )  # fmt: skip
-        return out, worlds.p_reach
+        p_reach = worlds.p_reach
+        in_sample = float(reach.mean()) if len(reach) else 0.0
+        penalty = self.penalty
+        own_p = self.own_p
+
+        def split(value: float, miss: float) -> tuple[float, float]:
+            if not own_p:
+                return value, p_reach
+            if in_sample <= 0.0:
+                return value - penalty * miss, 0.0
+            # the sample's failure rate, from P(reachable) in the sample to P(success) overall
+            p = max(0.0, in_sample - miss) / in_sample * p_reach
+            return value - penalty * miss, p
+
+        return out, p_reach, split
 
     def choose(
         self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
     ) -> tuple[int, float, float]:
         if len(targets) == 1 and targets[0] == self.arrays.goal:
             return 0, float(costs[0]), 1.0
-        out, p_reach = self.search(rng, pos, status)
-        node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head = out
+        out, _, split = self.search(rng, pos, status)
+        node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head, act_m, _ = out
         root = int(child_node[head])  # a controlled root has a single outcome
         a0 = int(node_act0[root])
         best = _best_action(a0, int(node_nact[root]), act_n, act_q, self.bellman)
         index = [int(t) for t in targets].index(int(act_target[best]))  # the tree sorts actions
-        return index, float(act_q[best]), p_reach
+        cost, p = split(float(act_q[best]), float(act_m[best]))
+        return index, cost, p
 
 
 BACKUPS = ("mean", "bellman")
@@ -359,7 +440,8 @@ BACKUPS = ("mean", "bellman")
 
 class UCTPlanner:
     """UCTO with ``rollouts`` iterations per decision (``budget`` overrides it); ``backup`` is
-    ``mean`` (classic UCT) or ``bellman`` (partial Bellman backups)."""
+    ``mean`` (classic UCT) or ``bellman`` (partial Bellman backups); ``objective`` is ``safe``
+    (default) or ``A`` (see the module docstring)."""
 
     name = "ucto"
 
@@ -372,10 +454,12 @@ class UCTPlanner:
         backup: str = "bellman",
         widen: float = 0.5,
         rollout_bias: float = 0.0,
+        objective: str = "safe",
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
         self.seed = seed
+        self.objective = check_objective(objective)
         self.rollouts = check_positive_int("rollouts", rollouts)
         if not (isinstance(c_explore, int | float) and math.isfinite(c_explore) and c_explore >= 0):
             raise InvalidRequest(f"c_explore must be a finite number >= 0, got {c_explore!r}")
@@ -399,6 +483,7 @@ class UCTPlanner:
             self.backup == "bellman",
             self.widen,
             self.rollout_bias,
+            self.objective,
         )
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
@@ -408,18 +493,22 @@ class UCTPlanner:
         a = pol.arrays
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("ucto-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
-        out, p_reach = pol.search(rng, a.start, st)
+        out, _, split = pol.search(rng, a.start, st)
         # the root's value: its outcome children's values, weighted by how often they occurred
         node_v = out[4]
         node_reach = out[2]
-        child_node, child_next, head = out[9:]
+        child_node, child_next, head = out[9:12]
+        node_m = out[13]
         total = 0
         value = 0.0
+        miss = 0.0
         c = int(head)
         while c >= 0:
             j = int(child_node[c])
             value += int(node_reach[j]) * float(node_v[j])
+            miss += int(node_reach[j]) * float(node_m[j])
             total += int(node_reach[j])
             c = int(child_next[c])
-        objective = "B" if pol.condition == "solvable" else "A"
-        return Plan(task, pol, value / max(total, 1), p_reach, self.name, False, m, objective)
+        cost, p = split(value / max(total, 1), miss / max(total, 1))
+        objective = "B" if pol.condition == "solvable" else "safe" if self.objective == "safe" else "A"
+        return Plan(task, pol, cost, p, self.name, False, m, objective)

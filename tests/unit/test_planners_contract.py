@@ -17,6 +17,12 @@ classic mean backup, seed 300, by 0.9%); biased rollouts (``rollout_bias``) impr
 base policy, so for them only the generic bound is stated; every other policy takes at most
 ``k + 1`` decisions, each along a simple path, so it costs at most ``(k + 1) * total weight``
 in every world.
+
+This is objective A's contract (the paper's), so every planner is asked for ``objective="A"``;
+the safe objective's contract, on the maps where the two differ, is
+``test_planner_contract_oneway.py``.  ``auto`` (and ``exact`` by name ``A``) need an exact
+planner that takes ``objective="A"`` (``tests/safe_exact.py``); until then ``exact`` runs with
+its own default (objective A) and ``auto`` is skipped.
 """
 
 from __future__ import annotations
@@ -30,22 +36,27 @@ from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
 from tests.randmaps import Case, random_case
 from tests.reference import brute_force_value, evaluate_policy, p_goal_reachable, trap_free
+from tests.safe_exact import safe_exact_available
 
 SEEDS = range(400)
 TOL = 1e-9
 
+SAFE_EXACT = safe_exact_available()
+A = {"objective": "A"}
+
 # label -> (registry name, options used in this test)
 CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
-    "exact": ("exact", {}),
-    "optimistic": ("optimistic", {"samples": 16, "plan_samples": 64}),
-    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12}),
-    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12}),
-    "ucto": ("ucto", {"rollouts": 3000}),
-    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0}),
-    "ucto-biased": ("ucto", {"rollouts": 3000, "rollout_bias": 1.0}),
-    "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0}),
-    "auto": ("auto", {}),
+    "exact": ("exact", A if SAFE_EXACT else {}),
+    "optimistic": ("optimistic", {"samples": 16, "plan_samples": 64, **A}),
+    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, **A}),
+    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, **A}),
+    "ucto": ("ucto", {"rollouts": 3000, **A}),
+    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0, **A}),
+    "ucto-biased": ("ucto", {"rollouts": 3000, "rollout_bias": 1.0, **A}),
+    "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0, **A}),
+    "auto": ("auto", A),
 }
+RUN = [label for label in CONFIGS if SAFE_EXACT or label != "auto"]
 
 
 def _total_weight(case: Case) -> float:
@@ -70,7 +81,7 @@ def test_contract(seed: int) -> None:
     opt, _ = brute_force_value(case.graph, case.start, case.goal)
     generic = (case.graph.n_switches + 1) * _total_weight(case)
     values: dict[str, float] = {}
-    for name in CONFIGS:
+    for name in RUN:
         plan = _plan(name, case)
         ev = evaluate_policy(plan)
         values[name] = ev.expected_cost

@@ -60,6 +60,7 @@ def test_optimistic_rollout_is_the_optimistic_policy(seed: int) -> None:
         len(ev.worlds), a.k
     )
     out = np.empty(len(rows))
+    reached = np.empty(len(rows), dtype=np.bool_)
     K.rollouts_from(
         a.n,
         a.goal,
@@ -77,9 +78,11 @@ def test_optimistic_rollout_is_the_optimistic_policy(seed: int) -> None:
         st,
         rows,
         out,
+        reached,
     )
-    for r, c in zip(ev.worlds, out, strict=True):
+    for r, c, ok in zip(ev.worlds, out, reached, strict=True):
         assert c == pytest.approx(r.cost, rel=1e-9, abs=1e-12), f"world {r.on:#x}: {case.dump()}"
+        assert bool(ok) == r.reached, f"world {r.on:#x}: {case.dump()}"
 
 
 def test_sampled_worlds_respect_knowledge_and_condition() -> None:

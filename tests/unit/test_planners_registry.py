@@ -12,6 +12,7 @@ from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.registry import PLANNERS, get_planner, parse_spec, planner_from_spec
 from planner_svc.planning.uct import UCTPlanner
 from tests.randmaps import random_case
+from tests.safe_exact import NEEDS_SAFE_EXACT
 
 
 def test_exact_is_still_the_default_name() -> None:
@@ -58,6 +59,7 @@ def test_bad_spec_syntax() -> None:
         parse_spec("ucto:rollouts")
 
 
+@NEEDS_SAFE_EXACT
 def test_auto_is_exact_when_the_budget_allows_and_says_so_otherwise() -> None:
     case = random_case(3)
     task = Task(case.graph, case.start, case.goal)
@@ -68,6 +70,7 @@ def test_auto_is_exact_when_the_budget_allows_and_says_so_otherwise() -> None:
     assert out.expected_cost == exact.expected_cost
 
 
+@NEEDS_SAFE_EXACT
 def test_auto_falls_back_to_ucto_beyond_its_budget() -> None:
     from tests.unit.test_planners_determinism import _map_path
 
@@ -76,7 +79,7 @@ def test_auto_falls_back_to_ucto_beyond_its_budget() -> None:
     out = get_planner("auto", exact_budget=5, rollouts=200).plan(task)
     assert isinstance(out, Plan)
     assert out.planner == "ucto" and not out.optimal and out.states_expanded >= 5 + 200
-    assert out.objective == "A"
+    assert out.objective == "safe"
     full = AutoPlanner(exact_budget=10**7).plan(task)
     assert isinstance(full, Plan) and full.planner == "exact" and full.optimal
     # the fallback's estimate is an estimate, but not below the optimum by more than noise

@@ -1,0 +1,260 @@
+"""Contract test for the safe objective: every registered planner on random maps with traps.
+
+The maps are those of ``tests.randmaps`` (seeds 0-399) on which an agent can strand itself:
+:func:`tests.reference.trap_free` is False (71 of the 400).  Every planner plans with its
+default objective (``safe``), and its policy is evaluated world by world by
+:func:`tests.reference.evaluate_policy` (independent of the planners).  P(success) is checked
+first, then cost, against references computed here from the map alone:
+
+- :func:`best_safe_value`: a brute-force DP over (vertex, status of every switch) with
+  single-edge moves, where the agent may stop anywhere: the highest achievable P(success) and
+  the least objective-A cost among the policies that achieve it.
+- the optimistic policy's realised P(success) and cost (the free-space baseline, whose decisions
+  do not depend on the objective; the same policy under objective A).
+
+Checks, for every planner: its realised P(success) is at most the brute-force best (a bound on
+every policy; a failure here means an evaluation bug), at least the optimistic policy's (the
+baseline every planner must not fall below), and its cost is at most ``(k + 1) * total weight``.
+Per planner:
+
+- ``exact`` and ``auto`` attain the best P(success) (tolerance 1e-9: both sides are exact sums of
+  at most 2^6 products of probabilities, rounding is ~1e-15) and cost no less than the
+  brute-force optimum; they run only with an exact planner that offers the safe objective.
+- ``oro`` with exact expectations (``enumerate_up_to``) is a policy-improvement step over the
+  optimistic policy for the lexicographic order, so its (P(success), cost) is at least as good
+  (P higher by more than 1e-9, or equal within 1e-9 and cost not higher).
+- Announcements are the planner's own: ORO's announced P(success) is that of "its first action,
+  then the optimistic policy", which its own policy improves on (announced <= realised); HOP's
+  assumes nothing is lost after the first action (realised <= announced); the optimistic
+  planner's is the rate of its 4000 rollouts, within 0.05 of the realised (> 6 standard errors).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from typing import Any
+
+import pytest
+
+from planner_svc.model import UGraph
+from planner_svc.planning.base import Plan, Task
+from planner_svc.planning.registry import PLANNERS, get_planner
+from tests.randmaps import Case, random_case
+from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
+from tests.safe_exact import safe_exact_available
+
+P_TOL = 1e-9
+SEEDS = [
+    s for s in range(400) if not trap_free(random_case(s).graph, random_case(s).start, random_case(s).goal)
+]
+
+CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "exact": ("exact", {}),
+    "optimistic": ("optimistic", {"samples": 16, "plan_samples": 4000}),
+    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12}),
+    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12}),
+    "ucto": ("ucto", {"rollouts": 3000}),
+    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0}),
+    "auto": ("auto", {}),
+}
+NEED_EXACT = ("exact", "auto")
+
+
+def best_safe_value(graph: UGraph, start: int, goal: int) -> tuple[float, float]:
+    """``(best P(success), least objective-A cost at that P(success))`` before observing at ``start``.
+
+    The state is (vertex, status of every switch); entering a vertex with unknown switches
+    observes them.  Within one knowledge state the moves are deterministic, so a controlled
+    vertex's best P(success) is the best value of any *exit* it can walk to through controlled
+    vertices with known-traversable arcs (the goal side of a good terminal: 1; a vertex that
+    observes: the expectation over its outcomes; a known dead end may not be entered), or 0 by
+    stopping.  Its cost is a shortest path to an exit of that same P(success): every vertex on
+    such a path has that P(success) too (it reaches the exit and is reached from the start),
+    so a backward Dijkstra from the exits, relaxing only between vertices of equal P(success),
+    finds it.  Lexicographic values compose under expectation: a policy that attains the best
+    P(success) must attain it in every outcome, and among those the cheapest continuation is
+    the cheapest in each outcome.
+    """
+    net = Net(graph)
+    memo: dict[tuple[int, int], tuple[list[float], list[float]]] = {}
+
+    def same(a: float, b: float) -> bool:
+        return abs(a - b) <= 1e-12
+
+    def arrive(w: int, kn: int, kon: int) -> tuple[float, float]:
+        ps = 0.0
+        ev = 0.0
+        for q, k2, o2 in _outcomes(net, net.observe[w] & ~kn, kn, kon):
+            probs, costs = level(k2, o2)
+            ps += q * probs[w]
+            ev += q * costs[w]
+        return ps, ev
+
+    def level(kn: int, kon: int) -> tuple[list[float], list[float]]:
+        hit = memo.get((kn, kon))
+        if hit is not None:
+            return hit
+        n = net.n
+        opt = net.dist_to(goal, net.optimistic(kn, kon))
+        pess = net.dist_to(goal, kon)
+        controlled = [not (net.observe[v] & ~kn) for v in range(n)]
+        prob = [0.0] * n
+        cost = [INF] * n
+        exit_ = [False] * n
+        free = [False] * n
+        for v in range(n):
+            if not controlled[v]:
+                continue
+            if opt[v] == INF:
+                prob[v], cost[v] = 0.0, 0.0  # a known dead end: stop there (never entered)
+            elif pess[v] < INF and pess[v] - opt[v] <= 1e-12 * max(1.0, opt[v]):
+                prob[v], cost[v], exit_[v] = 1.0, pess[v], True
+            else:
+                free[v] = True
+        for v in range(n):
+            if free[v]:
+                for arc in net.out[v]:
+                    w = arc.dst
+                    if not controlled[w] and not exit_[w] and net.usable(arc, kon):
+                        prob[w], cost[w] = arrive(w, kn, kon)
+                        exit_[w] = True
+        # best P(success) of a free vertex: the best exit reachable through free vertices
+        for v in range(n):
+            if not free[v]:
+                continue
+            best = 0.0
+            seen = {v}
+            stack = [v]
+            while stack:
+                u = stack.pop()
+                for arc in net.out[u]:
+                    w = arc.dst
+                    if w in seen or not net.usable(arc, kon):
+                        continue
+                    seen.add(w)
+                    if exit_[w]:
+                        best = max(best, prob[w])
+                    elif free[w]:
+                        stack.append(w)
+            prob[v] = best
+        heap = [(cost[v], v) for v in range(n) if exit_[v]]
+        heapq.heapify(heap)
+        done = [False] * n
+        while heap:
+            d, x = heapq.heappop(heap)
+            if done[x] or d > cost[x]:
+                continue
+            done[x] = True
+            for arc in net.into[x]:
+                u = arc.src
+                if free[u] and net.usable(arc, kon) and same(prob[u], prob[x]) and d + arc.weight < cost[u]:
+                    cost[u] = d + arc.weight
+                    heapq.heappush(heap, (cost[u], u))
+        for v in range(n):
+            if free[v] and prob[v] <= 1e-12:
+                cost[v] = 0.0  # nothing can succeed from here: stopping is cheapest
+            if free[v] and cost[v] == INF:
+                raise AssertionError("a free vertex with no exit of its own P(success)")
+        memo[(kn, kon)] = (prob, cost)
+        return prob, cost
+
+    return arrive(start, 0, 0)
+
+
+def _total_weight(case: Case) -> float:
+    spec = case.spec
+    return math.fsum(e.weight for e in spec.edges) + math.fsum(s.weight for s in spec.switches)
+
+
+def _plan(label: str, case: Case) -> Plan:
+    name, options = CONFIGS[label]
+    out = get_planner(name, **options).plan(Task(case.graph, case.start, case.goal))
+    assert isinstance(out, Plan), f"{label} gave {out} on {case.dump()}"
+    return out
+
+
+def test_every_registered_planner_is_covered() -> None:
+    assert sorted({name for name, _ in CONFIGS.values()}) == sorted(PLANNERS)
+    assert len(SEEDS) >= 60
+
+
+def test_the_brute_force_knows_the_paper_figure_and_a_trap() -> None:
+    """The reference on two maps whose answer is known by hand."""
+    from planner_svc.model import MapSpec, validate
+
+    def graph(raw: dict[str, Any]) -> UGraph:
+        spec: MapSpec = validate(raw, source="test")
+        return UGraph(spec)
+
+    # a -> b one-way, cost 1, then a switch b-g (p = 0.5, cost 1); or a-g certain at cost 10.
+    # Safe: the certain edge (P 1, cost 10).  Objective A would try b first (cost 1.5).
+    raw = {
+        "name": "trap",
+        "vertices": [{"id": "a"}, {"id": "b"}, {"id": "g"}],
+        "edges": [
+            {"from": "a", "to": "b", "weight": 1.0, "directed": True},
+            {"from": "a", "to": "g", "weight": 10.0},
+        ],
+        "switches": [{"id": "s", "from": "b", "to": "g", "p_open": 0.5, "weight": 1.0}],
+    }
+    assert best_safe_value(graph(raw), 0, 2) == (1.0, 10.0)
+    # with a way back b -> a (cost 1) the gamble is safe: 0.5 * 2 + 0.5 * (1 + 1 + 10)
+    raw["edges"].append({"from": "b", "to": "a", "weight": 1.0, "directed": True})
+    assert best_safe_value(graph(raw), 0, 2) == (1.0, 7.0)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_safe_contract(seed: int) -> None:
+    case = random_case(seed)
+    p_best, c_best = best_safe_value(case.graph, case.start, case.goal)
+    generic = (case.graph.n_switches + 1) * _total_weight(case)
+    base = evaluate_policy(_plan("optimistic", case))
+    for label in CONFIGS:
+        if label in NEED_EXACT and not safe_exact_available():
+            continue  # the exact side of the interface is not in this tree yet (tests/safe_exact.py)
+        plan = _plan(label, case)
+        ev = evaluate_policy(plan)
+        where = (
+            f"{label} on {case.dump()}: realised P {ev.p_success} cost {ev.expected_cost};"
+            f" announced P {plan.p_success} cost {plan.expected_cost}; best P {p_best} cost {c_best};"
+            f" optimistic P {base.p_success} cost {base.expected_cost}"
+        )
+        assert plan.objective == "safe", where
+        assert ev.p_success <= p_best + P_TOL, where
+        assert ev.p_success >= base.p_success - P_TOL, where
+        assert ev.expected_cost <= generic + 1e-9, where
+        if label in NEED_EXACT:
+            assert math.isclose(ev.p_success, p_best, rel_tol=0, abs_tol=P_TOL), where
+            assert ev.expected_cost >= c_best - 1e-9 * max(1.0, c_best), where
+            continue
+        assert not plan.optimal, where
+        if label == "oro":
+            if abs(ev.p_success - base.p_success) <= P_TOL:
+                assert ev.expected_cost <= base.expected_cost + 1e-9 * max(1.0, base.expected_cost), where
+            assert plan.p_success <= ev.p_success + P_TOL, where
+        if label == "hop":
+            assert ev.p_success <= plan.p_success + P_TOL, where
+        if label == "optimistic":
+            assert abs(plan.p_success - ev.p_success) <= 0.05, where
+
+
+@pytest.mark.parametrize("seed", SEEDS[:12])
+def test_objective_a_is_still_the_papers(seed: int) -> None:
+    """``objective="A"`` keeps the cost-only choice: ORO's value is still at most the optimistic one."""
+    case = random_case(seed)
+    task = Task(case.graph, case.start, case.goal)
+    oro = get_planner("oro", samples=64, enumerate_up_to=12, objective="A").plan(task)
+    opt = get_planner("optimistic", samples=16, plan_samples=64, objective="A").plan(task)
+    assert isinstance(oro, Plan) and isinstance(opt, Plan) and oro.objective == "A"
+    v_oro = evaluate_policy(oro).expected_cost
+    v_opt = evaluate_policy(opt).expected_cost
+    assert v_oro <= v_opt + 1e-9 * max(1.0, v_opt), case.dump()
+
+
+@pytest.mark.parametrize("name", ["optimistic", "hop", "oro", "ucto", "auto"])
+def test_unknown_objectives_are_refused(name: str) -> None:
+    from planner_svc.errors import InvalidRequest
+
+    with pytest.raises(InvalidRequest, match="objective"):
+        get_planner(name, objective="B")
