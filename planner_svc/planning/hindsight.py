@@ -22,18 +22,18 @@ default samples the prior (objective A).
 
 Objective ``safe`` (the default) on a map where an agent can strand itself (not trap-free): a
 world in which the action's estimate does not reach the goal is a failure (HOP: the goal is
-unreachable from the action's end in that world; ORO: the optimistic rollout after the action
-ends at a bad terminal), and the action with the highest estimated P(success) is chosen, the
-lowest estimated cost among those (:func:`~planner_svc.planning.rollout.lex_best`).  With the
-exact expectations of ``enumerate_up_to`` ORO is then a policy-improvement step over the
-optimistic policy for the lexicographic order: every decision problem here is acyclic (each
-action observes something new or ends), and one-step improvement of a lexicographic value is
-monotone, so ORO's (P(success), cost) is at least as good as the optimistic policy's.  On such
-maps decisions announce as P(success) the weight of the worlds where the chosen action's estimate
-reaches the goal: ORO's is the P(success) of "this action, then the optimistic policy" (a lower
-bound on ORO's own in expectation); HOP's is its hindsight estimate, which assumes nothing is
-lost after the action (an upper bound).  Objective ``A`` keeps the cost-only choice.  On
-trap-free maps both objectives run the objective-A code unchanged.
+unreachable from the action's end in that world; ORO: the optimistic rollout after the action ends
+at a bad terminal), and the action with the highest estimated P(success) is chosen, the lowest
+estimated cost among those (:func:`~planner_svc.planning.rollout.lex_best`).  With the exact
+expectations of ``enumerate_up_to`` ORO is then a policy-improvement step over its rollout policy
+(the safe optimistic policy of :mod:`.optimistic`) for the lexicographic order: every decision
+problem here is acyclic (each action observes something new or ends), and one-step improvement of
+a lexicographic value is monotone, so ORO's (P(success), cost) is at least as good as its rollout
+policy's.  On such maps decisions announce as P(success) the weight of the worlds where the chosen
+action's estimate reaches the goal: ORO's is the P(success) of "this action, then its rollout
+policy" (a lower bound on ORO's own in expectation); HOP's is its hindsight estimate, which
+assumes nothing is lost after the action (an upper bound).  Objective ``A`` keeps the cost-only
+choice.  On trap-free maps both objectives run the objective-A code unchanged.
 Decisions are deterministic for a given ``seed``: worlds are seeded by the configuration.
 ``plan`` averages the policy's decisions over the start's outcomes; ``optimal`` is False.
 """
@@ -124,6 +124,7 @@ class RolloutPolicy(ActionPolicy):
         K.rollout_q(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             status, worlds.rows, worlds.weights, targets, costs, commit, self.fmul, self.rmul, q, succ,
+            self.safe,
         )  # fmt: skip
         best = lex_best(q, succ) if self.safe else argmin_first(q)
         p = self.own_p_success(worlds, float(succ[best])) if self.own_p else worlds.p_reach

@@ -226,6 +226,7 @@ def optimistic_episode(
     ho: Any,
     hp: Any,
     bias: Any,
+    safe: bool = False,
 ) -> tuple[float, bool]:
     """``(cost, reached)`` of the optimistic policy from the controlled configuration
     ``(pos, status)`` in ``world`` (cost as objective A: until the goal is reached or proven
@@ -241,7 +242,8 @@ def optimistic_episode(
 
     ``reached`` is False when the walk stops at a bad terminal: on a map with one-way
     connections that can be a dead end the walk itself entered (the safe objective counts it as
-    a failure when the goal was reachable in ``world`` where the walk began)."""
+    a failure when the goal was reachable in ``world`` where the walk began).  With ``safe`` each
+    round's walk goes through :func:`safe_move` (the safe optimistic policy)."""
     fmul, rmul, hb = bias
     biased = fmul.shape[0] > 0
     cost = 0.0
@@ -256,6 +258,8 @@ def optimistic_episode(
         if biased:
             dist_to_goal_biased(n, goal, rptr, rfrom, rw, rsw, rmul, status, hb)
         # walk downhill (on ho, or the biased distances) to the first key with unknown switches
+        here = v
+        before = cost
         while True:
             if biased:
                 k = greedy_arc_biased(v, hb, fptr, fto, fw, fsw, fmul, status)
@@ -263,12 +267,73 @@ def optimistic_episode(
                 k = greedy_arc(v, ho, fptr, fto, fw, fsw, status, True)
             cost += float(fw[k])
             v = fto[k]
-            if v == goal:
-                return cost, True
-            if has_unknown(v, iptr, isw, status):
-                reveal(v, iptr, isw, status, world)
+            if v == goal or has_unknown(v, iptr, isw, status):
                 break
+        if safe and v != goal:
+            t, c = safe_move(
+                n, goal, here, v, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, status, ho, hp
+            )
+            if t != v:
+                v = t
+                cost = before + c
+        if v == goal:
+            return cost, True
+        reveal(v, iptr, isw, status, world)
     return INF, False  # unreachable in a correct graph: every round reveals a switch
+
+
+@_jit
+def safe_move(
+    n: int,
+    goal: int,
+    here: int,
+    end: int,
+    fptr: Any,
+    fto: Any,
+    fw: Any,
+    fsw: Any,
+    rptr: Any,
+    rfrom: Any,
+    rw: Any,
+    rsw: Any,
+    iptr: Any,
+    isw: Any,
+    status: Any,
+    ho: Any,
+    hp: Any,
+) -> tuple[int, float]:
+    """The safe optimistic policy's move from key ``here``, whose optimistic walk ends at key ``end``
+    (``ho``/``hp``: optimistic/pessimistic distances to the goal; ``hp`` is overwritten).
+
+    The walk is kept when it cannot lose the goal: the pessimistic graph leads from ``end`` to
+    the goal or back to ``here`` (then every world in which the goal is reachable from ``here``
+    still has it reachable).  Otherwise: commit to the goal if the pessimistic graph reaches it
+    (``(goal, cost)``); else walk the pessimistic shortest path to the key with unknown switches
+    that has such a way back and the least ``walk + optimistic distance`` (lowest index on ties);
+    else (no move is known to be safe) keep the walk.  Returns ``(target, walk cost)``; ``target
+    == end`` means "keep the walk"."""
+    if hp[end] < INF:
+        return end, 0.0
+    commit = hp[here]
+    if commit < INF:
+        return goal, commit
+    back = hp  # reuse: distances *to* ``here`` over the reversed arcs
+    dist_from(n, here, rptr, rfrom, rw, rsw, status, False, back)
+    if back[end] < INF:
+        return end, 0.0
+    dp = np.empty(n)
+    dist_from(n, here, fptr, fto, fw, fsw, status, False, dp)
+    best = -1
+    score = INF
+    for u in range(n):
+        if u != here and dp[u] < INF and back[u] < INF and has_unknown(u, iptr, isw, status):
+            val = dp[u] + ho[u]
+            if val < score:
+                score = val
+                best = u
+    if best < 0:
+        return end, 0.0
+    return best, float(dp[best])
 
 
 @_jit
@@ -295,7 +360,7 @@ def optimistic_rollout(
     """The cost of :func:`optimistic_episode` (objective A: until the goal is reached or proven
     unreachable)."""
     cost, _ = optimistic_episode(
-        n, goal, pos, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, status, world, ho, hp, bias
+        n, goal, pos, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, status, world, ho, hp, bias, False
     )
     return cost
 
@@ -319,9 +384,10 @@ def rollouts_from(
     worlds: Any,
     out: Any,
     reached: Any,
+    safe: bool,
 ) -> None:
     """``out[i]``: optimistic-policy cost from ``pos`` in ``worlds[i]``, observing at ``pos`` first;
-    ``reached[i]``: whether that walk reached the goal."""
+    ``reached[i]``: whether that walk reached the goal (``safe``: the safe optimistic policy)."""
     ho = np.empty(n)
     hp = np.empty(n)
     work = np.empty_like(status)
@@ -330,7 +396,25 @@ def rollouts_from(
         work[:] = status
         reveal(pos, iptr, isw, work, worlds[i])
         out[i], reached[i] = optimistic_episode(
-            n, goal, pos, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work, worlds[i], ho, hp, nobias
+            n,
+            goal,
+            pos,
+            fptr,
+            fto,
+            fw,
+            fsw,
+            rptr,
+            rfrom,
+            rw,
+            rsw,
+            iptr,
+            isw,
+            work,
+            worlds[i],
+            ho,
+            hp,
+            nobias,
+            safe,
         )
 
 
@@ -418,11 +502,13 @@ def rollout_q(
     rmul: Any,
     out: Any,
     succ: Any,
+    safe: bool,
 ) -> None:
     """ORO: ``out[a]`` = weighted mean over worlds of ``costs[a]`` plus the optimistic policy's cost after
     walking to ``targets[a]`` and observing there (``commit[a]``: the walk ends at the goal);
     ``succ[a]`` = the weight of the worlds in which that walk reaches the goal.
-    ``fmul``/``rmul``: the rollout bias of :func:`optimistic_episode` (empty: none)."""
+    ``fmul``/``rmul``: the rollout bias of :func:`optimistic_episode` (empty: none); ``safe``: roll
+    out the safe optimistic policy."""
     ho = np.empty(n)
     hp = np.empty(n)
     bias = (fmul, rmul, np.empty(n))
@@ -440,7 +526,25 @@ def rollout_q(
             u = targets[a]
             reveal(u, iptr, isw, work, worlds[i])
             tail, ok = optimistic_episode(
-                n, goal, u, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work, worlds[i], ho, hp, bias
+                n,
+                goal,
+                u,
+                fptr,
+                fto,
+                fw,
+                fsw,
+                rptr,
+                rfrom,
+                rw,
+                rsw,
+                iptr,
+                isw,
+                work,
+                worlds[i],
+                ho,
+                hp,
+                bias,
+                safe,
             )
             out[a] += weights[i] * (costs[a] + tail)
             if ok:

@@ -17,12 +17,18 @@ seeded optimistic rollouts from the configuration (objective A, or B with
 ``condition="solvable"``).  ``plan`` reports the same estimate from the initial configuration
 with ``budget`` (default ``plan_samples``) rollouts; ``optimal`` is always False.
 
-Objectives: the policy is the free-space assumption under both ``safe`` (the default) and ``A``;
-it takes no risk into account, which makes it the base policy that ORO and UCTO improve on.  On a
-map where an agent can strand itself (not trap-free) its rollouts can end in a dead end the walk
-entered; those count as failures, so the announced P(success) is the fraction of its own
-rollouts that reach the goal (times P(goal reachable) when conditioned on solvable worlds), not
-the probability that the goal is reachable.  On trap-free maps the two coincide (the policy
+Objectives: under ``A`` the policy is the plain free-space assumption, which can walk a one-way
+connection into a dead end.  Under ``safe`` (the default), on a map where an agent can strand
+itself (not trap-free), each walk goes through
+:func:`~planner_svc.planning.kernels_rollout.safe_move`: it is kept when the pessimistic graph
+leads from its end to the goal or back to where it began (nothing can be lost); otherwise the
+policy commits to the pessimistic path to the goal if there is one, else walks to the nearest
+(walk + optimistic distance) key with unknown switches that has such a way back, else keeps the
+walk (no move is known to be safe).  This safe optimistic policy is also the rollout policy of
+ORO and UCTO under the safe objective.  Rollouts that end in a dead end count as failures, so
+on such maps the announced P(success) is the fraction of its own rollouts that reach the goal
+(times P(goal reachable) when conditioned on solvable worlds), not the probability that the
+goal is reachable.  On trap-free maps the two coincide (the policy
 stops only on a proof) and the announcement is P(goal reachable) as before.  The plan's
 ``objective`` names the objective asked for (``safe`` or ``A``; ``B`` when conditioned).
 """
@@ -48,13 +54,17 @@ from planner_svc.planning.rollout import (
 
 
 class OptimisticPolicy:
-    """The optimistic policy of one task (deterministic; estimates seeded per configuration)."""
+    """The optimistic policy of one task (deterministic; estimates seeded per configuration);
+    ``safe``: the safe variant (see the module docstring)."""
 
-    def __init__(self, arrays: KeyArrays, seed: int, samples: int, condition: str) -> None:
+    def __init__(
+        self, arrays: KeyArrays, seed: int, samples: int, condition: str, safe: bool = False
+    ) -> None:
         self.arrays = arrays
         self.seed = seed
         self.samples = samples
         self.condition = condition
+        self.safe = safe
 
     def decide(self, config: Config) -> Decision:
         a = self.arrays
@@ -77,6 +87,14 @@ class OptimisticPolicy:
         m = K.walk(a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.iptr, a.isw, st, h, not good, arcs)
         if m <= 0:
             raise AssertionError("the optimistic walk made no progress")
+        end = int(a.fto[arcs[m - 1]])
+        if self.safe and not good and end != a.goal:
+            target, _ = K.safe_move(
+                a.n, a.goal, pos, end, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
+                a.iptr, a.isw, st, ho, hp,
+            )  # fmt: skip
+            if target != end:
+                return a.decision_for(pos, config, target, target == a.goal, expected, p_success)
         path, cost = a.arcs_to_path(pos, arcs, m)
         return Decision("goal" if good else "explore", path, cost, expected, p_success)
 
@@ -89,7 +107,7 @@ class OptimisticPolicy:
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, status, worlds.rows, out, reached,
+            a.iptr, a.isw, status, worlds.rows, out, reached, self.safe,
         )  # fmt: skip
         return float(out.mean()), announced_p(a, worlds, reached)
 
@@ -124,7 +142,9 @@ class OptimisticPlanner:
         self.condition = check_condition(condition)
 
     def policy(self, task: Task) -> OptimisticPolicy:
-        return OptimisticPolicy(KeyArrays(task), self.seed, self.samples, self.condition)
+        a = KeyArrays(task)
+        safe = self.objective == "safe" and not a.trap_free
+        return OptimisticPolicy(a, self.seed, self.samples, self.condition, safe)
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         """The policy with a Monte-Carlo estimate of its value from the initial configuration."""
@@ -138,7 +158,7 @@ class OptimisticPlanner:
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, a.start, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, st, worlds.rows, out, reached,
+            a.iptr, a.isw, st, worlds.rows, out, reached, pol.safe,
         )  # fmt: skip
         objective = "B" if worlds.conditioned else self.objective
         p = announced_p(a, worlds, reached)

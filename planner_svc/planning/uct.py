@@ -36,7 +36,8 @@ travel, more than any episode can cost, so one failure outweighs any difference 
 tree keeps the failure part of every value apart, so a decision announces the objective-A cost
 of the chosen action and P(success) = P(goal reachable) minus its estimated failure rate, both
 from the search's own iterations.  Objective ``A`` charges nothing (the paper's objective); on
-trap-free maps both objectives run exactly the objective-A search.
+trap-free maps both objectives run exactly the objective-A search.  Under the safe objective
+the rollouts simulate the safe optimistic policy (:mod:`.optimistic`).
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ def uct_search(
     rmul: Any,
     root_reach: Any,
     penalty: float,
+    safe: bool,
 ) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any]:
     """Run ``len(worlds)`` UCT iterations from ``(root_pos, root_status)`` (observing there first).
 
@@ -241,6 +243,7 @@ def uct_search(
                         ho,
                         hp,
                         bias,
+                        safe,
                     )
                     if can_reach and not ok:
                         miss = 1.0
@@ -402,7 +405,7 @@ class UCTPolicy(ActionPolicy):
         out = uct_search(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             pos, status, worlds.rows, self.c_explore, self.prune, self.bellman, self.widen,
-            self.fmul, self.rmul, reach, self.penalty,
+            self.fmul, self.rmul, reach, self.penalty, self.safe,
         )  # fmt: skip
         p_reach = worlds.p_reach
         in_sample = float(reach.mean()) if len(reach) else 0.0

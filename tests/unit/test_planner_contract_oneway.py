@@ -9,8 +9,8 @@ first, then cost, against references computed here from the map alone:
 - :func:`best_safe_value`: a brute-force DP over (vertex, status of every switch) with
   single-edge moves, where the agent may stop anywhere: the highest achievable P(success) and
   the least objective-A cost among the policies that achieve it.
-- the optimistic policy's realised P(success) and cost (the free-space baseline, whose decisions
-  do not depend on the objective; the same policy under objective A).
+- the realised P(success) and cost of the optimistic policy under objective A (the plain
+  free-space baseline, which can walk into a dead end).
 
 Checks, for every planner: its realised P(success) is at most the brute-force best (a bound on
 every policy; a failure here means an evaluation bug), at least the optimistic policy's (the
@@ -20,9 +20,10 @@ Per planner:
 - ``exact`` and ``auto`` attain the best P(success) (tolerance 1e-9: both sides are exact sums of
   at most 2^6 products of probabilities, rounding is ~1e-15) and cost no less than the
   brute-force optimum; they run only with an exact planner that offers the safe objective.
-- ``oro`` with exact expectations (``enumerate_up_to``) is a policy-improvement step over the
-  optimistic policy for the lexicographic order, so its (P(success), cost) is at least as good
-  (P higher by more than 1e-9, or equal within 1e-9 and cost not higher).
+- ``oro`` with exact expectations (``enumerate_up_to``) is a policy-improvement step over its
+  rollout policy (the safe optimistic one) for the lexicographic order, so its (P(success),
+  cost) is at least as good as that policy's (P higher by more than 1e-9, or equal within 1e-9
+  and cost not higher).
 - Announcements are the planner's own: ORO's announced P(success) is that of "its first action,
   then the optimistic policy", which its own policy improves on (announced <= realised); HOP's
   assumes nothing is lost after the first action (realised <= announced); the optimistic
@@ -209,7 +210,9 @@ def test_safe_contract(seed: int) -> None:
     case = random_case(seed)
     p_best, c_best = best_safe_value(case.graph, case.start, case.goal)
     generic = (case.graph.n_switches + 1) * _total_weight(case)
-    base = evaluate_policy(_plan("optimistic", case))
+    task = Task(case.graph, case.start, case.goal)
+    base_plan = get_planner("optimistic", samples=16, plan_samples=64, objective="A").plan(task)
+    base = evaluate_policy(base_plan)
     for label in CONFIGS:
         if label in NEED_EXACT and not safe_exact_available():
             continue  # the exact side of the interface is not in this tree yet (tests/safe_exact.py)
@@ -230,8 +233,10 @@ def test_safe_contract(seed: int) -> None:
             continue
         assert not plan.optimal, where
         if label == "oro":
-            if abs(ev.p_success - base.p_success) <= P_TOL:
-                assert ev.expected_cost <= base.expected_cost + 1e-9 * max(1.0, base.expected_cost), where
+            ref = evaluate_policy(_plan("optimistic", case))  # its rollout policy
+            assert ev.p_success >= ref.p_success - P_TOL, where
+            if abs(ev.p_success - ref.p_success) <= P_TOL:
+                assert ev.expected_cost <= ref.expected_cost + 1e-9 * max(1.0, ref.expected_cost), where
             assert plan.p_success <= ev.p_success + P_TOL, where
         if label == "hop":
             assert ev.p_success <= plan.p_success + P_TOL, where

@@ -48,11 +48,14 @@ def test_dist_to_goal_matches_reference_dijkstra(seed: int) -> None:
         assert fwd[a.goal] == pytest.approx(got[a.start], rel=1e-12), case.dump()
 
 
+@pytest.mark.parametrize("objective", ["safe", "A"])
 @pytest.mark.parametrize("seed", range(40))
-def test_optimistic_rollout_is_the_optimistic_policy(seed: int) -> None:
-    """In every world the rollout kernel costs exactly what the policy's decisions cost."""
+def test_optimistic_rollout_is_the_optimistic_policy(seed: int, objective: str) -> None:
+    """In every world the rollout kernel costs exactly what the policy's decisions cost, and
+    reaches the goal exactly when they do (the safe variant too, on the maps with traps)."""
     case = random_case(seed)
-    plan = OptimisticPlanner(samples=4, plan_samples=4).plan(Task(case.graph, case.start, case.goal))
+    planner = OptimisticPlanner(samples=4, plan_samples=4, objective=objective)
+    plan = planner.plan(Task(case.graph, case.start, case.goal))
     a = plan.policy.arrays  # type: ignore[attr-defined]
     ev = evaluate_policy(plan)
     st = a.status(0, 0)
@@ -79,6 +82,7 @@ def test_optimistic_rollout_is_the_optimistic_policy(seed: int) -> None:
         rows,
         out,
         reached,
+        plan.policy.safe,  # type: ignore[attr-defined]
     )
     for r, c, ok in zip(ev.worlds, out, reached, strict=True):
         assert c == pytest.approx(r.cost, rel=1e-9, abs=1e-12), f"world {r.on:#x}: {case.dump()}"
