@@ -43,7 +43,7 @@ from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
 from tests.randmaps import Case, random_case
 from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
-from tests.safe_exact import safe_exact_available
+from tests.safe_exact import NEEDS_SAFE_EXACT
 
 P_TOL = 1e-9
 SEEDS = [
@@ -207,15 +207,23 @@ def test_the_brute_force_knows_the_paper_figure_and_a_trap() -> None:
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_safe_contract(seed: int) -> None:
+    _check(seed, [label for label in CONFIGS if label not in NEED_EXACT])
+
+
+@NEEDS_SAFE_EXACT
+@pytest.mark.parametrize("seed", SEEDS)
+def test_safe_contract_exact(seed: int) -> None:
+    _check(seed, list(NEED_EXACT))
+
+
+def _check(seed: int, labels: list[str]) -> None:
     case = random_case(seed)
     p_best, c_best = best_safe_value(case.graph, case.start, case.goal)
     generic = (case.graph.n_switches + 1) * _total_weight(case)
     task = Task(case.graph, case.start, case.goal)
     base_plan = get_planner("optimistic", samples=16, plan_samples=64, objective="A").plan(task)
     base = evaluate_policy(base_plan)
-    for label in CONFIGS:
-        if label in NEED_EXACT and not safe_exact_available():
-            continue  # the exact side of the interface is not in this tree yet (tests/safe_exact.py)
+    for label in labels:
         plan = _plan(label, case)
         ev = evaluate_policy(plan)
         where = (
