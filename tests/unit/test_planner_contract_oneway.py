@@ -43,7 +43,6 @@ from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
 from tests.randmaps import Case, random_case
 from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
-from tests.safe_exact import NEEDS_SAFE_EXACT
 
 P_TOL = 1e-9
 SEEDS = [
@@ -210,7 +209,6 @@ def test_safe_contract(seed: int) -> None:
     _check(seed, [label for label in CONFIGS if label not in NEED_EXACT])
 
 
-@NEEDS_SAFE_EXACT
 @pytest.mark.parametrize("seed", SEEDS)
 def test_safe_contract_exact(seed: int) -> None:
     _check(seed, list(NEED_EXACT))
@@ -225,7 +223,7 @@ def _check(seed: int, labels: list[str]) -> None:
     base = evaluate_policy(base_plan)
     for label in labels:
         plan = _plan(label, case)
-        ev = evaluate_policy(plan)
+        ev = evaluate_policy(plan, zero_closed=True)  # a switch with p_open 0 proves nothing open
         where = (
             f"{label} on {case.dump()}: realised P {ev.p_success} cost {ev.expected_cost};"
             f" announced P {plan.p_success} cost {plan.expected_cost}; best P {p_best} cost {c_best};"

@@ -20,9 +20,7 @@ in every world.
 
 This is objective A's contract (the paper's), so every planner is asked for ``objective="A"``;
 the safe objective's contract, on the maps where the two differ, is
-``test_planner_contract_oneway.py``.  ``auto`` (and ``exact`` by name ``A``) need an exact
-planner that takes ``objective="A"`` (``tests/safe_exact.py``); until then ``exact`` runs with
-its own default (objective A) and ``auto`` is skipped.
+``test_planner_contract_oneway.py``.
 """
 
 from __future__ import annotations
@@ -33,20 +31,19 @@ from typing import Any
 import pytest
 
 from planner_svc.planning.base import Plan, Task
+from planner_svc.planning.exact import trap_free as exact_trap_free
 from planner_svc.planning.registry import PLANNERS, get_planner
 from tests.randmaps import Case, random_case
 from tests.reference import brute_force_value, evaluate_policy, p_goal_reachable, trap_free
-from tests.safe_exact import safe_exact_available
 
 SEEDS = range(400)
 TOL = 1e-9
 
-SAFE_EXACT = safe_exact_available()
 A = {"objective": "A"}
 
 # label -> (registry name, options used in this test)
 CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
-    "exact": ("exact", A if SAFE_EXACT else {}),
+    "exact": ("exact", A),
     "optimistic": ("optimistic", {"samples": 16, "plan_samples": 64, **A}),
     "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, **A}),
     "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, **A}),
@@ -56,7 +53,7 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0, **A}),
     "auto": ("auto", A),
 }
-RUN = [label for label in CONFIGS if SAFE_EXACT or label != "auto"]
+RUN = list(CONFIGS)
 
 
 def _total_weight(case: Case) -> float:
@@ -89,7 +86,9 @@ def test_contract(seed: int) -> None:
         assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), where
         assert ev.expected_cost <= generic + TOL, where
         if name in ("exact", "auto"):
-            assert plan.optimal and plan.planner == "exact", where
+            # objective A is claimed optimal only where no agent can strand itself: elsewhere a
+            # policy of single-edge moves may give up more cheaply (test_safe_objective.py)
+            assert plan.optimal == exact_trap_free(case.graph) and plan.planner == "exact", where
             assert math.isclose(ev.expected_cost, opt, rel_tol=TOL, abs_tol=TOL), where
             assert math.isclose(plan.expected_cost, opt, rel_tol=TOL, abs_tol=TOL), where
         else:

@@ -12,7 +12,6 @@ from pathlib import Path
 from planner_svc.model import load_map
 from planner_svc.planning.evaluate import DecisionCache, Instance, run_episode, sample_episodes
 from planner_svc.planning.registry import planner_from_spec
-from tests.safe_exact import safe_exact_available
 
 CTP = Path(os.environ.get("PLANNER_SVC_CTP", Path(__file__).resolve().parents[3] / "shared/benchmarks/ctp"))
 ROOT = Path(__file__).resolve().parents[2]
@@ -22,9 +21,8 @@ SPECS = (
     "oro:samples=32",
     "ucto:rollouts=300",
     "ucto:rollouts=300,condition=solvable",
+    "auto:exact_budget=10,rollouts=200",
 )
-if safe_exact_available():  # auto needs the exact planner's objective interface (tests/safe_exact.py)
-    SPECS += ("auto:exact_budget=10,rollouts=200",)
 
 
 def _map_path() -> Path:

@@ -12,7 +12,6 @@ from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.registry import PLANNERS, get_planner, parse_spec, planner_from_spec
 from planner_svc.planning.uct import UCTPlanner
 from tests.randmaps import random_case
-from tests.safe_exact import NEEDS_SAFE_EXACT
 
 
 def test_exact_is_still_the_default_name() -> None:
@@ -59,7 +58,6 @@ def test_bad_spec_syntax() -> None:
         parse_spec("ucto:rollouts")
 
 
-@NEEDS_SAFE_EXACT
 def test_auto_is_exact_when_the_budget_allows_and_says_so_otherwise() -> None:
     case = random_case(3)
     task = Task(case.graph, case.start, case.goal)
@@ -70,7 +68,6 @@ def test_auto_is_exact_when_the_budget_allows_and_says_so_otherwise() -> None:
     assert out.expected_cost == exact.expected_cost
 
 
-@NEEDS_SAFE_EXACT
 def test_auto_falls_back_to_ucto_beyond_its_budget() -> None:
     from tests.unit.test_planners_determinism import _map_path
 
