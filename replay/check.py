@@ -65,6 +65,8 @@ class CheckReport:
     mismatches: list[Mismatch] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    incomplete: str | None = None
+    """Why the recording ends early (a killed writer): then it is never reported as OK."""
 
     @property
     def ok(self) -> bool:
@@ -80,6 +82,12 @@ class CheckReport:
         out.extend(f"  note: {n}" for n in self.notes)
         rate = f"{self.decisions / self.seconds:,.0f} decisions/s" if self.seconds > 0 else "-"
         counts = f"{self.events} events, {self.outputs} outputs, {self.decisions} decisions"
+        if self.ok and self.incomplete is not None:
+            out.append(
+                f"  INCOMPLETE: {counts} readable, every output identical byte for byte; the rest of"
+                " the recording is lost (its writer was stopped; planner-replay recover keeps the rest)"
+            )
+            return out
         if self.ok:
             out.append(f"  OK: {counts}, every output identical byte for byte ({self.seconds:.2f} s, {rate})")
             return out
@@ -128,6 +136,7 @@ def check(rec: Recording, *, max_shown: int = 10, progress: Progress | None = No
                 report.mismatches.extend(mismatches(e, got))
     report.seconds = time.perf_counter() - t0
     report.notes.extend(rec.notes)
+    report.incomplete = rec.incomplete
     return report
 
 

@@ -166,7 +166,9 @@ def parse_format(value: str | None, where: str, software: str | None = None) -> 
     if name != FORMAT_NAME or not at or not version.isdigit():
         raise RecordingError(f"{where}: not a planner-svc recording (format {value!r}, expected {FORMAT})")
     n = int(version)
-    if n > FORMAT_VERSION or n < 1:
+    if n < 1:
+        raise RecordingError(f"{where}: format {value!r} does not exist (versions start at @1): corrupt")
+    if n > FORMAT_VERSION:
         by = f" by planner-svc {software}" if software else ""
         raise RecordingTooNew(
             f"{where}: written in format {value}{by}; this planner-svc reads up to {FORMAT}:"

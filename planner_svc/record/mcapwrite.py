@@ -75,6 +75,7 @@ class McapWriter:
         self._n_messages = 0
         self._start_time = 0
         self._end_time = 0
+        self._crc = 0  # of every byte written: the data section CRC
 
     @property
     def size(self) -> int:
@@ -201,12 +202,15 @@ class McapWriter:
                     raise OSError("the recording stream would block")
                 view = view[m:]
         self.position += len(data)
+        self._crc = zlib.crc32(data, self._crc)
 
     def finish(self) -> None:
-        """Write the data end, the summary and the footer, and flush."""
-        self._add(_record(_OP_DATA_END, struct.pack("<I", 0)))
+        """Write the data end (with the data section's CRC), the summary and the footer in one
+        ``write``, and flush: a file with a data end record but no footer is then damaged, never
+        a writer killed between two writes (the reader relies on it, :mod:`.mcapread`)."""
         self.flush()
-        summary_start = self.position
+        data_end = _record(_OP_DATA_END, struct.pack("<I", self._crc))
+        summary_start = self.position + len(data_end)
         counts = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(self._counts.items()))
         stats = _STATS.pack(
             self._n_messages,
@@ -235,5 +239,5 @@ class McapWriter:
         summary += offsets
         footer_head = struct.pack("<BQQQ", _OP_FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
         crc = zlib.crc32(summary + footer_head)
-        self._write(summary + footer_head + struct.pack("<I", crc) + MAGIC)
+        self._write(data_end + summary + footer_head + struct.pack("<I", crc) + MAGIC)
         self._stream.flush()

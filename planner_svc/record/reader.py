@@ -24,22 +24,29 @@ from typing import Any
 
 import msgspec
 
+from planner_svc import __version__
 from planner_svc.fleet.jobs import EngineConfig
-from planner_svc.messages import Event
+from planner_svc.messages import Event, Output
 from planner_svc.record.errors import RecordingError, RecordingIncomplete, RecordingTooNew
 from planner_svc.record.format import (
     EVENT_RECORD_DECODER,
+    EVENT_SCHEMA,
     EVENTS_TOPIC,
     FILE_SUFFIX,
     MAP_METADATA,
+    MESSAGE_ENCODING,
+    OUTPUT_SCHEMA,
     OUTPUTS_TOPIC,
     RAW_OUTPUT_DECODER,
     RECOVERED_METADATA,
     RUN_METADATA,
+    SCHEMA_ENCODING,
     config_from_json,
     parse_format,
 )
-from planner_svc.record.mcapread import BadRecord, Channel, Footer, Header, McapRecords, Message, Metadata
+from planner_svc.record.mcapread import BadRecord, Channel, Header, McapRecords, Message, Metadata, Schema
+
+OUTPUT_DECODER = msgspec.json.Decoder(Output)
 
 Progress = Callable[[int], None]
 """Called with the number of bytes read so far (of :attr:`Recording.total_bytes`)."""
@@ -123,53 +130,84 @@ class Segment:
         self.maps: list[dict[str, str]] = []
         self.recovered: dict[str, str] | None = None
         self.header: Header | None = None
+        self.events = 0
 
     @staticmethod
     def open(path: str | Path) -> Segment:
         """Raises :class:`RecordingError` (or a subclass) if ``path`` is not a readable recording,
-        ``OSError`` if it cannot be opened."""
+        ``OSError`` if it cannot be opened.  Reads only the header and the ``run`` record (the
+        first after the header); :meth:`entries` verifies the rest."""
         p = Path(path)
         size = p.stat().st_size
-        for rec in guarded(McapRecords(p), str(p)):
+        stream = McapRecords(p)
+        for rec in guarded(stream, str(p)):
+            if isinstance(rec, Header):
+                continue
             if isinstance(rec, Metadata) and rec.name == RUN_METADATA:
                 return Segment(p, RunInfo.parse(dict(rec.metadata), str(p)), size)
-            if isinstance(rec, Message | Footer):
-                break
-        raise RecordingError(f"{p}: no run metadata: not a planner-svc recording")
+            break
+        if stream.problem is not None:
+            raise RecordingError(f"{p}: {stream.problem}, before its run metadata: not a usable recording")
+        raise RecordingError(f"{p}: no run metadata after the header: not a planner-svc recording")
 
     def entries(self, progress: Progress | None = None, offset: int = 0) -> Iterator[Entry]:
-        """The file's events in order (see the module doc); ``progress(offset + bytes read)``."""
+        """The file's events in order (see the module doc); ``progress(offset + bytes read)``.
+
+        Verifies, beside what :mod:`.mcapread` checks: our two channels and their schemas
+        (:func:`check_schema`), every event and output against its type, that outputs follow
+        their event in order and number, MCAP ``sequence`` and times against the records, and
+        times that never go back and are not negative.  Raises :class:`RecordingError`
+        naming the file, the record and its byte offset."""
         where = str(self.path)
         topics: dict[int, str] = {}
+        schemas: dict[int, Schema] = {}
         current: Entry | None = None
         self.finished = False
         self.problem = None
         self.maps = []
+        self.events = 0
         n = 0
+        last_time = -1
+        newer = _newer(self.run.software)
         stream = McapRecords(self.path)
         try:
             for rec in guarded(stream, where):
                 if isinstance(rec, Message):
                     topic = topics.get(rec.channel_id)
                     if topic == OUTPUTS_TOPIC:
-                        out = _decode_output(rec.data, where)
+                        out = _decode_output(rec.data, stream, where, newer)
                         if current is None or out.event != current.seq or out.index != len(current.outputs):
                             raise RecordingError(
-                                f"{where}: output {out.seq} (event {out.event}, index {out.index}) is out"
-                                " of place (corrupt)"
+                                f"{where}: {stream.where()}: output {out.seq} (event {out.event}, index"
+                                f" {out.index}) is out of place (corrupt)"
                             )
+                        _check_times(rec, out.seq, current, stream, where)
                         current.outputs.append(bytes(out.output))
                         continue
                     if topic != EVENTS_TOPIC:
                         continue  # another channel: not ours to replay
                     if current is not None:
                         yield current
-                    current = _decode_event(rec, where)
+                    current = _decode_event(rec, stream, where, newer)
+                    if current.log_time < last_time:
+                        raise RecordingError(
+                            f"{where}: {stream.where()}: event {current.seq} goes back in time (log time"
+                            f" {current.log_time} after {last_time}) (corrupt)"
+                        )
+                    last_time = current.log_time
+                    _check_times(rec, current.seq, current, stream, where)
                     n += 1
+                    self.events = n
                     if progress is not None and n % 512 == 0:
                         progress(offset + stream.position)
                 elif isinstance(rec, Channel):
+                    if rec.topic in (EVENTS_TOPIC, OUTPUTS_TOPIC):
+                        check_schema(rec, schemas.get(rec.schema_id), self.run, f"{where}: {stream.where()}")
+                        if rec.topic in topics.values():
+                            raise RecordingError(f"{where}: {stream.where()}: a second {rec.topic} channel")
                     topics[rec.id] = rec.topic
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec
                 elif isinstance(rec, Metadata):
                     if rec.name == MAP_METADATA:
                         self.maps.append(dict(rec.metadata))
@@ -181,8 +219,9 @@ class Segment:
             self.finished = stream.finished
             if stream.problem is not None:
                 self.problem = (
-                    f"the file ends without its summary ({stream.problem}): its writer was stopped"
-                    " (killed?); planner-replay recover makes it a valid indexed file"
+                    f"incomplete: the file ends without its summary ({stream.problem}), as a killed"
+                    f" writer leaves it; the events before the cut are readable, the rest of what it"
+                    " wrote is lost (planner-replay recover makes it a valid indexed file)"
                 )
             if progress is not None:
                 progress(offset + stream.position)
@@ -196,27 +235,80 @@ def guarded(stream: McapRecords, where: str) -> Iterator[Any]:
         yield from stream
     except BadRecord as exc:
         raise RecordingError(f"{where}: {exc}") from None
-    except (struct.error, UnicodeDecodeError) as exc:
-        raise RecordingError(f"{where}: a corrupt record ({exc})") from None
+    except (struct.error, UnicodeDecodeError, ValueError, IndexError) as exc:
+        raise RecordingError(f"{where}: {stream.where()}: a corrupt record ({exc})") from None
 
 
-def _decode_event(rec: Message, where: str) -> Entry:
+_ENVELOPES = {EVENT_SCHEMA: ("seq", "outputs", "event"), OUTPUT_SCHEMA: ("seq", "event", "index", "output")}
+
+
+def check_schema(channel: Channel, schema: Schema | None, run: RunInfo, where: str) -> None:
+    """Our channel ``channel`` and its ``schema`` are what this software knows for the file's
+    format: the right schema name, ``jsonschema`` with a JSON object schema of the record's
+    fields, ``json`` messages and the channel's ``format`` (raises :class:`RecordingError`).
+    (Within a format, a schema grows by msgspec's rules; its exact bytes vary by version.)"""
+    want = EVENT_SCHEMA if channel.topic == EVENTS_TOPIC else OUTPUT_SCHEMA
+    if schema is None or schema.name != want or schema.encoding != SCHEMA_ENCODING:
+        got = "no schema" if schema is None else f"schema {schema.name!r} ({schema.encoding})"
+        raise RecordingError(f"{where}: channel {channel.topic} has {got}, not {want!r} (jsonschema)")
+    if channel.message_encoding != MESSAGE_ENCODING:
+        raise RecordingError(f"{where}: channel {channel.topic} is {channel.message_encoding!r}, not json")
+    fmt = channel.metadata.get("format")
+    if fmt is not None and fmt != run.format:
+        raise RecordingError(
+            f"{where}: channel {channel.topic} is in format {fmt!r}; the run is {run.format!r}"
+        )
+    try:
+        doc = json.loads(schema.data)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"{where}: schema {want!r} is not JSON ({exc})") from None
+    props = doc.get("properties") if isinstance(doc, dict) else None
+    if doc.get("type") != "object" or not isinstance(props, dict) or not set(_ENVELOPES[want]) <= set(props):
+        raise RecordingError(f"{where}: schema {want!r} is not the {want} schema (fields {_ENVELOPES[want]})")
+
+
+def _newer(software: str) -> bool:
+    """Whether ``software`` (the version that wrote a file) is newer than this one."""
+
+    def key(v: str) -> tuple[int, ...]:
+        return tuple(int(x) if x.isdigit() else -1 for x in v.split("+")[0].split("."))
+
+    return key(software) > key(__version__)
+
+
+def _check_times(rec: Message, seq: int, e: Entry, stream: McapRecords, where: str) -> None:
+    if rec.sequence != seq & 0xFFFFFFFF or rec.log_time != e.log_time or rec.publish_time != e.event.time_ns:
+        raise RecordingError(
+            f"{where}: {stream.where()}: MCAP sequence {rec.sequence}, log time {rec.log_time} and publish"
+            f" time {rec.publish_time} do not match record {seq} (corrupt)"
+        )
+
+
+def _decode_event(rec: Message, stream: McapRecords, where: str, newer: bool) -> Entry:
     try:
         r = EVENT_RECORD_DECODER.decode(rec.data)
     except msgspec.DecodeError as exc:
-        raise _decode_error(exc, where, "event") from None
+        raise _decode_error(exc, f"{where}: {stream.where()}", "event", newer) from None
+    if r.event.time_ns < 0 or r.outputs < 0 or r.seq < 1:
+        raise RecordingError(
+            f"{where}: {stream.where()}: event {r.seq} has time {r.event.time_ns} and {r.outputs} outputs"
+            " (negative: corrupt)"
+        )
     return Entry(r.seq, rec.log_time, r.event, r.outputs)
 
 
-def _decode_output(data: bytes, where: str) -> Any:
+def _decode_output(data: bytes, stream: McapRecords, where: str, newer: bool) -> Any:
     try:
-        return RAW_OUTPUT_DECODER.decode(data)
+        out = RAW_OUTPUT_DECODER.decode(data)
+        OUTPUT_DECODER.decode(out.output)
     except msgspec.DecodeError as exc:
-        raise _decode_error(exc, where, "output") from None
+        raise _decode_error(exc, f"{where}: {stream.where()}", "output", newer) from None
+    return out
 
 
-def _decode_error(exc: msgspec.DecodeError, where: str, what: str) -> RecordingError:
-    if "unknown field" in str(exc).lower() or "invalid value" in str(exc).lower():
+def _decode_error(exc: msgspec.DecodeError, where: str, what: str, newer: bool) -> RecordingError:
+    """Too new only when a newer planner-svc wrote the file; otherwise the record is damaged."""
+    if newer and ("unknown field" in str(exc).lower() or "invalid value" in str(exc).lower()):
         return RecordingTooNew(
             f"{where}: an {what} record this version cannot decode ({exc}); it was probably recorded"
             " by a newer planner-svc: upgrade to replay it"
@@ -235,6 +327,8 @@ class Recording:
         self.run = segments[0].run
         self.total_bytes = sum(s.size for s in segments)
         self.notes: list[str] = []
+        self.incomplete: str | None = None
+        """After :meth:`entries`: why the recording ends early (a killed writer), or ``None``."""
 
     @property
     def label(self) -> str:
@@ -249,6 +343,7 @@ class Recording:
         An incomplete event (outputs cut off) can only be the very last: one elsewhere is
         :class:`RecordingError`.  :attr:`notes` collects what the pass noticed."""
         self.notes = []
+        self.incomplete = None
         expect = 1
         offset = 0
         pending: Entry | None = None
@@ -270,7 +365,10 @@ class Recording:
                     continue
                 yield e
             if seg.problem is not None:
-                self.notes.append(f"{seg.path}: {seg.problem}")
+                self.incomplete = (
+                    f"{seg.path}: {seg.problem}; {expect - 1 - (pending is not None)} events readable"
+                )
+                self.notes.append(self.incomplete)
                 if seg is not self.segments[-1]:
                     raise RecordingIncomplete(f"{seg.path}: a truncated segment followed by more segments")
             offset += seg.size

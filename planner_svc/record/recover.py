@@ -109,7 +109,8 @@ def recover(
         try:
             for rec in guarded(McapRecords(src), where):
                 if isinstance(rec, Header):
-                    w = Writer(out, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+                    kind = _COMPRESSION[compression]
+                    w = Writer(out, chunk_size=chunk_size, compression=kind, enable_data_crcs=True)
                     w.start(profile=rec.profile, library=_library(rec.library))
                     continue
                 if w is None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,14 @@ from mcap.reader import NonSeekingReader
 from mcap.writer import CompressionType, Writer
 
 from planner_svc.record import Recorder, RecordingError, RecordingIncomplete, RecordingTooNew, open_recordings
-from planner_svc.record.format import CANONICAL, EventRecord, OutputRecord
+from planner_svc.record.format import (
+    CANONICAL,
+    EVENT_SCHEMA,
+    OUTPUT_SCHEMA,
+    EventRecord,
+    OutputRecord,
+    record_schema,
+)
 from planner_svc.record.mcapread import McapRecords, Message
 from planner_svc.record.reader import Segment
 from tests.unit.test_record_writer import fleet_run, record
@@ -32,18 +40,20 @@ def craft(
     """A file written with the official writer: ``run`` metadata ``meta`` (none: no run record)
     and ``events`` (envelope bytes of each event and of its outputs)."""
     with open(path, "wb") as f:
-        w = Writer(f, compression=CompressionType.NONE)
+        w = Writer(f, compression=CompressionType.NONE, use_chunking=finish)  # unfinished: as live
         w.start()
         if meta is not None:
             w.add_metadata("run", meta)
-        s1 = w.register_schema("e", "jsonschema", b"{}")
-        s2 = w.register_schema("o", "jsonschema", b"{}")
+        s1 = w.register_schema(EVENT_SCHEMA, "jsonschema", record_schema(EventRecord))
+        s2 = w.register_schema(OUTPUT_SCHEMA, "jsonschema", record_schema(OutputRecord))
         c1 = w.register_channel("/planner/events", "json", s1)
         c2 = w.register_channel("/planner/outputs", "json", s2)
-        for i, (ev, outs) in enumerate(events):
-            w.add_message(c1, log_time=i, data=ev, publish_time=i, sequence=i + 1)
+        for ev, outs in events:  # MCAP sequence and times as the format has them
+            doc = json.loads(ev)
+            t = doc["event"]["time_ns"]
+            w.add_message(c1, log_time=t, data=ev, publish_time=t, sequence=doc["seq"])
             for o in outs:
-                w.add_message(c2, log_time=i, data=o, publish_time=i, sequence=i + 1)
+                w.add_message(c2, log_time=t, data=o, publish_time=t, sequence=json.loads(o)["seq"])
         if finish:
             w.finish()
         else:
@@ -74,12 +84,23 @@ def test_a_file_cut_anywhere_reads_as_a_prefix_of_complete_events(tmp_path: Path
     seen_counts = set()
     header_end = 200  # below this the run metadata itself is cut: not a recording (yet)
     step = max(1, (len(data) - header_end) // 300) | 1  # about 300 cuts, odd: they fall everywhere
-    for n in [*range(header_end, len(data) - 1, step), len(data) - 1]:
+    # the footer (the last 37 bytes: record header, summary start, ...) says where the summary
+    # starts; the 13-byte data end record is just before it, written in one write with it
+    (summary_start,) = struct.unpack_from("<Q", data, len(data) - 8 - 20)
+    data_end = summary_start - 13
+    assert data[data_end] == 0x0F
+    refused = 0
+    for n in [*range(header_end, len(data) - 1, step), data_end, data_end + 1, len(data) - 1]:
         cut.write_bytes(data[:n])
         try:
             seg = Segment.open(cut)
         except RecordingError:
             assert n < 2_000, n  # only while the run metadata itself is cut
+            continue
+        if n > data_end:  # the data end record was written: a finished file cut short, not a kill
+            with pytest.raises(RecordingError, match=r"data end record|cut off|after the data end"):
+                list(seg.entries())
+            refused += 1
             continue
         got = list(seg.entries())
         assert all(e.complete for e in got[:-1])  # only the last can be cut off mid-event
@@ -88,21 +109,25 @@ def test_a_file_cut_anywhere_reads_as_a_prefix_of_complete_events(tmp_path: Path
         assert not seg.finished and seg.problem is not None and "recover" in seg.problem
         seen_counts.add(len(got))
     assert len(seen_counts) > len(d.events) // 2  # the cuts fell all over the file
-    assert max(seen_counts) == len(d.events)  # a cut in the summary loses no event
+    assert max(seen_counts) == len(d.events)  # a cut just before the data end loses no event
+    assert refused >= 2
 
 
-def test_a_compacted_file_cut_loses_whole_chunks_only(tmp_path: Path) -> None:
+def test_a_compacted_file_cut_anywhere_is_refused_not_read_short(tmp_path: Path) -> None:
+    """A compacted file is written whole and renamed into place: cut short, it is damaged (the
+    issue's "OK: 0 events" for a compacted file truncated inside a chunk)."""
     d = fleet_run()
     rec = record(d, tmp_path / "full", chunk_size=4096)  # compacted in small chunks
     data = rec.paths[0].read_bytes()
     cut = tmp_path / "cut.mcap"
-    counts = set()
+    tried = 0
     for n in range(2_000, len(data), max(1, len(data) // 150) | 1):
         cut.write_bytes(data[:n])
-        got = list(Segment.open(cut).entries())
-        assert all(e.complete for e in got[:-1])  # (an event may straddle two chunks)
-        counts.add(len(got))
-    assert len(counts) > 3 and max(counts) == len(d.events)
+        with pytest.raises(RecordingError) as info:
+            list(Segment.open(cut).entries())
+        assert str(cut) in str(info.value) and "byte" in str(info.value)
+        tried += 1
+    assert tried > 100
 
 
 def test_an_event_cut_off_after_some_of_its_outputs_is_set_aside(tmp_path: Path) -> None:
@@ -146,9 +171,15 @@ def test_files_that_are_not_recordings_or_are_too_new(tmp_path: Path) -> None:
     ev, outs = _envelopes(1)[0]
     doc = json.loads(ev)
     doc["event"]["spec"]["colour"] = "blue"
-    (r,) = open_recordings([craft(tmp_path / "field.mcap", _run_meta(), [(json.dumps(doc).encode(), outs)])])
+    newer = _run_meta(software="99.0.0")
+    (r,) = open_recordings([craft(tmp_path / "field.mcap", newer, [(json.dumps(doc).encode(), outs)])])
     with pytest.raises(RecordingTooNew, match="newer planner-svc"):
         list(r.entries())
+    # ... the same from this version's own writer is damage (a renamed key), not "too new"
+    (r,) = open_recordings([craft(tmp_path / "key.mcap", _run_meta(), [(json.dumps(doc).encode(), outs)])])
+    with pytest.raises(RecordingError, match="corrupt event record") as info:
+        list(r.entries())
+    assert type(info.value) is RecordingError and "key.mcap" in str(info.value) and "byte" in str(info.value)
     with pytest.raises(OSError):
         open_recordings([tmp_path / "missing.mcap"])
 
