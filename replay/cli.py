@@ -26,7 +26,7 @@ from pathlib import Path
 from planner_svc import __version__
 from planner_svc.errors import PlannerError
 from planner_svc.record.reader import Recording, expand, open_recordings
-from planner_svc.record.recover import recover
+from planner_svc.record.recover import recover, remove_stale_temporaries
 from replay import check as check_mod
 from replay import export as export_mod
 from replay import info as info_mod
@@ -131,6 +131,9 @@ def cmd_recover(args: argparse.Namespace) -> int:
     if args.output and len(files) != 1:
         print("error [invalid_request]: --output needs exactly one input file", file=sys.stderr)
         return 2
+    for d in sorted({f.parent for f in files}):
+        for p in remove_stale_temporaries(d):
+            print(f"{p}: removed (the temporary of a rewrite whose process was killed)", flush=True)
     for f in files:
         report = recover(f, Path(args.output) if args.output else None, compact=args.compact)
         print(report.describe(), flush=True)

@@ -9,7 +9,9 @@
                +-- RecordingTooNew   "recording_too_new": written in a newer format or with
                |                     fields this version does not know; upgrade planner-svc
                +-- RecordingIncomplete  "recording_incomplete": segments of a rotated
-                                     recording are missing (replay needs all, from the first)
+               |                     recording are missing (replay needs all, from the first)
+               +-- RecordingBusy     "recording_busy": a live process still writes or
+                                     compacts the file (it holds the file's OS lock)
 
 MCAP, msgspec and OS errors met while reading are translated into these at the reader's
 boundary (:mod:`.reader`); an ``OSError`` on a path the user named stays an ``OSError``.
@@ -30,3 +32,7 @@ class RecordingTooNew(RecordingError):
 
 class RecordingIncomplete(RecordingError):
     code = "recording_incomplete"
+
+
+class RecordingBusy(RecordingError):
+    code = "recording_busy"

@@ -148,7 +148,7 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
     if sha256 is not None and config_sha256(text) != sha256:
         raise RecordingError(f"{where}: the engine configuration does not match its sha256 (corrupt)")
     try:
-        return msgspec.json.decode(text, type=EngineConfig)
+        config = msgspec.json.decode(text, type=EngineConfig)
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(
@@ -158,6 +158,14 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
         raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
     except msgspec.DecodeError as exc:
         raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
+    c = config
+    if not (1 <= c.default_budget <= c.max_budget and c.max_agents >= 1 and c.plan_cache >= 0):
+        raise RecordingError(
+            f"{where}: an engine configuration that no service runs (budgets {c.default_budget} and"
+            f" {c.max_budget}, max_agents {c.max_agents}, plan_cache {c.plan_cache}): replay could not"
+            " reproduce it honestly"
+        )
+    return config
 
 
 def parse_format(value: str | None, where: str, software: str | None = None) -> int:

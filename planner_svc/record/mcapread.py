@@ -196,6 +196,7 @@ class McapRecords:
         self.position = 0
         self.record_at = 0  # the byte offset of the record being read (top level)
         self.inner_at: int | None = None  # ... and inside its chunk
+        self.chunks = 0  # chunks read
         self._dctx = zstandard.ZstdDecompressor()
 
     def where(self) -> str:
@@ -479,6 +480,7 @@ class McapRecords:
             raise BadRecord(f"{where}: its time range {start}..{end} is not its messages' {t0}..{t1}")
         c = _Chunk(pos, stop - pos, start, end, compression, n, usize, messages)
         self._chunks[pos] = c
+        self.chunks += 1
         return c
 
     def _message_index(

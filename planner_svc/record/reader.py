@@ -131,6 +131,8 @@ class Segment:
         self.recovered: dict[str, str] | None = None
         self.header: Header | None = None
         self.events = 0
+        self.chunked = False
+        """After :meth:`entries`: whether the file is in chunks (compacted, indexed)."""
 
     @staticmethod
     def open(path: str | Path) -> Segment:
@@ -217,6 +219,7 @@ class Segment:
                     self.header = rec
         finally:
             self.finished = stream.finished
+            self.chunked = bool(stream.chunks)
             if stream.problem is not None:
                 self.problem = (
                     f"incomplete: the file ends without its summary ({stream.problem}), as a killed"

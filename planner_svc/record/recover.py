@@ -27,10 +27,12 @@ from planner_svc.record.errors import RecordingError
 from planner_svc.record.format import (
     EVENT_RECORD_DECODER,
     EVENTS_TOPIC,
+    FILE_SUFFIX,
     MAP_METADATA,
     OUTPUTS_TOPIC,
     RECOVERED_METADATA,
 )
+from planner_svc.record.lock import lock
 from planner_svc.record.mcapread import Channel, Footer, Header, McapRecords, Message, Metadata, Schema
 from planner_svc.record.reader import Segment, guarded
 
@@ -83,9 +85,20 @@ def recover(
     """Recover ``source`` into ``target`` (default: in place, a damaged original kept as
     ``.orig``), written in ``chunk_size`` chunks with ``compression`` and indexes.
 
-    A finished file is left alone unless ``compact``: then it is rewritten too.  Raises
-    :class:`RecordingError` if ``source`` is not a recording (``OSError`` for I/O)."""
+    A finished, compacted file is left alone unless ``compact``: then it is rewritten too; a
+    finished file that is not in chunks yet (its writer was killed before it compacted it) is
+    compacted.  Raises :class:`RecordingBusy` if a live process holds the file's lock (it
+    still writes or compacts it), :class:`RecordingError` if ``source`` is not a recording
+    or is damaged (``OSError`` for I/O)."""
     src = Path(source)
+    with open(src, "rb") as held:
+        lock(held, src)  # until the rewrite is renamed into place: nobody else rewrites it
+        return _recover(src, target, compact, compression, chunk_size)
+
+
+def _recover(
+    src: Path, target: str | Path | None, compact: bool, compression: str, chunk_size: int
+) -> RecoverReport:
     seg = Segment.open(src)
     where = str(src)
     # pass 1: which events are complete (their outputs all present)
@@ -95,12 +108,13 @@ def recover(
         events += 1
         if e.complete:
             complete.add(e.seq)
-    if seg.finished and seg.problem is None and not compact:
+    if seg.finished and seg.problem is None and seg.chunked and not compact:
         return RecoverReport(src, None, events, 0, 0, None)
     dst = Path(target) if target is not None else src
-    tmp = dst.with_name(dst.name + ".rewriting")
+    tmp = dst.with_name(dst.name + TEMP_SUFFIX)
     messages = dropped = 0
     with open(tmp, "wb") as out:
+        lock(out, tmp)  # (a stale temporary is one nobody holds: remove_stale_temporaries)
         w: Writer | None = None
         topics: dict[int, str] = {}
         schema_ids: dict[int, int] = {}
@@ -170,6 +184,23 @@ def recover(
     os.replace(tmp, dst)
     after = dst.stat().st_size
     return RecoverReport(src, dst, len(complete), messages, dropped, seg.problem, backup, before, after)
+
+
+TEMP_SUFFIX = ".rewriting"
+"""The suffix of a rewrite's temporary file (``FILE.mcap.rewriting``, renamed into place)."""
+
+
+def remove_stale_temporaries(directory: str | Path) -> list[Path]:
+    """Remove the rewrite temporaries in ``directory`` that no live process holds (left by a
+    process killed while it compacted); returns them.  Raises :class:`RecordingBusy` for one
+    that is held (a compaction is running)."""
+    removed = []
+    for p in sorted(Path(directory).glob(f"*{FILE_SUFFIX}{TEMP_SUFFIX}")):
+        with open(p, "rb") as f:
+            lock(f, p)
+            p.unlink()
+        removed.append(p)
+    return removed
 
 
 def _library(library: str) -> str:

@@ -102,6 +102,7 @@ from planner_svc.record.format import (
     json_text,
     record_schema,
 )
+from planner_svc.record.lock import lock
 from planner_svc.record.mcapwrite import McapWriter
 
 log = logging.getLogger("planner_svc.record")
@@ -354,6 +355,7 @@ class Recorder:
             assert self.directory is not None
             path = self.directory / f"{self.options.prefix}-{self.run_id}_{self._segment:04d}{FILE_SUFFIX}"
             f = open(path, "xb", buffering=0)  # noqa: SIM115 (closed by _close_segment); a flush = 1 write
+            lock(f, path)  # held until the file is closed: recover and compact refuse it meanwhile
             self.paths.append(path)
         self._file = f
         w = McapWriter(f)

@@ -5,13 +5,25 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import msgspec
 import pytest
 from mcap.reader import make_reader
 
-from planner_svc.record import Recorder, RecordingError, RecordOptions, Segment, open_recordings, recover
-from planner_svc.record.format import CANONICAL, OutputRecord
+from planner_svc.fleet.jobs import EngineConfig
+from planner_svc.record import (
+    Recorder,
+    RecordingError,
+    RecordOptions,
+    Segment,
+    compact,
+    open_recordings,
+    recover,
+)
+from planner_svc.record.errors import RecordingBusy
+from planner_svc.record.format import CANONICAL, OutputRecord, config_from_json
 from replay.check import check
-from tests.unit.test_record_writer import fleet_run
+from replay.cli import main as replay_main
+from tests.unit.test_record_writer import fleet_run, record
 
 
 def _killed(tmp_path: Path, n_events: int) -> Path:
@@ -86,3 +98,51 @@ def test_recover_refuses_what_is_not_a_recording(tmp_path: Path) -> None:
     with pytest.raises(RecordingError):
         recover(p)
     assert not list(tmp_path.glob("*.recovering"))
+
+
+def test_a_live_recording_is_locked_and_cannot_be_split(tmp_path: Path) -> None:
+    """The writer holds the file's OS lock: recover and compact refuse it, and nothing is
+    renamed (the issue: recover on a live file split it into .orig and a short copy)."""
+    d = fleet_run()
+    rec = Recorder(tmp_path, d.engine.config, options=RecordOptions(flush_every=1))
+    for ev, outs in zip(d.events[:20], d.outputs[:20], strict=True):
+        rec(ev, outs)
+    (path,) = rec.paths
+    for fn in (recover, compact):
+        with pytest.raises(RecordingBusy, match="live process"):
+            fn(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+    assert replay_main(["recover", str(tmp_path)]) == 2
+    for ev, outs in zip(d.events[20:], d.outputs[20:], strict=True):  # it keeps recording
+        rec(ev, outs)
+    rec.close()
+    (r,) = open_recordings([tmp_path])
+    assert sum(1 for _ in r.entries()) == len(d.events) and r.incomplete is None
+
+
+def test_recover_after_a_kill_during_rotation_indexes_every_segment(tmp_path: Path) -> None:
+    """Killed while segment 0 waited for its compaction (finished, unchunked, a stale
+    temporary beside it) and segment 1 was live: recover leaves both indexed, no temporary."""
+    d = fleet_run()
+    full = tmp_path / "full"
+    rec = record(d, full, max_bytes=30_000, compact=False)
+    assert len(rec.paths) >= 2
+    first, last = rec.paths[0], rec.paths[-1]
+    (full / (first.name + ".rewriting")).write_bytes(first.read_bytes()[:5000])  # killed mid-rewrite
+    last.write_bytes(last.read_bytes()[: last.stat().st_size // 2])  # the live one, killed
+    assert replay_main(["recover", str(full)]) == 0
+    assert not list(full.glob("*.rewriting"))
+    (r,) = open_recordings([full])
+    n = sum(1 for _ in r.entries())
+    assert 0 < n < len(d.events) and r.incomplete is None
+    for seg in r.segments:
+        assert seg.finished and (seg.chunked or seg.events == 0), seg.path  # (no message: no chunk)
+        with open(seg.path, "rb") as f:  # the independent reader finds the index
+            summary = make_reader(f).get_summary()
+            assert summary is not None and (summary.chunk_indexes or seg.events == 0)
+
+
+def test_configurations_that_replay_cannot_reproduce_are_refused() -> None:
+    cfg = msgspec.json.encode(msgspec.to_builtins(EngineConfig(default_budget=-5)))
+    with pytest.raises(RecordingError, match="no service runs"):
+        config_from_json(cfg.decode(), None, "x.mcap")

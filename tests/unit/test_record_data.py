@@ -1,0 +1,57 @@
+"""Recordings kept as test data (``tests/data/recordings``), made by the code of their format's
+time: every later version must still read them with the same verdict (format versioning).
+
+- ``format1-compacted.mcap``: ``planner-svc/recording@1``, finished and compacted (the
+  office and Figure 2 fleet run of ``tests.unit.test_record_writer.fleet_run``).
+- ``format1-killed.mcap``: the same run's live file, copied while its writer was still open
+  after 25 events (as a SIGKILL leaves it): the events flushed before the copy are readable.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+
+from replay.cli import main
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "recordings"
+
+
+def _events(path: Path, seeking: bool) -> int:
+    """Event messages, counted by the PyPI ``mcap`` reader (CRCs checked)."""
+    n = 0
+    with open(path, "rb") as f:
+        if seeking:
+            for _, channel, _ in make_reader(f, validate_crcs=True).iter_messages():
+                n += channel.topic == "/planner/events"
+            return n
+        topics = {}
+        try:
+            for r in StreamReader(f, validate_crcs=True).records:
+                if isinstance(r, Channel):
+                    topics[r.id] = r.topic
+                elif isinstance(r, Message):
+                    n += topics[r.channel_id] == "/planner/events"
+        except McapError:
+            pass  # the killed file ends mid-way
+    return n
+
+
+def test_format1_compacted_still_checks_ok(capsys: pytest.CaptureFixture[str]) -> None:
+    path = DATA / "format1-compacted.mcap"
+    assert main(["check", "--no-progress", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "format planner-svc/recording@1" in out
+    assert f"OK: {_events(path, seeking=True)} events" in out
+
+
+def test_format1_killed_still_reads_incomplete(capsys: pytest.CaptureFixture[str]) -> None:
+    path = DATA / "format1-killed.mcap"
+    assert main(["check", "--no-progress", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert f"INCOMPLETE: {_events(path, seeking=False)} events" in out and "OK:" not in out
