@@ -1,8 +1,10 @@
 """Read recordings: one file, several, or a directory of rotated segments, as one recording.
 
-Every file is read in one streaming pass in file order (:mod:`.mcapread`, chunk CRCs
-checked), so a file whose writer was killed reads as far as its last complete chunk: the
-reader stops there and says so (:attr:`Segment.problem`) instead of failing.  Records are
+Every file is read in one streaming pass in file order by the strict reader of
+:mod:`.mcapread` (every CRC, index and framing check the format allows); damage is
+:class:`~.errors.RecordingError` naming the file, the record and its byte offset.  Only a file
+cut the way a killed live writer leaves it reads as far as the cut: the reader stops there and
+says so (:attr:`Segment.problem`, :attr:`Recording.incomplete`) instead of failing.  Records are
 grouped into :class:`Entry` values: an event with the raw bytes of its outputs.  A final
 event whose outputs were cut off is marked incomplete (its answers cannot have left: the
 recorder flushes before the service dispatches).
