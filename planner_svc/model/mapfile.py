@@ -40,6 +40,7 @@ import msgspec
 import yaml
 
 from planner_svc.errors import InvalidRequest, MapError, Problem
+from planner_svc.model.importopts import ImportOptions, parse_sidecar, sidecar_path
 from planner_svc.model.spec import MAP_FORMAT, Edge, MapSpec, Switch, Vertex
 from planner_svc.model.ugraph import UGraph
 
@@ -449,7 +450,9 @@ class Arc:
 
     ``p_open`` is ``None`` for a certain connection; ``origin`` is the path of the element in
     the imported document; two arcs can form one undirected connection only if their ``group``
-    (for example a door name) is equal.
+    (for example a door name) is equal.  ``id`` is the connection id to give (made unique by
+    :func:`connections_document`), ``refs`` the file's own edge or lane ids, ``door`` and
+    ``lift`` what the connection passes (kept in the map's :class:`~.spec.Origin`).
     """
 
     source: str
@@ -459,6 +462,9 @@ class Arc:
     p_open: float | None = None
     id: str | None = None
     group: str | None = None
+    refs: tuple[str, ...] = ()
+    door: str | None = None
+    lift: str | None = None
 
 
 def pair_arcs(arcs: Sequence[Arc]) -> list[tuple[Arc, Arc | None]]:
@@ -489,17 +495,46 @@ def pair_arcs(arcs: Sequence[Arc]) -> list[tuple[Arc, Arc | None]]:
 
 def connections_document(
     pairs: Sequence[tuple[Arc, Arc | None]],
+    warnings: list[Problem] | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, str]]:
-    """Map-file ``edges`` and ``switches`` for joined arcs, and the origin of each element."""
+    """Map-file ``edges`` and ``switches`` for joined arcs, and the origin of each element.
+
+    A connection id that an earlier connection already has gets ``#2``, ``#3``, ... (with a
+    warning): a file may repeat an id (Nav2 loads such files), a map may not.
+    """
     edges: list[dict[str, Any]] = []
     switches: list[dict[str, Any]] = []
     origins: dict[str, str] = {}
+    taken: dict[str, str] = {}
     for a, b in pairs:
         item: dict[str, Any] = {"from": a.source, "to": a.target, "weight": a.weight}
         if b is None:
             item["directed"] = True
         if a.id is not None:
-            item["id"] = a.id
+            cid, k = a.id, 1
+            while cid in taken:
+                k += 1
+                cid = f"{a.id}#{k}"
+            if cid != a.id and warnings is not None:
+                warnings.append(
+                    Problem(
+                        a.origin,
+                        f"id {a.id!r} used again (first at {taken[a.id]}): this connection is {cid!r}",
+                    )
+                )
+            taken[cid] = a.origin
+            item["id"] = cid
+        origin: dict[str, Any] = {}
+        if a.refs:
+            origin["ids"] = list(a.refs)
+        if b is not None and b.refs:
+            origin["back"] = list(b.refs)
+        if a.door is not None:
+            origin["door"] = a.door
+        if a.lift is not None:
+            origin["lift"] = a.lift
+        if origin:
+            item["origin"] = origin
         if a.p_open is None:
             origins[f"$.edges[{len(edges)}]"] = a.origin
             edges.append(item)
@@ -514,29 +549,82 @@ def connections_document(
 # loading
 
 
-def spec_from_document(doc: Any, source: str = "map") -> MapSpec:
+def detect_neighbour(doc: Any) -> str | None:
+    """If ``doc`` is a file of a format next to the ones imported here, what to do instead."""
+    if not isinstance(doc, dict):
+        return None
+    if doc.get("type") == "FeatureCollection":
+        feats = doc.get("features")
+        rmf_site = "site_name" in doc or "preferred_crs" in doc
+        if isinstance(feats, list):
+            rmf_site = rmf_site or any(
+                isinstance(f, dict) and str(f.get("feature_type", "")).startswith("rmf_") for f in feats
+            )
+        if rmf_site:
+            return (
+                "this is an Open-RMF site GeoJSON (rmf_vertex / rmf_lane features), not a Nav2 route graph"
+                " or a nav graph: generate the nav graphs with rmf_building_map_tools"
+                " (`ros2 run rmf_building_map_tools building_map_generator nav SITE OUTDIR`) and load"
+                " OUTDIR/0.yaml"
+            )
+        return None
+    levels = doc.get("levels")
+    building_keys = ("coordinate_system", "crowd_sim", "graphs", "reference_level_name")
+    level_keys = ("elevation", "drawing", "measurements", "walls", "floors", "layers")
+    is_building = any(k in doc for k in building_keys) or (
+        isinstance(levels, dict)
+        and any(isinstance(lv, dict) and any(k in lv for k in level_keys) for lv in levels.values())
+    )
+    if is_building and "vertices" not in doc:
+        return (
+            "this is an Open-RMF building map (.building.yaml from traffic-editor), not a nav graph:"
+            " generate the nav graphs with `ros2 run rmf_building_map_tools building_map_generator nav"
+            " FILE.building.yaml OUTDIR` and load OUTDIR/0.yaml (one file per fleet graph)"
+        )
+    return None
+
+
+def spec_from_document(
+    doc: Any,
+    source: str = "map",
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+) -> MapSpec:
     """Validate a decoded document, recognising Nav2 route graphs and Open-RMF nav graphs.
 
     A GeoJSON ``FeatureCollection`` is read as a Nav2 route graph (:mod:`.nav2`); an object with a
     ``levels`` key and no ``vertices`` key as an Open-RMF nav graph (:mod:`.rmf`); anything else
-    as a planner-svc map.
+    as a planner-svc map.  An Open-RMF building map or site GeoJSON is refused with one problem
+    that says what the file is and which tool turns it into a nav graph.
     """
+    hint = detect_neighbour(doc)
+    if hint is not None:
+        raise MapError([Problem("$", hint)], source)
+    opts = options or ImportOptions()
     if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
         from planner_svc.model.nav2 import parse_geojson
 
-        return parse_geojson(doc, source)
+        return parse_geojson(doc, source, options=opts, warnings=warnings)
     if isinstance(doc, dict) and "levels" in doc and "vertices" not in doc:
         from planner_svc.model.rmf import parse_nav_graph
 
-        return parse_nav_graph(doc, source)
+        return parse_nav_graph(doc, source, options=opts, warnings=warnings)
     return validate(doc, source)
 
 
-def load_spec(data: bytes | str, fmt: str = "json", source: str = "map") -> MapSpec:
+def load_spec(
+    data: bytes | str,
+    fmt: str = "json",
+    source: str = "map",
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+) -> MapSpec:
     """Decode and validate map data in format ``fmt`` (one of :data:`FORMATS`).
 
     ``json`` and ``yaml`` documents are recognised by content (see :func:`spec_from_document`);
-    ``geojson`` and ``rmf`` force the importer.  Raises :class:`MapError` or
+    ``geojson`` and ``rmf`` force the importer.  ``options`` are the importers' parameters;
+    ``warnings``, if given, receives what an importer accepted but noted (a duplicate Nav2 edge
+    id, a self-loop dropped).  Raises :class:`MapError` or
     :class:`~planner_svc.errors.InvalidRequest` (unknown ``fmt``).
     """
     if isinstance(data, str):
@@ -546,32 +634,66 @@ def load_spec(data: bytes | str, fmt: str = "json", source: str = "map") -> MapS
         from planner_svc.model.ctp import parse_ctp
 
         return parse_ctp(data.decode("utf-8", errors="replace"), source=source)
-    if fmt == "geojson":
-        from planner_svc.model.nav2 import parse_geojson
+    if fmt in ("geojson", "rmf"):
+        doc = decode_document(data, ".json" if fmt == "geojson" else ".yaml", source)
+        hint = detect_neighbour(doc)
+        if hint is not None:
+            raise MapError([Problem("$", hint)], source)
+        if fmt == "geojson":
+            from planner_svc.model.nav2 import parse_geojson
 
-        return parse_geojson(decode_document(data, ".json", source), source)
-    if fmt == "rmf":
+            return parse_geojson(doc, source, options=options or ImportOptions(), warnings=warnings)
         from planner_svc.model.rmf import parse_nav_graph
 
-        return parse_nav_graph(decode_document(data, ".yaml", source), source)
+        return parse_nav_graph(doc, source, options=options or ImportOptions(), warnings=warnings)
     if fmt not in ("json", "yaml"):
         raise InvalidRequest(f"unknown map format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    return spec_from_document(decode_document(data, "." + fmt, source), source)
+    return spec_from_document(decode_document(data, "." + fmt, source), source, options, warnings)
 
 
-def load_map(path: str | Path) -> UGraph:
-    """Load a map file; the format follows the suffix.
+def import_options_for(path: str | Path, base: ImportOptions | None = None) -> ImportOptions:
+    """``base`` (default: the defaults) with the map's sidecar file applied, if it has one.
+
+    Raises :class:`MapError` for a bad sidecar, ``OSError`` if it exists but cannot be read.
+    """
+    opts = base or ImportOptions()
+    side = sidecar_path(path)
+    if not side.is_file():
+        return opts
+    return parse_sidecar(decode_document(side.read_bytes(), ".yaml", str(side)), str(side), opts)
+
+
+def load_map(
+    path: str | Path,
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+    overrides: dict[str, Any] | None = None,
+    fmt: str | None = None,
+) -> UGraph:
+    """Load a map file; the format follows the suffix (or ``fmt``).
 
     ``.json`` and ``.yaml``/``.yml`` (a planner-svc map, or a Nav2 or Open-RMF graph recognised
     by content), ``.geojson`` (a Nav2 route graph) and ``.graph`` (the CTP format); any other
-    suffix is read as JSON.  Raises :class:`MapError` (every problem, with its path) or
-    ``OSError`` if the file cannot be read.
+    suffix is read as JSON.  The importers' parameters are ``options`` (default: the defaults),
+    then the map's sidecar file (:func:`~.importopts.sidecar_path`), then ``overrides`` (the
+    command line's explicit values).  Raises :class:`MapError` (every problem, with its path)
+    or ``OSError`` if the file cannot be read.
     """
     p = Path(path)
     data = p.read_bytes()
-    return UGraph(load_spec(data, _SUFFIX_FORMAT.get(p.suffix.lower(), "json"), str(p)))
+    opts = import_options_for(p, options)
+    if overrides:
+        opts = opts.updated(overrides, "command line")
+    kind_ = fmt or _SUFFIX_FORMAT.get(p.suffix.lower(), "json")
+    return UGraph(load_spec(data, kind_, str(p), opts, warnings))
 
 
-def loads_map(data: bytes | str, fmt: str = "json", source: str = "map") -> UGraph:
+def loads_map(
+    data: bytes | str,
+    fmt: str = "json",
+    source: str = "map",
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+) -> UGraph:
     """Like :func:`load_map` for in-memory data in format ``fmt`` (see :func:`load_spec`)."""
-    return UGraph(load_spec(data, fmt, source))
+    return UGraph(load_spec(data, fmt, source, options, warnings))

@@ -1,39 +1,45 @@
 """Importer for Open-RMF navigation graphs (the fleet adapter's nav-graph YAML).
 
-::
+The files that ``rmf_building_map_tools`` (``building_map_generator nav``) writes, read as the
+fleet adapter's ``parse_graph`` reads them (``open-rmf/rmf_ros2`` at 9dedd0f7,
+``rmf_fleet_adapter/src/rmf_fleet_adapter/agv/parse_graph.cpp``)::
 
     building_name: office                 # optional: names the map
+    doors: {lab_door: {endpoints: [[x, y], [x, y]], map: L1}}   # read for the door names only
+    lifts: {lift_a: {position: [x, y, yaw], dims: [w, d]}}
     levels:
       L1:
         vertices:                         # [x, y, {options}]; the options are optional
           - [0.0, 0.0, {name: lobby}]
-          - [0.0, 2.0, {name: ""}]
           - [3.0, 6.0, {name: lab, lift: lift_a}]
         lanes:                            # [i, j, {options}]: a directed lane from i to j
           - [0, 1, {speed_limit: 0.5}]    # indices into this level's vertices
-          - [1, 0, {speed_limit: 0.5}]
-          - [1, 2, {door_name: lab_door}]
-          - [2, 1, {door_name: lab_door}]
+          - [1, 0, {door_name: lab_door}]
 
 The convention:
 
-- **Vertex ids**: a vertex's non-empty ``name`` (names must be unique in the whole file, as the
-  RMF fleet adapter requires); an unnamed vertex is ``LEVEL:INDEX`` (``L1:1`` above).
-- **Lanes are directed**.  A lane ``i -> j`` and a later lane ``j -> i`` of the same level with
-  the same weight, door and ``p_open`` form one undirected connection (one physical connection,
-  one status); any other lane is a directed connection.
-- **Weight** = Euclidean distance / speed, where the speed is the lane's ``speed_limit`` if it is
-  > 0 and ``default_speed`` otherwise (so every weight is a travel time in the same unit).  A lane
-  of length 0 is an error.
-- **Doors**: a lane with a ``door_name`` is a *switch* with id = the door name, open with the
-  lane's own ``p_open`` option if it has one, else ``door_p_open`` (default
-  :data:`DEFAULT_DOOR_P_OPEN`); a ``p_open`` on a lane without a door is an error.  A door is
-  one connection: a door name on lanes that do not form one lane and its exact reverse is an
-  error (planner-svc cannot express two connections that share one status).
-- **Lifts**: vertices with the same non-empty ``lift`` option (on different levels) are joined,
-  in file order, by undirected certain edges of weight ``lift_cost``.
-- Other options (``is_charger``, ``is_holding_point``, ``mutex``, ``orientation_constraint``,
-  ``dock_name``, ...) and other top-level keys are ignored.
+- **Vertex ids**: a vertex's non-empty ``name`` (unique in the whole file, as the fleet adapter
+  requires); an unnamed vertex is ``LEVEL:INDEX``.  Every vertex keeps its level (``level``) and
+  position; the waypoints of one lift are moved to their mean, as the fleet adapter does.
+- **Lanes are directed**.  A lane ``i -> j`` and a later lane ``j -> i`` with the same weight,
+  door and ``p_open`` form one undirected connection; the map's ``origin.ids`` / ``origin.back``
+  keep the fleet adapter's lane indices (global, in its order: levels in file order, a dock lane's
+  extra lane before it, the lift lanes last), the numbers a ``LaneRequest`` uses.
+- **Weight** = travel time in seconds: length / speed, where the speed is the vehicle's
+  (``ImportOptions.vehicle_speed``), lowered by a lane's ``speed_limit`` if it is > 0 (with
+  ``vehicle_accel``, the time of a trapezoidal profile), plus the lane's events as the fleet
+  adapter times them: a door lane ``door_open_s + door_close_s``; a lane into a lift
+  ``lift_enter_s``, out of one ``lift_exit_s``; a ``dock_name`` lane ``dock_s``.
+- **Doors** are switches: a lane with a ``door_name`` is open with the lane's own ``p_open``
+  option if it has one, else the sidecar's ``p_open`` for the door, else ``door_p_open``.  A door
+  on one lane pair is one switch with the door's name as id.  A door on several lane pairs (valid
+  in RMF) becomes one switch per pair (``NAME``, ``NAME#2``, ...; a warning says so), each with
+  ``origin.door`` = the door, so a door-state event reports all of them at once; the planner
+  treats their statuses as independent (it cannot yet tie two connections to one status).
+- **Lifts**: the waypoints with the same ``lift`` option, in file order, are joined by
+  undirected certain edges of weight ``lift_move_s`` (the fleet adapter's ``LiftMove`` lanes).
+- Not imported: ``is_charger``, ``is_holding_point``, ``is_parking_spot``, ``mutex`` groups,
+  ``orientation_constraint`` (a turn-in-place time is not modelled), ``merge_radius``.
 
 :func:`parse_nav_graph` returns a validated :class:`~planner_svc.model.spec.MapSpec` and reports
 every problem at its path in the YAML document (``$.levels.L1.lanes[3]``).
@@ -46,7 +52,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from planner_svc.errors import InvalidRequest, MapError, Problem
+from planner_svc.errors import MapError, Problem
+from planner_svc.model.importopts import ImportOptions
 from planner_svc.model.mapfile import (
     Arc,
     connections_document,
@@ -59,8 +66,8 @@ from planner_svc.model.mapfile import (
 )
 from planner_svc.model.spec import MapSpec
 
-DEFAULT_DOOR_P_OPEN = 0.9
-"""Prior that a door is open when neither the lane nor the caller says (STRANDS uses 0.9 too)."""
+DEFAULT_DOOR_P_OPEN = ImportOptions().door_p_open
+"""Prior that a door is open when nothing more specific says (an :class:`ImportOptions` field)."""
 
 
 def _number(v: Any) -> bool:
@@ -83,24 +90,29 @@ def _options(item: list[Any], n: int, path: str, problems: list[Problem]) -> dic
     return opts
 
 
+def travel_time(length: float, speed: float, accel: float | None) -> float:
+    """Seconds to drive ``length`` metres at top speed ``speed`` (trapezoidal profile with ``accel``)."""
+    if accel is None:
+        return length / speed
+    if length >= speed * speed / accel:
+        return length / speed + speed / accel
+    return 2.0 * math.sqrt(length / accel)
+
+
 def parse_nav_graph(
     doc: Any,
     source: str = "rmf",
     *,
-    door_p_open: float = DEFAULT_DOOR_P_OPEN,
-    default_speed: float = 1.0,
-    lift_cost: float = 10.0,
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
 ) -> MapSpec:
     """Convert a decoded Open-RMF nav graph into a validated :class:`MapSpec`.
 
-    Raises :class:`MapError` listing every problem (paths into the nav-graph document), or
-    :class:`~planner_svc.errors.InvalidRequest` for a bad argument.
+    Raises :class:`MapError` listing every problem (paths into the nav-graph document); appends
+    to ``warnings`` what is accepted but changed.
     """
-    if not (_number(door_p_open) and 0.0 <= door_p_open <= 1.0):
-        raise InvalidRequest(f"door_p_open must be in [0, 1], got {door_p_open!r}")
-    for arg, value in (("default_speed", default_speed), ("lift_cost", lift_cost)):
-        if not (_number(value) and value > 0):
-            raise InvalidRequest(f"{arg} must be a finite number > 0, got {value!r}")
+    opts = options or ImportOptions()
+    warn: list[Problem] = warnings if warnings is not None else []
     problems: list[Problem] = []
     if not isinstance(doc, dict):
         raise MapError([Problem("$", f"an Open-RMF nav graph must be an object, got {kind(doc)}")], source)
@@ -111,8 +123,10 @@ def parse_nav_graph(
     vertices: list[dict[str, Any]] = []
     origins: dict[str, str] = {}
     named: dict[str, str] = {}
-    lifts: dict[str, list[tuple[str, str]]] = {}  # lift name -> [(vertex id, path)] in file order
-    arcs: list[Arc] = []
+    lifts: dict[str, list[int]] = {}  # lift name -> indices into vertices, in file order
+    lift_of: dict[str, str] = {}  # vertex id -> lift
+    pending: list[tuple[str, int, int, dict[str, Any], str, int]] = []  # path, a, b, opts, level, lane no.
+    lane_no = 0
     for level_key, level in levels.items():
         lname = str(level_key)
         lpath = key_path("$.levels", level_key)
@@ -121,7 +135,9 @@ def parse_nav_graph(
             continue
         raw_vertices = level.get("vertices", [])
         raw_lanes = level.get("lanes", [])
-        ids: list[tuple[str, float, float] | None] = []
+        raw_vertices = [] if raw_vertices is None else raw_vertices
+        raw_lanes = [] if raw_lanes is None else raw_lanes
+        ids: list[int | None] = []
         if not isinstance(raw_vertices, list):
             problems.append(Problem(f"{lpath}.vertices", f"expected an array, got {kind(raw_vertices)}"))
             raw_vertices = []
@@ -131,10 +147,10 @@ def parse_nav_graph(
             if not (isinstance(item, list) and len(item) >= 2 and _number(item[0]) and _number(item[1])):
                 problems.append(Problem(path, "expected [x, y, {options}] with finite numbers x and y"))
                 continue
-            opts = _options(item, 2, path, problems)
-            if opts is None:
+            vopts = _options(item, 2, path, problems)
+            if vopts is None:
                 continue
-            name = opts.get("name", "")
+            name = vopts.get("name", "")
             if not isinstance(name, str):
                 problems.append(Problem(f"{path}[2].name", f"the name must be a string, got {kind(name)}"))
                 continue
@@ -146,12 +162,12 @@ def parse_nav_graph(
                     )
                     continue
                 named[name] = path
-            lift = opts.get("lift", "")
+            lift = vopts.get("lift", "")
             if isinstance(lift, str) and lift:
-                lifts.setdefault(lift, []).append((vid, path))
-            x, y = float(item[0]), float(item[1])
-            ids[k] = (vid, x, y)
-            vertex: dict[str, Any] = {"id": vid, "x": x, "y": y}
+                lifts.setdefault(lift, []).append(len(vertices))
+                lift_of[vid] = lift
+            ids[k] = len(vertices)
+            vertex: dict[str, Any] = {"id": vid, "x": float(item[0]), "y": float(item[1]), "level": lname}
             if name:
                 vertex["name"] = name
             origins[f"$.vertices[{len(vertices)}]"] = path
@@ -164,9 +180,10 @@ def parse_nav_graph(
             path = f"{lpath}.lanes[{k}]"
             if not (isinstance(item, list) and len(item) >= 2 and _index(item[0]) and _index(item[1])):
                 problems.append(Problem(path, "expected [i, j, {options}] with vertex indices i and j"))
+                lane_no += 1
                 continue
             i, j = item[0], item[1]
-            ends = []
+            ends: list[int | None] = []
             for pos, v in ((0, i), (1, j)):
                 if not 0 <= v < len(ids):
                     problems.append(
@@ -174,70 +191,113 @@ def parse_nav_graph(
                     )
                 else:
                     ends.append(ids[v])
-            opts = _options(item, 2, path, problems)
-            if opts is None or len(ends) != 2:
-                continue
-            a, b = ends
-            if a is None or b is None:
-                continue  # a malformed vertex, already reported
-            if i == j:
-                problems.append(Problem(path, f"lane from vertex {a[0]!r} to itself"))
-                continue
-            bad = False
-            speed = default_speed
-            limit = opts.get("speed_limit")
-            if limit is not None:
-                if not (_number(limit) and limit >= 0):
-                    problems.append(
-                        Problem(f"{path}[2].speed_limit", f"must be a number >= 0, got {limit!r}")
-                    )
-                    bad = True
-                elif limit > 0:
-                    speed = float(limit)
-            door = opts.get("door_name")
-            if door is not None and not (isinstance(door, str) and door):
-                problems.append(Problem(f"{path}[2].door_name", f"must be a non-empty string, got {door!r}"))
-                bad = True
-            p_open: float | None = None
-            if "p_open" in opts and not door:
-                problems.append(
-                    Problem(
-                        f"{path}[2].p_open",
-                        "p_open on a lane without a door_name: name the door it belongs to",
-                    )
-                )
-                bad = True
-            elif door:
-                p = opts.get("p_open", door_p_open)
-                if not (_number(p) and 0.0 <= p <= 1.0):
-                    problems.append(Problem(f"{path}[2].p_open", f"p_open must be in [0, 1], got {p!r}"))
-                    bad = True
-                else:
-                    p_open = float(p)
-            dist = math.dist((a[1], a[2]), (b[1], b[2]))
-            if dist == 0.0:
-                problems.append(Problem(path, f"lane {a[0]!r} -> {b[0]!r} has length 0 (same position)"))
-                bad = True
-            if bad:
-                continue
-            arcs.append(
-                Arc(a[0], b[0], dist / speed, path, p_open, door if door else None, door if door else None)
+            lopts = _options(item, 2, path, problems)
+            a_ = ends[0] if len(ends) == 2 else None
+            b_ = ends[1] if len(ends) == 2 else None
+            has_event = bool((lopts or {}).get("door_name")) or any(
+                e is not None and vertices[e]["id"] in lift_of for e in (a_, b_)
             )
+            if lopts is not None and lopts.get("dock_name") and has_event:
+                lane_no += 1  # the fleet adapter adds a lane to a stacked dock waypoint first
+            this_lane = lane_no
+            lane_no += 1
+            if lopts is None or a_ is None or b_ is None:
+                continue  # reported (or a malformed vertex, already reported)
+            if i == j:
+                problems.append(Problem(path, f"lane from vertex {vertices[a_]['id']!r} to itself"))
+                continue
+            pending.append((path, a_, b_, lopts, lname, this_lane))
+
+    # The fleet adapter moves a lift's waypoints to their mean position (after a 0.1 m check).
+    for lift, members in lifts.items():
+        xs = [vertices[m]["x"] for m in members]
+        ys = [vertices[m]["y"] for m in members]
+        spread = max(
+            math.dist((xs[p], ys[p]), (xs[q], ys[q])) for p in range(len(xs)) for q in range(len(xs))
+        )
+        if spread > 0.1:
+            problems.append(
+                Problem(
+                    origins[f"$.vertices[{members[-1]}]"],
+                    f"lift {lift!r}: its waypoints are {spread:.3f} m apart (the fleet adapter allows 0.1)",
+                )
+            )
+        cx, cy = math.fsum(xs) / len(xs), math.fsum(ys) / len(ys)
+        for m in members:
+            vertices[m]["x"], vertices[m]["y"] = cx, cy
+
+    arcs: list[Arc] = []
+    for path, a_, b_, lopts, _lname, this_lane in pending:
+        va, vb = vertices[a_], vertices[b_]
+        bad = False
+        speed = opts.vehicle_speed
+        limit = lopts.get("speed_limit")
+        if limit is not None:
+            if not (_number(limit) and limit >= 0):
+                problems.append(Problem(f"{path}[2].speed_limit", f"must be a number >= 0, got {limit!r}"))
+                bad = True
+            elif limit > 0:
+                speed = min(speed, float(limit))
+        door = lopts.get("door_name")
+        if door is not None and not (isinstance(door, str) and door):
+            problems.append(Problem(f"{path}[2].door_name", f"must be a non-empty string, got {door!r}"))
+            bad = True
+        p_open: float | None = None
+        if "p_open" in lopts and not door:
+            problems.append(
+                Problem(
+                    f"{path}[2].p_open", "p_open on a lane without a door_name: name the door it belongs to"
+                )
+            )
+            bad = True
+        elif door:
+            p = lopts["p_open"] if "p_open" in lopts else opts.door_prior(door)
+            if not (_number(p) and 0.0 <= p <= 1.0):
+                problems.append(Problem(f"{path}[2].p_open", f"p_open must be in [0, 1], got {p!r}"))
+                bad = True
+            else:
+                p_open = float(p)
+        if bad:
+            continue
+        length = math.dist((va["x"], va["y"]), (vb["x"], vb["y"]))
+        seconds = travel_time(length, speed, opts.vehicle_accel)
+        in_a, in_b = va["id"] in lift_of, vb["id"] in lift_of
+        if in_b and not in_a:  # the fleet adapter gives a lift lane lift events, never door events
+            seconds += opts.lift_enter_s
+        elif in_a and not in_b:
+            seconds += opts.lift_exit_s
+        elif door and not in_a:
+            seconds += opts.door_open_s + opts.door_close_s
+        elif in_a and in_b and lift_of[va["id"]] != lift_of[vb["id"]]:
+            problems.append(
+                Problem(path, f"lane between two different lifts ({lift_of[va['id']]}, {lift_of[vb['id']]})")
+            )
+            continue
+        if lopts.get("dock_name"):
+            seconds += opts.dock_s
+        if seconds <= 0.0:
+            problems.append(
+                Problem(path, f"lane {va['id']!r} -> {vb['id']!r} has length 0 and no event time")
+            )
+            continue
+        name = door if door else None
+        arcs.append(Arc(va["id"], vb["id"], seconds, path, p_open, name, name, (str(this_lane),), name))
 
     pairs = pair_arcs(arcs)
-    doors: dict[str, Arc] = {}
+    door_conns: dict[str, list[Arc]] = {}
     for arc, _ in pairs:
-        if arc.group is not None:
-            if arc.group in doors:
-                problems.append(
-                    Problem(
-                        arc.origin,
-                        f"door {arc.group!r} is on more than one connection (also {doors[arc.group].origin}):"
-                        " a door must be one lane, or a lane and its reverse with the same speed and p_open",
-                    )
+        if arc.door is not None:
+            door_conns.setdefault(arc.door, []).append(arc)
+    for door, conns in door_conns.items():
+        if len(conns) > 1:
+            warn.append(
+                Problem(
+                    conns[1].origin,
+                    f"door {door!r} is on {len(conns)} connections (first at {conns[0].origin}): they become"
+                    f" switches {door!r}, {door + '#2'!r}, ...; a door-state event reports them all, but the"
+                    " planner treats their statuses as independent",
                 )
-            else:
-                doors[arc.group] = arc
+            )
     if not vertices and not problems:
         problems.append(Problem("$.levels", "the nav graph has no vertices"))
     if problems:
@@ -245,10 +305,22 @@ def parse_nav_graph(
 
     edges, switches, corigins = connections_document(pairs)
     origins.update(corigins)
+    if lifts and opts.lift_move_s <= 0:
+        raise MapError([Problem("$.lifts", "import option lift_move_s must be > 0 for lifts")], source)
     for lift, members in lifts.items():
-        for (u, _), (v, vpath) in itertools.pairwise(members):
-            origins[f"$.edges[{len(edges)}]"] = vpath
-            edges.append({"from": u, "to": v, "weight": lift_cost, "id": f"lift {lift}: {u}-{v}"})
+        for u, v in itertools.pairwise(members):
+            vu, vv = vertices[u]["id"], vertices[v]["id"]
+            origins[f"$.edges[{len(edges)}]"] = origins[f"$.vertices[{v}]"]
+            edges.append(
+                {
+                    "from": vu,
+                    "to": vv,
+                    "weight": opts.lift_move_s,
+                    "id": f"lift {lift}: {vu}-{vv}",
+                    "origin": {"ids": [str(lane_no)], "back": [str(lane_no + 1)], "lift": lift},
+                }
+            )
+            lane_no += 2
     raw: dict[str, Any] = {"vertices": vertices, "edges": edges, "switches": switches}
     if isinstance(doc.get("building_name"), str):
         raw["name"] = doc["building_name"]
@@ -258,14 +330,21 @@ def parse_nav_graph(
         raise remap_problems(exc, origins, source) from None
 
 
-def loads(data: bytes | str, source: str = "rmf", **options: Any) -> MapSpec:
-    """Decode nav-graph YAML (or JSON) and convert it; ``options`` as for :func:`parse_nav_graph`."""
+def loads(
+    data: bytes | str,
+    source: str = "rmf",
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+) -> MapSpec:
+    """Decode nav-graph YAML (or JSON) and convert it (see :func:`parse_nav_graph`)."""
     if isinstance(data, str):
         data = data.encode()
-    return parse_nav_graph(decode_document(data, ".yaml", source), source, **options)
+    return parse_nav_graph(decode_document(data, ".yaml", source), source, options=options, warnings=warnings)
 
 
-def load(path: str | Path, **options: Any) -> MapSpec:
+def load(
+    path: str | Path, options: ImportOptions | None = None, warnings: list[Problem] | None = None
+) -> MapSpec:
     """Read an Open-RMF nav-graph file (see :func:`parse_nav_graph`); ``OSError`` if unreadable."""
     p = Path(path)
-    return loads(p.read_bytes(), str(p), **options)
+    return loads(p.read_bytes(), str(p), options, warnings)

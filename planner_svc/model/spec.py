@@ -36,12 +36,32 @@ Probability = Annotated[
 
 
 class Vertex(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
-    """A place.  ``id`` is the stable key used everywhere; ``name`` and ``x``/``y`` are optional."""
+    """A place.  ``id`` is the stable key used everywhere; ``name`` and ``x``/``y`` are optional.
+
+    ``level`` is the building level (Open-RMF) or coordinate frame (Nav2) that ``x``/``y`` are
+    in, when the source file has one; ``None`` means the map's one frame.
+    """
 
     id: Id
     name: str | None = None
     x: float | None = None
     y: float | None = None
+    level: str | None = None
+
+
+class Origin(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
+    """Where an imported connection came from, so that a plan can name the robot's own edges.
+
+    ``ids`` are the source file's edge or lane ids that the connection stands for, walked from
+    ``from`` to ``to`` (a Nav2 edge id, an Open-RMF lane index); ``back`` those walked from
+    ``to`` to ``from`` (undirected connections only).  ``door`` names the door the connection
+    passes (Open-RMF ``door_name``, a Nav2 ``open_door`` operation), ``lift`` the lift it rides.
+    """
+
+    ids: list[str] = []
+    back: list[str] = []
+    door: str | None = None
+    lift: str | None = None
 
 
 class Edge(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
@@ -52,6 +72,7 @@ class Edge(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_default
     weight: Weight = 1.0
     directed: bool = False
     id: Id | None = None
+    origin: Origin | None = None
 
 
 class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
@@ -67,6 +88,7 @@ class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defau
     weight: Weight = 1.0
     directed: bool = False
     name: str | None = None
+    origin: Origin | None = None
 
 
 class MapSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):

@@ -21,8 +21,9 @@ from typing import Any
 import pytest
 import yaml
 
-from planner_svc.errors import InvalidRequest, MapError
+from planner_svc.errors import InvalidRequest, MapError, Problem
 from planner_svc.model import Config, UGraph, load_map, nav2, rmf
+from planner_svc.model.importopts import ImportOptions
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import ExactPlanner
 
@@ -59,9 +60,14 @@ def test_nav2_fixture_structure() -> None:
     ]
     # Reverse pairs with equal cost became undirected; ids are those of the first edge.
     assert [(e.id, e.source, e.target, e.weight, e.directed) for e in spec.edges] == [
-        ("10", "0", "1", 9.0, False),  # explicit cost, not the length sqrt(58)
-        ("12", "0", "2", 2.0, False),  # LineString length; its reverse has no coordinates
+        ("10", "0", "1", 9.0, False),  # overridable false: the file's cost, not the length sqrt(58)
+        ("12", "0", "2", 2.0, False),  # node to node (13's cost 0 is Nav2's "no cost")
         ("16", "3", "1", 1.0, False),  # no cost: straight line between the nodes
+    ]
+    assert [(e.origin.ids, e.origin.back) for e in spec.edges if e.origin] == [
+        (["10"], ["11"]),
+        (["12"], ["13"]),
+        (["16"], ["17"]),
     ]
     assert [(s.id, s.source, s.target, s.p_open, s.weight, s.directed) for s in spec.switches] == [
         ("14", "2", "3", 0.9, 5.0, False)
@@ -102,7 +108,7 @@ def test_nav2_uncertain_reverse_edges_that_disagree_are_an_error() -> None:
     doc["features"][9]["properties"]["metadata"]["p_open"] = 0.5  # edge 15, the reverse of 14
     found = nav2_problems(doc)
     assert len(found) == 1 and found[0][0] == "$.features[9]"
-    assert "uncertain edges 14 and 15" in found[0][1] and "p_open (0.9 vs 0.5)" in found[0][1]
+    assert "door edges 14 and 15" in found[0][1] and "p_open (0.9 vs 0.5)" in found[0][1]
 
 
 @pytest.mark.parametrize(
@@ -110,9 +116,14 @@ def test_nav2_uncertain_reverse_edges_that_disagree_are_an_error() -> None:
     [
         (4, {"startid": 99}, "$.features[4].properties.startid", "unknown node 99"),
         (4, {"endid": None}, "$.features[4].properties.endid", "edge 10: endid"),
-        (5, {"id": 10}, "$.features[5].properties.id", "duplicate edge id 10 (first at $.features[4])"),
         (1, {"id": 0}, "$.features[1].properties.id", "duplicate node id 0 (first at $.features[0])"),
-        (1, {"id": True}, "$.features[1].properties.id", "node id must be an integer or a string"),
+        (1, {"id": True}, "$.features[1].properties.id", "node id must be an unsigned integer"),
+        (1, {"id": -1}, "$.features[1].properties.id", "node id must be an unsigned integer"),
+        (4, {"overridable": False, "cost": None}, "$.features[4].properties.cost", "overridable is false"),
+        (6, {"overridable": False}, "$.features[6].properties.cost", "NoValidGraph"),
+        (6, {"overridable": "no"}, "$.features[6].properties.overridable", "true or false"),
+        (6, {"metadata": {"speed_limit": 0.0}}, "$.features[6].properties.metadata.speed_limit", "> 0"),
+        (6, {"operations": {"x": {"type": "open_door"}}}, "$.features[6].properties.operations.x", "trigger"),
         (4, {"cost": -2}, "$.features[4].properties.cost", "edge 10: cost must be a finite number >= 0"),
         (4, {"cost": "9"}, "$.features[4].properties.cost", "cost must be a finite number"),
         (8, {"metadata": {"p_open": 1.2}}, "$.features[8].properties.metadata.p_open", "edge 14: p_open"),
@@ -136,11 +147,24 @@ def test_nav2_bad_node_coordinates() -> None:
     assert found == [("$.features[2].geometry.coordinates", "node 2: expected [x, y] of finite numbers")]
 
 
-def test_nav2_self_loop_is_reported_at_the_feature() -> None:
+def test_nav2_self_loop_is_dropped_with_a_warning() -> None:
     doc = nav2_doc()
     doc["features"][10]["properties"].update({"endid": 3, "cost": 1.0})  # edge 16: 3 -> 3
-    found = nav2_problems(doc)
-    assert any(p == "$.features[10]" and "connects vertex '3' to itself" in m for p, m in found), found
+    warnings: list[Problem] = []
+    spec = nav2.parse_geojson(doc, warnings=warnings)
+    assert [w.path for w in warnings] == ["$.features[10]"] and "to itself: dropped" in warnings[0].message
+    assert ("1", "3", True) in {(e.source, e.target, e.directed) for e in spec.edges}  # 17, now one way
+    assert all(e.source != e.target for e in spec.edges)
+
+
+def test_nav2_repeated_edge_id_is_kept_with_a_warning() -> None:
+    doc = nav2_doc()
+    doc["features"][10]["properties"]["id"] = 10  # edge 16 (3 -> 1) gets the id of edge 10
+    warnings: list[Problem] = []
+    spec = nav2.parse_geojson(doc, warnings=warnings)
+    assert any(w.path == "$.features[10].properties.id" and "used again" in w.message for w in warnings)
+    assert [e.id for e in spec.edges] == ["10", "12", "10#2"]
+    assert spec.edges[2].origin is not None and spec.edges[2].origin.ids == ["10"]
 
 
 def test_nav2_certain_and_uncertain_edge_in_the_same_direction_clash() -> None:
@@ -157,14 +181,37 @@ def test_nav2_edge_without_cost_or_length() -> None:
     doc = nav2_doc()
     doc["features"][3]["geometry"]["coordinates"] = [0.0, 2.0]  # D on top of C
     found = nav2_problems(doc)
-    assert ("$.features[8].properties.cost", "edge 14: no cost, and its length is 0: give a cost") in found
+    assert any(p == "$.features[8]" and "same position, so Nav2 scores it 0" in m for p, m in found), found
 
 
-def test_nav2_computed_length_needs_one_frame() -> None:
+def test_nav2_a_cost_of_an_overridable_edge_is_ignored_as_by_nav2() -> None:
     doc = nav2_doc()
-    doc["features"][3]["properties"]["frame"] = "other"
+    doc["features"][6]["properties"]["cost"] = 7.0  # edge 12, overridable by default
+    doc["features"][7]["properties"]["cost"] = 7.0
+    warnings: list[Problem] = []
+    spec = nav2.parse_geojson(doc, warnings=warnings)
+    assert {e.id: e.weight for e in spec.edges}["12"] == 2.0
+    assert sum("is ignored, as Nav2 ignores it" in w.message for w in warnings) == 2
+
+
+def test_nav2_speed_limit_divides_the_distance() -> None:
+    doc = nav2_doc()
+    for i in (6, 7):  # edges 12 and 13 (A-C, length 2)
+        doc["features"][i]["properties"]["metadata"] = {"speed_limit": 0.5}
+    spec = nav2.parse_geojson(doc)
+    assert {e.id: e.weight for e in spec.edges}["12"] == 4.0
+
+
+def test_nav2_computed_length_needs_one_frame_or_a_transform() -> None:
+    doc = nav2_doc()
+    doc["features"][3]["properties"]["frame"] = "other"  # D
     found = nav2_problems(doc)
-    assert found and all("different frames" in m for _, m in found)
+    assert found and all("frames 'map' and 'other'" in m or "'other' and 'map'" in m for _, m in found)
+    # With the frame's pose in the route frame, D moves and the lengths follow.
+    opts = ImportOptions().updated({"frames": {"other": [1.0, 0.0, math.pi / 2]}})
+    spec = nav2.parse_geojson(doc, options=opts)
+    d = spec.vertices[3]
+    assert (d.x, d.y, d.level) == (pytest.approx(1.0 - 6.0), pytest.approx(3.0), None)
 
 
 @pytest.mark.parametrize(
@@ -188,8 +235,12 @@ def test_nav2_loads_accepts_text() -> None:
 # --- Open-RMF ------------------------------------------------------------------------------------
 
 
+NO_EVENTS = ImportOptions(door_open_s=0, door_close_s=0, lift_enter_s=0, lift_exit_s=0, lift_move_s=10.0)
+"""Open-RMF's event times set to 0 (and its lift to 10 s), so that the fixture is Figure 2 again."""
+
+
 def test_rmf_fixture_structure() -> None:
-    spec = rmf.load(RMF)
+    spec = rmf.load(RMF, NO_EVENTS)
     assert spec.name == "figure2-rmf"
     assert [v.id for v in spec.vertices] == ["A", "B", "C", "D", "D2", "E", "L2:2"]
     assert spec.vertices[-1].name is None and spec.vertices[0].name == "A"
@@ -205,11 +256,30 @@ def test_rmf_fixture_structure() -> None:
     assert [(s.id, s.source, s.target, s.p_open, s.weight, s.directed) for s in spec.switches] == [
         ("lab_door", "C", "D", rmf.DEFAULT_DOOR_P_OPEN, 5.0, False)
     ]
+    assert [v.level for v in spec.vertices] == ["L1"] * 4 + ["L2"] * 3
+    # the fleet adapter's lane indices: L1's eight lanes, L2's two, then the lift's two
+    assert [(c.origin.ids, c.origin.back) for c in [*spec.edges, *spec.switches] if c.origin] == [
+        (["0"], ["1"]),
+        (["2"], ["3"]),
+        (["6"], ["7"]),
+        (["8"], []),
+        (["9"], []),
+        (["10"], ["11"]),
+        (["4"], ["5"]),
+    ]
+
+
+def test_rmf_event_times_as_the_fleet_adapter() -> None:
+    spec = rmf.load(RMF)  # defaults: door open 4 s + close 4 s, lift enter 4 s, exit 4 s, move 1 s
+    weights = {(e.source, e.target): e.weight for e in spec.edges}
+    # the door lane C-D ends in lift waypoint D: the fleet adapter gives it the lift's event only
+    assert spec.switches[0].weight == 5.0 + 4.0 and weights[("D", "D2")] == 1.0
+    assert weights[("D", "B")] == 1.0 + 4.0 and weights[("A", "C")] == 2.0
 
 
 @pytest.mark.parametrize("p", [rmf.DEFAULT_DOOR_P_OPEN, 0.5, 0.2])
 def test_rmf_plan_matches_figure2(p: float) -> None:
-    g = UGraph(rmf.load(RMF, door_p_open=p))
+    g = UGraph(rmf.load(RMF, NO_EVENTS.updated({"door_p_open": p})))
     plan = solve(g, "A", "B")
     want = figure2(math.hypot(3, 7) / 0.5, 2.0, 1.0, 5.0, p)
     assert plan.expected_cost == pytest.approx(want, abs=1e-9)
@@ -217,11 +287,20 @@ def test_rmf_plan_matches_figure2(p: float) -> None:
 
 
 def test_rmf_speed_and_lift_options() -> None:
-    spec = rmf.load(RMF, default_speed=2.0, lift_cost=3.0)
+    spec = rmf.load(RMF, NO_EVENTS.updated({"vehicle_speed": 2.0, "lift_move_s": 3.0}))
     weights = {(e.source, e.target): e.weight for e in spec.edges}
     assert weights[("A", "C")] == 1.0 and weights[("D", "D2")] == 3.0
     assert weights[("A", "B")] == pytest.approx(math.hypot(3, 7) / 0.5)  # its own speed limit wins
     assert spec.switches[0].weight == 2.5
+    slow = rmf.load(RMF, NO_EVENTS.updated({"vehicle_speed": 0.25}))  # a limit never raises the speed
+    assert {(e.source, e.target): e.weight for e in slow.edges}[("A", "B")] == pytest.approx(
+        math.hypot(3, 7) / 0.25
+    )
+    accel = rmf.load(RMF, NO_EVENTS.updated({"vehicle_accel": 0.5}))  # trapezoid: d/v + v/a, or 2 sqrt(d/a)
+    aw = {(e.source, e.target): e.weight for e in accel.edges}
+    assert aw[("A", "C")] == pytest.approx(2.0 / 1.0 + 1.0 / 0.5) and aw[("D", "B")] == pytest.approx(
+        2 * math.sqrt(1.0 / 0.5)
+    )
 
 
 def rmf_doc() -> dict[str, Any]:
@@ -229,9 +308,9 @@ def rmf_doc() -> dict[str, Any]:
     return doc
 
 
-def rmf_problems(doc: Any, **options: Any) -> list[tuple[str, str]]:
+def rmf_problems(doc: Any) -> list[tuple[str, str]]:
     with pytest.raises(MapError) as info:
-        rmf.parse_nav_graph(doc, "nav.yaml", **options)
+        rmf.parse_nav_graph(doc, "nav.yaml", options=NO_EVENTS)
     return problems(info)
 
 
@@ -239,7 +318,7 @@ def test_rmf_lane_p_open_overrides_the_argument() -> None:
     doc = rmf_doc()
     for k in (4, 5):
         doc["levels"]["L1"]["lanes"][k][2]["p_open"] = 0.25
-    spec = rmf.parse_nav_graph(doc, door_p_open=0.7)
+    spec = rmf.parse_nav_graph(doc, options=ImportOptions(door_p_open=0.7, p_open=(("lab_door", 0.6),)))
     assert [(s.id, s.p_open) for s in spec.switches] == [("lab_door", 0.25)]
 
 
@@ -250,12 +329,23 @@ def test_rmf_one_way_door_is_a_directed_switch() -> None:
     assert [(s.id, s.source, s.target, s.directed) for s in spec.switches] == [("lab_door", "C", "D", True)]
 
 
-def test_rmf_door_on_two_connections_is_an_error() -> None:
+def test_rmf_sidecar_prior_beats_the_default_and_loses_to_the_lane() -> None:
+    spec = rmf.parse_nav_graph(rmf_doc(), options=ImportOptions(door_p_open=0.7, p_open=(("lab_door", 0.6),)))
+    assert [(s.id, s.p_open) for s in spec.switches] == [("lab_door", 0.6)]
+
+
+def test_rmf_door_on_two_connections_is_two_switches_with_a_warning() -> None:
     doc = rmf_doc()
     doc["levels"]["L1"]["lanes"][5][2]["p_open"] = 0.5  # the reverse lane now disagrees
-    found = rmf_problems(doc)
-    assert len(found) == 1 and found[0][0] == "$.levels.L1.lanes[5]"
-    assert "door 'lab_door' is on more than one connection (also $.levels.L1.lanes[4])" in found[0][1]
+    warnings: list[Problem] = []
+    spec = rmf.parse_nav_graph(doc, options=NO_EVENTS, warnings=warnings)
+    assert [(s.id, s.source, s.target, s.directed) for s in spec.switches] == [
+        ("lab_door", "C", "D", True),
+        ("lab_door#2", "D", "C", True),
+    ]
+    assert all(s.origin is not None and s.origin.door == "lab_door" for s in spec.switches)
+    assert len(warnings) == 1 and warnings[0].path == "$.levels.L1.lanes[5]"
+    assert "door 'lab_door' is on 2 connections" in warnings[0].message
 
 
 @pytest.mark.parametrize(
@@ -303,9 +393,14 @@ def test_rmf_door_on_two_connections_is_an_error() -> None:
             "must be a string",
         ),
         (
-            lambda d: d["levels"]["L1"]["vertices"][3].__setitem__(slice(0, 2), [0.0, 2.0]),
-            "$.levels.L1.lanes[4]",
+            lambda d: d["levels"]["L1"]["vertices"][2].__setitem__(slice(0, 2), [0.0, 0.0]),
+            "$.levels.L1.lanes[2]",
             "has length 0",
+        ),
+        (
+            lambda d: d["levels"]["L2"]["vertices"][0].__setitem__(slice(0, 2), [3.0, 6.5]),
+            "$.levels.L2.vertices[0]",
+            "lift 'lift_a': its waypoints are 0.500 m apart",
         ),
         (lambda d: d["levels"].update(L3=[1]), "$.levels.L3", "expected an object"),
         (lambda d: d["levels"]["L2"].update(lanes={}), "$.levels.L2.lanes", "expected an array"),
@@ -336,11 +431,20 @@ def test_rmf_malformed_documents(doc: Any, path: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "options", [{"door_p_open": 1.5}, {"door_p_open": float("nan")}, {"default_speed": 0}, {"lift_cost": -1}]
+    "options",
+    [
+        {"door_p_open": 1.5},
+        {"door_p_open": float("nan")},
+        {"vehicle_speed": 0},
+        {"lift_move_s": -1},
+        {"p_open": {"d": 2}},
+        {"frames": {"f": [1, 2]}},
+        {"no_such": 1},
+    ],
 )
-def test_rmf_bad_arguments(options: dict[str, Any]) -> None:
+def test_bad_import_options(options: dict[str, Any]) -> None:
     with pytest.raises(InvalidRequest):
-        rmf.load(RMF, **options)
+        ImportOptions().updated(options)
 
 
 def test_rmf_from_json_text() -> None:
