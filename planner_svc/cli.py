@@ -12,6 +12,7 @@ from typing import Any
 
 from planner_svc import __version__
 from planner_svc.errors import PlannerError
+from planner_svc.maptools import add_import_arguments
 from planner_svc.model.mapfile import FORMATS, load_map
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import BudgetExceeded, Task
@@ -24,7 +25,11 @@ def example_path(name: str) -> Path:
     return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
 
 
-def _load(path: str, fmt: str | None) -> UGraph:
+def _load(path: str, fmt: str | None, args: argparse.Namespace | None = None) -> UGraph:
+    if args is not None:
+        from planner_svc.maptools import load_with_options
+
+        return load_with_options(path, fmt, args)  # type: ignore[no-any-return]
     if fmt is None:
         return load_map(path)
     from planner_svc.model.mapfile import loads_map
@@ -96,7 +101,7 @@ def _print_report(r: dict[str, Any]) -> None:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    graph = _load(args.map, args.format)
+    graph = _load(args.map, args.format, args)
     start, goal = args.start, args.goal
     if args.format == "ctp" or (args.format is None and args.map.endswith(".graph")):
         start = start or "1"
@@ -112,7 +117,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    graph = _load(args.map, args.format)
+    graph = _load(args.map, args.format, args)
     print(
         f"{args.map}: ok ({graph.n_vertices} vertices, {len(graph.spec.edges)} edges,"
         f" {graph.n_switches} switches)"
@@ -146,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, default=None, help="work budget in configurations expanded")
     p.add_argument("--max-nodes", type=int, default=40, help="decision nodes of the plan to print")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_import_arguments(p)
     p.set_defaults(func=cmd_plan)
 
     sub.add_parser(
@@ -173,7 +179,11 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="validate a map file and report every problem")
     v.add_argument("map")
     v.add_argument("--format", choices=FORMATS)
+    add_import_arguments(v)
     v.set_defaults(func=cmd_validate)
+    sub.add_parser(
+        "export", add_help=False, help="write a map for Nav2, Open-RMF or GeoJSON (see: export --help)"
+    )
     return ap
 
 
@@ -188,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
         from planner_svc.planning.evaluate import evaluate_main
 
         return evaluate_main(args_rest)
+    if command == "export":
+        from planner_svc.maptools import export_main
+
+        return export_main(args_rest)
     if command in ("trial", "voi"):
         from planner_svc.trial import trial_main, voi_main
 

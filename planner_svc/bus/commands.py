@@ -55,6 +55,7 @@ from planner_svc.errors import InvalidRequest, PlannerError
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.fleet.sim import World, sample_world
+from planner_svc.maptools import add_import_arguments, load_with_options
 from planner_svc.messages import Action, PlanUpdate, TaskAssigned
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.spec import MapSpec
@@ -197,6 +198,7 @@ def serve_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="planner-svc serve", description="run the planning service on zenoh")
     _zenoh_args(ap)
     ap.add_argument("--map", action="append", default=[], metavar="[ID=]PATH", help="load a map (repeatable)")
+    add_import_arguments(ap)
     ap.add_argument("--no-examples", action="store_true", help="do not load the bundled example maps")
     ap.add_argument("--workers", type=int, default=2, help="planning worker threads (default 2)")
     ap.add_argument("--planner", default="exact", help="default planner spec for tasks that name none")
@@ -215,11 +217,13 @@ def serve_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def load_maps(specs: list[str], examples: bool) -> list[tuple[str, MapSpec]]:
+def load_maps(
+    specs: list[str], examples: bool, args: argparse.Namespace | None = None
+) -> list[tuple[str, MapSpec]]:
     out = [(name, load_map(example_path(name)).spec) for name in (EXAMPLES if examples else ())]
     for text in specs:
         map_id, path = _map_arg(text)
-        out.append((map_id, load_map(path).spec))
+        out.append((map_id, load_with_options(path, None, args).spec if args else load_map(path).spec))
     return out
 
 
@@ -239,7 +243,7 @@ def serve_main(argv: list[str] | None = None) -> int:
         )
         return 2
     try:
-        maps = load_maps(args.map, not args.no_examples)
+        maps = load_maps(args.map, not args.no_examples, args)
         cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
         engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget))
         recording = record_dir(args, dict(os.environ))

@@ -201,3 +201,8 @@ def parse_assignments(items: list[str]) -> dict[str, Any]:
         except ValueError:
             out[key] = text
     return out
+
+
+def import_options_help() -> str:
+    """One line naming every option, for ``--help``."""
+    return "any import option (repeatable): " + ", ".join(FIELDS) + "; objects as JSON"

@@ -1,0 +1,106 @@
+"""Map-file options of the commands, and ``planner-svc export`` (an adapter: files, argparse).
+
+:func:`add_import_arguments` gives ``plan``, ``validate`` and ``serve`` the importers' options
+(see :mod:`planner_svc.model.importopts`); :func:`import_overrides` reads them back;
+:func:`export_main` is the ``export`` command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from planner_svc.errors import InvalidRequest, PlannerError, Problem
+from planner_svc.model.export import TARGETS, to_geojson, to_rmf
+from planner_svc.model.importopts import import_options_help, parse_assignments
+from planner_svc.model.mapfile import FORMATS, import_options_for, load_map
+
+
+def add_import_arguments(p: argparse.ArgumentParser) -> None:
+    """``--door-p-open``, ``--vehicle-speed`` and ``--import-option KEY=VALUE`` (repeatable)."""
+    g = p.add_argument_group("map import options (Nav2, Open-RMF; they win over the map's sidecar)")
+    g.add_argument("--door-p-open", type=float, help="prior of a door that the file gives none (default 0.9)")
+    g.add_argument("--vehicle-speed", type=float, help="Open-RMF: the vehicle's speed in m/s (default 1)")
+    g.add_argument(
+        "--import-option", action="append", default=[], metavar="KEY=VALUE", help=import_options_help()
+    )
+
+
+def import_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The import options given on the command line (explicit values only)."""
+    out = parse_assignments(list(getattr(args, "import_option", []) or []))
+    for key in ("door_p_open", "vehicle_speed"):
+        value = getattr(args, key, None)
+        if value is not None:
+            out[key] = value
+    return out
+
+
+def print_warnings(warnings: list[Problem], source: str) -> None:
+    for w in warnings:
+        print(f"warning: {source}: {w}", file=sys.stderr)
+
+
+def load_with_options(path: str, fmt: str | None, args: argparse.Namespace) -> Any:
+    """Load a map for a command: its sidecar, then the command line's options; warnings to stderr."""
+    warnings: list[Problem] = []
+    g = load_map(path, warnings=warnings, overrides=import_overrides(args), fmt=fmt)
+    print_warnings(warnings, path)
+    return g
+
+
+def _status(items: list[str]) -> dict[str, bool]:
+    out = {}
+    for item in items:
+        sid, sep, value = item.rpartition("=")
+        if not sep or value not in ("open", "closed"):
+            raise InvalidRequest(f"--status expects SWITCH=open|closed, got {item!r}")
+        out[sid] = value == "open"
+    return out
+
+
+def export_main(argv: list[str]) -> int:
+    """``planner-svc export MAP --to nav2|rmf|geojson -o FILE``; exit 0, or 2 with ``error [code]``."""
+    ap = argparse.ArgumentParser(
+        prog="planner-svc export", description="write a map in a robot stack's format"
+    )
+    ap.add_argument("map", help="any map file planner-svc reads")
+    ap.add_argument("--format", choices=FORMATS, help="format of MAP (default: from suffix and content)")
+    ap.add_argument(
+        "--to", required=True, choices=TARGETS, help="nav2 route graph, Open-RMF nav graph, GeoJSON"
+    )
+    ap.add_argument("-o", "--output", required=True, help="file to write ('-' for stdout)")
+    ap.add_argument(
+        "--status", action="append", default=[], metavar="SWITCH=open|closed", help="a learnt status"
+    )
+    add_import_arguments(ap)
+    args = ap.parse_args(argv)
+    try:
+        graph = load_with_options(args.map, args.format, args)
+        statuses = _status(args.status)
+        if args.to == "rmf":
+            opts = import_options_for(args.map).updated(import_overrides(args), "command line")
+            text = yaml.safe_dump(
+                to_rmf(graph.spec, opts, statuses), sort_keys=False, default_flow_style=None
+            )
+        else:
+            text = (
+                json.dumps(to_geojson(graph.spec, nav2=args.to == "nav2", statuses=statuses), indent=1) + "\n"
+            )
+        if args.output == "-":
+            sys.stdout.write(text)
+        else:
+            Path(args.output).write_text(text)
+            print(f"{args.output}: {args.to} ({graph.n_vertices} vertices, {graph.n_switches} switches)")
+    except PlannerError as exc:
+        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"error [io]: {exc}", file=sys.stderr)
+        return 2
+    return 0
