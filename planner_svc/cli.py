@@ -17,6 +17,7 @@ from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import BudgetExceeded, Task
 from planner_svc.planning.plantree import plan_tree, render_text
 from planner_svc.planning.registry import PLANNERS, planner_from_spec
+from planner_svc.viz import mapdraw
 
 
 def example_path(name: str) -> Path:
@@ -170,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="value of information of each unknown switch for the fleet (see: voi --help)",
     )  # main() hands its arguments to planner_svc.trial.voi_main
 
+    mapdraw.add_parser(sub)
     v = sub.add_parser("validate", help="validate a map file and report every problem")
     v.add_argument("map")
     v.add_argument("--format", choices=FORMATS)
