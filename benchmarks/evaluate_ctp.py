@@ -22,7 +22,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from planner_svc.planning.evaluate import evaluate_main
+from planner_svc.viz.evalplot import evaluate_command
 
 ROOT = Path(__file__).resolve().parents[1]
 CTP = Path(os.environ.get("PLANNER_SVC_CTP", ROOT.parent / "shared" / "benchmarks" / "ctp"))
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.print:
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
-    return evaluate_main(cmd)
+    return evaluate_command(cmd)
 
 
 if __name__ == "__main__":

@@ -187,9 +187,9 @@ def main(argv: list[str] | None = None) -> int:
 
         return demo_main(args_rest) if command == "demo" else serve_main(args_rest)
     if command == "evaluate":
-        from planner_svc.planning.evaluate import evaluate_main
+        from planner_svc.viz.evalplot import evaluate_command
 
-        return evaluate_main(args_rest)
+        return evaluate_command(args_rest)
     if command in ("trial", "voi"):
         from planner_svc.trial import trial_main, voi_main
 

@@ -37,7 +37,7 @@ import math
 import platform
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -532,50 +532,6 @@ def build_report(
     return report
 
 
-def plot_report(report: dict[str, Any], path: str | Path) -> None:
-    """PNG: summed cost (the report's first objective) against mean seconds per decision."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    obj = _objective_names(report["distribution"])[0]
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    families: dict[str, list[tuple[float, float, str]]] = {}
-    for s in report["planners"]:
-        rs = report["results"][s]
-        n = sum(rs[i]["decisions"] for i in report["instances"])
-        tot = sum(rs[i]["decisions"] * rs[i]["decision_seconds_mean"] for i in report["instances"])
-        x = max(tot / max(n, 1), 1e-6)
-        y = report["sums"][s][obj]["mean"]
-        families.setdefault(s.split(":")[0], []).append((x, y, s))
-    for fam, pts in sorted(families.items()):
-        pts.sort()
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=fam)
-        for k, (x, y, s) in enumerate(pts):
-            opts = [o for o in s.partition(":")[2].split(",") if o and not o.startswith("condition=")]
-            label = ",".join(opts) or "defaults"
-            ax.annotate(label, (x, y), fontsize=6, xytext=(4, 4 - 10 * (k % 2)), textcoords="offset points")
-    if report.get("exact_sum") is not None and obj == "A":
-        ax.axhline(
-            report["exact_sum"],
-            color="k",
-            linestyle="--",
-            linewidth=0.8,
-            label="exact optimum (expected value)",
-        )
-    ax.set_xscale("log")
-    ax.set_xlabel("mean seconds per (uncached) decision")
-    ax.set_ylabel(f"objective {obj}, sum over {len(report['instances'])} instances")
-    ax.set_title(
-        f"{report['episodes']} episodes per instance ({report['distribution']} worlds), seed {report['seed']}"
-    )
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="planner-svc evaluate",
@@ -610,12 +566,17 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def evaluate_main(argv: Sequence[str] | None = None) -> int:
-    """``planner-svc evaluate``: returns the exit status (0 ok, 2 bad input)."""
+def evaluate_main(
+    argv: Sequence[str] | None = None, plot: Callable[[dict[str, Any], str], object] | None = None
+) -> int:
+    """``planner-svc evaluate``: returns the exit status (0 ok, 2 bad input).  ``--plot`` needs
+    ``plot(report, path)``, given by the drawing adapter (:mod:`planner_svc.viz.evalplot`)."""
     from planner_svc.errors import PlannerError
 
     ap = build_parser()
     args = ap.parse_args(list(argv) if argv is not None else None)
+    if args.plot_path and plot is None:
+        ap.error("--plot: no plotting here; run it as planner-svc evaluate")
     specs = args.planners or ["optimistic", "hop", "oro", "ucto"]
     if args.episodes < 2:
         ap.error("--episodes must be at least 2")
@@ -632,8 +593,8 @@ def evaluate_main(argv: Sequence[str] | None = None) -> int:
     print(format_table(report))
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(report, indent=1, default=_json_default))
-    if args.plot_path:
-        plot_report(report, args.plot_path)
+    if args.plot_path and plot is not None:
+        plot(report, args.plot_path)
     return 0
 
 

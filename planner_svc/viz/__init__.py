@@ -60,6 +60,8 @@ def check_output(path: str | Path, suffixes: tuple[str, ...] = IMAGE_SUFFIXES, o
 def save(fig: Any, path: Path, dpi: int = 110) -> Path:
     """Write ``fig`` to ``path`` (PNG or SVG by suffix) without a date, so SVG bytes are stable."""
     fmt = path.suffix.lower().lstrip(".")
-    metadata: dict[str, Any] = {"Date": None} if fmt == "svg" else {}
-    fig.savefig(path, format=fmt, dpi=dpi, metadata=metadata)
+    if fmt == "svg":
+        fig.savefig(path, format=fmt, dpi=dpi, metadata={"Date": None})
+    else:
+        fig.savefig(path, format=fmt, dpi=dpi, pil_kwargs={"optimize": True})
     return path

@@ -19,12 +19,12 @@ from planner_svc.planning.evaluate import (
     EpisodeError,
     Instance,
     Stat,
-    evaluate_main,
     paired_ratio,
     run_episode,
     sample_episodes,
 )
 from planner_svc.planning.registry import get_planner
+from planner_svc.viz.evalplot import evaluate_command
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy, p_goal_reachable
 from tests.unit.test_planners_determinism import CTP
@@ -127,7 +127,7 @@ def test_evaluate_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtu
     argv += ["--planner", "optimistic", "--planner", "ucto:rollouts=300", "--json", str(out_json)]
     plot = importlib.util.find_spec("matplotlib") is not None  # the plot needs matplotlib (test extra)
     argv += ["--plot", str(out_png), "--quiet"] if plot else ["--quiet"]
-    assert evaluate_main(argv) == 0
+    assert evaluate_command(argv) == 0
     text = capsys.readouterr().out
     assert "objective A" in text and "objective B" in text and "P(bad)" in text
     rep = json.loads(out_json.read_text())
