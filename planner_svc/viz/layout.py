@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner_svc.model.spec import Edge, Switch
 from planner_svc.model.ugraph import UGraph
 
 Point = tuple[float, float]
@@ -51,6 +52,11 @@ class Layout:
     frames: tuple[Frame, ...]
     scale: float
     from_map: bool  # the map's own coordinates (else the stress layout)
+
+
+def connections(graph: UGraph) -> list[Edge | Switch]:
+    """Every connection of the map: its edges, then its switches, in file order."""
+    return [*graph.spec.edges, *graph.spec.switches]
 
 
 def levels_from_file(path: str | Path) -> dict[str, str] | None:
@@ -118,7 +124,7 @@ def _distances(graph: UGraph) -> np.ndarray:
     n = graph.n_vertices
     adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
     idx = graph.index
-    for c in (*graph.spec.edges, *graph.spec.switches):
+    for c in connections(graph):
         a, b = idx[c.source], idx[c.target]
         adj[a].append((b, c.weight))
         adj[b].append((a, c.weight))
@@ -136,7 +142,7 @@ def _distances(graph: UGraph) -> np.ndarray:
                     row[v] = du + w
                     heapq.heappush(heap, (du + w, v))
     direct: dict[tuple[int, int], float] = {}
-    for c in (*graph.spec.edges, *graph.spec.switches):  # a connection is drawn at its own length
+    for c in connections(graph):  # a connection is drawn at its own length
         key = (min(idx[c.source], idx[c.target]), max(idx[c.source], idx[c.target]))
         direct[key] = min(direct.get(key, math.inf), c.weight)
     for (a, b), w in direct.items():
@@ -189,9 +195,7 @@ def stress_layout(graph: UGraph, iterations: int = 300) -> dict[str, Point]:
 
 
 def _scale(graph: UGraph, pos: Mapping[str, Point]) -> float:
-    lengths = sorted(
-        math.dist(pos[c.source], pos[c.target]) for c in (*graph.spec.edges, *graph.spec.switches)
-    )
+    lengths = sorted(math.dist(pos[c.source], pos[c.target]) for c in connections(graph))
     lengths = [x for x in lengths if x > 0]
     if lengths:
         return lengths[len(lengths) // 2]

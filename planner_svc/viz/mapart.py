@@ -16,7 +16,7 @@ from typing import Any
 
 from planner_svc.model.spec import Switch
 from planner_svc.model.ugraph import UGraph
-from planner_svc.viz.layout import Layout, Point
+from planner_svc.viz.layout import Layout, Point, connections
 
 EDGE_COLOR = "0.62"
 LABEL_BOX = {"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85}
@@ -52,7 +52,7 @@ def geometry(graph: UGraph, lay: Layout) -> dict[tuple[str, str], Curve]:
     out: dict[tuple[str, str], Curve] = {}
     best: dict[tuple[str, str], float] = {}
     seen: dict[frozenset[str], int] = {}
-    for c in (*graph.spec.edges, *graph.spec.switches):
+    for c in connections(graph):
         a, b = pos[c.source], pos[c.target]
         pair = frozenset((c.source, c.target))
         k = seen.get(pair, 0)

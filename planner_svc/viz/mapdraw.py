@@ -78,9 +78,9 @@ def run(args: argparse.Namespace) -> int:
     ctp = args.map.endswith(".graph")
     if (args.start is None) != (args.goal is None) and not ctp:
         raise InvalidRequest("give both --from and --to to draw a plan, or neither to draw the map alone")
-    from planner_svc.planning.registry import parse_spec
+    from planner_svc.planning.registry import planner_from_spec
 
-    parse_spec(args.planner)  # a bad spec is refused before the map is read
+    planner = planner_from_spec(args.planner, seed=args.seed)  # a bad spec: refused before any work
     from planner_svc.model.mapfile import load_map
     from planner_svc.viz.layout import levels_from_file
 
@@ -93,11 +93,10 @@ def run(args: argparse.Namespace) -> int:
     summary = ""
     if start is not None and goal is not None:
         from planner_svc.planning.base import BudgetExceeded, Task
-        from planner_svc.planning.registry import planner_from_spec
         from planner_svc.viz.planview import unroll
 
         task = Task.by_ids(graph, start, goal)
-        outcome = planner_from_spec(args.planner, seed=args.seed).plan(task, args.budget)
+        outcome = planner.plan(task, args.budget)
         if isinstance(outcome, BudgetExceeded):
             import sys
 
@@ -222,7 +221,7 @@ def draw(
     from matplotlib.lines import Line2D
 
     from planner_svc.viz import save
-    from planner_svc.viz.layout import layout
+    from planner_svc.viz.layout import connections, layout
     from planner_svc.viz.mapart import (
         draw_connections,
         draw_frames,
@@ -277,7 +276,7 @@ def draw(
             Line2D([], [], color=plt.get_cmap("Oranges")(0.7), lw=2.6, ls=(0, (4, 2)),
                    label="door / switch (p_open; darker = less likely open)"),
         ]  # fmt: skip
-        if any(c.directed for c in (*graph.spec.edges, *graph.spec.switches)):
+        if any(c.directed for c in connections(graph)):
             handles.append(Line2D([], [], color="0.4", marker=">", lw=0, label="one-way"))
         if tree is not None:
             geo = geometry(graph, lay)
