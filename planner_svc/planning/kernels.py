@@ -202,10 +202,68 @@ def _outcomes(unk, known, on, p, bits):
 
 
 @_jit
+def p_upper(pos, known, on, g):
+    """An upper bound on ``P*``: let ``Z`` be the keys reachable from ``pos`` through certain
+    segments and known-open switches; if the goal is not in ``Z``, every way to it leaves ``Z``
+    through an unknown switch usable from ``Z``, so ``P* <= 1 - prod(1 - p)`` over those."""
+    C, ap, aj, _aw, asw, p = g[:6]
+    goal = g[8]
+    n = C.shape[0]
+    seen = np.zeros(n, dtype=np.bool_)
+    stack = np.empty(n, dtype=np.int64)
+    seen[pos] = True
+    stack[0] = pos
+    top = 1
+    boundary = 0
+    while top > 0:
+        top -= 1
+        u = stack[top]
+        if u == goal:
+            return 1.0
+        for j in range(n):
+            if C[u, j] < INF and not seen[j]:
+                seen[j] = True
+                stack[top] = j
+                top += 1
+        for e in range(ap[u], ap[u + 1]):
+            s = asw[e]
+            if (on >> s) & 1:
+                j = aj[e]
+                if not seen[j]:
+                    seen[j] = True
+                    stack[top] = j
+                    top += 1
+            elif not (known >> s) & 1:
+                boundary |= 1 << s
+    closed = 1.0
+    for s in range(64):
+        if (boundary >> s) & 1:
+            closed *= 1.0 - p[s]
+    return 1.0 - closed
+
+
+@_jit
+def _q_upper(u, known, on, g, bits):
+    """An upper bound on the P(success) of exploring key ``u`` (:func:`p_upper` of each outcome)."""
+    qs, kn, ons = _outcomes(g[7][u] & ~known, known, on, g[5], bits)
+    total = 0.0
+    for i in range(qs.size):
+        total += qs[i] * p_upper(u, kn[i], ons[i], g)
+    return total
+
+
+@_jit
 def p_star(pos, known, on, g, pmemo, stats):
     """The highest P(success) of any policy from a controlled configuration (planning.safe,
-    step 1).  Counts expansions in ``stats`` like :func:`solve`; on a budget stop it sets
-    ``stats[2]`` and returns 0 (the caller unwinds)."""
+    step 1), skipping every action whose upper bound (:func:`_q_upper`) cannot beat the best so
+    far.  Counts expansions in ``stats`` like :func:`solve`; on a budget stop it sets
+    ``stats[2]`` and returns 0 (the caller unwinds).
+
+    The Python solver (:meth:`planning.safe.SafeSolver.p_solve`) also passes thresholds down (a
+    full branch and bound).  Compiled, that needs two mutually recursive functions (or one with
+    two recursive roles), and numba's on-disk cache then crashes the next process that loads
+    it (segmentation fault, seen with numba 0.6x here): so the compiled step 1 is this simpler
+    search, with the same values."""
     key = (pos, known, on)
     if key in pmemo:
         return pmemo[key]
@@ -233,6 +291,8 @@ def p_star(pos, known, on, g, pmemo, stats):
         unk = inc[u] & ~known
         if dist[u] == INF or unk == 0:
             continue
+        if _q_upper(u, known, on, g, bits) <= best + P_TOL:
+            continue  # cannot do better than the best action so far
         qs, kn, ons = _outcomes(unk, known, on, p, bits)
         pu = 0.0
         for i in range(qs.size):
@@ -316,6 +376,8 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
         unk = inc[u] & ~known
         if dist[u] < INF and unk != 0:
             if mode == MODE_SAFE:  # only the actions with the highest P(success) compete
+                if _q_upper(u, known, on, g, bits) < p_best - P_TOL:
+                    continue
                 if _q_p(u, known, on, g, pmemo, stats, bits) < p_best - P_TOL:
                     continue
                 if stats[2]:

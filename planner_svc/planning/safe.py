@@ -16,10 +16,14 @@ have the highest P at every child it reaches with positive probability, since
 ``P(s) = sum q P(child)`` and no child can exceed its own optimum; its cost is then at least
 the cost-optimum among those children's P-optimal policies):
 
-1. ``P*(c)`` (:meth:`SafeSolver.p_star`): 0 at a bad terminal, 1 with a path of known-open
+1. ``P*(c)`` (:meth:`SafeSolver.p_solve`): 0 at a bad terminal, 1 with a path of known-open
    connections to the goal (walking it arrives whatever it observes on the way), else
-   ``max_u sum_q q * P*(child)`` over the explore actions.  A memoised recursion that stops
-   scanning actions once one reaches 1.
+   ``max_u sum_q q * P*(child)`` over the explore actions.  A branch and bound for the maximum
+   with upper bounds (:meth:`SafeSolver.p_upper`: a goal outside what the agent can reach
+   through known-open connections is reached only through an unknown switch at its edge, so
+   ``P* <= 1 - prod(1 - p)`` over those): actions in order of their bounds, none searched that
+   cannot beat the best so far, each outcome with the threshold that would still let its action
+   win; a search below its threshold returns an upper bound, memoised and re-used.
 2. ``C*(c)`` (:meth:`SafeSolver.solve`): the branch and bound of
    :class:`~planner_svc.planning.exact.PySolver` over the actions whose ``sum_q q * P*(child)``
    equals ``P*(c)`` (to within ``P_TOL``): the search, its pruning and its tie-breaking are the
@@ -97,7 +101,7 @@ class SafeSolver:
         self.all_mask = (1 << kg.n_switches) - 1
         self.possible = sum(1 << s for s, p in enumerate(kg.p_open) if p > 0.0)
         self.logp = [(-math.log(p) if p > 0 else INF) for p in kg.p_open]
-        self.pmemo: dict[tuple[int, int, int], float] = {}
+        self.pmemo: dict[tuple[int, int, int], tuple[float, bool]] = {}
         self.memo: dict[tuple[int, int, int], Entry] = {}
 
     # -- helpers ---------------------------------------------------------------------------
@@ -158,36 +162,110 @@ class SafeSolver:
 
     # -- step 1: the highest probability of success ---------------------------------------
 
+    def p_upper(self, pos: int, known: int, on: int) -> float:
+        """An upper bound on ``P*``: with ``Z`` the keys reachable from ``pos`` through certain
+        segments and known-open switches, a goal outside ``Z`` is reached only through an
+        unknown switch usable from ``Z``: ``P* <= 1 - prod(1 - p)`` over those switches."""
+        kg = self.kg
+        seen = {pos}
+        todo = [pos]
+        boundary = 0
+        while todo:
+            u = todo.pop()
+            if u == kg.goal:
+                return 1.0
+            nxt = [j for j in range(kg.n) if kg.certain[u][j] < INF]
+            for j, _w, s in kg.switch_adj[u]:
+                if on >> s & 1:
+                    nxt.append(j)
+                elif not known >> s & 1:
+                    boundary |= 1 << s
+            for j in nxt:
+                if j not in seen:
+                    seen.add(j)
+                    todo.append(j)
+        closed = 1.0
+        for s in range(kg.n_switches):
+            if boundary >> s & 1:
+                closed *= 1.0 - kg.p_open[s]
+        return 1.0 - closed
+
+    def q_upper(self, u: int, known: int, on: int) -> float:
+        """An upper bound on the P(success) of exploring key ``u``."""
+        outs = self._outcomes(self.kg.incident[u] & ~known, known, on)
+        return math.fsum(q * self.p_upper(u, k, o) for q, k, o in outs)
+
     def p_star(self, pos: int, known: int, on: int) -> float:
         """The highest P(success) of any policy from the controlled configuration."""
+        return self.p_solve(pos, known, on, 0.0)[0]
+
+    def p_solve(self, pos: int, known: int, on: int, need: float) -> tuple[float, bool]:
+        """``(P*, True)`` if ``P*`` is at least ``need``, else ``(an upper bound < need, False)``:
+        a branch and bound for the maximum, the actions in order of their upper bounds
+        (:meth:`q_upper`), none searched that cannot beat the best so far."""
         key = (pos, known, on)
+        ub = 1.0
         hit = self.pmemo.get(key)
         if hit is not None:
-            return hit
-        t = self.terminal(pos, known, on)
-        if t is not None:
-            p = t[2]
-        else:
-            kg = self.kg
-            if kg.shortest(pos, on)[0][kg.goal] < INF:
-                p = 1.0  # a known-open path: walking it arrives whatever is observed on the way
+            if hit[1] or hit[0] < need - P_TOL:
+                return hit
+            ub = hit[0]
+        kg = self.kg
+        if kg.shortest(pos, self.optimistic(known, on))[0][kg.goal] == INF:
+            self.pmemo[key] = (0.0, True)
+            return 0.0, True
+        if kg.shortest(pos, on)[0][kg.goal] < INF:  # a known-open path: walking it arrives
+            self.pmemo[key] = (1.0, True)
+            return 1.0, True
+        ub = min(ub, self.p_upper(pos, known, on))
+        if ub < need - P_TOL:
+            self.pmemo[key] = (ub, False)
+            return ub, False
+        self._tick()
+        dist = kg.shortest(pos, on, known)[0]
+        cands = [(b, u) for u in self._candidates(dist, known) if (b := self.q_upper(u, known, on)) > 0.0]
+        cands.sort(key=lambda c: -c[0])  # stable: map order on ties
+        best, found, pending = 0.0, False, 0.0
+        for b, u in cands:
+            thr = max(need, best) if found else need
+            if found and b <= best + P_TOL:
+                break  # neither this action nor any after it can beat the best
+            if b < thr - P_TOL:
+                pending = max(pending, b)
+                break
+            v, exact = self.action_p(u, known, on, thr)
+            if exact:
+                if not found or v > best:
+                    best, found = v, True
             else:
-                self._tick()
-                dist = kg.shortest(pos, on, known)[0]
-                p = 0.0
-                for u in self._candidates(dist, known):
-                    pu = self.q_p(u, known, on)
-                    if pu > p:
-                        p = pu
-                    if p >= 1.0 - P_TOL:
-                        break
-        self.pmemo[key] = p
-        return p
+                pending = max(pending, v)
+            if found and best >= 1.0 - P_TOL:
+                break
+        res = (best, True) if not cands or (found and best >= need - P_TOL) else (max(best, pending), False)
+        self.pmemo[key] = res
+        return res
 
-    def q_p(self, u: int, known: int, on: int) -> float:
-        """P(success) of exploring key ``u`` and continuing optimally."""
+    def _reaches(self, u: int, known: int, on: int, p_best: float) -> bool:
+        """Does exploring key ``u`` reach P(success) ``p_best``?"""
+        v, exact = self.action_p(u, known, on, p_best)
+        return exact and v >= p_best - P_TOL
+
+    def action_p(self, u: int, known: int, on: int, thr: float) -> tuple[float, bool]:
+        """P(success) of exploring key ``u`` (then the highest P) if at least ``thr``: ``(value,
+        True)``; else ``(upper bound < thr, False)``.  Outcomes likeliest first."""
         outs = self._outcomes(self.kg.incident[u] & ~known, known, on)
-        return math.fsum(q * self.p_star(u, k, o) for q, k, o in outs)
+        ub = [self.p_upper(u, k, o) for _, k, o in outs]
+        total = sum(q * b for (q, _, _), b in zip(outs, ub, strict=True))
+        if total < thr - P_TOL:
+            return total, False
+        for i in sorted(range(len(outs)), key=lambda i: -outs[i][0]):
+            q, k, o = outs[i]
+            rest = total - q * ub[i]
+            v, exact = self.p_solve(u, k, o, (thr - rest) / q)
+            total = rest + q * v
+            if not exact:
+                return total, False
+        return total, True
 
     # -- step 2: the lowest cost among the safest policies ---------------------------------
 
@@ -204,9 +282,8 @@ class SafeSolver:
         d_opt = kg.shortest(pos, usable)[0][kg.goal]
         if kg.shortest(pos, on)[0][kg.goal] < INF:
             return (d_opt, False, 0.0, 0)
-        p = self.pmemo.get((pos, known, on))
-        if p is None:
-            p = self._reliability(pos, usable, on)
+        hit = self.pmemo.get((pos, known, on))
+        p = hit[0] if hit is not None and hit[1] else self._reliability(pos, usable, on)
         return (d_opt * p, False, 0.0, 0)
 
     def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
@@ -227,7 +304,7 @@ class SafeSolver:
         cands = [
             _Cand(dist[u] + to_goal[u], u)
             for u in self._candidates(dist, known)
-            if self.q_p(u, known, on) >= p_best - P_TOL
+            if self.q_upper(u, known, on) >= p_best - P_TOL and self._reaches(u, known, on, p_best)
         ]
         pending = INF
         while True:

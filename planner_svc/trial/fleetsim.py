@@ -76,7 +76,8 @@ class Port(Protocol):
 class AgentRun:
     """What one simulated agent did: ``announced`` expected cost, ``cost`` realised in the
     world, ``steps`` (hops walked), ``decisions`` (next-action answers), ``updates`` (plan
-    updates received), ``replans`` (the service's count), ``outcome`` and the vertices visited."""
+    updates received), ``replans`` (the service's count), ``outcome`` and the vertices visited;
+    ``reason``: why the goal was unreachable (the service's ``unreachable`` reason)."""
 
     agent: str
     start: str
@@ -89,6 +90,7 @@ class AgentRun:
     replans: int = 0
     outcome: str = "running"
     visited: list[str] = field(default_factory=list)
+    reason: str | None = None
 
 
 def make_tasks(graph: UGraph, n: int, rng: random.Random, prefix: str = "a") -> list[Task3]:
@@ -160,6 +162,7 @@ def simulate(
             ask[i] = False
             if a.kind != "move":
                 r.outcome = a.kind
+                r.reason = a.reason if a.kind == "unreachable" else None
                 continue
             if a.at != at[i] or len(a.path) < 2:
                 raise SimError(

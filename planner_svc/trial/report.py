@@ -35,6 +35,7 @@ class AgentResult(msgspec.Struct, frozen=True, omit_defaults=True):
     outcome: str
     route: tuple[str, ...]
     announced: float | None = None
+    reason: str | None = None  # unreachable: unreachable_from_start or stranded_by_move
 
 
 class RunResult(msgspec.Struct, frozen=True, omit_defaults=True):
@@ -91,6 +92,7 @@ def run_result(
             outcome=r.outcome,
             route=tuple(r.visited),
             announced=r.announced,
+            reason=r.reason,
         )
         for r in runs
     )
@@ -154,7 +156,15 @@ def render(rep: TrialReport) -> str:
             if rep.unreachable_in_world
             else ""
         ),
-        "costs: realised in the hidden world; announced = expected cost when assigned (objective A);"
+    ]
+    stranded = [a.agent for a in rep.shared.agents if a.reason == "stranded_by_move"]
+    if stranded:
+        out.append(
+            f"stranded by a one-way move (a risk taken): {len(stranded)} ({', '.join(stranded)});"
+            " the others that stopped had no way from their start"
+        )
+    out += [
+        "costs: realised in the hidden world; announced = expected cost when assigned;"
         " repl = replans, upd = plan updates received",
     ]
     if rep.plot:
