@@ -304,7 +304,7 @@ _OK = re.compile(r"OK: (\d+) events, (\d+) outputs, (\d+) decisions.*\(([\d.]+) 
 def replay_in_fresh_process(directory: Path) -> dict[str, Any]:
     t = time.perf_counter()
     p = subprocess.run(
-        [sys.executable, "-m", "replay.cli", "check", str(directory), "--no-progress"],
+        [sys.executable, "-m", "planner_replay", "check", str(directory), "--no-progress"],
         capture_output=True,
         text=True,
         cwd=ROOT,

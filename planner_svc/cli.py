@@ -1,4 +1,11 @@
-"""``planner-svc``: command-line entry points (an adapter: it reads files and the clock)."""
+"""``planner-svc``: the command line (an adapter: it reads files, the clock and the terminal).
+
+Each subcommand has its own parser, built only when that subcommand runs, and heavy modules
+(numba, numpy, networkx, zenoh) are imported only by the subcommands that use them: ``--help``
+and ``--version`` import nothing but this module.  Every subcommand runs under
+:func:`planner_svc.cliutil.run`, the one place that turns errors into ``error [code]: message``
+and exit codes.
+"""
 
 from __future__ import annotations
 
@@ -6,17 +13,44 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from planner_svc import __version__
-from planner_svc.errors import PlannerError
-from planner_svc.model.mapfile import FORMATS, load_map
-from planner_svc.model.ugraph import UGraph
-from planner_svc.planning.base import BudgetExceeded, Task
-from planner_svc.planning.plantree import plan_tree, render_text
-from planner_svc.planning.registry import PLANNERS, planner_from_spec
+from planner_svc.cliutil import Parser, UsageError, positive_int, run
+
+if TYPE_CHECKING:
+    from planner_svc.model.ugraph import UGraph
+
+DESCRIPTION = """\
+Optimal navigation plans on maps where some connections may be closed (U-graphs): a conditional
+plan with its expected cost and probability of success, and a planning service on Eclipse Zenoh
+for robot fleets that share what they discover.
+
+Try:  planner-svc plan MAP --from A --to B      planner-svc demo
+Help on one command:  planner-svc COMMAND --help
+"""
+
+EPILOG = """\
+exit codes: 0 success, 2 bad input (error [code]: message on stderr), 3 planning budget exceeded"""
+
+DEFAULT_PLAN_BUDGET = 2_000_000
+"""``plan``'s default work budget (configurations expanded): about 10 s and 1 GB at most on the
+public 10-vertex CTP instances, all of which it solves."""
+
+# name -> one-line help, in the order --help lists them
+COMMANDS: dict[str, str] = {
+    "plan": "plan a task on a map file and print the conditional plan",
+    "validate": "check a map file and report every problem, with where it is",
+    "demo": "the service and three simulated agents on the bundled office map",
+    "serve": "run the planning service on zenoh",
+    "evaluate": "run planners over sampled worlds and compare their costs",
+    "trial": "a field trial: simulated agents on a live service, with and without sharing",
+    "voi": "how much each unknown connection is worth knowing, for the fleet",
+    "warmup": "compile the planner's kernels now (once per install; later runs load them)",
+}
 
 
 def example_path(name: str) -> Path:
@@ -25,21 +59,38 @@ def example_path(name: str) -> Path:
 
 
 def _load(path: str, fmt: str | None) -> UGraph:
+    from planner_svc.model.mapfile import load_map, loads_map
+
     if fmt is None:
         return load_map(path)
-    from planner_svc.model.mapfile import loads_map
-
     return loads_map(Path(path).read_bytes(), fmt, source=path)
 
 
 def plan_report(
-    graph: UGraph, start: str, goal: str, planner: str, budget: int | None, max_nodes: int, seed: int = 0
+    graph: UGraph,
+    start: str,
+    goal: str,
+    planner: str,
+    budget: int | None,
+    max_nodes: int,
+    seed: int = 0,
+    progress: Callable[[Callable[[], int]], None] | None = None,
 ) -> dict[str, Any]:
-    """Plan and return the report printed by ``plan`` (the ``--json`` object)."""
+    """Plan and return the report printed by ``plan`` (the ``--json`` object).
+
+    ``seconds`` is the planning time alone: kernels are compiled (:mod:`planner_svc._jit`)
+    before the clock starts.  ``progress``, if given, receives a probe of the work done so far
+    (expansions) that may be read from another thread while the planner runs."""
+    from planner_svc import _jit
+    from planner_svc.planning.base import BudgetExceeded, Task
+    from planner_svc.planning.plantree import plan_tree
+    from planner_svc.planning.registry import planner_from_spec
+
     task = Task.by_ids(graph, start, goal)
     p = planner_from_spec(planner, seed=seed)
+    _jit.ensure_compiled(_jit.groups_for(planner))
     t0 = time.perf_counter()
-    outcome = p.plan(task, budget)
+    outcome = p.plan(task, budget) if progress is None else _plan_observed(p, task, budget, progress)
     seconds = time.perf_counter() - t0
     base: dict[str, Any] = {
         "map": graph.spec.name,
@@ -73,7 +124,19 @@ def plan_report(
     return base
 
 
+def _plan_observed(
+    p: Any, task: Any, budget: int | None, progress: Callable[[Callable[[], int]], None]
+) -> Any:
+    import inspect
+
+    if "progress" in inspect.signature(p.plan).parameters:
+        return p.plan(task, budget, progress=progress)
+    return p.plan(task, budget)
+
+
 def _print_report(r: dict[str, Any]) -> None:
+    from planner_svc.planning.plantree import render_text
+
     print(f"map:             {r['map'] or '-'} ({r['vertices']} vertices, {r['switches']} switches)")
     print(f"task:            {r['start']} -> {r['goal']}")
     print(f"planner:         {r['planner']}")
@@ -96,19 +159,45 @@ def _print_report(r: dict[str, Any]) -> None:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from planner_svc import _jit
+    from planner_svc.planning.registry import parse_spec
+    from planner_svc.progress import WorkMeter
+
+    parse_spec(args.planner)  # a bad spec is refused before the map is read
     graph = _load(args.map, args.format)
     start, goal = args.start, args.goal
     if args.format == "ctp" or (args.format is None and args.map.endswith(".graph")):
         start = start or "1"
         goal = goal or graph.vertex_ids[-1]
     if start is None or goal is None:
-        raise _Usage("--from and --to are required (they default to 1 and N only for CTP maps)")
-    report = plan_report(graph, start, goal, args.planner, args.budget, args.max_nodes, args.seed)
+        raise UsageError(
+            "planner-svc plan: --from and --to are required (they default to 1 and N only for CTP maps)"
+        )
+    budget = None if args.budget == 0 else args.budget
+    _jit.ensure_compiled(_jit.groups_for(args.planner))  # before the meter draws its line
+    with WorkMeter("plan", "expansions", total=budget) as meter:
+        report = plan_report(
+            graph,
+            start,
+            goal,
+            args.planner,
+            budget,
+            args.max_nodes,
+            args.seed,
+            progress=meter.watch if meter.enabled else None,
+        )
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         _print_report(report)
-    return 0 if report["status"] == "solved" else 3
+    if report["status"] != "solved":
+        print(
+            f"hint: the plan needs more than {report['budget']:,} expansions:"
+            " use --budget N (0: no limit), or --planner auto",
+            file=sys.stderr,
+        )
+        return 3
+    return 0
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -120,93 +209,148 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
-class _Usage(Exception):
-    pass
+def cmd_warmup(args: argparse.Namespace) -> int:
+    from planner_svc import _jit
+
+    cache = _jit.configure()
+    seconds = _jit.ensure_compiled(force=True)
+    if seconds is None:
+        print("the JIT is off (NUMBA_DISABLE_JIT or PLANNER_SVC_NO_JIT): nothing to compile")
+    else:
+        print(f"kernels compiled or loaded in {seconds:.1f} s; cache: {cache}")
+    return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="planner-svc", description=__doc__)
-    ap.add_argument("--version", action="version", version=f"planner-svc {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
+_MAP_HELP = (
+    "map file: .json or .yaml/.yml (planner-svc's format, or an Open-RMF nav graph),"
+    " .graph (CTP benchmark), .geojson (Nav2 route graph)"
+)
 
-    p = sub.add_parser("plan", help="plan a task on a map file and print the conditional plan")
-    p.add_argument(
-        "map",
-        help="map file: .json, .yaml/.yml, .graph (CTP), .geojson (Nav2 route graph), Open-RMF nav graph",
+
+def plan_parser() -> Parser:
+    from planner_svc.model.mapfile import FORMATS
+    from planner_svc.planning.registry import PLANNERS
+
+    p = Parser(
+        prog="planner-svc plan",
+        description="Plan a task on a map and print the conditional plan, its expected cost and its"
+        " probability of success.",
+        epilog="exit codes: 0 solved, 2 bad input, 3 budget exceeded (then: --budget N, or --planner auto)",
     )
-    p.add_argument("--from", dest="start", help="start vertex id (CTP maps: default 1)")
-    p.add_argument("--to", dest="goal", help="goal vertex id (CTP maps: default N)")
-    p.add_argument("--format", choices=FORMATS, help="map format (default: from the file suffix and content)")
+    p.add_argument("map", help=_MAP_HELP)
+    p.add_argument("--from", dest="start", metavar="VERTEX", help="start vertex id (CTP maps: 1)")
+    p.add_argument("--to", dest="goal", metavar="VERTEX", help="goal vertex id (CTP maps: the last, N)")
+    p.add_argument(
+        "--format", choices=FORMATS, help="map format (default: from the file's suffix and content)"
+    )
     p.add_argument(
         "--planner",
         default="exact",
-        help=f"planner spec NAME[:key=value,...]; names: {', '.join(sorted(PLANNERS))}",
+        metavar="SPEC",
+        help=f"planner NAME[:key=value,...]; names: {', '.join(sorted(PLANNERS))}",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of randomised planners")
-    p.add_argument("--budget", type=int, default=None, help="work budget in configurations expanded")
-    p.add_argument("--max-nodes", type=int, default=40, help="decision nodes of the plan to print")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_plan)
+    p.add_argument("--seed", type=int, default=0, help="seed of the randomised planners (hop, oro, ucto)")
+    p.add_argument(
+        "--budget",
+        type=_budget,
+        default=DEFAULT_PLAN_BUDGET,
+        metavar="N",
+        help="work budget in configurations expanded; 0: no limit",
+    )
+    p.add_argument(
+        "--max-nodes", type=positive_int, default=40, metavar="N", help="decision nodes of the plan to print"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    return p
 
-    sub.add_parser(
-        "demo",
-        add_help=False,
-        help="the main job on an embedded default: the service plus simulated agents on the office map",
-    )  # main() hands the arguments of these commands to their own parsers
-    sub.add_parser("serve", add_help=False, help="run the planning service on zenoh (see: serve --help)")
-    sub.add_parser(
-        "evaluate",
-        add_help=False,
-        help="run planners over sampled worlds; report objectives A, B, C (see: evaluate --help)",
-    )  # listed for --help; main() hands its arguments to planner_svc.planning.evaluate
-    sub.add_parser(
-        "trial",
-        add_help=False,
-        help="a field trial: simulated agents on a live service, with and without sharing (trial --help)",
-    )  # main() hands its arguments to planner_svc.trial.trial_main
-    sub.add_parser(
-        "voi",
-        add_help=False,
-        help="value of information of each unknown switch for the fleet (see: voi --help)",
-    )  # main() hands its arguments to planner_svc.trial.voi_main
 
-    v = sub.add_parser("validate", help="validate a map file and report every problem")
-    v.add_argument("map")
-    v.add_argument("--format", choices=FORMATS)
-    v.set_defaults(func=cmd_validate)
+def _budget(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 (no limit) or positive, not {value}")
+    return value
+
+
+def validate_parser() -> Parser:
+    from planner_svc.model.mapfile import FORMATS
+
+    v = Parser(
+        prog="planner-svc validate", description="Check a map file and report every problem, with its path."
+    )
+    v.add_argument("map", help=_MAP_HELP)
+    v.add_argument(
+        "--format", choices=FORMATS, help="map format (default: from the file's suffix and content)"
+    )
+    return v
+
+
+def warmup_parser() -> Parser:
+    return Parser(
+        prog="planner-svc warmup",
+        description="Compile the planner's kernels into the user cache now, so that the first plan does not"
+        " wait (the Docker image does this at build time). Cache: $PLANNER_SVC_CACHE_DIR/numba,"
+        " else $XDG_CACHE_HOME/planner-svc/numba or ~/.cache/planner-svc/numba.",
+    )
+
+
+def top_parser() -> Parser:
+    ap = Parser(prog="planner-svc", description=DESCRIPTION, epilog=EPILOG, add_help=True)
+    ap.add_argument("--version", action="version", version=f"planner-svc {__version__}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    for name, text in COMMANDS.items():
+        sub.add_parser(name, help=text, add_help=False)
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    rest = sys.argv[1:] if argv is None else list(argv)
-    command, args_rest = (rest[0], rest[1:]) if rest else ("", [])
-    if command in ("demo", "serve"):  # these commands have their own parsers
+def _local(
+    parser: Callable[[], Parser], cmd: Callable[[argparse.Namespace], int]
+) -> Callable[[list[str]], int]:
+    def main(argv: list[str]) -> int:
+        return cmd(parser().parse_args(argv))
+
+    return main
+
+
+def _subcommand(name: str) -> Callable[[list[str]], int]:
+    if name == "plan":
+        return _local(plan_parser, cmd_plan)
+    if name == "validate":
+        return _local(validate_parser, cmd_validate)
+    if name == "warmup":
+        return _local(warmup_parser, cmd_warmup)
+    if name in ("demo", "serve"):
         from planner_svc.bus.commands import demo_main, serve_main
 
-        return demo_main(args_rest) if command == "demo" else serve_main(args_rest)
-    if command == "evaluate":
+        return demo_main if name == "demo" else serve_main
+    if name == "evaluate":
         from planner_svc.planning.evaluate import evaluate_main
 
-        return evaluate_main(args_rest)
-    if command in ("trial", "voi"):
+        return evaluate_main
+    if name in ("trial", "voi"):
         from planner_svc.trial import trial_main, voi_main
 
-        return trial_main(args_rest) if command == "trial" else voi_main(args_rest)
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
-    except _Usage as exc:
-        ap.error(str(exc))
-    except BrokenPipeError:  # e.g. piped into `head`
-        return 0
-    except OSError as exc:
-        print(f"error [io]: {exc}", file=sys.stderr)
-        return 2
-    return 0  # pragma: no cover
+        return trial_main if name == "trial" else voi_main
+    raise AssertionError(name)  # pragma: no cover - COMMANDS and this list agree (tested)
+
+
+def dispatch(argv: list[str]) -> int:
+    """``planner-svc ARGV``: the subcommand's own parser gets everything after its name."""
+    if not argv or argv[0] not in COMMANDS:
+        ap = top_parser()
+        if not argv:
+            ap.print_help(sys.stderr)
+            raise UsageError("planner-svc: a command is required (see: planner-svc --help)")
+        ap.parse_args(argv[:1])  # --help, --version, or a usage error naming the choices
+        raise UsageError(f"planner-svc: unknown command {argv[0]!r} (see: planner-svc --help)")
+    return _subcommand(argv[0])(argv[1:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``planner-svc`` console script; returns the exit code."""
+    return run(dispatch, argv)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,8 @@ from planner_svc.messages import AssignTask, Event, Inbound, MapLoaded, NextActi
 from planner_svc.record.errors import RecordingError
 from planner_svc.record.format import CANONICAL, is_decision
 from planner_svc.record.reader import Entry, Progress, Recording, RunInfo
-from replay.diff import MISSING, FieldDiff, diff
+
+from .diff import MISSING, FieldDiff, diff
 
 
 @dataclass(frozen=True, slots=True)

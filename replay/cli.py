@@ -11,7 +11,7 @@
 A directory is every ``*.mcap`` file in it; the files of one run (``run_id``) are joined as
 one recording, in segment order.  Exit codes: 0 success, 1 a replay mismatch, 2 the input
 cannot be used (``error [code]: message`` on stderr: ``recording_invalid``,
-``recording_too_new``, ``recording_incomplete``, ``io``).  Run as ``python -m replay.cli``
+``recording_too_new``, ``recording_incomplete``, ``io``).  Run as ``python -m planner_replay``
 where the console script is not installed.
 """
 
@@ -27,10 +27,11 @@ from planner_svc import __version__
 from planner_svc.errors import PlannerError
 from planner_svc.record.reader import Recording, expand, open_recordings
 from planner_svc.record.recover import recover
-from replay import check as check_mod
-from replay import export as export_mod
-from replay import info as info_mod
-from replay.progress import ProgressBar
+
+from . import check as check_mod
+from . import export as export_mod
+from . import info as info_mod
+from .progress import ProgressBar
 
 
 def _progress_arg(ap: argparse.ArgumentParser) -> None:

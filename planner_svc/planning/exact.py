@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import networkx as nx
@@ -419,12 +420,21 @@ class ExactPlanner:
 
     name = "exact"
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(
+        self,
+        task: Task,
+        budget: int | None = None,
+        progress: Callable[[Callable[[], int]], None] | None = None,
+    ) -> PlanOutcome:
+        """``progress``, if given, is called once with a probe of the expansions so far, which the
+        caller may read from another thread while the search runs (the compiled search holds no GIL)."""
         g = task.graph
         safe = trap_free(g)
         used = relevant_switches(g, task.start, task.goal) if safe else None
         kg = KeyGraph(g, task.start, task.goal, switches=used)
         solver = make_solver(kg, budget, safe)
+        if progress is not None:
+            progress(lambda: solver.expanded)
         ev = 0.0
         ps = 0.0
         try:

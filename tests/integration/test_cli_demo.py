@@ -20,7 +20,10 @@ def test_demo_records_and_the_recording_replays(tmp_path: Path) -> None:
     assert demo.returncode == 0, demo.stdout + demo.stderr
     assert "announced" in demo.stdout and "arrived" in demo.stdout
     check = subprocess.run(
-        [sys.executable, "-m", "replay.cli", "check", str(rec)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "planner_replay", "check", str(rec)],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert check.returncode == 0, check.stdout + check.stderr
     assert "every output identical" in check.stdout

@@ -104,7 +104,7 @@ def test_kill_9_loses_nothing_that_was_answered(prefix: str, tmp_path: Path) -> 
 
     def cli(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
-            [sys.executable, "-m", "replay.cli", *args],
+            [sys.executable, "-m", "planner_replay", *args],
             cwd=ROOT,
             capture_output=True,
             text=True,

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import msgspec
 import zenoh
+from planner_replay.check import check
 
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
@@ -21,7 +22,6 @@ from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.sim import sample_world, walk
 from planner_svc.messages import ANSWER_DECODER, Action, Answer, Event, Output, TaskAssigned
 from planner_svc.record import Recorder, open_recordings
-from replay.check import check
 
 from .conftest import OFFICE, endpoint, free_port, wait_for_service
 
@@ -100,7 +100,7 @@ def test_a_recorded_multi_agent_run_replays_exactly(prefix: str, tmp_path: Path)
     report = check(recording)
     assert report.ok and report.events == rec.events, "\n".join(report.lines())
     p = subprocess.run(
-        [sys.executable, "-m", "replay.cli", "check", str(tmp_path)],
+        [sys.executable, "-m", "planner_replay", "check", str(tmp_path)],
         capture_output=True,
         text=True,
         cwd=ROOT,

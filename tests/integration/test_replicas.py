@@ -275,8 +275,9 @@ def test_kill_the_leader_mid_trial_agents_finish_nothing_is_lost_recordings_repl
             want.updates,
         )
     assert (rep.shared.total, rep.solo.total) == (ref.shared.total, ref.solo.total)
+    from planner_replay.check import check
+
     from planner_svc.record import open_recordings
-    from replay.check import check
 
     for d in rep.recordings:
         (rec,) = open_recordings([d])

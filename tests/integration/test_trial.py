@@ -50,8 +50,9 @@ def test_the_trial_command_over_zenoh_matches_the_reference(
     assert all(a["outcome"] == "arrived" for a in rep["shared"]["agents"])
     png = out / "trial.png"
     assert png.read_bytes()[:4] == b"\x89PNG"
+    from planner_replay.check import check
+
     from planner_svc.record import open_recordings
-    from replay.check import check
 
     (rec,) = open_recordings(rep["recordings"])
     result = check(rec)

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from planner_replay.check import check
 
 from planner_svc.record import Recorder, RecordingError, RecordOptions, Segment, open_recordings, recover
 from planner_svc.record.format import CANONICAL, OutputRecord
-from replay.check import check
 from tests.unit.test_record_writer import fleet_run
 
 

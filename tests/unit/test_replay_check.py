@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
+from planner_replay import cli
+from planner_replay.check import check
 
 from planner_svc.record import open_recordings
-from replay import cli
-from replay.check import check
 from tests.unit.test_record_writer import fleet_run, record
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -164,7 +164,7 @@ def test_an_event_whose_outputs_do_not_match_its_count_is_corrupt(tmp_path: Path
 
 def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "replay.cli", *args],
+        [sys.executable, "-m", "planner_replay", *args],
         capture_output=True,
         text=True,
         cwd=ROOT,

@@ -10,13 +10,13 @@ import shutil
 from pathlib import Path
 
 import pytest
+from planner_replay import cli
+from planner_replay.diff import MISSING, FieldDiff, diff
+from planner_replay.export import COLUMNS
+from planner_replay.progress import ProgressBar
 
 from planner_svc.messages import Action, AssignTask, Inbound, PlanUpdate, SendReply, SendUpdate, TaskAssigned
 from planner_svc.record import Recorder, RecordOptions
-from replay import cli
-from replay.diff import MISSING, FieldDiff, diff
-from replay.export import COLUMNS
-from replay.progress import ProgressBar
 from tests.unit.test_record_writer import fleet_run, record
 
 
@@ -118,8 +118,9 @@ def test_a_killed_file_checks_with_a_note(tmp_path: Path) -> None:
     rec = Recorder(tmp_path, d.engine.config, options=RecordOptions())
     for ev, outs in zip(d.events, d.outputs, strict=True):
         rec(ev, outs)
+    from planner_replay.check import check
+
     from planner_svc.record import open_recordings
-    from replay.check import check
 
     (r,) = open_recordings([tmp_path])
     report = check(r)  # the writer is still open: no summary yet

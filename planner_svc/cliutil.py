@@ -1,0 +1,165 @@
+"""What every command line of the project shares: one parser class, one error wrapper, path checks.
+
+- :class:`Parser`: an ``argparse`` parser whose usage errors are typed (:class:`UsageError`,
+  code ``usage``) instead of argparse's own exit, and whose help shows every default.
+- :func:`run`: runs a command's ``main`` and turns every typed error into
+  ``error [code]: message`` on stderr and an exit code; nothing else in the project prints an
+  error line by hand.
+- :func:`output_file`, :func:`output_dir`: check (and make the parent of) an output path before
+  any work starts, so that a long run never ends in a traceback and lost results.
+- :func:`require`: an optional dependency (``pip install 'planner-svc[plot]'``), checked up front.
+
+Exit codes: 0 success, 1 a check found differences (replay), 2 bad input or an environment
+that cannot be used, 3 budget exceeded (``plan``), 70 a bug in planner-svc (``internal``),
+130 interrupted.  This module imports only the standard library and :mod:`planner_svc.errors`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from importlib.util import find_spec
+from pathlib import Path
+from typing import IO, NoReturn
+
+from planner_svc.errors import InternalError, InvalidRequest, PlannerError
+
+EXIT_OK = 0
+EXIT_INPUT = 2
+EXIT_BUG = 70
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(InvalidRequest):
+    """A command line that does not parse (unknown option, bad value, missing argument)."""
+
+    code = "usage"
+
+
+class MissingExtra(PlannerError):
+    """An optional dependency that this command needs is not installed."""
+
+    code = "missing_dependency"
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Help that shows every default (``(default: X)``) and keeps descriptions' line breaks."""
+
+
+class Parser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` that raises :class:`UsageError` instead of exiting."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: {message} (see: {self.prog} --help)")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
+    return value
+
+
+def output_file(path: str | Path, what: str = "output file") -> Path:
+    """An output file that can be written: its folder is made if missing; refused if it cannot be.
+
+    Raises :class:`InvalidRequest` (a folder, not a file) or :class:`OSError` (cannot write)."""
+    p = Path(path)
+    if p.is_dir():
+        raise InvalidRequest(f"{what} {str(p)!r} is a directory")
+    parent = p.parent if str(p.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"cannot create the folder of {what} {str(p)!r}: {exc.strerror or exc}") from None
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise OSError(f"cannot write {what} {str(p)!r}: permission denied")
+    return p
+
+
+def output_dir(path: str | Path, what: str = "output folder") -> Path:
+    """An output folder that exists (made if missing) and can be written."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InvalidRequest(f"{what} {str(p)!r} exists and is not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"cannot create {what} {str(p)!r}: {exc.strerror or exc}") from None
+    if not os.access(p, os.W_OK):
+        raise OSError(f"cannot write into {what} {str(p)!r}: permission denied")
+    return p
+
+
+def require(module: str, extra: str, why: str) -> None:
+    """Refuse up front if an optional dependency is missing (``pip install 'planner-svc[EXTRA]'``)."""
+    if find_spec(module) is None:
+        raise MissingExtra(f"{why} needs {module}: pip install 'planner-svc[{extra}]'")
+
+
+def _say(stream: IO[str], line: str) -> None:
+    with contextlib.suppress(OSError, ValueError):  # stderr closed: nothing more can be said
+        print(line, file=stream, flush=True)
+
+
+def run(main: Callable[[list[str]], int], argv: Sequence[str] | None = None) -> int:
+    """Run ``main(argv)`` and map every error to ``error [code]: message`` and an exit code.
+
+    Typed errors (:class:`~planner_svc.errors.PlannerError`, usage included) and ``OSError``
+    (code ``io``) exit 2; ``KeyboardInterrupt`` 130; a closed stdout (``| head``) 0.  Anything
+    else is a bug: ``error [internal]`` and exit 70 (``PLANNER_SVC_DEBUG=1`` prints the
+    traceback too).  ``SystemExit`` (``--help``, ``--version``) passes through."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return int(main(args))
+    except PlannerError as exc:
+        _say(sys.stderr, f"error [{exc.code}]: {exc.message}")
+        return EXIT_INPUT
+    except BrokenPipeError:
+        _quiet_stdout()
+        return EXIT_OK
+    except OSError as exc:
+        _say(sys.stderr, f"error [io]: {_os_message(exc)}")
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        _say(sys.stderr, "error [interrupted]: stopped by the user")
+        return EXIT_INTERRUPTED
+    except RecursionError as exc:  # a pathological input (e.g. a map nested too deep)
+        _say(sys.stderr, f"error [{InvalidRequest.code}]: input too deeply nested: {exc}")
+        return EXIT_INPUT
+    except Exception as exc:
+        if os.environ.get("PLANNER_SVC_DEBUG") == "1":
+            traceback.print_exc()
+        _say(
+            sys.stderr,
+            f"error [{InternalError.code}]: {type(exc).__name__}: {exc} (a bug in planner-svc;"
+            " PLANNER_SVC_DEBUG=1 shows where)",
+        )
+        return EXIT_BUG
+
+
+def _os_message(exc: OSError) -> str:
+    if exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return str(exc)
+
+
+def _quiet_stdout() -> None:
+    # Python flushes stdout at exit and would complain about the closed pipe once more.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
