@@ -22,7 +22,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from planner_svc.planning.evaluate import evaluate_main
+from planner_svc.evaluate_cmd import evaluate_main
 
 ROOT = Path(__file__).resolve().parents[1]
 CTP = Path(os.environ.get("PLANNER_SVC_CTP", ROOT.parent / "shared" / "benchmarks" / "ctp"))

@@ -29,8 +29,9 @@ Optimal navigation plans on maps where some connections may be closed (U-graphs)
 plan with its expected cost and probability of success, and a planning service on Eclipse Zenoh
 for robot fleets that share what they discover.
 
-Try:  planner-svc plan MAP --from A --to B      planner-svc demo
-Help on one command:  planner-svc COMMAND --help
+  try:           planner-svc plan MAP --from A --to B
+                 planner-svc demo
+  on a command:  planner-svc COMMAND --help
 """
 
 EPILOG = """\
@@ -326,7 +327,7 @@ def _subcommand(name: str) -> Callable[[list[str]], int]:
 
         return demo_main if name == "demo" else serve_main
     if name == "evaluate":
-        from planner_svc.planning.evaluate import evaluate_main
+        from planner_svc.evaluate_cmd import evaluate_main
 
         return evaluate_main
     if name in ("trial", "voi"):

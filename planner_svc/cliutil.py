@@ -20,6 +20,7 @@ import argparse
 import contextlib
 import os
 import sys
+import textwrap
 import traceback
 from collections.abc import Callable, Sequence
 from importlib.util import find_spec
@@ -46,8 +47,34 @@ class MissingExtra(PlannerError):
     code = "missing_dependency"
 
 
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Help that shows every default (``(default: X)``) and keeps descriptions' line breaks."""
+class HelpFormatter(argparse.HelpFormatter):
+    """Help that shows every default that means something (``(default: X)``), and wraps a
+    description paragraph by paragraph (a paragraph whose lines are indented is kept as it is)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            "default" in text
+            or action.default is None
+            or action.default is argparse.SUPPRESS
+            or action.nargs == 0  # a flag: --x / --no-x
+            or (not action.option_strings and action.nargs in (argparse.ZERO_OR_MORE, argparse.ONE_OR_MORE))
+        ):
+            return text
+        return text + " (default: %(default)s)"
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = text.strip("\n").split("\n\n")
+        out = []
+        for para in paragraphs:
+            lines = para.split("\n")
+            if any(line.startswith(" ") for line in lines):
+                out.append("\n".join(indent + line for line in lines))
+            else:
+                out.append(
+                    textwrap.fill(" ".join(lines), width, initial_indent=indent, subsequent_indent=indent)
+                )
+        return "\n\n".join(out)
 
 
 class Parser(argparse.ArgumentParser):

@@ -23,8 +23,9 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from planner_svc import __version__
-from planner_svc.errors import PlannerError
+from planner_svc import __version__, _jit
+from planner_svc.cliutil import Parser, UsageError, output_file, run
+from planner_svc.errors import InvalidRequest
 from planner_svc.record.reader import Recording, expand, open_recordings
 from planner_svc.record.recover import recover
 
@@ -42,31 +43,58 @@ def _progress_arg(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--no-progress", dest="progress", action="store_false", help="never draw one")
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="planner-replay", description="check and inspect planner-svc recordings"
+def parser() -> Parser:
+    ap = Parser(
+        prog="planner-replay",
+        description="Check, inspect, export and repair planner-svc recordings (MCAP files).\n\n"
+        "FILE|DIR: a recording file, or a folder: every *.mcap in it; the files of one run are joined.",
+        epilog="exit codes: 0 success, 1 a replay mismatch, 2 the input cannot be used"
+        " (error [code]: message on stderr)",
     )
     ap.add_argument("--version", action="version", version=f"planner-replay (planner-svc {__version__})")
-    sub = ap.add_subparsers(dest="command", required=True)
-    c = sub.add_parser("check", help="replay recordings against a fresh engine and compare every output")
-    c.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", title="commands", parser_class=Parser)
+    c = sub.add_parser(
+        "check",
+        help="replay recordings against a fresh engine and compare every output",
+        description="Feed every recorded event to a fresh engine and compare each output with the"
+        " recorded one, field by field. Exit 1 on any difference.",
+    )
+    c.add_argument("paths", nargs="+", metavar="FILE|DIR", help="recordings")
     c.add_argument("--max-diffs", type=int, default=10, help="mismatching events to show (default 10)")
     _progress_arg(c)
-    i = sub.add_parser("info", help="what a recording holds")
-    i.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    i = sub.add_parser(
+        "info",
+        help="what a recording holds",
+        description="Versions, engine configuration, maps, agents, message counts and time span of each"
+        " recording.",
+    )
+    i.add_argument("paths", nargs="+", metavar="FILE|DIR", help="recordings")
     i.add_argument("--json", action="store_true", help="one JSON object per recording")
     _progress_arg(i)
-    e = sub.add_parser("export", help="the decisions of a recording as a table")
-    e.add_argument("paths", nargs="+", metavar="FILE|DIR")
-    e.add_argument("--format", choices=("jsonl", "csv"), default="jsonl")
+    e = sub.add_parser(
+        "export",
+        help="the decisions of a recording as a table",
+        description="Write every decision of one recording (one run) as JSON Lines or CSV.",
+    )
+    e.add_argument("paths", nargs="+", metavar="FILE|DIR", help="the recording (one run)")
+    e.add_argument("--format", choices=("jsonl", "csv"), default="jsonl", help="output format")
     e.add_argument("-o", "--output", help="write here (default: stdout)")
     e.add_argument("--errors", action="store_true", help="also error replies")
     _progress_arg(e)
-    r = sub.add_parser("recover", help="make a file whose writer was killed a valid indexed file")
-    r.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    r = sub.add_parser(
+        "recover",
+        help="make a file whose writer was killed a valid indexed file",
+        description="Rebuild the summary and index of recordings whose writer stopped before closing them,"
+        " keeping every complete message.",
+    )
+    r.add_argument("paths", nargs="+", metavar="FILE|DIR", help="recordings")
     r.add_argument("-o", "--output", help="write here (one file only; default: in place, keeping FILE.orig)")
-    k = sub.add_parser("compact", help="rewrite recordings in large compressed chunks (smaller files)")
-    k.add_argument("paths", nargs="+", metavar="FILE|DIR")
+    k = sub.add_parser(
+        "compact",
+        help="rewrite recordings in large compressed chunks (smaller files)",
+        description="Rewrite finished recordings in large zstd chunks: the same messages, smaller files.",
+    )
+    k.add_argument("paths", nargs="+", metavar="FILE|DIR", help="recordings")
     k.add_argument("-o", "--output", help="write here (one file only; default: in place)")
     k.set_defaults(compact=True)
     r.set_defaults(compact=False)
@@ -108,8 +136,9 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     recs = open_recordings(args.paths)
     if len(recs) != 1:
-        print(f"error [invalid_request]: export takes one recording; found {len(recs)} runs", file=sys.stderr)
-        return 2
+        raise InvalidRequest(f"export takes one recording; found {len(recs)} runs")
+    if args.output:
+        output_file(args.output, "--output file")
     rec = recs[0]
     write: Callable[..., int] = export_mod.write_csv if args.format == "csv" else export_mod.write_jsonl
     bar = _bar(rec, "export", args.progress)
@@ -130,8 +159,9 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_recover(args: argparse.Namespace) -> int:
     files = expand(args.paths)
     if args.output and len(files) != 1:
-        print("error [invalid_request]: --output needs exactly one input file", file=sys.stderr)
-        return 2
+        raise InvalidRequest("--output needs exactly one input file")
+    if args.output:
+        output_file(args.output, "--output file")
     for f in files:
         report = recover(f, Path(args.output) if args.output else None, compact=args.compact)
         print(report.describe(), flush=True)
@@ -147,18 +177,18 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
-    try:
-        return COMMANDS[args.command](args)
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # e.g. export | head
-        return 0
-    except OSError as exc:
-        print(f"error [io]: {exc}", file=sys.stderr)
-        return 2
+    if args.command is None:
+        raise UsageError("planner-replay: a command is required (see: planner-replay --help)")
+    if args.command == "check":
+        _jit.ensure_compiled(_jit.groups_for("exact"))  # replanning must not count compile time
+    return COMMANDS[args.command](args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``planner-replay`` console script; returns the exit code."""
+    return run(_main, argv)
 
 
 if __name__ == "__main__":

@@ -46,12 +46,13 @@ from types import FrameType
 
 import zenoh
 
-from planner_svc import __version__
+from planner_svc import __version__, _jit
 from planner_svc.bus.config import close_session, describe, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient, map_document, status, wait_for_service
-from planner_svc.errors import InvalidRequest, PlannerError
+from planner_svc.cliutil import Parser, UsageError, output_dir, run
+from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.fleet.sim import World, sample_world
@@ -194,7 +195,7 @@ def _map_arg(text: str) -> tuple[str, str]:
 
 
 def serve_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="planner-svc serve", description="run the planning service on zenoh")
+    ap = Parser(prog="planner-svc serve", description="run the planning service on zenoh")
     _zenoh_args(ap)
     ap.add_argument("--map", action="append", default=[], metavar="[ID=]PATH", help="load a map (repeatable)")
     ap.add_argument("--no-examples", action="store_true", help="do not load the bundled example maps")
@@ -224,6 +225,11 @@ def load_maps(specs: list[str], examples: bool) -> list[tuple[str, MapSpec]]:
 
 
 def serve_main(argv: list[str] | None = None) -> int:
+    """``planner-svc serve``; returns the exit code (errors: ``error [code]: message``, 2)."""
+    return run(_serve, argv)
+
+
+def _serve(argv: list[str]) -> int:
     args = serve_parser().parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s"
@@ -234,28 +240,20 @@ def serve_main(argv: list[str] | None = None) -> int:
         stop.set()
 
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
-        print(
-            "error [invalid_request]: need --workers >= 1 and 1 <= --budget <= --max-budget", file=sys.stderr
-        )
-        return 2
-    try:
-        maps = load_maps(args.map, not args.no_examples)
-        cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
-        engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget))
-        recording = record_dir(args, dict(os.environ))
-        record_options(args)
-    except (PlannerError, OSError) as exc:
-        print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
-        return 2
+        raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
+    maps = load_maps(args.map, not args.no_examples)
+    cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
+    engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget))
+    recording = record_dir(args, dict(os.environ))
+    record_options(args)
+    if recording is not None:
+        output_dir(recording, "recording folder")
+    _jit.ensure_compiled(_jit.groups_for(args.planner))  # before the first request, not during it
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
     sys.setswitchinterval(0.001)  # answer quickly even while a pure-Python plan runs
-    try:
-        session = open_session(cfg)
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
+    session = open_session(cfg)
     rec = None
     try:
         svc = PlannerService(
@@ -269,8 +267,7 @@ def serve_main(argv: list[str] | None = None) -> int:
         try:
             rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
         except OSError as exc:
-            print(f"error [io]: cannot record into {recording}: {exc}", file=sys.stderr)
-            return 2
+            raise OSError(f"cannot record into {recording}: {exc}") from None
         svc.recorder = rec  # (before start: no event has been applied yet)
         if rec is not None:
             print(rec.describe(), flush=True)
@@ -294,9 +291,6 @@ def serve_main(argv: list[str] | None = None) -> int:
         finally:
             svc.close()
             _close_recorder(rec)
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
     finally:
         close_session(session)
     print("planner-svc stopped cleanly", flush=True)
@@ -307,7 +301,7 @@ def serve_main(argv: list[str] | None = None) -> int:
 
 
 def demo_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         prog="planner-svc demo", description="a planning service and simulated agents on a map with doors"
     )
     _zenoh_args(ap)
@@ -320,7 +314,7 @@ def demo_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--wait", type=float, default=30.0, help="seconds to wait for a service (with --no-service)"
     )
-    ap.add_argument("--max-turns", type=int, default=200)
+    ap.add_argument("--max-turns", type=int, default=200, help="stop the agents after this many turns")
     _record_args(ap, env_default=False)
     return ap
 
@@ -464,18 +458,24 @@ def _summary(say: Say, agents: list[_Agent]) -> None:
 
 
 def demo_main(argv: list[str] | None = None) -> int:
+    """``planner-svc demo``; returns the exit code (errors: ``error [code]: message``, 2)."""
+    return run(_demo, argv)
+
+
+def _demo(argv: list[str]) -> int:
     args = demo_parser().parse_args(argv)
     if args.agents < 1:
-        print("error [invalid_request]: --agents must be >= 1", file=sys.stderr)
-        return 2
+        raise InvalidRequest("--agents must be >= 1")
     recording = record_dir(args)
     if recording is not None and args.no_service:
-        print(
-            "error [invalid_request]: --record records the embedded service; with --no-service record"
-            " on the service (planner-svc serve --record DIR)",
-            file=sys.stderr,
+        raise InvalidRequest(
+            "--record records the embedded service; with --no-service record"
+            " on the service (planner-svc serve --record DIR)"
         )
-        return 2
+    if recording is not None:
+        output_dir(recording, "recording folder")
+    if not args.no_service:
+        _jit.ensure_compiled(_jit.groups_for("exact"))
     svc_session = None
     svc = None
     rec = None
@@ -512,12 +512,6 @@ def demo_main(argv: list[str] | None = None) -> int:
             return run_demo(session, args, [])
         finally:
             close_session(session)
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"error [io]: cannot record into {recording}: {exc}", file=sys.stderr)
-        return 2
     finally:
         if svc is not None:
             svc.close()
@@ -528,12 +522,14 @@ def demo_main(argv: list[str] | None = None) -> int:
             print(f"replay it: planner-replay check {rec.directory}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+def _main(argv: list[str]) -> int:
     if not argv or argv[0] not in ("serve", "demo"):
-        print("usage: python -m planner_svc.bus.commands serve|demo [options]", file=sys.stderr)
-        return 2
-    return serve_main(argv[1:]) if argv[0] == "serve" else demo_main(argv[1:])
+        raise UsageError("usage: python -m planner_svc.bus.commands serve|demo [options]")
+    return _serve(argv[1:]) if argv[0] == "serve" else _demo(argv[1:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(_main, argv)
 
 
 if __name__ == "__main__":

@@ -31,11 +31,8 @@ and, paired on the same worlds, to the exact policy's mean.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import platform
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -576,72 +573,7 @@ def plot_report(report: dict[str, Any], path: str | Path) -> None:
     plt.close(fig)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="planner-svc evaluate",
-        description="Run planners on instances over sampled worlds (common random numbers); report A/B/C.",
-    )
-    ap.add_argument("maps", nargs="+", help="map files (CTP .graph: start 1, goal N)")
-    ap.add_argument(
-        "--planner",
-        action="append",
-        dest="planners",
-        help="planner spec NAME[:key=value,...] (repeatable; default: optimistic, hop, oro, ucto)",
-    )
-    ap.add_argument("--episodes", type=int, default=200, help="episodes (worlds) per instance (default 200)")
-    ap.add_argument(
-        "--seed", type=int, default=0, help="seed of the episodes and of the planners (default 0)"
-    )
-    ap.add_argument(
-        "--worlds",
-        choices=DISTRIBUTIONS,
-        default="prior",
-        help="prior: report A, B, P(bad); solvable: solvable worlds only, report C",
-    )
-    ap.add_argument(
-        "--exact-budget",
-        type=int,
-        default=None,
-        help="compute the exact optimum (objective A) where it takes at most this many states",
-    )
-    ap.add_argument("--json", dest="json_path", help="write the report as JSON here")
-    ap.add_argument("--plot", dest="plot_path", help="write a PNG plot of cost vs. time per decision here")
-    ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    return ap
-
-
-def evaluate_main(argv: Sequence[str] | None = None) -> int:
-    """``planner-svc evaluate``: returns the exit status (0 ok, 2 bad input)."""
-    from planner_svc.errors import PlannerError
-
-    ap = build_parser()
-    args = ap.parse_args(list(argv) if argv is not None else None)
-    specs = args.planners or ["optimistic", "hop", "oro", "ucto"]
-    if args.episodes < 2:
-        ap.error("--episodes must be at least 2")
-    try:
-        instances = [load_instance(m) for m in args.maps]
-        progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        report = build_report(
-            instances, specs, args.episodes, args.seed, args.worlds, args.exact_budget, progress
-        )
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
-    report["command"] = "planner-svc evaluate " + " ".join(list(argv) if argv is not None else sys.argv[1:])
-    print(format_table(report))
-    if args.json_path:
-        Path(args.json_path).write_text(json.dumps(report, indent=1, default=_json_default))
-    if args.plot_path:
-        plot_report(report, args.plot_path)
-    return 0
-
-
 def _json_default(o: object) -> Any:
     if isinstance(o, Stat):
         return asdict(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-if __name__ == "__main__":
-    sys.exit(evaluate_main())

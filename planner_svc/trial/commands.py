@@ -19,13 +19,14 @@ report.  ``--memory`` runs the engine in memory instead (no zenoh, no recording)
 from __future__ import annotations
 
 import argparse
-import sys
 from importlib import resources
 from pathlib import Path
 
 import msgspec
 
-from planner_svc.errors import InvalidRequest, PlannerError
+from planner_svc import _jit
+from planner_svc.cliutil import Parser, output_dir, positive_int, require, run
+from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.ugraph import UGraph
@@ -39,18 +40,11 @@ def resolve_map(text: str) -> tuple[UGraph, str]:
     return load_map(text), Path(text).stem
 
 
-def _error(exc: PlannerError | OSError) -> int:
-    print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
-    return 2
-
-
 # --------------------------------------------------------------------------- trial
 
 
 def trial_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="planner-svc trial", description="a field trial with shared discoveries"
-    )
+    ap = Parser(prog="planner-svc trial", description="a field trial with shared discoveries")
     ap.add_argument("--agents", type=int, default=20, help="simulated agents (default 20)")
     ap.add_argument("--map", default="office", help="bundled map name or map file (default office)")
     ap.add_argument("--seed", type=int, default=1, help="seed of the hidden world and the tasks")
@@ -73,37 +67,43 @@ def trial_parser() -> argparse.ArgumentParser:
 
 
 def trial_main(argv: list[str] | None = None) -> int:
+    """``planner-svc trial``; returns the exit code (errors: ``error [code]: message``, 2)."""
+    return run(_trial, argv)
+
+
+def _trial(argv: list[str]) -> int:
     from planner_svc.trial.harness import TrialOptions, memory_report, run_trial
     from planner_svc.trial.report import render
 
     args = trial_parser().parse_args(argv)
-    try:
-        graph, name = resolve_map(args.map)
-        out: Path = args.out or Path(f"trial-{name}-s{args.seed}")
-        out.mkdir(parents=True, exist_ok=True)
-        opts = TrialOptions(
-            agents=args.agents,
-            seed=args.seed,
-            replicas=args.replicas,
-            processes=args.processes,
-            record=None if args.no_record or args.memory else out / "recordings",
-            kill_leader_at=args.kill_leader_at,
-            workers=args.workers,
-            policy=args.policy,
-        ).check()
-        if args.memory:
-            rep = memory_report(graph, name, opts)
-            if not args.no_plot:
-                from planner_svc.trial.plot import plot_trial
+    # every check comes before the output folder is made
+    if not args.no_plot:
+        require("matplotlib", "plot", "the trial's picture (trial.png; --no-plot skips it)")
+    graph, name = resolve_map(args.map)
+    out: Path = args.out or Path(f"trial-{name}-s{args.seed}")
+    opts = TrialOptions(
+        agents=args.agents,
+        seed=args.seed,
+        replicas=args.replicas,
+        processes=args.processes,
+        record=None if args.no_record or args.memory else out / "recordings",
+        kill_leader_at=args.kill_leader_at,
+        workers=args.workers,
+        policy=args.policy,
+    ).check()
+    output_dir(out, "trial output folder")
+    _jit.ensure_compiled(_jit.groups_for("exact"))
+    if args.memory:
+        rep = memory_report(graph, name, opts)
+        if not args.no_plot:
+            from planner_svc.trial.plot import plot_trial
 
-                rep = msgspec.structs.replace(rep, plot=str(plot_trial(graph, rep, out / "trial.png")))
-        else:
-            rep = run_trial(graph, name, opts, out=out, plot=not args.no_plot)
-        (out / "report.json").write_bytes(msgspec.json.format(msgspec.json.encode(rep), indent=2) + b"\n")
-        text = render(rep)
-        (out / "report.txt").write_text(text + "\n")
-    except (PlannerError, OSError) as exc:
-        return _error(exc)
+            rep = msgspec.structs.replace(rep, plot=str(plot_trial(graph, rep, out / "trial.png")))
+    else:
+        rep = run_trial(graph, name, opts, out=out, plot=not args.no_plot)
+    (out / "report.json").write_bytes(msgspec.json.format(msgspec.json.encode(rep), indent=2) + b"\n")
+    text = render(rep)
+    (out / "report.txt").write_text(text + "\n")
     if args.json:
         print(msgspec.json.format(msgspec.json.encode(rep), indent=2).decode())
     else:
@@ -116,56 +116,65 @@ def trial_main(argv: list[str] | None = None) -> int:
 
 
 def voi_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         prog="planner-svc voi", description="value of information of every unknown switch, for the fleet"
     )
     ap.add_argument("map", help="bundled map name or map file; with --live: the service's map id")
     ap.add_argument(
         "--agent", action="append", default=[], metavar="FROM:TO", help="an agent's vertex and goal"
     )
-    ap.add_argument("--known", action="append", default=[], metavar="SWITCH=open|closed")
-    ap.add_argument("--planner", default="exact", help="planner spec (default exact)")
-    ap.add_argument("--budget", type=int, default=200_000, help="work budget per plan")
+    ap.add_argument(
+        "--known",
+        action="append",
+        default=[],
+        metavar="SWITCH=open|closed",
+        help="a switch status the fleet already knows (repeatable)",
+    )
+    ap.add_argument("--planner", default="exact", help="planner spec NAME[:key=value,...]")
+    ap.add_argument("--budget", type=positive_int, default=200_000, help="work budget per plan")
     ap.add_argument("--live", action="store_true", help="ask a running service (key P/voi/MAP)")
     ap.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint (with --live)")
     ap.add_argument("--prefix", default="planner", help="key prefix (with --live)")
-    ap.add_argument("--timeout", type=float, default=30.0)
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--timeout", type=float, default=30.0, help="seconds to wait for the service (with --live)"
+    )
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
     return ap
 
 
 def voi_main(argv: list[str] | None = None) -> int:
+    """``planner-svc voi``; returns the exit code (errors: ``error [code]: message``, 2)."""
+    return run(_voi, argv)
+
+
+def _voi(argv: list[str]) -> int:
     from planner_svc.messages import VoiReport
     from planner_svc.trial.voi import fleet_voi, render
 
     args = voi_parser().parse_args(argv)
-    try:
-        if args.live:
-            report = live_voi(args.map, args.connect, args.prefix, args.timeout)
-        else:
-            graph, name = resolve_map(args.map)
-            k = Knowledge()
-            for text in args.known:
-                sw, _, state = text.partition("=")
-                if state not in ("open", "closed"):
-                    raise InvalidRequest(f"--known {text!r}: expected SWITCH=open or SWITCH=closed")
-                try:
-                    k = k.with_status(graph.switch_index(sw), state == "open")
-                except KeyError:
-                    raise InvalidRequest(f"--known {text!r}: no switch {sw!r} in the map") from None
-            tasks = []
-            for i, text in enumerate(args.agent):
-                start, sep, goal = text.partition(":")
-                if not sep:
-                    raise InvalidRequest(f"--agent {text!r}: expected FROM:TO")
-                tasks.append(
-                    (f"agent{i + 1}", graph.vertex(start, "agent vertex"), graph.vertex(goal, "goal"))
-                )
-            if not tasks:
-                raise InvalidRequest("give at least one --agent FROM:TO")
-            report = fleet_voi(graph, k, tasks, map_id=name, planner=args.planner, budget=args.budget)
-    except (PlannerError, OSError) as exc:
-        return _error(exc)
+    if args.live:
+        report = live_voi(args.map, args.connect, args.prefix, args.timeout)
+    else:
+        graph, name = resolve_map(args.map)
+        k = Knowledge()
+        for text in args.known:
+            sw, _, state = text.partition("=")
+            if state not in ("open", "closed"):
+                raise InvalidRequest(f"--known {text!r}: expected SWITCH=open or SWITCH=closed")
+            try:
+                k = k.with_status(graph.switch_index(sw), state == "open")
+            except KeyError:
+                raise InvalidRequest(f"--known {text!r}: no switch {sw!r} in the map") from None
+        tasks = []
+        for i, text in enumerate(args.agent):
+            start, sep, goal = text.partition(":")
+            if not sep:
+                raise InvalidRequest(f"--agent {text!r}: expected FROM:TO")
+            tasks.append((f"agent{i + 1}", graph.vertex(start, "agent vertex"), graph.vertex(goal, "goal")))
+        if not tasks:
+            raise InvalidRequest("give at least one --agent FROM:TO")
+        _jit.ensure_compiled(_jit.groups_for(args.planner))
+        report = fleet_voi(graph, k, tasks, map_id=name, planner=args.planner, budget=args.budget)
     assert isinstance(report, VoiReport)
     if args.json:
         print(msgspec.json.format(msgspec.json.encode(report), indent=2).decode())

@@ -18,14 +18,14 @@ from types import FrameType
 
 from planner_svc.bus.config import close_session, make_config, open_session
 from planner_svc.bus.service import PlannerService
-from planner_svc.errors import PlannerError
+from planner_svc.cliutil import Parser, run
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.model.mapfile import load_map
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m planner_svc.trial.replica", description=__doc__)
+    ap = Parser(prog="python -m planner_svc.trial.replica", description=__doc__)
     ap.add_argument("--connect", action="append", required=True, metavar="ENDPOINT")
     ap.add_argument("--prefix", required=True)
     ap.add_argument("--id", required=True, help="this replica's id (unique, stable)")
@@ -38,6 +38,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """One replica process; returns the exit code (errors: ``error [code]: message``, 2)."""
+    return run(_main, argv)
+
+
+def _main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     stop = threading.Event()
 
@@ -47,21 +52,17 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     recorder = None
-    try:
-        config = EngineConfig(conflict_policy=args.policy)
-        engine = Engine(config)
-        maps = []
-        for text in args.map:
-            map_id, _, path = text.partition("=")
-            maps.append((map_id, load_map(path).spec))
-        if args.record:
-            from planner_svc.record.writer import Recorder
+    config = EngineConfig(conflict_policy=args.policy)
+    engine = Engine(config)
+    maps = []
+    for text in args.map:
+        map_id, _, path = text.partition("=")
+        maps.append((map_id, load_map(path).spec))
+    if args.record:
+        from planner_svc.record.writer import Recorder
 
-            recorder = Recorder(args.record, config, seeds={"trial": args.seed}, service_id=args.id)
-        session = open_session(make_config(mode="client", connect=args.connect))
-    except (PlannerError, OSError) as exc:
-        print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
-        return 2
+        recorder = Recorder(args.record, config, seeds={"trial": args.seed}, service_id=args.id)
+    session = open_session(make_config(mode="client", connect=args.connect))
     try:
         svc = PlannerService(
             session,
@@ -81,9 +82,6 @@ def main(argv: list[str] | None = None) -> int:
                 pass
         finally:
             svc.close()
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
     finally:
         close_session(session)
         if recorder is not None:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from planner_svc.evaluate_cmd import evaluate_main
 from planner_svc.model import Config, loads_map
 from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.evaluate import (
@@ -19,7 +20,6 @@ from planner_svc.planning.evaluate import (
     EpisodeError,
     Instance,
     Stat,
-    evaluate_main,
     paired_ratio,
     run_episode,
     sample_episodes,
