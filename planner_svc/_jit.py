@@ -161,18 +161,29 @@ def is_compiled(group: str, environ: MutableMapping[str, str] | None = None) -> 
     return _jit_disabled(env) or _stamp(configure(env), group).is_file()
 
 
-def compile_kernels(group: str) -> None:
+def compile_kernels(group: str, examples: tuple[str, ...] = ("figure2", "office")) -> None:
     """Compile (or load) every kernel of ``group``, by planning on the bundled examples."""
     from planner_svc.model.mapfile import load_map
     from planner_svc.planning.base import Task
     from planner_svc.planning.registry import planner_from_spec
 
-    examples = _package_dir() / "examples"
+    folder = _package_dir() / "examples"
     for name, start, goal in (("figure2", "A", "B"), ("office", "lobby", "lab")):
-        graph = load_map(examples / f"{name}.json")
+        if name not in examples:
+            continue
+        graph = load_map(folder / f"{name}.json")
         task = Task.by_ids(graph, start, goal)
         for spec in GROUPS[group][1]:
             planner_from_spec(spec, seed=0).plan(task, None)
+
+
+def prime(groups: tuple[str, ...]) -> None:
+    """Load the kernels of ``groups`` into this process (from the cache), and build what numba
+    compiles in every process whatever its cache holds (``numba.typed.Dict``'s constructor, used
+    by the exact search): a plan on Figure 2 with each group's planners.  Done before a planning
+    clock starts, so that it times planning alone."""
+    for g in groups:
+        compile_kernels(g, examples=("figure2",))
 
 
 def ensure_compiled(
@@ -187,13 +198,15 @@ def ensure_compiled(
     seconds it took, or None when there was nothing to do (compiled already, or the JIT is off).
 
     Says so on ``stream`` (default stderr) before and after.  ``force`` compiles (or loads)
-    every group regardless, silently if it is cached already."""
+    every group regardless, silently if it is cached already.  Either way the per-process part
+    (:func:`prime`) is done on return, so a clock started afterwards times planning alone."""
     env = os.environ if environ is None else environ
     if _jit_disabled(env):
         return None
     cache = configure(env)
     todo = [g for g in groups if force or not _stamp(cache, g).is_file()]
     if not todo:
+        prime(groups)
         return None
     out = sys.stderr if stream is None else stream
     cold = [g for g in todo if not _stamp(cache, g).is_file()]

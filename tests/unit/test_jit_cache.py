@@ -1,0 +1,69 @@
+"""Where numba's cache goes (never into the package), and the one-time compile notice."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from planner_svc import _jit
+
+ROOT = Path(__file__).resolve().parents[2]
+FIGURE2 = ROOT / "planner_svc" / "examples" / "figure2.json"
+
+
+def test_user_cache_dir_follows_the_platform_rules(tmp_path: Path) -> None:
+    home = {"HOME": "/home/u"}
+    assert _jit.user_cache_dir(home, "linux") == Path("/home/u/.cache/planner-svc")
+    assert _jit.user_cache_dir({**home, "XDG_CACHE_HOME": "/x"}, "linux") == Path("/x/planner-svc")
+    assert _jit.user_cache_dir({**home, "XDG_CACHE_HOME": "rel"}, "linux") == Path(
+        "/home/u/.cache/planner-svc"
+    )
+    assert _jit.user_cache_dir(home, "darwin") == Path("/home/u/Library/Caches/planner-svc")
+    assert _jit.user_cache_dir({**home, "LOCALAPPDATA": "C:/L"}, "win32") == Path("C:/L/planner-svc")
+    assert _jit.user_cache_dir({**home, "PLANNER_SVC_CACHE_DIR": str(tmp_path)}, "linux") == tmp_path
+
+
+def test_configure_respects_numba_cache_dir_and_falls_back_when_unwritable(tmp_path: Path) -> None:
+    env = {"NUMBA_CACHE_DIR": "/given"}
+    assert _jit.configure(env) == Path("/given") and env["NUMBA_CACHE_DIR"] == "/given"
+    (tmp_path / "f").write_text("x")
+    env = {"HOME": "/nonexistent", "PLANNER_SVC_CACHE_DIR": str(tmp_path / "f" / "c")}  # under a file
+    got = _jit.configure(env)
+    assert env["NUMBA_CACHE_DIR"] == str(got) and got.is_dir()
+    assert not str(got).startswith(str(ROOT)) and "planner-svc-" in str(got)
+
+
+def _fresh_env(cache: Path) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "PLANNER_SVC_"))}
+    env["PLANNER_SVC_CACHE_DIR"] = str(cache)
+    return env
+
+
+def _nbi_in_package() -> set[Path]:
+    return set((ROOT / "planner_svc").rglob("*.nbi")) | set((ROOT / "planner_svc").rglob("*.nbc"))
+
+
+@pytest.mark.slow
+def test_first_plan_compiles_into_the_user_cache_says_so_once_and_times_planning_alone(
+    tmp_path: Path,
+) -> None:
+    before = _nbi_in_package()
+    cmd = [sys.executable, "-m", "planner_svc", "plan", str(FIGURE2), "--from", "A", "--to", "B", "--json"]
+    first = subprocess.run(
+        cmd, capture_output=True, text=True, env=_fresh_env(tmp_path), timeout=600, check=True
+    )
+    assert first.stderr.startswith("compiling the planner's kernels, once: about ")
+    assert "kernels ready in" in first.stderr
+    second = subprocess.run(
+        cmd, capture_output=True, text=True, env=_fresh_env(tmp_path), timeout=600, check=True
+    )
+    assert second.stderr == ""  # compiled once: nothing more to say
+    for run in (first, second):
+        assert json.loads(run.stdout)["seconds"] < 0.5  # a 4-vertex plan: compiling was not counted
+    assert list((tmp_path / "numba").rglob("*.nbi")), "numba cached nothing in the user cache"
+    assert _nbi_in_package() == before, "numba wrote into the package folder"
