@@ -26,11 +26,8 @@ build time).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, MutableMapping
 from pathlib import Path
@@ -80,16 +77,19 @@ def user_cache_dir(environ: MutableMapping[str, str], platform: str = sys.platfo
 
 
 def _writable(path: Path) -> bool:
+    probe = path / f".probe-{os.getpid()}"
     try:
         path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
+        os.close(os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600))
+        os.unlink(probe)
     except OSError:
         return False
     return True
 
 
 def _fallback_dir() -> Path:
+    import tempfile  # (not at import: --help and --version stay light)
+
     uid = os.getuid() if hasattr(os, "getuid") else "user"
     return Path(tempfile.gettempdir()) / f"planner-svc-{uid}" / "numba"
 
@@ -122,6 +122,7 @@ def _package_dir() -> Path:
 def kernels_key(group: str) -> str:
     """Changes whenever compiled code could: planner-svc, Python, numba, the kernels' sources and
     their folder (numba keys its cache by the source's path: another install compiles again)."""
+    import hashlib
     from importlib.metadata import PackageNotFoundError, version
 
     try:
@@ -143,6 +144,8 @@ def _stamp(cache: Path, group: str) -> Path:
 
 
 def _previous_seconds(cache: Path, group: str) -> float | None:
+    import json
+
     best: tuple[float, float] | None = None
     for p in cache.glob(f"planner-svc-kernels-{group}-*.json"):
         try:
@@ -163,6 +166,10 @@ def is_compiled(group: str, environ: MutableMapping[str, str] | None = None) -> 
 
 def compile_kernels(group: str, examples: tuple[str, ...] = ("figure2", "office")) -> None:
     """Compile (or load) every kernel of ``group``, by planning on the bundled examples."""
+    _plan_examples(GROUPS[group][1], examples)
+
+
+def _plan_examples(specs: tuple[str, ...], examples: tuple[str, ...]) -> None:
     from planner_svc.model.mapfile import load_map
     from planner_svc.planning.base import Task
     from planner_svc.planning.registry import planner_from_spec
@@ -173,15 +180,21 @@ def compile_kernels(group: str, examples: tuple[str, ...] = ("figure2", "office"
             continue
         graph = load_map(folder / f"{name}.json")
         task = Task.by_ids(graph, start, goal)
-        for spec in GROUPS[group][1]:
+        for spec in specs:
             planner_from_spec(spec, seed=0).plan(task, None)
 
 
-def prime(groups: tuple[str, ...]) -> None:
-    """Load the kernels of ``groups`` into this process (from the cache), and build what numba
-    compiles in every process whatever its cache holds (``numba.typed.Dict``'s constructor, used
-    by the exact search): a plan on Figure 2 with each group's planners.  Done before a planning
-    clock starts, so that it times planning alone."""
+def prime(groups: tuple[str, ...], planner: str | None = None) -> None:
+    """Load the kernels into this process (from the cache), and build what numba compiles in
+    every process whatever its cache holds (``numba.typed.Dict``'s constructor, used by the exact
+    search): a plan on Figure 2 with ``planner`` (its name, without options), else with each of
+    the groups' planners.  Done before a planning clock starts, so that it times planning alone."""
+    if planner is not None:
+        name = planner.partition(":")[0].strip()
+        name = "exact" if name == "auto" else name
+        small = [s for _, specs in GROUPS.values() for s in specs if s.partition(":")[0] == name]
+        _plan_examples((small[0] if small else name,), ("figure2",))
+        return
     for g in groups:
         compile_kernels(g, examples=("figure2",))
 
@@ -190,6 +203,7 @@ def ensure_compiled(
     groups: tuple[str, ...] = tuple(GROUPS),
     stream: IO[str] | None = None,
     *,
+    planner: str | None = None,
     force: bool = False,
     clock: Callable[[], float] = time.perf_counter,
     environ: MutableMapping[str, str] | None = None,
@@ -199,14 +213,15 @@ def ensure_compiled(
 
     Says so on ``stream`` (default stderr) before and after.  ``force`` compiles (or loads)
     every group regardless, silently if it is cached already.  Either way the per-process part
-    (:func:`prime`) is done on return, so a clock started afterwards times planning alone."""
+    (:func:`prime`, for ``planner`` if given) is done on return, so that a clock started
+    afterwards times planning alone."""
     env = os.environ if environ is None else environ
     if _jit_disabled(env):
         return None
     cache = configure(env)
     todo = [g for g in groups if force or not _stamp(cache, g).is_file()]
     if not todo:
-        prime(groups)
+        prime(groups, planner)
         return None
     out = sys.stderr if stream is None else stream
     cold = [g for g in todo if not _stamp(cache, g).is_file()]
@@ -223,6 +238,8 @@ def ensure_compiled(
         compile_kernels(g)
         seconds = clock() - t0
         total += seconds
+        import json
+
         try:
             _stamp(cache, g).write_text(
                 json.dumps({"seconds": round(seconds, 3), "version": __version__}) + "\n"
@@ -231,4 +248,5 @@ def ensure_compiled(
             print(f"warning: cannot write {_stamp(cache, g)}: {exc}", file=out, flush=True)
     if cold:
         print(f"kernels ready in {total:.1f} s", file=out, flush=True)
+    prime(groups, planner)
     return total

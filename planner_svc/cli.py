@@ -14,7 +14,6 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -56,6 +55,8 @@ COMMANDS: dict[str, str] = {
 
 def example_path(name: str) -> Path:
     """Path of a bundled example map (``planner_svc/examples/NAME.json``)."""
+    from importlib import resources
+
     return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
 
 
@@ -89,7 +90,7 @@ def plan_report(
 
     task = Task.by_ids(graph, start, goal)
     p = planner_from_spec(planner, seed=seed)
-    _jit.ensure_compiled(_jit.groups_for(planner))
+    _jit.ensure_compiled(_jit.groups_for(planner), planner=planner)
     t0 = time.perf_counter()
     outcome = p.plan(task, budget) if progress is None else _plan_observed(p, task, budget, progress)
     seconds = time.perf_counter() - t0
@@ -175,7 +176,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             "planner-svc plan: --from and --to are required (they default to 1 and N only for CTP maps)"
         )
     budget = None if args.budget == 0 else args.budget
-    _jit.ensure_compiled(_jit.groups_for(args.planner))  # before the meter draws its line
+    _jit.ensure_compiled(_jit.groups_for(args.planner), planner=args.planner)  # before the meter
     with WorkMeter("plan", "expansions", total=budget) as meter:
         report = plan_report(
             graph,

@@ -23,7 +23,6 @@ import sys
 import textwrap
 import traceback
 from collections.abc import Callable, Sequence
-from importlib.util import find_spec
 from pathlib import Path
 from typing import IO, NoReturn
 
@@ -132,6 +131,8 @@ def output_dir(path: str | Path, what: str = "output folder") -> Path:
 
 def require(module: str, extra: str, why: str) -> None:
     """Refuse up front if an optional dependency is missing (``pip install 'planner-svc[EXTRA]'``)."""
+    from importlib.util import find_spec
+
     if find_spec(module) is None:
         raise MissingExtra(f"{why} needs {module}: pip install 'planner-svc[{extra}]'")
 

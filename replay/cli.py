@@ -22,17 +22,16 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from planner_svc import __version__, _jit
 from planner_svc.cliutil import Parser, UsageError, output_file, run
 from planner_svc.errors import InvalidRequest
-from planner_svc.record.reader import Recording, expand, open_recordings
-from planner_svc.record.recover import recover
 
-from . import check as check_mod
-from . import export as export_mod
-from . import info as info_mod
 from .progress import ProgressBar
+
+if TYPE_CHECKING:
+    from planner_svc.record.reader import Recording
 
 
 def _progress_arg(ap: argparse.ArgumentParser) -> None:
@@ -106,6 +105,10 @@ def _bar(rec: Recording, what: str, enabled: bool | None) -> ProgressBar:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
+    from planner_svc.record.reader import open_recordings
+
+    from . import check as check_mod
+
     code = 0
     for rec in open_recordings(args.paths):
         bar = _bar(rec, "check", args.progress)
@@ -120,6 +123,10 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from planner_svc.record.reader import open_recordings
+
+    from . import info as info_mod
+
     for rec in open_recordings(args.paths):
         bar = _bar(rec, "info", args.progress)
         try:
@@ -134,6 +141,10 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from planner_svc.record.reader import open_recordings
+
+    from . import export as export_mod
+
     recs = open_recordings(args.paths)
     if len(recs) != 1:
         raise InvalidRequest(f"export takes one recording; found {len(recs)} runs")
@@ -157,6 +168,9 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
+    from planner_svc.record.reader import expand
+    from planner_svc.record.recover import recover
+
     files = expand(args.paths)
     if args.output and len(files) != 1:
         raise InvalidRequest("--output needs exactly one input file")
