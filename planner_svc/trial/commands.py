@@ -100,7 +100,22 @@ def _trial(argv: list[str]) -> int:
 
             rep = msgspec.structs.replace(rep, plot=str(plot_trial(graph, rep, out / "trial.png")))
     else:
-        rep = run_trial(graph, name, opts, out=out, plot=not args.no_plot)
+        from planner_svc.progress import WorkMeter
+
+        with WorkMeter(f"trial ({args.agents} agents)", "turns") as meter:
+
+            def progress(run_name: str, turn: int) -> None:
+                meter.label = f"trial ({args.agents} agents, {run_name} run)"
+                meter.update(turn)
+
+            rep = run_trial(
+                graph,
+                name,
+                opts,
+                out=out,
+                plot=not args.no_plot,
+                progress=progress if meter.enabled else None,
+            )
     (out / "report.json").write_bytes(msgspec.json.format(msgspec.json.encode(rep), indent=2) + b"\n")
     text = render(rep)
     (out / "report.txt").write_text(text + "\n")

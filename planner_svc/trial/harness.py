@@ -28,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -209,9 +210,18 @@ class ReplicaSet:
 
 
 def run_trial(
-    graph: UGraph, name: str, opts: TrialOptions, *, out: Path | None = None, plot: bool = True
+    graph: UGraph,
+    name: str,
+    opts: TrialOptions,
+    *,
+    out: Path | None = None,
+    plot: bool = True,
+    progress: Callable[[str, int], None] | None = None,
 ) -> rp.TrialReport:
-    """Run a field trial of ``graph`` (module doc); ``out`` gets ``trial.png`` (if ``plot``)."""
+    """Run a field trial of ``graph`` (module doc); ``out`` gets ``trial.png`` (if ``plot``).
+
+    ``progress(run, turn)``, if given, is called before every agent turn of each run
+    (``"shared"``, then ``"solo"``)."""
     opts.check()
     world, tasks = draw(graph, opts.seed, opts.agents)
     prefix = opts.prefix or f"trial{os.getpid()}x{opts.seed}/planner"
@@ -229,6 +239,8 @@ def run_trial(
         _wait_leader(zport)
 
         def on_turn(turn: int) -> None:
+            if progress is not None:
+                progress("shared", turn)
             if opts.kill_leader_at is not None and turn == opts.kill_leader_at:
                 zport.settle()
                 leader = zport.leader()
@@ -238,7 +250,8 @@ def run_trial(
         t0 = time.perf_counter()
         shared = simulate(zport, MAPS[0], world, tasks, share=True, on_turn=on_turn)
         t1 = time.perf_counter()
-        solo = simulate(zport, MAPS[1], world, tasks, share=False)
+        solo_turn = None if progress is None else (lambda turn: progress("solo", turn))
+        solo = simulate(zport, MAPS[1], world, tasks, share=False, on_turn=solo_turn)
         t2 = time.perf_counter()
         zport.settle()
         k_shared = knowledge(agents_session, MAPS[0], prefix=prefix).switches
