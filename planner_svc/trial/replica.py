@@ -26,12 +26,14 @@ from planner_svc.model.mapfile import load_map
 
 def parser() -> argparse.ArgumentParser:
     ap = Parser(prog="python -m planner_svc.trial.replica", description=__doc__)
-    ap.add_argument("--connect", action="append", required=True, metavar="ENDPOINT")
-    ap.add_argument("--prefix", required=True)
+    ap.add_argument(
+        "--connect", action="append", required=True, metavar="ENDPOINT", help="the trial's zenoh router"
+    )
+    ap.add_argument("--prefix", required=True, help="key prefix of the service")
     ap.add_argument("--id", required=True, help="this replica's id (unique, stable)")
-    ap.add_argument("--map", action="append", default=[], metavar="ID=PATH")
+    ap.add_argument("--map", action="append", default=[], metavar="ID=PATH", help="load a map (repeatable)")
     ap.add_argument("--record", metavar="DIR", help="record to MCAP files in DIR")
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="planning worker threads")
     ap.add_argument("--policy", default="first", help="conflict policy: first or latest")
     ap.add_argument("--seed", type=int, default=0, help="the trial's seed (recorded)")
     return ap

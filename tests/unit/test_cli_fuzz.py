@@ -180,3 +180,39 @@ def test_no_arguments_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert out.startswith("usage: planner-svc") and "Optimal navigation plans" in out
     assert "command-line entry points" not in out  # not the module's docstring
     assert replay_cli.main([]) == 2
+
+
+def test_every_argument_of_every_parser_has_help() -> None:
+    import argparse
+
+    from planner_replay.cli import parser as replay_parser
+
+    from planner_svc.bus.commands import demo_parser, serve_parser
+    from planner_svc.evaluate_cmd import build_parser as evaluate_parser
+    from planner_svc.trial.commands import trial_parser, voi_parser
+    from planner_svc.trial.replica import parser as replica_parser
+
+    parsers = {
+        "plan": cli.plan_parser(),
+        "validate": cli.validate_parser(),
+        "warmup": cli.warmup_parser(),
+        "serve": serve_parser(),
+        "demo": demo_parser(),
+        "trial": trial_parser(),
+        "voi": voi_parser(),
+        "evaluate": evaluate_parser(),
+        "replica": replica_parser(),
+    }
+    for action in replay_parser()._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                parsers[f"replay {name}"] = sub
+                assert sub.description, f"planner-replay {name} has no description"
+    assert set(cli.COMMANDS) >= {n for n in parsers if " " not in n and n != "replica"}
+    missing = [
+        f"{name} {a.option_strings or a.dest}"
+        for name, p in parsers.items()
+        for a in p._actions
+        if not a.help and not isinstance(a, argparse._SubParsersAction)
+    ]
+    assert missing == []
