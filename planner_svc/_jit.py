@@ -153,7 +153,7 @@ def _previous_seconds(cache: Path, group: str) -> float | None:
             mtime = p.stat().st_mtime
         except (OSError, ValueError, KeyError, TypeError):
             continue
-        if best is None or mtime > best[0]:
+        if sec >= 1.0 and (best is None or mtime > best[0]):  # a compile, not a load
             best = (mtime, sec)
     return None if best is None else best[1]
 
@@ -238,6 +238,8 @@ def ensure_compiled(
         compile_kernels(g)
         seconds = clock() - t0
         total += seconds
+        if g not in cold:
+            continue  # forced, and cached already: that was a load, not a compile to remember
         import json
 
         try:

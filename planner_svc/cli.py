@@ -49,6 +49,8 @@ COMMANDS: dict[str, str] = {
     "evaluate": "run planners over sampled worlds and compare their costs",
     "trial": "a field trial: simulated agents on a live service, with and without sharing",
     "voi": "how much each unknown connection is worth knowing, for the fleet",
+    "draw": "draw a map (and with --from/--to its conditional plan) as a PNG or SVG picture",
+    "export": "write a map for Nav2, Open-RMF or GeoJSON",
     "warmup": "compile the planner's kernels now (once per install; later runs load them)",
 }
 
@@ -60,12 +62,22 @@ def example_path(name: str) -> Path:
     return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
 
 
-def _load(path: str, fmt: str | None) -> UGraph:
+def _load(path: str, fmt: str | None, args: argparse.Namespace | None = None) -> UGraph:
+    if args is not None:
+        from planner_svc.maptools import load_with_options
+
+        return load_with_options(path, fmt, args)  # type: ignore[no-any-return]
     from planner_svc.model.mapfile import load_map, loads_map
 
     if fmt is None:
         return load_map(path)
     return loads_map(Path(path).read_bytes(), fmt, source=path)
+
+
+OBJECTIVE_TEXT = {
+    "safe": "safe objective: the highest P(success) first, then the lowest cost",
+    "A": "objective A: cost until the goal is reached or proven unreachable",
+}
 
 
 def plan_report(
@@ -76,6 +88,7 @@ def plan_report(
     budget: int | None,
     max_nodes: int,
     seed: int = 0,
+    objective: str = "safe",
     progress: Callable[[Callable[[], int]], None] | None = None,
 ) -> dict[str, Any]:
     """Plan and return the report printed by ``plan`` (the ``--json`` object).
@@ -89,7 +102,7 @@ def plan_report(
     from planner_svc.planning.registry import planner_from_spec
 
     task = Task.by_ids(graph, start, goal)
-    p = planner_from_spec(planner, seed=seed)
+    p = planner_from_spec(planner, seed=seed, objective=objective)
     _jit.ensure_compiled(_jit.groups_for(planner), planner=planner)
     t0 = time.perf_counter()
     outcome = p.plan(task, budget) if progress is None else _plan_observed(p, task, budget, progress)
@@ -120,6 +133,7 @@ def plan_report(
         objective=outcome.objective,
         expected_cost=outcome.expected_cost,
         p_success=outcome.p_success,
+        cost_if_success=outcome.cost_if_success,
         optimal=outcome.optimal,
         plan=plan_tree(outcome, max_nodes),
     )
@@ -147,11 +161,11 @@ def _print_report(r: dict[str, Any]) -> None:
         print(f"seconds:         {r['seconds']:.3f}")
         return
     estimate = "" if r["optimal"] else "estimated by the planner, "
-    print(
-        f"expected cost:   {r['expected_cost']:.4f}"
-        f"  ({estimate}objective {r['objective']}: until the goal is reached or proven unreachable)"
-    )
+    what = OBJECTIVE_TEXT.get(r["objective"], f"objective {r['objective']}")
+    print(f"expected cost:   {r['expected_cost']:.4f}  ({estimate}{what})")
     print(f"P(success):      {r['p_success']:.4f}")
+    if r.get("cost_if_success") is not None and r["p_success"] < 1.0:
+        print(f"cost if it arrives: {r['cost_if_success']:.4f}  (expected, over the worlds where it does)")
     print(f"proven optimal:  {'yes' if r['optimal'] else 'no'}")
     print(f"states expanded: {r['states_expanded']}")
     print(f"seconds:         {r['seconds']:.3f}")
@@ -166,7 +180,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from planner_svc.progress import WorkMeter
 
     parse_spec(args.planner)  # a bad spec is refused before the map is read
-    graph = _load(args.map, args.format)
+    graph = _load(args.map, args.format, args)
     start, goal = args.start, args.goal
     if args.format == "ctp" or (args.format is None and args.map.endswith(".graph")):
         start = start or "1"
@@ -186,6 +200,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             budget,
             args.max_nodes,
             args.seed,
+            args.objective,
             progress=meter.watch if meter.enabled else None,
         )
     if args.json:
@@ -203,7 +218,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    graph = _load(args.map, args.format)
+    graph = _load(args.map, args.format, args)
     print(
         f"{args.map}: ok ({graph.n_vertices} vertices, {len(graph.spec.edges)} edges,"
         f" {graph.n_switches} switches)"
@@ -230,6 +245,7 @@ _MAP_HELP = (
 
 
 def plan_parser() -> Parser:
+    from planner_svc.maptools import add_import_arguments
     from planner_svc.model.mapfile import FORMATS
     from planner_svc.planning.registry import PLANNERS
 
@@ -251,6 +267,14 @@ def plan_parser() -> Parser:
         metavar="SPEC",
         help=f"planner NAME[:key=value,...]; names: {', '.join(sorted(PLANNERS))}",
     )
+    p.add_argument(
+        "--objective",
+        choices=("safe", "A"),
+        default="safe",
+        help="safe: the highest P(success), then the lowest expected cost; A: the paper's"
+        " lowest expected cost until the goal is reached or proven unreachable, which on maps with"
+        " one-way traps may walk into a dead end on purpose (it is charged nothing after that)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the randomised planners (hop, oro, ucto)")
     p.add_argument(
         "--budget",
@@ -263,6 +287,7 @@ def plan_parser() -> Parser:
         "--max-nodes", type=positive_int, default=40, metavar="N", help="decision nodes of the plan to print"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    add_import_arguments(p)
     return p
 
 
@@ -298,6 +323,22 @@ def warmup_parser() -> Parser:
     )
 
 
+def draw_parser() -> Parser:
+    from planner_svc.viz import mapdraw
+
+    holder = Parser(prog="planner-svc").add_subparsers(parser_class=Parser)
+    p = mapdraw.add_parser(holder)
+    p.prog = "planner-svc draw"
+    assert isinstance(p, Parser)
+    return p
+
+
+def cmd_draw(args: argparse.Namespace) -> int:
+    from planner_svc.viz import mapdraw
+
+    return mapdraw.run(args)
+
+
 def top_parser() -> Parser:
     ap = Parser(prog="planner-svc", description=DESCRIPTION, epilog=EPILOG, add_help=True)
     ap.add_argument("--version", action="version", version=f"planner-svc {__version__}")
@@ -323,6 +364,12 @@ def _subcommand(name: str) -> Callable[[list[str]], int]:
         return _local(validate_parser, cmd_validate)
     if name == "warmup":
         return _local(warmup_parser, cmd_warmup)
+    if name == "draw":
+        return _local(draw_parser, cmd_draw)
+    if name == "export":
+        from planner_svc.maptools import export_main
+
+        return export_main
     if name in ("demo", "serve"):
         from planner_svc.bus.commands import demo_main, serve_main
 

@@ -5,8 +5,9 @@
 - :func:`run`: runs a command's ``main`` and turns every typed error into
   ``error [code]: message`` on stderr and an exit code; nothing else in the project prints an
   error line by hand.
-- :func:`output_file`, :func:`output_dir`: check (and make the parent of) an output path before
-  any work starts, so that a long run never ends in a traceback and lost results.
+- :func:`output_file`, :func:`output_dir`: check an output file (its folder must exist) or
+  folder (made if missing) before any work starts, so that a long run never ends in a
+  traceback and lost results.
 - :func:`require`: an optional dependency (``pip install 'planner-svc[plot]'``), checked up front.
 
 Exit codes: 0 success, 1 a check found differences (replay), 2 bad input or an environment
@@ -43,7 +44,7 @@ class UsageError(InvalidRequest):
 class MissingExtra(PlannerError):
     """An optional dependency that this command needs is not installed."""
 
-    code = "missing_dependency"
+    code = "missing_extra"  # as planner_svc.viz.MissingExtra
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -99,19 +100,18 @@ def positive_int(text: str) -> int:
 
 
 def output_file(path: str | Path, what: str = "output file") -> Path:
-    """An output file that can be written: its folder is made if missing; refused if it cannot be.
+    """An output file that can be written, checked before any work: not a folder, in a folder
+    that exists (it is not made: a mistyped path is refused, not created) and can be written.
 
-    Raises :class:`InvalidRequest` (a folder, not a file) or :class:`OSError` (cannot write)."""
+    Raises :class:`InvalidRequest`."""
     p = Path(path)
     if p.is_dir():
-        raise InvalidRequest(f"{what} {str(p)!r} is a directory")
+        raise InvalidRequest(f"{what} {str(p)!r} is a folder, not a file")
     parent = p.parent if str(p.parent) else Path(".")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OSError(f"cannot create the folder of {what} {str(p)!r}: {exc.strerror or exc}") from None
+    if not parent.is_dir():
+        raise InvalidRequest(f"{what} {str(p)!r}: the folder {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise OSError(f"cannot write {what} {str(p)!r}: permission denied")
+        raise InvalidRequest(f"{what} {str(p)!r}: not writable")
     return p
 
 

@@ -15,17 +15,18 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from planner_svc import _jit
-from planner_svc.cliutil import Parser, UsageError, output_file, positive_int, require, run
+from planner_svc.cliutil import Parser, UsageError, output_file, positive_int, run
 from planner_svc.planning.evaluate import (
     DISTRIBUTIONS,
     _json_default,
     build_report,
     format_table,
     load_instance,
-    plot_report,
 )
 from planner_svc.planning.registry import planner_from_spec
 from planner_svc.progress import is_terminal
+from planner_svc.viz import check_output, require_matplotlib
+from planner_svc.viz.evalplot import plot_evaluation
 
 DEFAULT_PLANNERS = ["optimistic", "hop", "oro", "ucto"]
 
@@ -64,7 +65,7 @@ def build_parser() -> Parser:
         "--plot",
         dest="plot_path",
         metavar="FILE",
-        help="write a PNG of cost against time per decision here (needs planner-svc[plot])",
+        help="write a picture (.png or .svg) of cost against time here (needs planner-svc[plot])",
     )
     ap.add_argument("--quiet", action="store_true", help="no progress lines, even on a terminal")
     return ap
@@ -84,8 +85,8 @@ def _evaluate(argv: list[str]) -> int:
     for spec in specs:
         planner_from_spec(spec)
     if args.plot_path:
-        require("matplotlib", "plot", "--plot")
-        output_file(args.plot_path, "--plot file")
+        require_matplotlib("the evaluate plot (--plot)")
+        check_output(args.plot_path, option="--plot")
     if args.json_path:
         output_file(args.json_path, "--json file")
     instances = [load_instance(m) for m in args.maps]
@@ -101,7 +102,7 @@ def _evaluate(argv: list[str]) -> int:
     if args.json_path:
         Path(args.json_path).write_text(json.dumps(report, indent=1, default=_json_default))
     if args.plot_path:
-        plot_report(report, args.plot_path)
+        plot_evaluation(report, args.plot_path)
     return 0
 
 

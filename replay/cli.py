@@ -169,13 +169,16 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_recover(args: argparse.Namespace) -> int:
     from planner_svc.record.reader import expand
-    from planner_svc.record.recover import recover
+    from planner_svc.record.recover import recover, remove_stale_temporaries
 
     files = expand(args.paths)
     if args.output and len(files) != 1:
         raise InvalidRequest("--output needs exactly one input file")
     if args.output:
         output_file(args.output, "--output file")
+    for d in sorted({f.parent for f in files}):
+        for p in remove_stale_temporaries(d):
+            print(f"{p}: removed (the temporary of a rewrite whose process was killed)", flush=True)
     for f in files:
         report = recover(f, Path(args.output) if args.output else None, compact=args.compact)
         print(report.describe(), flush=True)

@@ -529,50 +529,6 @@ def build_report(
     return report
 
 
-def plot_report(report: dict[str, Any], path: str | Path) -> None:
-    """PNG: summed cost (the report's first objective) against mean seconds per decision."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    obj = _objective_names(report["distribution"])[0]
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    families: dict[str, list[tuple[float, float, str]]] = {}
-    for s in report["planners"]:
-        rs = report["results"][s]
-        n = sum(rs[i]["decisions"] for i in report["instances"])
-        tot = sum(rs[i]["decisions"] * rs[i]["decision_seconds_mean"] for i in report["instances"])
-        x = max(tot / max(n, 1), 1e-6)
-        y = report["sums"][s][obj]["mean"]
-        families.setdefault(s.split(":")[0], []).append((x, y, s))
-    for fam, pts in sorted(families.items()):
-        pts.sort()
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=fam)
-        for k, (x, y, s) in enumerate(pts):
-            opts = [o for o in s.partition(":")[2].split(",") if o and not o.startswith("condition=")]
-            label = ",".join(opts) or "defaults"
-            ax.annotate(label, (x, y), fontsize=6, xytext=(4, 4 - 10 * (k % 2)), textcoords="offset points")
-    if report.get("exact_sum") is not None and obj == "A":
-        ax.axhline(
-            report["exact_sum"],
-            color="k",
-            linestyle="--",
-            linewidth=0.8,
-            label="exact optimum (expected value)",
-        )
-    ax.set_xscale("log")
-    ax.set_xlabel("mean seconds per (uncached) decision")
-    ax.set_ylabel(f"objective {obj}, sum over {len(report['instances'])} instances")
-    ax.set_title(
-        f"{report['episodes']} episodes per instance ({report['distribution']} worlds), seed {report['seed']}"
-    )
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def _json_default(o: object) -> Any:
     if isinstance(o, Stat):
         return asdict(o)

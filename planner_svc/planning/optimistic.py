@@ -16,27 +16,55 @@ bound on the optimum; the rollouts of ORO and UCTO simulate exactly this policy.
 seeded optimistic rollouts from the configuration (objective A, or B with
 ``condition="solvable"``).  ``plan`` reports the same estimate from the initial configuration
 with ``budget`` (default ``plan_samples``) rollouts; ``optimal`` is always False.
+
+Objectives: under ``A`` the policy is the plain free-space assumption, which can walk a one-way
+connection into a dead end.  Under ``safe`` (the default), on a map where an agent can strand
+itself (not trap-free), each walk goes through
+:func:`~planner_svc.planning.kernels_rollout.safe_move`: it is kept when the pessimistic graph
+leads from its end to the goal or back to where it began (nothing can be lost); otherwise the
+policy commits to the pessimistic path to the goal if there is one, else walks to the nearest
+(walk + optimistic distance) key with unknown switches that has such a way back, else keeps the
+walk (no move is known to be safe).  This safe optimistic policy is also the rollout policy of
+ORO and UCTO under the safe objective.  Rollouts that end in a dead end count as failures, so
+on such maps the announced P(success) is the fraction of its own rollouts that reach the goal
+(times P(goal reachable) when conditioned on solvable worlds), not the probability that the
+goal is reachable.  On trap-free maps the two coincide (the policy
+stops only on a proof) and the announcement is P(goal reachable) as before.  The plan's
+``objective`` names the objective asked for (``safe`` or ``A``; ``B`` when conditioned).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from planner_svc.model.knowledge import Config
 from planner_svc.planning import kernels_rollout as K
 from planner_svc.planning.base import Decision, Plan, PlanOutcome, Task, require_observed
 from planner_svc.planning.keygraph import INF
-from planner_svc.planning.rollout import I8, KeyArrays, check_condition, check_positive_int, rng_for
+from planner_svc.planning.rollout import (
+    I8,
+    KeyArrays,
+    Worlds,
+    check_condition,
+    check_objective,
+    check_positive_int,
+    rng_for,
+)
 
 
 class OptimisticPolicy:
-    """The optimistic policy of one task (deterministic; estimates seeded per configuration)."""
+    """The optimistic policy of one task (deterministic; estimates seeded per configuration);
+    ``safe``: the safe variant (see the module docstring)."""
 
-    def __init__(self, arrays: KeyArrays, seed: int, samples: int, condition: str) -> None:
+    def __init__(
+        self, arrays: KeyArrays, seed: int, samples: int, condition: str, safe: bool = False
+    ) -> None:
         self.arrays = arrays
         self.seed = seed
         self.samples = samples
         self.condition = condition
+        self.safe = safe
 
     def decide(self, config: Config) -> Decision:
         a = self.arrays
@@ -59,6 +87,14 @@ class OptimisticPolicy:
         m = K.walk(a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.iptr, a.isw, st, h, not good, arcs)
         if m <= 0:
             raise AssertionError("the optimistic walk made no progress")
+        end = int(a.fto[arcs[m - 1]])
+        if self.safe and not good and end != a.goal:
+            target, _ = K.safe_move(
+                a.n, a.goal, pos, end, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
+                a.iptr, a.isw, st, ho, hp,
+            )  # fmt: skip
+            if target != end:
+                return a.decision_for(pos, config, target, target == a.goal, expected, p_success)
         path, cost = a.arcs_to_path(pos, arcs, m)
         return Decision("goal" if good else "explore", path, cost, expected, p_success)
 
@@ -68,11 +104,22 @@ class OptimisticPolicy:
         rng = rng_for("optimistic", self.seed, config.pos, config.known, config.on)
         worlds = a.sample_worlds(rng, status, self.samples, pos, self.condition)
         out = np.empty(len(worlds.rows))
+        reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, status, worlds.rows, out,
+            a.iptr, a.isw, status, worlds.rows, out, reached, self.safe,
         )  # fmt: skip
-        return float(out.mean()), worlds.p_reach
+        return float(out.mean()), announced_p(a, worlds, reached)
+
+
+def announced_p(arrays: KeyArrays, worlds: Worlds, reached: npt.NDArray[np.bool_]) -> float:
+    """P(success) to announce: P(goal reachable) on trap-free maps (a correct policy attains it);
+    elsewhere the policy's own rate of reaching the goal in ``worlds`` (scaled by P(goal
+    reachable) when the worlds are conditioned on it)."""
+    if arrays.trap_free:
+        return worlds.p_reach
+    rate = float(reached.mean()) if len(reached) else 0.0
+    return rate * worlds.p_reach if worlds.conditioned else rate
 
 
 class OptimisticPlanner:
@@ -81,15 +128,23 @@ class OptimisticPlanner:
     name = "optimistic"
 
     def __init__(
-        self, seed: int = 0, samples: int = 64, plan_samples: int = 2000, condition: str = "none"
+        self,
+        seed: int = 0,
+        samples: int = 64,
+        plan_samples: int = 2000,
+        condition: str = "none",
+        objective: str = "safe",
     ) -> None:
         self.seed = seed
+        self.objective = check_objective(objective)
         self.samples = check_positive_int("samples", samples)
         self.plan_samples = check_positive_int("plan_samples", plan_samples)
         self.condition = check_condition(condition)
 
     def policy(self, task: Task) -> OptimisticPolicy:
-        return OptimisticPolicy(KeyArrays(task), self.seed, self.samples, self.condition)
+        a = KeyArrays(task)
+        safe = self.objective == "safe" and not a.trap_free
+        return OptimisticPolicy(a, self.seed, self.samples, self.condition, safe)
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         """The policy with a Monte-Carlo estimate of its value from the initial configuration."""
@@ -100,9 +155,11 @@ class OptimisticPlanner:
         rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
         worlds = a.sample_worlds(rng, st, m, a.start, self.condition)
         out = np.empty(len(worlds.rows))
+        reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, a.start, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, st, worlds.rows, out,
+            a.iptr, a.isw, st, worlds.rows, out, reached, pol.safe,
         )  # fmt: skip
-        objective = "B" if worlds.conditioned else "A"
-        return Plan(task, pol, float(out.mean()), worlds.p_reach, self.name, False, m, objective)
+        objective = "B" if worlds.conditioned else self.objective
+        p = announced_p(a, worlds, reached)
+        return Plan(task, pol, float(out.mean()), p, self.name, False, m, objective)

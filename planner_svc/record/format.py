@@ -148,7 +148,9 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
     if sha256 is not None and config_sha256(text) != sha256:
         raise RecordingError(f"{where}: the engine configuration does not match its sha256 (corrupt)")
     try:
-        return msgspec.json.decode(text, type=EngineConfig)
+        config = msgspec.json.decode(text, type=EngineConfig)
+        if '"semantics"' not in text:  # recorded before the field existed: the rules of then
+            config = msgspec.structs.replace(config, objective="A", semantics=1)
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(
@@ -158,6 +160,14 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
         raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
     except msgspec.DecodeError as exc:
         raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
+    c = config
+    if not (1 <= c.default_budget <= c.max_budget and c.max_agents >= 1 and c.plan_cache >= 0):
+        raise RecordingError(
+            f"{where}: an engine configuration that no service runs (budgets {c.default_budget} and"
+            f" {c.max_budget}, max_agents {c.max_agents}, plan_cache {c.plan_cache}): replay could not"
+            " reproduce it honestly"
+        )
+    return config
 
 
 def parse_format(value: str | None, where: str, software: str | None = None) -> int:
@@ -166,7 +176,9 @@ def parse_format(value: str | None, where: str, software: str | None = None) -> 
     if name != FORMAT_NAME or not at or not version.isdigit():
         raise RecordingError(f"{where}: not a planner-svc recording (format {value!r}, expected {FORMAT})")
     n = int(version)
-    if n > FORMAT_VERSION or n < 1:
+    if n < 1:
+        raise RecordingError(f"{where}: format {value!r} does not exist (versions start at @1): corrupt")
+    if n > FORMAT_VERSION:
         by = f" by planner-svc {software}" if software else ""
         raise RecordingTooNew(
             f"{where}: written in format {value}{by}; this planner-svc reads up to {FORMAT}:"

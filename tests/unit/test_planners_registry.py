@@ -76,7 +76,7 @@ def test_auto_falls_back_to_ucto_beyond_its_budget() -> None:
     out = get_planner("auto", exact_budget=5, rollouts=200).plan(task)
     assert isinstance(out, Plan)
     assert out.planner == "ucto" and not out.optimal and out.states_expanded >= 5 + 200
-    assert out.objective == "A"
+    assert out.objective == "safe"
     full = AutoPlanner(exact_budget=10**7).plan(task)
     assert isinstance(full, Plan) and full.planner == "exact" and full.optimal
     # the fallback's estimate is an estimate, but not below the optimum by more than noise
