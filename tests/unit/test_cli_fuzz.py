@@ -92,6 +92,10 @@ def poisons(f: dict[str, Path]) -> dict[str, list[list[str]]]:
             ["--record", str(f["under_a_file"])],
         ],
         "warmup": [["--bogus"]],
+        "draw": [[m, "-o", str(f["a_dir"] / "d.png")] for m in maps]
+        + [[fig, "-o", str(f["under_a_file"])], [fig, "-o", str(f["a_dir"] / "d.txt")], [fig]],
+        "export": [[m, "--to", "geojson", "-o", "-"] for m in maps]
+        + [[fig, "--to", "nope", "-o", "-"], [fig, "--to", "rmf", "-o", str(f["under_a_file"])]],
         "replay check": [[r] for r in recs] + [[]],
         "replay info": [[r] for r in recs],
         "replay export": [[r] for r in recs] + [[recs[0], "--format", "xml"]],
@@ -193,6 +197,7 @@ def test_every_argument_of_every_parser_has_help() -> None:
     from planner_svc.trial.replica import parser as replica_parser
 
     parsers = {
+        "draw": cli.draw_parser(),
         "plan": cli.plan_parser(),
         "validate": cli.validate_parser(),
         "warmup": cli.warmup_parser(),
