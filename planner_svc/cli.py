@@ -302,6 +302,7 @@ def _budget(text: str) -> int:
 
 
 def validate_parser() -> Parser:
+    from planner_svc.maptools import add_import_arguments
     from planner_svc.model.mapfile import FORMATS
 
     v = Parser(
@@ -311,6 +312,7 @@ def validate_parser() -> Parser:
     v.add_argument(
         "--format", choices=FORMATS, help="map format (default: from the file's suffix and content)"
     )
+    add_import_arguments(v)
     return v
 
 
