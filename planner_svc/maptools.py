@@ -15,7 +15,8 @@ from typing import Any
 
 import yaml
 
-from planner_svc.errors import InvalidRequest, PlannerError, Problem
+from planner_svc.cliutil import Parser, output_file, run
+from planner_svc.errors import InvalidRequest, Problem
 from planner_svc.model.export import TARGETS, to_geojson, to_rmf
 from planner_svc.model.importopts import import_options_help, parse_assignments
 from planner_svc.model.mapfile import FORMATS, import_options_for, load_map
@@ -64,11 +65,13 @@ def _status(items: list[str]) -> dict[str, bool]:
     return out
 
 
-def export_main(argv: list[str]) -> int:
+def export_main(argv: list[str] | None = None) -> int:
     """``planner-svc export MAP --to nav2|rmf|geojson -o FILE``; exit 0, or 2 with ``error [code]``."""
-    ap = argparse.ArgumentParser(
-        prog="planner-svc export", description="write a map in a robot stack's format"
-    )
+    return run(_export, argv)
+
+
+def _export(argv: list[str]) -> int:
+    ap = Parser(prog="planner-svc export", description="Write a map in a robot stack's format.")
     ap.add_argument("map", help="any map file planner-svc reads")
     ap.add_argument("--format", choices=FORMATS, help="format of MAP (default: from suffix and content)")
     ap.add_argument(
@@ -80,27 +83,18 @@ def export_main(argv: list[str]) -> int:
     )
     add_import_arguments(ap)
     args = ap.parse_args(argv)
-    try:
-        graph = load_with_options(args.map, args.format, args)
-        statuses = _status(args.status)
-        if args.to == "rmf":
-            opts = import_options_for(args.map).updated(import_overrides(args), "command line")
-            text = yaml.safe_dump(
-                to_rmf(graph.spec, opts, statuses), sort_keys=False, default_flow_style=None
-            )
-        else:
-            text = (
-                json.dumps(to_geojson(graph.spec, nav2=args.to == "nav2", statuses=statuses), indent=1) + "\n"
-            )
-        if args.output == "-":
-            sys.stdout.write(text)
-        else:
-            Path(args.output).write_text(text)
-            print(f"{args.output}: {args.to} ({graph.n_vertices} vertices, {graph.n_switches} switches)")
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"error [io]: {exc}", file=sys.stderr)
-        return 2
+    if args.output != "-":
+        output_file(args.output, "-o file")
+    graph = load_with_options(args.map, args.format, args)
+    statuses = _status(args.status)
+    if args.to == "rmf":
+        opts = import_options_for(args.map).updated(import_overrides(args), "command line")
+        text = yaml.safe_dump(to_rmf(graph.spec, opts, statuses), sort_keys=False, default_flow_style=None)
+    else:
+        text = json.dumps(to_geojson(graph.spec, nav2=args.to == "nav2", statuses=statuses), indent=1) + "\n"
+    if args.output == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.output).write_text(text)
+        print(f"{args.output}: {args.to} ({graph.n_vertices} vertices, {graph.n_switches} switches)")
     return 0

@@ -11,14 +11,12 @@ apart by this run):
 
 A dashed line marks the exact optimum (objective A, an expected value: no error bar) when the
 report has it.  Points of one planner name share a colour and are labelled with their options.
-``planner-svc evaluate --plot FILE`` calls :func:`evaluate_command`, which checks matplotlib and
-the output path before any episode runs.
+``planner-svc evaluate --plot FILE`` (:mod:`planner_svc.evaluate_cmd`) checks matplotlib and the
+output path before any episode runs, then calls :func:`plot_evaluation`.
 """
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -91,23 +89,3 @@ def plot_evaluation(report: dict[str, Any], path: str | Path) -> Path:
     finally:
         plt.close(fig)
     return out
-
-
-def evaluate_command(argv: Sequence[str] | None = None) -> int:
-    """``planner-svc evaluate`` with its plot: checks ``--plot`` (matplotlib, the path) before the
-    work, then runs :func:`planner_svc.planning.evaluate.evaluate_main` with this module's plot."""
-    from planner_svc.errors import PlannerError
-    from planner_svc.planning.evaluate import build_parser, evaluate_main
-
-    args_list = list(argv) if argv is not None else sys.argv[1:]
-    known, _ = build_parser().parse_known_args(args_list)
-    if known.plot_path:
-        from planner_svc.viz import check_output, require_matplotlib
-
-        try:
-            require_matplotlib("the evaluate plot (--plot)")
-            check_output(known.plot_path, option="--plot")
-        except PlannerError as exc:
-            print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-            return 2
-    return evaluate_main(args_list, plot=plot_evaluation)

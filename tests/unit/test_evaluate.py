@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from planner_svc.evaluate_cmd import evaluate_main
 from planner_svc.model import Config, loads_map
 from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.evaluate import (
@@ -24,7 +25,6 @@ from planner_svc.planning.evaluate import (
     sample_episodes,
 )
 from planner_svc.planning.registry import get_planner
-from planner_svc.viz.evalplot import evaluate_command
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy, p_goal_reachable
 from tests.unit.test_planners_determinism import CTP
@@ -127,7 +127,7 @@ def test_evaluate_command_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtu
     argv += ["--planner", "optimistic", "--planner", "ucto:rollouts=300", "--json", str(out_json)]
     plot = importlib.util.find_spec("matplotlib") is not None  # the plot needs matplotlib (test extra)
     argv += ["--plot", str(out_png), "--quiet"] if plot else ["--quiet"]
-    assert evaluate_command(argv) == 0
+    assert evaluate_main(argv) == 0
     text = capsys.readouterr().out
     assert "objective A" in text and "objective B" in text and "P(bad)" in text
     rep = json.loads(out_json.read_text())

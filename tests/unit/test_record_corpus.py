@@ -22,8 +22,8 @@ from typing import Any
 import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from planner_replay.cli import main
 
-from replay.cli import main
 from tests.unit.test_record_writer import fleet_run, record
 
 ERROR_LINE = re.compile(r"^error \[[a-z_]+\]: \S.*$")

@@ -16,8 +16,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
-
-from replay.cli import main
+from planner_replay.cli import main
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "recordings"
 

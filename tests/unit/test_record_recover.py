@@ -8,6 +8,8 @@ from pathlib import Path
 import msgspec
 import pytest
 from mcap.reader import make_reader
+from planner_replay.check import check
+from planner_replay.cli import main as replay_main
 
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.record import (
@@ -21,8 +23,6 @@ from planner_svc.record import (
 )
 from planner_svc.record.errors import RecordingBusy
 from planner_svc.record.format import CANONICAL, OutputRecord, config_from_json
-from replay.check import check
-from replay.cli import main as replay_main
 from tests.unit.test_record_writer import fleet_run, record
 
 
