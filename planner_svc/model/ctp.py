@@ -20,7 +20,7 @@ from __future__ import annotations
 import re
 
 from planner_svc.errors import MapError, Problem
-from planner_svc.model.mapfile import remap_problems, validate
+from planner_svc.model.mapcheck import remap_problems, validate
 from planner_svc.model.spec import MapSpec
 
 _INT = re.compile(r"[0-9]+\Z")

@@ -54,7 +54,7 @@ from typing import Any
 
 from planner_svc.errors import MapError, Problem
 from planner_svc.model.importopts import ImportOptions
-from planner_svc.model.mapfile import (
+from planner_svc.model.mapcheck import (
     Arc,
     connections_document,
     decode_document,

@@ -78,6 +78,7 @@ import msgspec
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.messages import Action, Event, Output, PlanUpdate, SendReply, SendUpdate, TaskAssigned
 from planner_svc.record.errors import RecordingError, RecordingTooNew
+from planner_svc.schemaform import normalized_schema
 
 FORMAT_NAME = "planner-svc/recording"
 FORMAT_VERSION = 1
@@ -194,8 +195,6 @@ def json_text(value: Any) -> str:
 
 def record_schema(tp: Any) -> bytes:
     """The ``jsonschema`` schema bytes of a record type (the normalised, Foxglove form)."""
-    from planner_svc.schemagen import normalized_schema  # (schemagen imports this module)
-
     return json.dumps(normalized_schema(tp), sort_keys=True, separators=(",", ":")).encode()
 
 
