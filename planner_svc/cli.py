@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluate",
         add_help=False,
         help="run planners over sampled worlds; report objectives A, B, C (see: evaluate --help)",
-    )  # listed for --help; main() hands its arguments to planner_svc.planning.evaluate
+    )  # listed for --help; main() hands its arguments to planner_svc.evaluate
     sub.add_parser(
         "trial",
         add_help=False,

@@ -1,5 +1,8 @@
 """The evaluation harness: planners on instance sets over sampled worlds, scored honestly.
 
+The harness is an adapter around the planning core, not part of it: it reads the clock to time
+planners and decisions, parses ``planner-svc evaluate``'s command line and prints its table.
+
 Episodes and objectives
 -----------------------
 For each instance the harness draws its *episodes* once: worlds (a status for every switch,

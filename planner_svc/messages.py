@@ -21,7 +21,7 @@ total cost until the goal is reached or proven unreachable, see the semantics no
 
 One encoder (:data:`ENCODER`) and one decoder per union are built at import; use
 :func:`encode` and the ``decode_*`` helpers, which turn msgspec's errors into
-:class:`~planner_svc.fleet.errors.MalformedMessage`.
+:class:`~planner_svc.errors.MalformedMessage`.
 """
 
 from __future__ import annotations
@@ -30,11 +30,22 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
-from planner_svc.fleet.errors import MalformedMessage
+from planner_svc.errors import ERRORS, InternalError, InvalidRequest, MalformedMessage, PlannerError
 from planner_svc.model.spec import MapSpec
 
 PROTOCOL = "planner-svc/bus@1"
 """The version of this message contract (the key expressions are in ``bus/keys.py``)."""
+
+_BAD_CHUNK = frozenset("/*$?#")
+
+
+def check_name(name: str, what: str) -> None:
+    """Raise :class:`InvalidRequest` unless ``name`` can be one key-expression chunk."""
+    if not name or any(c in _BAD_CHUNK for c in name) or name.startswith("@") or name != name.strip():
+        raise InvalidRequest(
+            f"{what} {name!r} is not a valid name (one key chunk: no '/', '*', '$', '?', '#')"
+        )
+
 
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=256)]
 Budget = Annotated[int, msgspec.Meta(ge=1)]
@@ -219,6 +230,15 @@ class ErrorReply(_Answer, frozen=True, tag="error"):
     code: str
     message: str
     agent: str | None = None
+
+
+def error_reply(exc: PlannerError, agent: str | None = None) -> ErrorReply:
+    """The error reply for ``exc``: its code if :data:`~planner_svc.errors.ERRORS` declares it,
+    else ``internal`` (an undeclared code is a bug; the message keeps the code), so that no
+    reply carries a code the client library cannot raise as its class."""
+    if exc.code in ERRORS:
+        return ErrorReply(exc.code, exc.message, agent)
+    return ErrorReply(InternalError.code, f"undeclared error code {exc.code!r}: {exc.message}", agent)
 
 
 Answer = TaskAssigned | Action | TaskCancelled | ErrorReply

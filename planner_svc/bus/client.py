@@ -15,10 +15,12 @@
                 a = c.next_action(a.path[-1], observations)
 
 Every call either returns the answer type it names or raises a
-:class:`~planner_svc.errors.PlannerError`: :class:`~planner_svc.fleet.errors.ServiceError` with
-the service's stable ``code`` (``unknown_agent``, ``position_inconsistent``, ...),
-:class:`~planner_svc.fleet.errors.Unavailable` when no service answers, or
-:class:`~planner_svc.fleet.errors.RequestTimeout`.  No zenoh or msgspec exception escapes.
+:class:`~planner_svc.errors.PlannerError`: for an error reply, :func:`~planner_svc.errors.remote`
+of its code, an instance of both :class:`~planner_svc.errors.ServiceError` and the class that
+declares the code (``except UnknownAgent`` works; a code this library does not know gives a bare
+``ServiceError``),
+:class:`~planner_svc.errors.Unavailable` when no service answers, or
+:class:`~planner_svc.errors.RequestTimeout`.  No zenoh or msgspec exception escapes.
 
 Plan updates (someone else's discovery changed this agent's plan) and notices arrive on the
 agent's updates key: :meth:`PlannerClient.updates` returns those received so far, and
@@ -37,8 +39,15 @@ from typing import Any, TypeVar, cast
 import msgspec
 import zenoh
 
-from planner_svc.errors import PlannerError
-from planner_svc.fleet.errors import MalformedMessage, RequestTimeout, ServiceError, Unavailable
+from planner_svc.bus.keys import DEFAULT_PREFIX, Keys
+from planner_svc.errors import (
+    MalformedMessage,
+    PlannerError,
+    RequestTimeout,
+    ServiceError,
+    Unavailable,
+    remote,
+)
 from planner_svc.messages import (
     ANSWER_DECODER,
     KNOWLEDGE_DECODER,
@@ -61,8 +70,6 @@ from planner_svc.messages import (
     decode,
     encode,
 )
-
-from .bus.keys import DEFAULT_PREFIX, Keys
 
 JSON = zenoh.Encoding.APPLICATION_JSON
 _A = TypeVar("_A")
@@ -111,13 +118,13 @@ def _get(
         if "timeout" in text.lower():
             raise RequestTimeout(f"{what}: no answer within {timeout} s") from None
         raise ServiceError("error", f"{what}: {text}") from None
-    raise ServiceError(e.code, e.message)
+    raise remote(e.code, e.message)
 
 
 def _expect(data: bytes, decoder: Any, tp: type[_A], what: str) -> _A:
     answer = decode(decoder, data, what)
     if isinstance(answer, ErrorReply):
-        raise ServiceError(answer.code, answer.message)
+        raise remote(answer.code, answer.message)
     if not isinstance(answer, tp):
         raise MalformedMessage(f"{what}: expected {tp.__name__}, got {type(answer).__name__}")
     return answer
@@ -270,7 +277,7 @@ def wait_for_service(
 ) -> ServiceStatus:
     """Ask for the status until a service on ``prefix`` answers (a session that has just
     connected, or a service still starting); its status.  After ``timeout`` seconds the last
-    error is raised (:class:`~planner_svc.fleet.errors.Unavailable` when nobody answered)."""
+    error is raised (:class:`~planner_svc.errors.Unavailable` when nobody answered)."""
     end = time.monotonic() + timeout
     while True:
         try:

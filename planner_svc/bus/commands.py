@@ -47,10 +47,10 @@ from types import FrameType
 import zenoh
 
 from planner_svc import __version__
+from planner_svc.bus.client import PlannerClient, map_document, status, wait_for_service
 from planner_svc.bus.config import close_session, describe, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService
-from planner_svc.client import PlannerClient, map_document, status, wait_for_service
 from planner_svc.errors import InvalidRequest, PlannerError
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig

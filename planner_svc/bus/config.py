@@ -10,7 +10,7 @@ Without a config file, :func:`make_config` builds one that
 
 With a config file (``config_file``, else the ``ZENOH_CONFIG`` environment variable) the file
 is used as written; ``mode``, ``listen`` and ``connect`` given explicitly still override it.
-Zenoh's exceptions become :class:`~planner_svc.fleet.errors.BusConfigError` here.
+Zenoh's exceptions become :class:`~planner_svc.errors.BusConfigError` here.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any, cast
 
 import zenoh
 
-from planner_svc.fleet.errors import BusConfigError
+from planner_svc.errors import BusConfigError
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
@@ -80,8 +80,8 @@ def make_config(
 
 
 def open_session(config: zenoh.Config) -> zenoh.Session:
-    """``zenoh.open`` with its errors translated (:class:`~planner_svc.fleet.errors.Unavailable`)."""
-    from planner_svc.fleet.errors import Unavailable
+    """``zenoh.open`` with its errors translated (:class:`~planner_svc.errors.Unavailable`)."""
+    from planner_svc.errors import Unavailable
 
     try:
         return zenoh.open(config)

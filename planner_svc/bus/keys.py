@@ -30,7 +30,7 @@ All payloads are JSON (``application/json``).  ``{agent}`` and ``{map}`` are sin
 from __future__ import annotations
 
 from planner_svc.errors import InvalidRequest
-from planner_svc.fleet.records import check_name
+from planner_svc.messages import check_name
 
 DEFAULT_PREFIX = "planner"
 OPS = ("task", "next")

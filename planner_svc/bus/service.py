@@ -54,7 +54,7 @@ The log is kept in memory whole (a late replica replays all of it; events are sm
 
 Value of information: a get on ``P/voi/{map}`` answers a
 :class:`~planner_svc.messages.VoiReport` for the current knowledge and the agents with live
-tasks on the map (:mod:`planner_svc.trial.voi`), computed off the engine lock.
+tasks on the map (:mod:`planner_svc.fleet.voi`), computed off the engine lock.
 """
 
 from __future__ import annotations
@@ -72,10 +72,17 @@ import msgspec
 import zenoh
 
 from planner_svc import __version__
-from planner_svc.errors import InternalError, PlannerError
+from planner_svc.errors import (
+    InternalError,
+    InvalidRequest,
+    PlannerError,
+    ServiceError,
+    StaleTerm,
+    Unavailable,
+)
 from planner_svc.fleet.engine import Engine
-from planner_svc.fleet.errors import ServiceError, Unavailable
 from planner_svc.fleet.jobs import JobResult, PlanJob
+from planner_svc.fleet.voi import fleet_voi
 from planner_svc.messages import (
     NEXT_DECODER,
     PROTOCOL,
@@ -103,6 +110,7 @@ from planner_svc.messages import (
     SwitchReport,
     decode,
     encode,
+    error_reply,
 )
 from planner_svc.model.spec import MapSpec
 from planner_svc.record.format import CANONICAL
@@ -187,6 +195,7 @@ class PlannerService:
         self.leader: str | None = None
         self.failovers = 0
         self._lock = threading.Lock()
+        self._deciding = threading.Lock()  # decide jobs, one at a time (PlanJob.needs_exclusive)
         self._queries: dict[int, tuple[zenoh.Query, str]] = {}
         self._rid = itertools.count(1)
         self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="planner-job")
@@ -292,7 +301,7 @@ class PlannerService:
         self._pool.shutdown(wait=True, cancel_futures=True)
         self._voi_pool.shutdown(wait=True, cancel_futures=True)
         with self._lock:
-            stopping = ErrorReply("unavailable", "the planner service is stopping")
+            stopping = error_reply(Unavailable("the planner service is stopping"))
             for rid in sorted(self._queries):
                 q, key = self._queries[rid]
                 self._send(q, key, stopping)
@@ -332,13 +341,11 @@ class PlannerService:
         jobs: list[PlanJob] = []
         with self._lock:
             if query is not None and self._state != "serving":  # close() has answered the others
-                self._send(query[0], query[1], ErrorReply("unavailable", "the planner service is stopping"))
+                self._send(query[0], query[1], error_reply(Unavailable("the planner service is stopping")))
                 return []
             if self.role not in ("single", "leader"):
                 if query is not None:
-                    self._send(
-                        query[0], query[1], ErrorReply("unavailable", "this replica is not the leader")
-                    )
+                    self._send(query[0], query[1], error_reply(Unavailable("this replica is not the leader")))
                 return []
             if query is not None and isinstance(event, Inbound) and event.rid is not None:
                 self._queries[event.rid] = query
@@ -388,7 +395,11 @@ class PlannerService:
 
     def _run(self, job: PlanJob) -> None:
         try:
-            result = job.run()
+            if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
+                with self._deciding:
+                    result = job.run()
+            else:
+                result = job.run()
             self.submit(PlanFinished(self.clock(), job.job), result)
         except Exception:  # a bug: keep the worker and the service alive, and say so
             log.exception("planning job %s failed", job.job)
@@ -440,7 +451,7 @@ class PlannerService:
         except PlannerError as exc:
             if exc.code == "malformed":
                 self.malformed += 1
-            self._send(q, key, ErrorReply(exc.code, exc.message, agent))
+            self._send(q, key, error_reply(exc, agent))
             return
         rid = next(self._rid)
         self.submit(Inbound(self.clock(), agent, req, rid), query=(q, reply_key))
@@ -510,7 +521,7 @@ class PlannerService:
                 answer = get(map_id)
             self._send(q, key_of(map_id), answer)
         except PlannerError as exc:
-            self._send(q, key, ErrorReply(exc.code, exc.message))
+            self._send(q, key, error_reply(exc))
 
     def _on_voi(self, q: zenoh.Query) -> None:
         key = str(q.key_expr)
@@ -523,25 +534,23 @@ class PlannerService:
                 knowledge, version = kn.knowledge, kn.version
                 budget = self.engine.config.default_budget
         except PlannerError as exc:
-            self._send(q, key, ErrorReply(exc.code, exc.message))
+            self._send(q, key, error_reply(exc))
             return
 
         def compute() -> None:
-            from planner_svc.trial.voi import fleet_voi
-
             try:
                 report = fleet_voi(graph, knowledge, tasks, map_id=map_id, version=version, budget=budget)
                 self._send(q, self.rkeys.voi(map_id), report)
             except PlannerError as exc:
-                self._send(q, key, ErrorReply(exc.code, exc.message))
+                self._send(q, key, error_reply(exc))
             except Exception as exc:  # a bug: answer it, keep serving
                 log.exception("value of information for %s failed", map_id)
-                self._send(q, key, ErrorReply("internal", f"{type(exc).__name__}: {exc}"))
+                self._send(q, key, error_reply(InternalError(f"{type(exc).__name__}: {exc}")))
 
         try:
             self._voi_pool.submit(compute)
         except RuntimeError:
-            self._send(q, key, ErrorReply("unavailable", "the planner service is stopping"))
+            self._send(q, key, error_reply(Unavailable("the planner service is stopping")))
 
     def _on_live(self, sample: zenoh.Sample) -> None:
         try:
@@ -597,7 +606,7 @@ class PlannerService:
         try:
             first = int(q.parameters.get("from", "1") or "1")
         except ValueError:
-            self._send(q, str(q.key_expr), ErrorReply("invalid_request", "from= must be an integer"))
+            self._send(q, str(q.key_expr), error_reply(InvalidRequest("from= must be an integer")))
             return
         entries = self.log.page(first, LOG_PAGE)
         last = self.log.last
@@ -615,11 +624,11 @@ class PlannerService:
             payload = q.payload
             entry = decode(REPLICA_DECODER, None if payload is None else payload.to_bytes(), "log entry")
         except PlannerError as exc:
-            self._send(q, key, ErrorReply(exc.code, exc.message))
+            self._send(q, key, error_reply(exc))
             return
         with self._electing_state:  # not the engine lock: the leader waits for this answer
             if self.role == "leader" or entry.term < self.term:
-                self._send(q, key, ErrorReply("stale_term", f"term {entry.term} < {self.term} ({self.role})"))
+                self._send(q, key, error_reply(StaleTerm(f"term {entry.term} < {self.term} ({self.role})")))
                 return
             if entry.term > self.term:
                 self.term, self.leader = entry.term, entry.leader

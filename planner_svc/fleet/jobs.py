@@ -8,7 +8,6 @@ runs it in place.  Either way the same job gives the same outcome.
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 from typing import Literal
 
@@ -20,7 +19,6 @@ from planner_svc.model.knowledge import Config
 from planner_svc.planning.base import BudgetExceeded, Decision, Plan, Task
 from planner_svc.planning.registry import planner_from_spec
 
-_DECIDE_LOCK = threading.Lock()
 JobResult = Plan | BudgetExceeded | Decision | PlannerError
 """What a job produces: a plan or a budget outcome (plan jobs), a decision (decide jobs), or
 the typed error a planner raised."""
@@ -78,17 +76,25 @@ class PlanJob:
     config: Config | None = None
     objective: str = "safe"
 
+    @property
+    def needs_exclusive(self) -> bool:
+        """Whether this job must not run while another such job runs (a decide job: policies
+        are not thread-safe, and a cached plan's policy may be shared by several agents)."""
+        return self.kind == "decide"
+
     def run(self) -> JobResult:
-        """Compute (thread-safe: a plan job reads only immutable data; decide jobs run one at a
-        time, since a cached plan's policy may be shared by several agents).  Never raises: a planner's
+        """Compute.  A plan job reads only immutable data, so plan jobs may run at once on any
+        threads.  A decide job asks a cached plan's policy, which several agents may share and
+        which may memoise as it answers: whoever runs decide jobs on several threads serialises
+        them (:attr:`needs_exclusive`; the zenoh adapter holds one lock for them, replay runs
+        them in place).  Never raises: a planner's
         :class:`PlannerError` is returned, any other exception becomes an
         :class:`InternalError` (a planner bug, reported as ``internal``)."""
         try:
             if self.kind == "decide":
                 if self.plan is None or self.config is None:
                     raise InternalError("a decide job needs a plan and a configuration")
-                with _DECIDE_LOCK:  # a cached plan's policy may be shared; policies are not thread-safe
-                    return self.plan.policy.decide(self.config)
+                return self.plan.policy.decide(self.config)
             planner = planner_from_spec(self.planner, seed=self.seed, objective=self.objective)
             return planner.plan(self.task, self.budget)
         except PlannerError as exc:

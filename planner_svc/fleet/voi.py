@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from planner_svc.errors import PlannerError
+from planner_svc.errors import WorkBudgetExceeded
 from planner_svc.messages import AgentValue, SwitchValue, VoiReport
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.ugraph import UGraph
@@ -37,10 +37,9 @@ ZERO = 1e-9
 DEFAULT_BUDGET = 200_000
 
 
-class VoiBudgetExceeded(PlannerError):
-    """A plan needed for the value of information exceeded its budget."""
-
-    code = "budget_exceeded"
+VoiBudgetExceeded = WorkBudgetExceeded
+"""A plan needed for the value of information exceeded its budget (the declared
+``budget_exceeded`` error)."""
 
 
 def fleet_voi(

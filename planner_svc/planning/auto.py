@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.planning.base import BudgetExceeded, Plan, Planner, PlanOutcome, Task
+from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
 from planner_svc.planning.optimistic import OptimisticPlanner
 from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int
@@ -40,7 +41,8 @@ class AutoPlanner:
         exact: Planner | None = None,
     ) -> None:
         """``exact``: the exact planner to try first (the registry passes
-        ``get_planner("exact", objective=objective)``); ``None`` builds that one."""
+        ``get_planner("exact", objective=objective)``); ``None`` builds that one here, without
+        the registry (which imports this module)."""
         if fallback not in FALLBACKS:
             raise InvalidRequest(f"fallback must be one of {list(FALLBACKS)}, got {fallback!r}")
         self.seed = seed
@@ -49,10 +51,8 @@ class AutoPlanner:
         self.rollouts = check_positive_int("rollouts", rollouts)
         self.condition = check_condition(condition)
         self.objective = check_objective(objective)
-        if exact is None:
-            from planner_svc.planning.registry import get_planner
-
-            exact = get_planner("exact", objective=self.objective)
+        if exact is None:  # (what the registry's "exact" is for the objectives checked above)
+            exact = ExactPlanner(self.objective)
         self.exact = exact
 
     def _fallback(self) -> Planner:

@@ -51,7 +51,6 @@ the budget stops and returns :class:`~planner_svc.planning.base.BudgetExceeded`.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import networkx as nx
@@ -386,15 +385,32 @@ class JitSolver:
 Solver = PySolver | JitSolver | SafeSolver
 
 
+_JIT_DEFAULT = [True]
+
+
+def set_default_jit(enabled: bool) -> None:
+    """Whether planners that are not told (``jit=None``) use the compiled solver.  Called by an
+    adapter, never read from the environment here: the test suite's root ``conftest.py`` turns
+    it off for ``PLANNER_SVC_NO_JIT=1``, to run every test on the pure-Python solver."""
+    _JIT_DEFAULT[0] = bool(enabled)
+
+
 def make_solver(
-    kg: KeyGraph, budget: int | None, safe: bool = True, *, safe_objective: bool = False
+    kg: KeyGraph,
+    budget: int | None,
+    safe: bool = True,
+    *,
+    safe_objective: bool = False,
+    jit: bool | None = None,
 ) -> Solver:
     """The compiled solver when the switches fit in 62-bit masks, else the Python one
     (:class:`PySolver`, or :class:`~planner_svc.planning.safe.SafeSolver` for ``safe_objective``).
 
-    ``PLANNER_SVC_NO_JIT=1`` forces the Python solver (used by tests to compare the two).
+    ``jit=False`` forces the Python solver (tests compare the two); ``None`` follows
+    :func:`set_default_jit` (default: compiled).  The answers are the same either way.
     """
-    if kg.n_switches <= MAX_JIT_SWITCHES and os.environ.get("PLANNER_SVC_NO_JIT") != "1":
+    use_jit = _JIT_DEFAULT[0] if jit is None else jit
+    if kg.n_switches <= MAX_JIT_SWITCHES and use_jit:
         return JitSolver(kg, budget, safe, safe_objective=safe_objective)
     if safe_objective:
         return SafeSolver(kg, budget)
@@ -459,10 +475,11 @@ class ExactPlanner:
 
     name = "exact"
 
-    def __init__(self, objective: str = "safe") -> None:
+    def __init__(self, objective: str = "safe", *, jit: bool | None = None) -> None:
         if objective not in OBJECTIVES:
             raise InvalidRequest(f"unknown objective {objective!r}; choose one of {OBJECTIVES}")
         self.objective = objective
+        self.jit = jit  # None: the process default (make_solver)
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         g = task.graph
@@ -471,7 +488,7 @@ class ExactPlanner:
         kg = KeyGraph(g, task.start, task.goal, switches=used)
         if self.objective == "safe" and not (safe and all(p > 0.0 for p in kg.p_open)):
             return self._plan_safe(task, kg, budget)
-        solver = make_solver(kg, budget, safe)
+        solver = make_solver(kg, budget, safe, jit=self.jit)
         ev = 0.0
         ps = 0.0
         try:
@@ -489,7 +506,7 @@ class ExactPlanner:
         return Plan(task, policy, ev, ps, self.name, optimal, solver.expanded, self.objective)
 
     def _plan_safe(self, task: Task, kg: KeyGraph, budget: int | None) -> PlanOutcome:
-        solver = make_solver(kg, budget, safe_objective=True)
+        solver = make_solver(kg, budget, safe_objective=True, jit=self.jit)
         ev = 0.0
         ps = 0.0
         succ = 0.0

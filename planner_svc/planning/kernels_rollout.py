@@ -20,7 +20,6 @@ with strict ``<``; greedy walks take the first arc in CSR order that attains the
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
@@ -34,9 +33,10 @@ REL_TOL = 1e-9
 UNKNOWN = -1
 
 
-def _jit(fn: F) -> F:
-    """``numba.njit`` with an on-disk cache where one can be written (read-only installs compile)."""
-    if os.environ.get("PLANNER_SVC_NUMBA_CACHE", "1") != "0":
+def _jit(fn: F, *, cache: bool = True) -> F:
+    """``numba.njit`` with an on-disk cache where one can be written (read-only installs compile;
+    ``cache=False`` never writes one).  Numba's own ``NUMBA_CACHE_DIR`` says where the cache is."""
+    if cache:
         try:
             return cast(F, numba.njit(cache=True)(fn))
         except RuntimeError:  # numba found no writable cache location

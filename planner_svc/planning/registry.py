@@ -42,6 +42,7 @@ from collections.abc import Callable
 from typing import Any
 
 from planner_svc.errors import InvalidRequest
+from planner_svc.planning.auto import AutoPlanner
 from planner_svc.planning.base import Planner
 from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
@@ -72,8 +73,6 @@ def _auto(
     condition: str = "none",
     objective: str = "safe",
 ) -> Planner:
-    from planner_svc.planning.auto import AutoPlanner
-
     return AutoPlanner(
         seed,
         exact_budget,

@@ -135,8 +135,8 @@ def voi_parser() -> argparse.ArgumentParser:
 
 
 def voi_main(argv: list[str] | None = None) -> int:
+    from planner_svc.fleet.voi import fleet_voi, render
     from planner_svc.messages import VoiReport
-    from planner_svc.trial.voi import fleet_voi, render
 
     args = voi_parser().parse_args(argv)
     try:
@@ -181,7 +181,7 @@ def live_voi(map_id: str, connect: list[str] | None, prefix: str, timeout: float
     from planner_svc.bus.config import close_session, make_config, open_session
     from planner_svc.bus.keys import Keys
     from planner_svc.bus.service import ReplicaKeys
-    from planner_svc.fleet.errors import ServiceError, Unavailable
+    from planner_svc.errors import Unavailable, remote
     from planner_svc.messages import VOI_DECODER, ErrorReply, decode
 
     key = ReplicaKeys(Keys(prefix)).voi(map_id)
@@ -199,7 +199,7 @@ def live_voi(map_id: str, connect: list[str] | None, prefix: str, timeout: float
             raise Unavailable(f"voi: no answer within {timeout} s")
         answer = decode(VOI_DECODER, data, "voi")
         if isinstance(answer, ErrorReply):
-            raise ServiceError(answer.code, answer.message)
+            raise remote(answer.code, answer.message)
         return answer
     finally:
         close_session(session)

@@ -30,9 +30,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from planner_svc.errors import PlannerError
+from planner_svc.errors import PlannerError, remote
 from planner_svc.fleet.driver import SyncDriver
-from planner_svc.fleet.errors import ServiceError
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.fleet.sim import SimError, World
 from planner_svc.messages import (
@@ -192,7 +191,7 @@ class MemoryPort:
     def _ask(self, agent: str, req: AssignTask | NextAction) -> object:
         answer = self.driver.request(agent, req)
         if isinstance(answer, ErrorReply):
-            raise ServiceError(answer.code, answer.message)
+            raise remote(answer.code, answer.message)
         if answer is None:  # (auto_plan: cannot happen)
             raise PlannerError(f"no answer to {agent!r}'s {type(req).__name__}")
         return answer

@@ -34,12 +34,11 @@ from typing import Any
 
 import zenoh
 
+from planner_svc.bus.client import knowledge
 from planner_svc.bus.config import close_session, make_config, open_session
 from planner_svc.bus.service import PlannerService
-from planner_svc.client import knowledge
-from planner_svc.errors import InvalidRequest
+from planner_svc.errors import InvalidRequest, Unavailable
 from planner_svc.fleet.engine import Engine
-from planner_svc.fleet.errors import Unavailable
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.model.spec import MAP_ENCODER, MapSpec
 from planner_svc.model.ugraph import UGraph

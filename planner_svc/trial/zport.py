@@ -16,9 +16,8 @@ from typing import TypeVar
 
 import zenoh
 
-from planner_svc.client import PlannerClient
-from planner_svc.errors import PlannerError
-from planner_svc.fleet.errors import RequestTimeout, ServiceError, Unavailable
+from planner_svc.bus.client import PlannerClient
+from planner_svc.errors import PlannerError, RequestTimeout, ServiceError, Unavailable
 from planner_svc.messages import (
     STATUS_DECODER,
     Action,

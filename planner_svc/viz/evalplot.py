@@ -95,9 +95,9 @@ def plot_evaluation(report: dict[str, Any], path: str | Path) -> Path:
 
 def evaluate_command(argv: Sequence[str] | None = None) -> int:
     """``planner-svc evaluate`` with its plot: checks ``--plot`` (matplotlib, the path) before the
-    work, then runs :func:`planner_svc.planning.evaluate.evaluate_main` with this module's plot."""
+    work, then runs :func:`planner_svc.evaluate.evaluate_main` with this module's plot."""
     from planner_svc.errors import PlannerError
-    from planner_svc.planning.evaluate import build_parser, evaluate_main
+    from planner_svc.evaluate import build_parser, evaluate_main
 
     args_list = list(argv) if argv is not None else sys.argv[1:]
     known, _ = build_parser().parse_known_args(args_list)

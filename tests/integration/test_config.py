@@ -9,8 +9,7 @@ import pytest
 
 from planner_svc.bus.config import make_config
 from planner_svc.bus.keys import Keys
-from planner_svc.errors import InvalidRequest
-from planner_svc.fleet.errors import BusConfigError
+from planner_svc.errors import BusConfigError, InvalidRequest
 
 
 def get(c: object, key: str) -> object:

@@ -11,9 +11,8 @@ import msgspec
 import pytest
 
 from planner_svc.client import PlannerClient, knowledge, map_document, status, wait_for_service
-from planner_svc.errors import PlannerError
+from planner_svc.errors import PlannerError, ServiceError, Unavailable
 from planner_svc.fleet.driver import SyncDriver
-from planner_svc.fleet.errors import ServiceError, Unavailable
 from planner_svc.fleet.sim import World, walk, worlds
 from planner_svc.messages import Action, AssignTask, ErrorReply, NextAction, Notice, PlanUpdate, SwitchObs
 from planner_svc.model import load_map
@@ -230,7 +229,7 @@ def test_figure2_over_the_bus(prefix: str) -> None:
 
 
 def test_only_requests_nobody_received_are_retried() -> None:
-    from planner_svc.client import _get
+    from planner_svc.bus.client import _get
 
     class Ok:
         class payload:
@@ -256,7 +255,7 @@ def test_only_requests_nobody_received_are_retried() -> None:
 
 
 def test_the_client_takes_the_first_good_reply_without_waiting_for_the_rest() -> None:
-    from planner_svc.client import _get
+    from planner_svc.bus.client import _get
 
     def reply(data: bytes | None, error: bytes | None = None) -> object:
         def payload(b: bytes) -> object:

@@ -12,9 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from planner_svc.model import Config, loads_map
-from planner_svc.planning.base import Decision, Plan, Task
-from planner_svc.planning.evaluate import (
+from planner_svc.evaluate import (
     DecisionCache,
     EpisodeError,
     Instance,
@@ -23,6 +21,8 @@ from planner_svc.planning.evaluate import (
     run_episode,
     sample_episodes,
 )
+from planner_svc.model import Config, loads_map
+from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.registry import get_planner
 from planner_svc.viz.evalplot import evaluate_command
 from tests.randmaps import random_case

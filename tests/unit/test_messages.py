@@ -8,7 +8,7 @@ import msgspec
 import pytest
 
 from planner_svc import messages as m
-from planner_svc.fleet.errors import MalformedMessage
+from planner_svc.errors import MalformedMessage
 from planner_svc.model import load_map
 from planner_svc.schemagen import normalized_schema
 

@@ -140,7 +140,7 @@ def test_budget_is_honoured() -> None:
 
 def test_the_harness_runs_history_dependent_policies() -> None:
     """The evaluation harness passes the cost spent to a ``within`` policy."""
-    from planner_svc.planning.evaluate import DecisionCache, Instance, run_episode
+    from planner_svc.evaluate import DecisionCache, Instance, run_episode
 
     task = fig2(10, 1, 1, 1, 0.5)
     inst = Instance("fig2", task.graph, task.start, task.goal)

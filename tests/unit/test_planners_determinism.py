@@ -9,8 +9,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from planner_svc.evaluate import DecisionCache, Instance, run_episode, sample_episodes
 from planner_svc.model import load_map
-from planner_svc.planning.evaluate import DecisionCache, Instance, run_episode, sample_episodes
 from planner_svc.planning.registry import planner_from_spec
 
 CTP = Path(os.environ.get("PLANNER_SVC_CTP", Path(__file__).resolve().parents[3] / "shared/benchmarks/ctp"))

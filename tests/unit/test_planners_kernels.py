@@ -168,6 +168,5 @@ def test_kernels_compile_without_a_writable_cache(monkeypatch: pytest.MonkeyPatc
 
     fn = K._jit(add)
     assert fn(1.5, 2.0) == 3.5 and calls == [True, False]
-    monkeypatch.setenv("PLANNER_SVC_NUMBA_CACHE", "0")
     calls.clear()
-    assert K._jit(add)(1.0, 1.0) == 2.0 and calls == [False]
+    assert K._jit(add, cache=False)(1.0, 1.0) == 2.0 and calls == [False]

@@ -1,4 +1,4 @@
-"""Value of information (:mod:`planner_svc.trial.voi`) against values worked out by hand.
+"""Value of information (:mod:`planner_svc.fleet.voi`) against values worked out by hand.
 
 Figure 2 (A->B 9; A->C 2; C-D switch p 0.8, weight 3; D->B 1): from A, V = min(9, 2 + 0.8 * 4 +
 0.2 * 11) = 7.4; knowing C-D open, V = 6 (A, C, D, B); closed, V = 9.  So a report of C-D now is
@@ -11,9 +11,9 @@ import json
 
 import pytest
 
+from planner_svc.fleet.voi import fleet_voi, render
 from planner_svc.model import Knowledge, load_map
 from planner_svc.trial.commands import voi_main
-from planner_svc.trial.voi import fleet_voi, render
 
 FIG2 = load_map("planner_svc/examples/figure2.json")
 OFFICE = load_map("planner_svc/examples/office.json")
