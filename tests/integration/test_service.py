@@ -11,7 +11,7 @@ import msgspec
 import pytest
 
 from planner_svc.client import PlannerClient, knowledge, map_document, status, wait_for_service
-from planner_svc.errors import PlannerError, ServiceError, Unavailable
+from planner_svc.errors import PlannerError, PositionInconsistent, ServiceError, Unavailable, UnknownVertex
 from planner_svc.fleet.driver import SyncDriver
 from planner_svc.fleet.sim import World, walk, worlds
 from planner_svc.messages import Action, AssignTask, ErrorReply, NextAction, Notice, PlanUpdate, SwitchObs
@@ -78,10 +78,12 @@ def test_errors_are_typed_replies_and_the_service_keeps_serving(prefix: str) -> 
             with pytest.raises(ServiceError) as info:
                 c.assign("office", "lobby", "moon")
             assert info.value.code == "unknown_vertex"
+            assert isinstance(info.value, UnknownVertex)  # the declared class, across the bus
             c.assign("office", "lobby", "lab")
             with pytest.raises(ServiceError) as info:
                 c.next_action("lab", [("lab-door", True)])
             assert info.value.code == "position_inconsistent"
+            assert isinstance(info.value, PositionInconsistent)
             a = c.next_action("lobby", [("yard-gate", True)])
             assert a.kind == "move" and a.path == ("lobby", "yard")
         st = status(s, prefix=prefix)
