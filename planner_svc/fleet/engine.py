@@ -54,9 +54,7 @@ hashing of strings.
 
 from __future__ import annotations
 
-import functools
 import math
-from collections import OrderedDict
 
 import msgspec
 
@@ -76,8 +74,9 @@ from planner_svc.fleet.errors import (
     UnknownMap,
     UnknownSwitch,
 )
-from planner_svc.fleet.jobs import EngineConfig, JobResult, PlanJob, summarize
+from planner_svc.fleet.jobs import EngineConfig, JobReason, JobResult, PlanJob, summarize
 from planner_svc.fleet.knowledge import CONFLICT_POLICIES, SharedKnowledge, conflicts_with, consistent
+from planner_svc.fleet.plancache import PlanCache, cache_key
 from planner_svc.fleet.records import (
     MEMO_LIMIT,
     REL_TOL,
@@ -94,6 +93,7 @@ from planner_svc.fleet.records import (
     with_obs,
 )
 from planner_svc.fleet.states import TaskState, Trigger, step
+from planner_svc.fleet.validity import arrival, can_reach, outcome_fits
 from planner_svc.messages import (
     Action,
     AgentStatus,
@@ -151,7 +151,7 @@ class Engine:
         self.maps: dict[str, MapEntry] = {}
         self.tasks: dict[str, AgentTask] = {}
         self.jobs: dict[int, PlanJob] = {}
-        self.cache: OrderedDict[tuple[object, ...], tuple[JobResult, Memo]] = OrderedDict()
+        self.cache = PlanCache(self.config.plan_cache)
         self._valid_planners: set[tuple[str, int]] = set()
         self.events = 0
         self.jobs_started = 0
@@ -437,7 +437,7 @@ class Engine:
         job = self.jobs.pop(ev.job, None)
         if job is None:
             raise InternalError(f"plan_finished for job {ev.job}, which is not running")
-        if outcome is not None and not _outcome_fits(job, outcome):  # a bug of the caller
+        if outcome is not None and not outcome_fits(job, outcome):  # a bug of the caller
             out.append(Logged("internal", f"the outcome given for job {ev.job} is not its own: recomputed"))
             outcome = None
         if outcome is None:
@@ -451,8 +451,11 @@ class Engine:
             return
         if isinstance(outcome, Decision):
             raise InternalError(f"plan job {ev.job} produced a decision")
-        memo = self._cache_put(
-            _cache_key(job.task, job.planner, job.seed, job.budget, job.objective), outcome
+        memo = self.cache.put(
+            cache_key(
+                job.task, planner=job.planner, seed=job.seed, budget=job.budget, objective=job.objective
+            ),
+            outcome,
         )
         if task is None or not current:
             g = job.task.graph
@@ -467,20 +470,39 @@ class Engine:
             out.append(PlanDone(job.agent, job.task_id, s, False, job.job, note="the task moved on"))
             return
         task.job = None
-        self._finish(task, job.job, outcome, memo, job.task, job.knowledge_version, job.reason, False, out)
+        self._finish(
+            task,
+            job=job.job,
+            result=outcome,
+            memo=memo,
+            planned=job.task,
+            version=job.knowledge_version,
+            reason=job.reason,
+            cached=False,
+            out=out,
+        )
 
     # ------------------------------------------------------------------ planning
 
-    def _start_job(self, task: AgentTask, origin: int, reason: str, out: list[Output]) -> None:
+    def _start_job(self, task: AgentTask, origin: int, reason: JobReason, out: list[Output]) -> None:
         task.job = None  # a job still running for the task is superseded (its result is ignored)
         m = self.maps[task.map_id]
         k = self._knowledge(task)
         t = Task(m.graph, origin, task.goal, k)
-        key = _cache_key(t, task.planner, task.seed, task.budget, task.objective)
+        key = cache_key(t, planner=task.planner, seed=task.seed, budget=task.budget, objective=task.objective)
         hit = self.cache.get(key)
         if hit is not None:
-            self.cache.move_to_end(key)
-            self._finish(task, None, hit[0], hit[1], t, m.knowledge.version, reason, True, out)
+            self._finish(
+                task,
+                job=None,
+                result=hit[0],
+                memo=hit[1],
+                planned=t,
+                version=m.knowledge.version,
+                reason=reason,
+                cached=True,
+                out=out,
+            )
             return
         job = PlanJob(
             self._new_job(),
@@ -524,12 +546,13 @@ class Engine:
     def _finish(
         self,
         task: AgentTask,
+        *,
         job: int | None,
         result: JobResult,
         memo: Memo,
         planned: Task,
         version: int,
-        reason: str,
+        reason: JobReason,
         cached: bool,
         out: list[Output],
     ) -> None:
@@ -630,7 +653,7 @@ class Engine:
         assert plan is not None
         g = self.maps[task.map_id].graph
         if at == task.goal:
-            route = self._issue(task, _arrival(at), (0.0,))
+            route = self._issue(task, arrival(at), (0.0,))
             self._reply(task, rid, self._action(task, route, 0), out)
             return
         k = self._knowledge(task)
@@ -652,7 +675,7 @@ class Engine:
             r = task.route
             if r is not None and r.plan_id == plan.plan_id and at in r.path[:-1]:
                 m = self.maps[task.map_id]
-                if not m.trap_free and at not in _can_reach(g, task.goal, k, task.objective == "safe"):
+                if not m.trap_free and at not in can_reach(g, task.goal, k, task.objective == "safe"):
                     # The plan walked the agent past a one-way connection into a dead end (only
                     # objective A does that on purpose): the goal is unreachable from here.
                     d = Decision("unreachable", (at,), 0.0, 0.0, 0.0)
@@ -678,7 +701,9 @@ class Engine:
         task.pending.append(Pending(rid, "next", at))
         self._start_job(task, at, "next", out)
 
-    def _decision(self, task: AgentTask, at: int, purpose: str, rid: int | None, out: list[Output]) -> None:
+    def _decision(
+        self, task: AgentTask, at: int, purpose: JobReason, rid: int | None, out: list[Output]
+    ) -> None:
         """Get the plan's decision at ``at`` (a decision point): inline for cached policies,
         else as a decide job.  ``purpose`` ``answer`` replies to ``rid``; ``refresh`` compares
         it with the agent's route after a replan caused by others."""
@@ -750,7 +775,7 @@ class Engine:
         self,
         task: AgentTask,
         at: int,
-        purpose: str,
+        purpose: JobReason,
         rid: int | None,
         d: Decision,
         out: list[Output],
@@ -771,7 +796,7 @@ class Engine:
         reason = "cost_changed" if same_route else "route_changed"
         g = self.maps[task.map_id].graph
         ending = d.kind not in ("explore", "goal")
-        if ending and _can_reach(g, task.goal, self._knowledge(task)) & task.allowed:
+        if ending and can_reach(g, task.goal, self._knowledge(task)) & task.allowed:
             # Unreachable from the vertex where the agent last asked, which it may have left for
             # one from which the goal can still be reached (statuses that change: lifetimes, the
             # latest policy): say so, but do not end the task.  Its next request decides,
@@ -810,7 +835,7 @@ class Engine:
         agent off (a risk the plan took, or one objective A chose)."""
         m = self.maps[task.map_id]
         k = self._knowledge(task)
-        if task.start in _can_reach(m.graph, task.goal, k, task.objective == "safe"):
+        if task.start in can_reach(m.graph, task.goal, k, task.objective == "safe"):
             return "stranded_by_move"
         return "unreachable_from_start"
 
@@ -1016,33 +1041,6 @@ class Engine:
         self._next_decision += 1
         return self._next_decision - 1
 
-    def _cache_put(self, key: tuple[object, ...], result: JobResult) -> Memo:
-        """Remember ``result`` (least recently used out); returns its decision memo."""
-        memo: Memo = {}
-        if self.config.plan_cache <= 0:
-            return memo
-        self.cache[key] = (result, memo)
-        self.cache.move_to_end(key)
-        while len(self.cache) > self.config.plan_cache:
-            self.cache.popitem(last=False)
-        return memo
-
-
-@functools.lru_cache(maxsize=4096)
-def _arrival(at: int) -> Decision:
-    """The decision at the goal ``at`` (one per goal vertex, shared: a Decision is immutable)."""
-    return Decision("arrived", (at,), 0.0, 0.0, 1.0)
-
-
-def _outcome_fits(job: PlanJob, outcome: JobResult) -> bool:
-    """Could ``outcome`` be ``job``'s?  (A decision at its configuration, or a plan outcome for
-    its task; an error fits either.)"""
-    if isinstance(outcome, PlannerError):
-        return True
-    if job.kind == "decide":
-        return isinstance(outcome, Decision) and job.config is not None and outcome.path[0] == job.config.pos
-    return not isinstance(outcome, Decision) and outcome.task == job.task
-
 
 def _moved_on(pending: list[Pending]) -> list[bool]:
     """For each waiting request: is it a next-action followed by one at another vertex?"""
@@ -1056,32 +1054,6 @@ def _moved_on(pending: list[Pending]) -> list[bool]:
     return out
 
 
-def _can_reach(g: UGraph, goal: int, k: Knowledge, possible_only: bool = False) -> set[int]:
-    """The vertices from which ``goal`` can be reached if every unknown switch is open (with
-    ``possible_only``, the safe objective's reading: every unknown switch with ``p_open`` > 0)."""
-    into: list[list[int]] = [[] for _ in range(g.n_vertices)]
-    for u in range(g.n_vertices):
-        for w, _ in g.certain_out[u]:
-            into[w].append(u)
-        for w, _, s in g.switch_out[u]:
-            impossible = possible_only and g.switches[s].p_open == 0.0
-            if k.on >> s & 1 or not (k.known >> s & 1 or impossible):
-                into[w].append(u)
-    seen = {goal}
-    todo = [goal]
-    while todo:
-        for u in into[todo.pop()]:
-            if u not in seen:
-                seen.add(u)
-                todo.append(u)
-    return seen
-
-
 def _ttls(m: MapEntry, obs: tuple[SwitchObs, ...]) -> dict[int, int]:
     """The lifetimes given with observations, by switch index (checked by :meth:`Engine._observations`)."""
     return {m.switch_of[o.switch]: o.ttl_ns for o in obs if o.ttl_ns is not None}
-
-
-def _cache_key(t: Task, planner: str, seed: int, budget: int, objective: str) -> tuple[object, ...]:
-    k = t.knowledge
-    return (t.graph.digest, t.start, t.goal, k.known, k.on, planner, seed, budget, objective)

@@ -19,6 +19,13 @@ from planner_svc.model.knowledge import Config
 from planner_svc.planning.base import BudgetExceeded, Decision, Plan, Task
 from planner_svc.planning.registry import planner_from_spec
 
+JobKind = Literal["plan", "decide"]
+"""``plan``: plan a task; ``decide``: ask a plan's policy for one decision."""
+JobReason = Literal["assign", "next", "update", "answer", "refresh"]
+"""Why a job was started.  Plan jobs: ``assign`` (a new task), ``next`` (an agent asked and
+its plan no longer holds), ``update`` (knowledge learnt by others invalidated the plan).
+Decide jobs: ``answer`` (reply to a waiting request), ``refresh`` (compare a new decision with
+the route the agent walks)."""
 JobResult = Plan | BudgetExceeded | Decision | PlannerError
 """What a job produces: a plan or a budget outcome (plan jobs), a decision (decide jobs), or
 the typed error a planner raised."""
@@ -69,9 +76,9 @@ class PlanJob:
     planner: str
     seed: int
     budget: int
-    reason: str
+    reason: JobReason
     knowledge_version: int
-    kind: str = "plan"
+    kind: JobKind = "plan"
     plan: Plan | None = None
     config: Config | None = None
     objective: str = "safe"

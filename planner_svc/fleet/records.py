@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import msgspec
 
@@ -63,11 +64,15 @@ class Route(msgspec.Struct, frozen=True):
     plan_id: int
 
 
+PendingKind = Literal["assign", "next"]
+"""A waiting assign request, or a waiting next-action request."""
+
+
 class Pending(msgspec.Struct, frozen=True):
     """A request waiting for a job: ``kind`` ``assign`` or ``next`` (at vertex ``at``)."""
 
     rid: int | None
-    kind: str
+    kind: PendingKind
     at: int
 
 
@@ -150,6 +155,7 @@ __all__ = [
     "AgentTask",
     "MapEntry",
     "Pending",
+    "PendingKind",
     "PlanRec",
     "Route",
     "check_name",
