@@ -11,7 +11,8 @@ Usage::
 optimum and each planner's ratio to it; ``aaai20`` / ``aaai50`` score objective C (solvable
 worlds only, as in Bonet & Geffner's tables) on the AAAI-10 sets.  Each writes a table to
 stdout and ``DIR/NAME.json`` plus ``DIR/NAME.png`` (default ``out/``).  The instances are read
-from ``$PLANNER_SVC_CTP`` or ``../shared/benchmarks/ctp`` beside the repository.
+from ``$PLANNER_SVC_CTP_DIR`` (the variable the tests use) or ``../shared/benchmarks/ctp``
+beside the repository.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from pathlib import Path
 from planner_svc.viz.evalplot import evaluate_command
 
 ROOT = Path(__file__).resolve().parents[1]
-CTP = Path(os.environ.get("PLANNER_SVC_CTP", ROOT.parent / "shared" / "benchmarks" / "ctp"))
+CTP = Path(os.environ.get("PLANNER_SVC_CTP_DIR", ROOT.parent / "shared" / "benchmarks" / "ctp"))
 
 # The planners' settings for objective C (planning in solvable worlds, as the CTP literature does).
 C_PLANNERS = [

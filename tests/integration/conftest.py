@@ -20,9 +20,10 @@ from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService
 from planner_svc.fleet.engine import Engine
 from planner_svc.model import MapSpec, load_map
+from tests.paths import EXAMPLES
 
 _count = itertools.count()
-OFFICE = load_map("planner_svc/examples/office.json")
+OFFICE = load_map(EXAMPLES / "office.json")
 
 
 def free_port() -> int:

@@ -18,10 +18,11 @@ from planner_svc.messages import Action, AssignTask, ErrorReply, NextAction, Not
 from planner_svc.model import load_map
 from planner_svc.planning import registry
 from planner_svc.planning.base import Task
+from tests.paths import EXAMPLES
 
 from .conftest import OFFICE, running_service
 
-FIG2 = load_map("planner_svc/examples/figure2.json")
+FIG2 = load_map(EXAMPLES / "figure2.json")
 
 
 def ask_with(c: PlannerClient) -> Any:

@@ -8,7 +8,6 @@ checked too when it is present.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -16,10 +15,11 @@ import pytest
 from planner_svc.errors import MapError
 from planner_svc.model import load_map, loads_map
 from planner_svc.model.ctp import parse_ctp
+from tests.paths import CTP_DIR
 
 HERE = Path(__file__).resolve().parent
 COPIED = sorted((HERE.parent / "data" / "maps" / "ctp").glob("*.graph"))
-PUBLIC = Path(os.environ.get("PLANNER_SVC_CTP_DIR", HERE.parents[2] / "shared" / "benchmarks" / "ctp"))
+PUBLIC = CTP_DIR
 
 
 def check_instance(path: Path) -> None:

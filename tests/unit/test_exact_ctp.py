@@ -11,16 +11,16 @@ planner to 1e-9 as well.
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import pytest
 
 from planner_svc.model import load_map
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import ExactPlanner
+from tests.paths import CTP_DIR
 from tests.reference import brute_force_value, evaluate_policy, p_goal_reachable
 
-CTP = Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "ctp"
+CTP = CTP_DIR
 TABLE = CTP / "exact_5_to_7.csv"
 needs_ctp = pytest.mark.skipif(not TABLE.is_file(), reason=f"CTP benchmarks not found at {CTP}")
 

@@ -12,7 +12,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -22,10 +21,11 @@ from planner_svc.planning.base import BudgetExceeded, Plan, Task, start_outcomes
 from planner_svc.planning.exact import ExactPlanner, PySolver, relevant_switches, trap_free
 from planner_svc.planning.exact_dp import DPPlanner
 from planner_svc.planning.keygraph import KeyGraph
+from tests.paths import CTP_DIR
 from tests.randmaps import random_case
 from tests.reference import brute_force_value
 
-CTP = Path(__file__).resolve().parents[3] / "shared" / "benchmarks" / "ctp"
+CTP = CTP_DIR
 needs_ctp = pytest.mark.skipif(not CTP.is_dir(), reason=f"public CTP instances not found at {CTP}")
 
 

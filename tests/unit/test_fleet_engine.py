@@ -41,10 +41,10 @@ from planner_svc.messages import (
 )
 from planner_svc.model import load_map, loads_map
 from planner_svc.planning import registry
+from tests.paths import EXAMPLES, ctp_file
 
-OFFICE = load_map("planner_svc/examples/office.json")
-FIG2 = load_map("planner_svc/examples/figure2.json")
-CTP10 = load_map("/work/shared/benchmarks/ctp/test00_10.graph")
+OFFICE = load_map(EXAMPLES / "office.json")
+FIG2 = load_map(EXAMPLES / "figure2.json")
 
 
 def world(graph: Any, **status: bool) -> World:
@@ -207,7 +207,7 @@ def test_ctp_instances_against_published_exact_values(name: str) -> None:
     the first plan is computed once and cached; every agent then follows it."""
     from planner_svc.fleet.sim import worlds
 
-    g = load_map(f"/work/shared/benchmarks/ctp/{name}.graph")
+    g = load_map(ctp_file(f"{name}.graph"))
     d = SyncDriver()
     d.load("m", g.spec)
     goal = g.vertex_ids[-1]
@@ -354,7 +354,8 @@ def test_too_many_agents() -> None:
 
 def test_budget_exceeded_is_a_typed_outcome() -> None:
     d = SyncDriver()
-    d.load("ctp", CTP10.spec)
+    ctp10 = load_map(ctp_file("test00_10.graph"))
+    d.load("ctp", ctp10.spec)
     a = d.request("r1", AssignTask("ctp", "1", "10", budget=20))
     assert isinstance(a, TaskAssigned)
     s = a.summary
@@ -365,7 +366,7 @@ def test_budget_exceeded_is_a_typed_outcome() -> None:
         None,
         "failed",
     )
-    n = action_of(d, "r1", "1", World(CTP10, 0).observe("1"))
+    n = action_of(d, "r1", "1", World(ctp10, 0).observe("1"))
     assert (n.kind, n.reason, n.state) == ("no_plan", "budget_exceeded", "failed")
 
 

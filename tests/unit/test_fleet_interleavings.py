@@ -48,9 +48,10 @@ from planner_svc.messages import (
     TaskCancelled,
 )
 from planner_svc.model import UGraph, load_map
+from tests.paths import EXAMPLES
 from tests.randmaps import random_case
 
-OFFICE = load_map("planner_svc/examples/office.json")
+OFFICE = load_map(EXAMPLES / "office.json")
 INF = float("inf")
 
 

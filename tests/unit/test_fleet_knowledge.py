@@ -6,10 +6,9 @@ import pytest
 
 from planner_svc.fleet.knowledge import SharedKnowledge, conflicts_with
 from planner_svc.model import Knowledge, load_map
+from tests.paths import EXAMPLES
 
-G = load_map(
-    "planner_svc/examples/office.json"
-)  # switches: 0 lab-door, 1 storage-door, 2 yard-gate, 3 fire-door
+G = load_map(EXAMPLES / "office.json")  # switches: 0 lab-door, 1 storage-door, 2 yard-gate, 3 fire-door
 
 
 def test_learning_bumps_the_version_once_per_merge() -> None:

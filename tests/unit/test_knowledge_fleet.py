@@ -37,8 +37,9 @@ from planner_svc.messages import (
     encode,
 )
 from planner_svc.model import load_map, validate
+from tests.paths import EXAMPLES
 
-OFFICE = load_map("planner_svc/examples/office.json")
+OFFICE = load_map(EXAMPLES / "office.json")
 
 
 def office(policy: str = "first", **kw: Any) -> SyncDriver:

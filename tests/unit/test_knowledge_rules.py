@@ -10,8 +10,9 @@ import pytest
 
 from planner_svc.fleet.knowledge import CONFLICT_LOG, SharedKnowledge, consistent
 from planner_svc.model import Knowledge, load_map
+from tests.paths import EXAMPLES
 
-G = load_map("planner_svc/examples/office.json")
+G = load_map(EXAMPLES / "office.json")
 LOBBY, HALL_E = G.vertex("lobby"), G.vertex("hall_e")
 
 

@@ -11,8 +11,9 @@ from planner_svc import messages as m
 from planner_svc.errors import MalformedMessage
 from planner_svc.model import load_map
 from planner_svc.schemagen import normalized_schema
+from tests.paths import EXAMPLES
 
-OFFICE = load_map("planner_svc/examples/office.json")
+OFFICE = load_map(EXAMPLES / "office.json")
 
 SUMMARY = m.PlanSummary(1, "exact", "solved", "lobby", 0, True, 44.95, 1.0, "A", 3, 100)
 ACTION = m.Action(

@@ -12,8 +12,9 @@ from pathlib import Path
 from planner_svc.evaluate import DecisionCache, Instance, run_episode, sample_episodes
 from planner_svc.model import load_map
 from planner_svc.planning.registry import planner_from_spec
+from tests.paths import CTP_DIR
 
-CTP = Path(os.environ.get("PLANNER_SVC_CTP", Path(__file__).resolve().parents[3] / "shared/benchmarks/ctp"))
+CTP = CTP_DIR
 ROOT = Path(__file__).resolve().parents[2]
 SPECS = (
     "optimistic",

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -24,15 +23,14 @@ from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import ExactPlanner, trap_free
 from planner_svc.planning.registry import get_planner
+from tests.paths import CTP_DIR
 from tests.randmaps import random_case
 from tests.reference import brute_force_safe, brute_force_value, evaluate_policy
 from tests.reference import trap_free as ref_trap_free
 
 N_ONE_WAY = 450
 TOL = 1e-9
-CTP = Path(
-    os.environ.get("PLANNER_SVC_CTP_DIR", Path(__file__).resolve().parents[3] / "shared/benchmarks/ctp")
-)
+CTP = CTP_DIR
 
 
 def close(a: float, b: float) -> bool:

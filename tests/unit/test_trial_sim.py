@@ -20,8 +20,9 @@ from planner_svc.trial.fleetsim import draw, make_tasks, memory_trial
 from planner_svc.trial.harness import TrialOptions, memory_report
 from planner_svc.trial.plot import plot_trial
 from planner_svc.trial.report import TrialReport, render
+from tests.paths import EXAMPLES
 
-OFFICE = load_map("planner_svc/examples/office.json")
+OFFICE = load_map(EXAMPLES / "office.json")
 TASKS = [
     ("a0", "lobby", "lab"),
     ("a1", "stairs", "lobby"),

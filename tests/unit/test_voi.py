@@ -14,9 +14,10 @@ import pytest
 from planner_svc.fleet.voi import fleet_voi, render
 from planner_svc.model import Knowledge, load_map
 from planner_svc.trial.commands import voi_main
+from tests.paths import EXAMPLES
 
-FIG2 = load_map("planner_svc/examples/figure2.json")
-OFFICE = load_map("planner_svc/examples/office.json")
+FIG2 = load_map(EXAMPLES / "figure2.json")
+OFFICE = load_map(EXAMPLES / "office.json")
 A, B, C = FIG2.vertex("A"), FIG2.vertex("B"), FIG2.vertex("C")
 
 
