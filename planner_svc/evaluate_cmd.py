@@ -1,4 +1,4 @@
-"""``planner-svc evaluate``: the command around :mod:`planner_svc.planning.evaluate` (an adapter).
+"""``planner-svc evaluate``: the command around :mod:`planner_svc.evaluate` (an adapter).
 
 The harness itself is pure: it measures decision times but prints nothing.  This module parses
 the command line, refuses what it can before any work starts (planner specs, maps, an optional
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from planner_svc import _jit
 from planner_svc.cliutil import Parser, UsageError, output_file, positive_int, run
-from planner_svc.planning.evaluate import (
+from planner_svc.evaluate import (
     DISTRIBUTIONS,
     _json_default,
     build_report,

@@ -11,18 +11,18 @@ import msgspec
 import pytest
 
 from planner_svc.client import PlannerClient, knowledge, map_document, status, wait_for_service
-from planner_svc.errors import PlannerError
+from planner_svc.errors import PlannerError, PositionInconsistent, ServiceError, Unavailable, UnknownVertex
 from planner_svc.fleet.driver import SyncDriver
-from planner_svc.fleet.errors import ServiceError, Unavailable
 from planner_svc.fleet.sim import World, walk, worlds
 from planner_svc.messages import Action, AssignTask, ErrorReply, NextAction, Notice, PlanUpdate, SwitchObs
 from planner_svc.model import load_map
 from planner_svc.planning import registry
 from planner_svc.planning.base import Task
+from tests.paths import EXAMPLES
 
 from .conftest import OFFICE, running_service
 
-FIG2 = load_map("planner_svc/examples/figure2.json")
+FIG2 = load_map(EXAMPLES / "figure2.json")
 
 
 def ask_with(c: PlannerClient) -> Any:
@@ -79,10 +79,12 @@ def test_errors_are_typed_replies_and_the_service_keeps_serving(prefix: str) -> 
             with pytest.raises(ServiceError) as info:
                 c.assign("office", "lobby", "moon")
             assert info.value.code == "unknown_vertex"
+            assert isinstance(info.value, UnknownVertex)  # the declared class, across the bus
             c.assign("office", "lobby", "lab")
             with pytest.raises(ServiceError) as info:
                 c.next_action("lab", [("lab-door", True)])
             assert info.value.code == "position_inconsistent"
+            assert isinstance(info.value, PositionInconsistent)
             a = c.next_action("lobby", [("yard-gate", True)])
             assert a.kind == "move" and a.path == ("lobby", "yard")
         st = status(s, prefix=prefix)
@@ -230,7 +232,7 @@ def test_figure2_over_the_bus(prefix: str) -> None:
 
 
 def test_only_requests_nobody_received_are_retried() -> None:
-    from planner_svc.client import _get
+    from planner_svc.bus.client import _get
 
     class Ok:
         class payload:
@@ -256,7 +258,7 @@ def test_only_requests_nobody_received_are_retried() -> None:
 
 
 def test_the_client_takes_the_first_good_reply_without_waiting_for_the_rest() -> None:
-    from planner_svc.client import _get
+    from planner_svc.bus.client import _get
 
     def reply(data: bytes | None, error: bytes | None = None) -> object:
         def payload(b: bytes) -> object:

@@ -12,10 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from planner_svc.evaluate_cmd import evaluate_main
-from planner_svc.model import Config, loads_map
-from planner_svc.planning.base import Decision, Plan, Task
-from planner_svc.planning.evaluate import (
+from planner_svc.evaluate import (
     DecisionCache,
     EpisodeError,
     Instance,
@@ -24,6 +21,9 @@ from planner_svc.planning.evaluate import (
     run_episode,
     sample_episodes,
 )
+from planner_svc.evaluate_cmd import evaluate_main
+from planner_svc.model import Config, loads_map
+from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.registry import get_planner
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy, p_goal_reachable
