@@ -1,4 +1,4 @@
-"""The recording format, ``planner-svc/recording@1``: what is in a file, and how it evolves.
+"""The recording format, ``planner-svc/recording@2``: what is in a file, and how it evolves.
 
 Layout of one file (an MCAP file; a rotated recording is several, one per *segment*)
 -------------------------------------------------------------------------------------
@@ -12,7 +12,7 @@ official ``mcap`` writer in compressed chunks with chunk and message indexes
 - Metadata ``run`` (first record after the header), string values:
 
   ================== ==========================================================================
-  ``format``         ``planner-svc/recording@1`` (:data:`FORMAT`)
+  ``format``         ``planner-svc/recording@2`` (:data:`FORMAT`; ``@1`` files are still read)
   ``software``       the planner-svc version that wrote the file
   ``protocol``       the bus message contract (:data:`planner_svc.messages.PROTOCOL`)
   ``run_id``         the same in every segment of one recording
@@ -45,6 +45,19 @@ official ``mcap`` writer in compressed chunks with chunk and message indexes
 
 The JSON of every record is written with :data:`CANONICAL` (msgspec, deterministic order), so
 the ``output`` bytes inside an :class:`OutputRecord` are exactly what a replay compares.
+
+Times that JavaScript reads exactly (``@2``)
+--------------------------------------------
+Every ``time_ns`` of today exceeds 2^53, so a JavaScript reader (Foxglove, ``JSON.parse``)
+rounds the integer to the nearest representable double (a few hundred nanoseconds off).  From
+format ``@2`` on, every :class:`EventRecord` and :class:`OutputRecord` also carries the event's
+time as Foxglove's ``time`` type, ``{"sec": S, "nsec": N}`` (:class:`Time`: ``S`` whole seconds,
+``0 <= N < 10^9``, ``S * 10^9 + N == time_ns``), two integers far below 2^53.  The nanosecond
+integer stays where it was (inside ``event``), so Python readers and older tools are unchanged;
+the reader checks that the two agree.  ``@1`` files have no ``time`` and are still read.
+Times *inside* events and outputs (an agent's ``SwitchReport.time_ns``, a knowledge
+``SwitchState.time_ns`` or ``expires_ns``) are part of the bus protocol and stay nanosecond
+integers; only the envelope's copy of the event time is JavaScript-exact.
 
 Versioning
 ----------
@@ -80,7 +93,7 @@ from planner_svc.messages import Action, Event, Output, PlanUpdate, SendReply, S
 from planner_svc.record.errors import RecordingError, RecordingTooNew
 
 FORMAT_NAME = "planner-svc/recording"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 FORMAT = f"{FORMAT_NAME}@{FORMAT_VERSION}"
 """The format this code writes; it reads every version up to it."""
 
@@ -100,23 +113,47 @@ CANONICAL = msgspec.json.Encoder(order="deterministic")
 _SORTED = msgspec.json.Encoder(order="sorted")
 
 
-class EventRecord(msgspec.Struct, frozen=True):
+NS_PER_SEC = 1_000_000_000
+
+
+class Time(msgspec.Struct, frozen=True):
+    """A time as Foxglove's ``time`` type: ``sec`` whole seconds and ``nsec`` nanoseconds
+    (``0 <= nsec < 10^9``), both exact in JavaScript (module doc, format ``@2``)."""
+
+    sec: int
+    nsec: int
+
+    @staticmethod
+    def of(time_ns: int) -> Time:
+        sec, nsec = divmod(time_ns, NS_PER_SEC)
+        return Time(sec, nsec)
+
+    @property
+    def ns(self) -> int:
+        return self.sec * NS_PER_SEC + self.nsec
+
+
+class EventRecord(msgspec.Struct, frozen=True, omit_defaults=True):
     """One event the engine acted on: ``seq`` (1, 2, ... over the whole recording), how many
-    outputs it produced (``outputs``: the :class:`OutputRecord` that follow), and the event."""
+    outputs it produced (``outputs``: the :class:`OutputRecord` that follow), the event, and
+    (format ``@2``) ``time``, the event's ``time_ns`` as ``{sec, nsec}``."""
 
     seq: int
     outputs: int
     event: Event
+    time: Time | None = None
 
 
-class OutputRecord(msgspec.Struct, frozen=True):
+class OutputRecord(msgspec.Struct, frozen=True, omit_defaults=True):
     """One output: ``seq`` (1, 2, ... over the recording), the ``event`` seq that produced it,
-    its ``index`` among that event's outputs (from 0), and the output."""
+    its ``index`` among that event's outputs (from 0), the output, and (format ``@2``) ``time``,
+    its event's ``time_ns`` as ``{sec, nsec}``."""
 
     seq: int
     event: int
     index: int
     output: Output
+    time: Time | None = None
 
 
 class RawOutputRecord(msgspec.Struct, frozen=True):
@@ -126,6 +163,7 @@ class RawOutputRecord(msgspec.Struct, frozen=True):
     event: int
     index: int
     output: msgspec.Raw
+    time: Time | None = None
 
 
 EVENT_RECORD_DECODER = msgspec.json.Decoder(EventRecord)

@@ -37,12 +37,14 @@ from planner_svc.record.format import (
     FILE_SUFFIX,
     MAP_METADATA,
     MESSAGE_ENCODING,
+    NS_PER_SEC,
     OUTPUT_SCHEMA,
     OUTPUTS_TOPIC,
     RAW_OUTPUT_DECODER,
     RECOVERED_METADATA,
     RUN_METADATA,
     SCHEMA_ENCODING,
+    Time,
     config_from_json,
     parse_format,
 )
@@ -173,6 +175,7 @@ class Segment:
         n = 0
         last_time = -1
         newer = _newer(self.run.software)
+        version = self.run.version
         stream = McapRecords(self.path)
         try:
             for rec in guarded(stream, where):
@@ -186,13 +189,14 @@ class Segment:
                                 f" {out.index}) is out of place (corrupt)"
                             )
                         _check_times(rec, out.seq, current, stream, where)
+                        _check_time(out.time, current.event.time_ns, out.seq, version, stream, where)
                         current.outputs.append(bytes(out.output))
                         continue
                     if topic != EVENTS_TOPIC:
                         continue  # another channel: not ours to replay
                     if current is not None:
                         yield current
-                    current = _decode_event(rec, stream, where, newer)
+                    current = _decode_event(rec, stream, where, newer, version)
                     if current.log_time < last_time:
                         raise RecordingError(
                             f"{where}: {stream.where()}: event {current.seq} goes back in time (log time"
@@ -245,6 +249,8 @@ def guarded(stream: McapRecords, where: str) -> Iterator[Any]:
 
 
 _ENVELOPES = {EVENT_SCHEMA: ("seq", "outputs", "event"), OUTPUT_SCHEMA: ("seq", "event", "index", "output")}
+_TIMED = ("time",)
+"""The envelope fields that format ``@2`` adds (:mod:`.format`: times JavaScript reads exactly)."""
 
 
 def check_schema(channel: Channel, schema: Schema | None, run: RunInfo, where: str) -> None:
@@ -268,8 +274,9 @@ def check_schema(channel: Channel, schema: Schema | None, run: RunInfo, where: s
     except (ValueError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{where}: schema {want!r} is not JSON ({exc})") from None
     props = doc.get("properties") if isinstance(doc, dict) else None
-    if doc.get("type") != "object" or not isinstance(props, dict) or not set(_ENVELOPES[want]) <= set(props):
-        raise RecordingError(f"{where}: schema {want!r} is not the {want} schema (fields {_ENVELOPES[want]})")
+    fields = _ENVELOPES[want] + (_TIMED if run.version >= 2 else ())
+    if doc.get("type") != "object" or not isinstance(props, dict) or not set(fields) <= set(props):
+        raise RecordingError(f"{where}: schema {want!r} is not the {want} schema (fields {fields})")
 
 
 def _newer(software: str) -> bool:
@@ -289,7 +296,24 @@ def _check_times(rec: Message, seq: int, e: Entry, stream: McapRecords, where: s
         )
 
 
-def _decode_event(rec: Message, stream: McapRecords, where: str, newer: bool) -> Entry:
+def _check_time(
+    time: Time | None, time_ns: int, seq: int, version: int, stream: McapRecords, where: str
+) -> None:
+    """Format ``@2``: the record's ``{sec, nsec}`` is its event's ``time_ns``; ``@1``: no such field."""
+    if version < 2:
+        if time is not None:
+            raise RecordingError(
+                f"{where}: {stream.where()}: record {seq} has a time field, which format @1 has not"
+            )
+        return
+    if time is None or not 0 <= time.nsec < NS_PER_SEC or time.ns != time_ns:
+        raise RecordingError(
+            f"{where}: {stream.where()}: record {seq} has time {time} but its event's time_ns is {time_ns}"
+            " (corrupt)"
+        )
+
+
+def _decode_event(rec: Message, stream: McapRecords, where: str, newer: bool, version: int) -> Entry:
     try:
         r = EVENT_RECORD_DECODER.decode(rec.data)
     except msgspec.DecodeError as exc:
@@ -299,6 +323,7 @@ def _decode_event(rec: Message, stream: McapRecords, where: str, newer: bool) ->
             f"{where}: {stream.where()}: event {r.seq} has time {r.event.time_ns} and {r.outputs} outputs"
             " (negative: corrupt)"
         )
+    _check_time(r.time, r.event.time_ns, r.seq, version, stream, where)
     return Entry(r.seq, rec.log_time, r.event, r.outputs)
 
 

@@ -91,6 +91,7 @@ from planner_svc.record.format import (
     FORMAT,
     MAP_METADATA,
     MESSAGE_ENCODING,
+    NS_PER_SEC,
     OUTPUT_SCHEMA,
     OUTPUTS_TOPIC,
     RUN_METADATA,
@@ -215,6 +216,24 @@ class Recorder:
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
 
+    def continue_at(
+        self, *, segment: int, events: int, outputs: int, last_time: int, maps: Mapping[str, str]
+    ) -> None:
+        """Continue a recorded run instead of starting one (:mod:`.resume`; give the run's
+        ``run_id`` to the constructor): the next event opens segment ``segment + 1``, and
+        event and output numbers go on after ``events`` and ``outputs``, log times from
+        ``last_time``.  Only before the first event (raises :class:`InvalidRequest`)."""
+        with self._lock:
+            if self._writer is not None or self.paths or self.events or self._stream_sink is not None:
+                raise InvalidRequest(
+                    "a recorder continues a run only into a directory, before its first event"
+                )
+            self._segment = segment
+            self.events = events
+            self.outputs = outputs
+            self._last_time = last_time
+            self._maps = dict(maps)
+
     # ------------------------------------------------------------------ recording
 
     takes_answers = True
@@ -293,14 +312,15 @@ class Recorder:
         with less work.  A reply whose answer is given in ``answers`` is framed around those bytes
         (:class:`SendReply`'s fields in order: its tag, ``rid``, ``agent``, ``answer``)."""
         encode = CANONICAL.encode
+        time = b'"time":{"sec":%d,"nsec":%d}}' % divmod(event.time_ns, NS_PER_SEC)  # (format @2)
         data = []
         for i, o in enumerate(outputs):
             if answers is not None and type(o) is SendReply and (a := answers[i]) is not None:
                 body = b'{"type":"reply","rid":%d,"agent":%b,"answer":%b}' % (o.rid, encode(o.agent), a)
             else:
                 body = encode(o)
-            data.append(b'{"seq":%d,"event":%d,"index":%d,"output":%b}' % (oseq + i, seq, i, body))
-        return b'{"seq":%d,"outputs":%d,"event":%b}' % (seq, len(outputs), encode(event)), data
+            data.append(b'{"seq":%d,"event":%d,"index":%d,"output":%b,%b' % (oseq + i, seq, i, body, time))
+        return b'{"seq":%d,"outputs":%d,"event":%b,%b' % (seq, len(outputs), encode(event), time), data
 
     def _drain(self) -> None:
         """Encode the deferred events into the writer (policies other than flush_every 1)."""

@@ -20,9 +20,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 
 from planner_svc.record import Recorder, RecordOptions
+from planner_svc.record.format import EVENTS_TOPIC, OUTPUTS_TOPIC
 from planner_svc.record.mcapread import Channel, McapRecords, Message, Metadata, Schema
 from tests.unit.test_record_writer import fleet_run, record
 
@@ -72,8 +74,9 @@ def js_dir() -> Path:
     return d
 
 
-def node_read(js_dir: Path, path: Path, stream: bool = False) -> dict[str, Any]:
-    args = ["node", str(js_dir / SCRIPT), str(path), *(["--stream"] if stream else [])]
+def node_read(js_dir: Path, path: Path, stream: bool = False, times: bool = False) -> dict[str, Any]:
+    mode = ["--stream"] if stream else ["--times"] if times else []
+    args = ["node", str(js_dir / SCRIPT), str(path), *mode]
     p = subprocess.run(args, capture_output=True, text=True, timeout=120, check=False)
     assert p.returncode == 0, p.stderr
     out: dict[str, Any] = json.loads(p.stdout)
@@ -179,3 +182,27 @@ def test_mcap_core_reads_a_finished_file_that_was_not_compacted(js_dir: Path, tm
     )
     streamed = node_read(js_dir, path, stream=True)
     assert streamed["done"] and streamed["error"] is None and streamed["counted"] == n == py["counted"]
+
+
+def test_mcap_core_reads_every_format_2_time_exactly(js_dir: Path, tmp_path: Path) -> None:
+    """Format @2: JavaScript gets each record's time exactly from ``{sec, nsec}`` (two safe
+    integers), where ``JSON.parse`` of the nanosecond integer rounds it.  The expected times are
+    the events' own ``time_ns`` (today's epoch range, odd nanoseconds), not what our reader says."""
+    d = fleet_run()
+    base = 1_765_432_109_876_543_211  # > 2^53: a double cannot hold it
+    events = [msgspec.structs.replace(ev, time_ns=base + 1_000_003 * i) for i, ev in enumerate(d.events)]
+    rec = Recorder(tmp_path, d.engine.config, options=RecordOptions())
+    for ev, outs in zip(events, d.outputs, strict=True):
+        rec(ev, outs)
+    rec.close()
+    (path,) = rec.paths
+    js = node_read(js_dir, path, times=True)
+    want_events = [str(ev.time_ns) for ev in events]
+    want_outputs = [str(ev.time_ns) for ev, outs in zip(events, d.outputs, strict=True) for _ in outs]
+    got = {topic: [t for t in js["times"] if t["topic"] == topic] for topic in (EVENTS_TOPIC, OUTPUTS_TOPIC)}
+    assert [t["time"] for t in got[EVENTS_TOPIC]] == want_events
+    assert [t["time"] for t in got[OUTPUTS_TOPIC]] == want_outputs
+    assert all(t["time"] == t["publishTime"] for t in js["times"])  # MCAP's own uint64 agrees
+    # ... and the plain integer is what JavaScript cannot read: JSON.parse rounds it
+    parsed = [t["parsedTimeNs"] for t in got[EVENTS_TOPIC]]
+    assert sum(int(p) != ev.time_ns for p, ev in zip(parsed, events, strict=True)) > len(events) // 2

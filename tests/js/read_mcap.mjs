@@ -6,6 +6,10 @@
 //   node read_mcap.mjs FILE            the indexed reader (a finished file: summary and index)
 //   node read_mcap.mjs FILE --stream   the streaming reader, in file order (also a file whose
 //                                      writer was killed: reading stops at the cut, "error" says why)
+//   node read_mcap.mjs FILE --times    the indexed reader, and "times": per message in log-time order,
+//                                      its {sec, nsec} (format @2) as exact nanoseconds (BigInt, as a
+//                                      string), the MCAP publish time (BigInt, string), and the
+//                                      event's time_ns as JSON.parse reads it (a double)
 import { createHash } from "node:crypto";
 import { open, readFile } from "node:fs/promises";
 
@@ -49,10 +53,26 @@ class Tally {
     const last = this.lastSeq[topic];
     if (last !== undefined && m.sequence <= last) this.sequencesIncrease = false;
     this.lastSeq[topic] = m.sequence;
+    let doc;
     try {
-      JSON.parse(text.decode(m.data));
+      doc = JSON.parse(text.decode(m.data));
     } catch {
       this.jsonOk = false;
+      return;
+    }
+    if (this.times) {
+      const t = doc.time;
+      const exact =
+        t && Number.isSafeInteger(t.sec) && Number.isSafeInteger(t.nsec)
+          ? (BigInt(t.sec) * 1000000000n + BigInt(t.nsec)).toString()
+          : null;
+      this.times.push({
+        topic,
+        seq: doc.seq,
+        time: exact,
+        publishTime: m.publishTime.toString(),
+        parsedTimeNs: doc.event?.time_ns ?? null,
+      });
     }
   }
 }
@@ -71,6 +91,7 @@ async function indexed(path) {
     const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers });
     const channels = new Map([...reader.channelsById].map(([id, c]) => [id, c.topic]));
     const tally = new Tally(channels);
+    if (withTimes) tally.times = [];
     for await (const m of reader.readMessages()) tally.add(m);
     const metadata = [];
     for await (const m of reader.readMetadata()) {
@@ -93,6 +114,7 @@ async function indexed(path) {
       },
       counted: tally.counted,
       jsonOk: tally.jsonOk,
+      ...(withTimes ? { times: tally.times } : {}),
     };
   } finally {
     await fh.close();
@@ -129,8 +151,9 @@ async function stream(path) {
 }
 
 const [path, mode] = process.argv.slice(2);
+const withTimes = mode === "--times";
 if (!path) {
-  console.error("usage: node read_mcap.mjs FILE [--stream]");
+  console.error("usage: node read_mcap.mjs FILE [--stream | --times]");
   process.exit(2);
 }
 const result = mode === "--stream" ? await stream(path) : await indexed(path);

@@ -23,6 +23,7 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
+from planner_svc.record.format import FORMAT
 from replay.cli import main
 from tests.unit.test_record_writer import fleet_run, record
 
@@ -187,14 +188,27 @@ def test_foreign_future_and_mangled_records(tmp_path: Path, capsys: pytest.Captu
         assert c == 2 and err.startswith(f"error [{code}]: ") and len(err.strip().splitlines()) == 1, err
 
     refused(b"PK\x03\x04 a zip file, not a recording", "recording_invalid")
-    refused(data.replace(b"planner-svc/recording@1", b"planner-svc/recording@9", 1), "recording_too_new")
-    refused(data.replace(b"planner-svc/recording@1", b"planner-svc/recording@0", 1), "recording_invalid")
-    refused(data.replace(b"planner-svc/recording@1", b"rosbag2/recording@1", 1), "recording_invalid")
+    fmt = FORMAT.encode()
+    assert fmt in data
+    refused(data.replace(fmt, b"planner-svc/recording@9", 1), "recording_too_new")
+    refused(data.replace(fmt, b"planner-svc/recording@0", 1), "recording_invalid")
+    refused(data.replace(fmt, b"rosbag2/recording@2", 1), "recording_invalid")
     # (these change bytes but not lengths: the data CRC of a finished file refuses them; the
     # live file, cut before its summary, has no CRC, and the record's own check refuses them)
     i = data.index(b'"agent":"a"')
     cut = data.rfind(b"\x05", 0, len(data) - 2000)  # a live file without its summary
-    for blob in (data[:i] + b'"agenu":"a"' + data[i + 11 :], data[: i + 9] + b"\xff" + data[i + 10 :]):
+    # format @2: a {sec, nsec} that is not the event's time_ns, or a time field in an @1 file
+    j = data.index(b'"time":{"sec":') + len(b'"time":{"sec":')
+    k = data.index(b'"nsec":', j) + len(b'"nsec":')
+    digit = b"%d" % ((int(data[j : j + 1]) + 1) % 10)
+    blobs = (
+        data[:i] + b'"agenu":"a"' + data[i + 11 :],
+        data[: i + 9] + b"\xff" + data[i + 10 :],
+        data[:j] + digit + data[j + 1 :],
+        data[:k] + b"-" + data[k + 1 :],
+        data.replace(fmt, b"planner-svc/recording@1"),
+    )
+    for blob in blobs:
         refused(blob, "recording_invalid")
         for cmd in ("check", "info", "export"):
             bad.write_bytes(blob[:cut])

@@ -17,9 +17,11 @@ from planner_svc.record import Recorder, RecordingError, RecordingIncomplete, Re
 from planner_svc.record.format import (
     CANONICAL,
     EVENT_SCHEMA,
+    FORMAT_VERSION,
     OUTPUT_SCHEMA,
     EventRecord,
     OutputRecord,
+    Time,
     record_schema,
 )
 from planner_svc.record.mcapread import McapRecords, Message
@@ -61,15 +63,40 @@ def craft(
     return path
 
 
-def _envelopes(n: int) -> list[tuple[bytes, list[bytes]]]:
+def _envelopes(n: int, version: int = FORMAT_VERSION) -> list[tuple[bytes, list[bytes]]]:
+    """The first ``n`` events of the fleet run as format ``version`` writes them (``@2``: with
+    the event's time as ``{sec, nsec}``)."""
     d = fleet_run()
     out = []
     k = 0
     for i, (ev, outs) in enumerate(zip(d.events[:n], d.outputs[:n], strict=True)):
-        rec = [CANONICAL.encode(OutputRecord(k + j + 1, i + 1, j, o)) for j, o in enumerate(outs)]
+        t = Time.of(ev.time_ns) if version >= 2 else None
+        rec = [CANONICAL.encode(OutputRecord(k + j + 1, i + 1, j, o, t)) for j, o in enumerate(outs)]
         k += len(outs)
-        out.append((CANONICAL.encode(EventRecord(i + 1, len(outs), ev)), rec))
+        out.append((CANONICAL.encode(EventRecord(i + 1, len(outs), ev, t)), rec))
     return out
+
+
+def test_format_1_without_times_reads_and_format_2_needs_its_times(tmp_path: Path) -> None:
+    """``@1`` envelopes have no ``time``; ``@2`` ones must carry the event's exact time."""
+    old = _run_meta(format="planner-svc/recording@1")
+    (r,) = open_recordings([craft(tmp_path / "v1.mcap", old, _envelopes(6, version=1))])
+    assert r.run.version == 1 and len(list(r.entries())) == 6
+    (r,) = open_recordings([craft(tmp_path / "v2.mcap", _run_meta(), _envelopes(6))])
+    assert r.run.version == 2 and [e.event for e in r.entries()] == fleet_run().events[:6]
+    for name, meta, env in (
+        ("v2-untimed", _run_meta(), _envelopes(6, version=1)),
+        ("v1-timed", old, _envelopes(6)),
+    ):
+        (r,) = open_recordings([craft(tmp_path / f"{name}.mcap", meta, env)])
+        with pytest.raises(RecordingError, match="time"):
+            list(r.entries())
+    ev, outs = _envelopes(1)[0]
+    doc = json.loads(ev)
+    doc["time"]["nsec"] += 1  # one nanosecond off its event's time_ns
+    (r,) = open_recordings([craft(tmp_path / "off.mcap", _run_meta(), [(json.dumps(doc).encode(), outs)])])
+    with pytest.raises(RecordingError, match="corrupt"):
+        list(r.entries())
 
 
 def test_a_file_cut_anywhere_reads_as_a_prefix_of_complete_events(tmp_path: Path) -> None:
@@ -152,9 +179,9 @@ def test_files_that_are_not_recordings_or_are_too_new(tmp_path: Path) -> None:
         open_recordings([craft(tmp_path / "other.mcap", _run_meta(format="rosbag@3"), [])])
     with pytest.raises(RecordingTooNew) as too_new:
         open_recordings(
-            [craft(tmp_path / "new.mcap", _run_meta(format="planner-svc/recording@2", software="9.0"), [])]
+            [craft(tmp_path / "new.mcap", _run_meta(format="planner-svc/recording@3", software="9.0"), [])]
         )
-    assert "planner-svc/recording@2 by planner-svc 9.0" in str(too_new.value) and "upgrade" in str(
+    assert "planner-svc/recording@3 by planner-svc 9.0" in str(too_new.value) and "upgrade" in str(
         too_new.value
     )
     cfg = json.loads(_run_meta()["engine_config"])

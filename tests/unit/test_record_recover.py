@@ -20,7 +20,7 @@ from planner_svc.record import (
     recover,
 )
 from planner_svc.record.errors import RecordingBusy
-from planner_svc.record.format import CANONICAL, OutputRecord, config_from_json
+from planner_svc.record.format import CANONICAL, OutputRecord, Time, config_from_json
 from replay.check import check
 from replay.cli import main as replay_main
 from tests.unit.test_record_writer import fleet_run, record
@@ -77,7 +77,7 @@ def test_recover_to_another_file_and_drop_an_event_cut_mid_way(tmp_path: Path) -
     (path,) = rec.paths
     i = next(i for i, outs in enumerate(d.outputs) if i > 3 and len(outs) >= 2)
     first = sum(map(len, d.outputs[:i])) + 1  # the output seq of event i+1's first output
-    envelope = CANONICAL.encode(OutputRecord(first, i + 1, 0, d.outputs[i][0]))
+    envelope = CANONICAL.encode(OutputRecord(first, i + 1, 0, d.outputs[i][0], Time.of(d.events[i].time_ns)))
     data = path.read_bytes()
     at = data.index(envelope) + len(envelope)  # the end of that message record
     cut = tmp_path / "cut" / path.name

@@ -511,7 +511,7 @@ def test_the_fast_envelopes_are_what_msgspec_writes(answers: bool) -> None:
     exactly ``CANONICAL.encode(EventRecord(...))`` and ``OutputRecord(...)``, also when the
     service hands it the replies' JSON (``answers``: what it sends, encoded once)."""
     from planner_svc.messages import SendReply
-    from planner_svc.record.format import EventRecord, OutputRecord
+    from planner_svc.record.format import EventRecord, OutputRecord, Time
 
     d = fleet_run()
     buf = io.BytesIO()
@@ -528,10 +528,11 @@ def test_the_fast_envelopes_are_what_msgspec_writes(answers: bool) -> None:
     want = []
     k = 0
     for i, (ev, outs) in enumerate(zip(d.events, d.outputs, strict=True)):
-        want.append((EVENTS_TOPIC, CANONICAL.encode(EventRecord(i + 1, len(outs), ev))))
+        t = Time.of(ev.time_ns)  # (format @2: the event's time, JavaScript-exact)
+        want.append((EVENTS_TOPIC, CANONICAL.encode(EventRecord(i + 1, len(outs), ev, t))))
         for j, o in enumerate(outs):
             k += 1
-            want.append((OUTPUTS_TOPIC, CANONICAL.encode(OutputRecord(k, i + 1, j, o))))
+            want.append((OUTPUTS_TOPIC, CANONICAL.encode(OutputRecord(k, i + 1, j, o, t))))
     assert msgs == want
 
 

@@ -51,7 +51,7 @@ def test_info_counts_what_the_run_did(recorded: Path, capsys: pytest.CaptureFixt
     assert s["events_by_type"]["map_loaded"] == 3 and s["events_by_type"]["plan_finished"] >= 5
     assert s["errors_by_code"].get("unknown_vertex") == 1 and s["errors_by_code"].get("no_active_task") == 1
     assert [m["map"] for m in s["maps"]] == ["office", "figure2"]
-    assert s["seeds"] == {"world": 3} and s["format"] == "planner-svc/recording@1"
+    assert s["seeds"] == {"world": 3} and s["format"] == "planner-svc/recording@2"
     assert s["files"][0]["finished"] and s["time"]["first_ns"] <= s["time"]["last_ns"]
     assert cli.main(["info", str(recorded)]) == 0
     text = capsys.readouterr().out
