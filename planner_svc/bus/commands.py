@@ -23,12 +23,19 @@ and the others pay almost nothing; 0: every 1024 events),
 ``--record-fsync`` also syncs to disk; finished files are compacted (indexed, compressed with
 ``--record-compression``) unless ``--record-no-compact``.
 
+``serve --record DIR --resume`` continues the run recorded in ``DIR`` (:mod:`planner_svc.record.resume`):
+the engine is rebuilt by replaying the recording (refused, exit 2, if it is damaged, too new,
+written by a live process, or recorded with another engine configuration than the flags give),
+recording continues the same run in a new segment, and planning jobs that never finished are
+started again.  With no recording in ``DIR`` yet it starts a new run (a first start).
+
 Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import math
 import os
@@ -60,6 +67,8 @@ from planner_svc.messages import Action, PlanUpdate, TaskAssigned
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.spec import MapSpec
 from planner_svc.model.ugraph import UGraph
+from planner_svc.record.format import canonical_config
+from planner_svc.record.resume import ResumePoint, has_recording, resume
 from planner_svc.record.writer import MIB, Recorder, RecordOptions
 
 EXAMPLES = ("office", "figure2")
@@ -221,7 +230,46 @@ def serve_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
     _record_args(ap, env_default=True)
+    ap.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run recorded in the --record directory: rebuild the state by replaying it",
+    )
     return ap
+
+
+def _resume(directory: str | None, args: argparse.Namespace, config: EngineConfig) -> ResumePoint | None:
+    """The state recorded in ``directory`` (``None``: nothing recorded yet); raises
+    :class:`PlannerError` (``--resume`` without a recording directory, with ``--replicate``,
+    or with another configuration than the recorded one; a recording that cannot be resumed)."""
+    if directory is None:
+        raise InvalidRequest("--resume needs a recording: --record DIR (or $PLANNER_SVC_RECORD)")
+    if args.replicate:
+        raise InvalidRequest("--resume is for an unreplicated service (a replica catches up from the leader)")
+    if not has_recording(directory):
+        return None
+    point = resume(directory)
+    if point.run.config_json != canonical_config(config).decode():
+        raise InvalidRequest(
+            f"--resume: {directory} was recorded with the engine configuration {point.run.config_json};"
+            f" these flags give {canonical_config(config).decode()}: resume with the same options"
+        )
+    return point
+
+
+def _continue(svc: PlannerService, rec: Recorder | None, point: ResumePoint) -> None:
+    """Set up ``svc`` (before it starts) and ``rec`` to go on from ``point``."""
+    if rec is not None:
+        rec.continue_at(
+            segment=point.segment,
+            events=point.events,
+            outputs=point.outputs,
+            last_time=point.last_time,
+            maps=point.maps,
+        )
+    # request ids go on after the recorded ones (a pending request's id is never reused)
+    svc._rid = itertools.count(point.max_rid + 1)  # (private: no public setter yet)
+    svc._max_rid = point.max_rid
 
 
 def load_maps(
@@ -255,6 +303,10 @@ def serve_main(argv: list[str] | None = None) -> int:
         engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget, objective=args.objective))
         recording = record_dir(args, dict(os.environ))
         record_options(args)
+        point = _resume(recording, args, engine.config) if args.resume else None
+        if point is not None:
+            engine = point.engine
+            print(point.describe(), flush=True)
     except (PlannerError, OSError) as exc:
         print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
         return 2
@@ -278,7 +330,18 @@ def serve_main(argv: list[str] | None = None) -> int:
             replicate=args.replicate,
         )
         try:
-            rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
+            if point is None:
+                rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
+            else:
+                rec = Recorder(
+                    recording,
+                    engine.config,
+                    options=record_options(args),
+                    seeds=point.run.seeds,
+                    service_id=svc.service_id,
+                    run_id=point.run.run_id,
+                )
+                _continue(svc, rec, point)
         except OSError as exc:
             print(f"error [io]: cannot record into {recording}: {exc}", file=sys.stderr)
             return 2
@@ -290,6 +353,8 @@ def serve_main(argv: list[str] | None = None) -> int:
                 for map_id, spec in maps:  # before start: the first answer already knows every map
                     print(svc.load_map(map_id, spec), flush=True)
             svc.start()
+            if point is not None and point.pending_jobs:  # announced, never finished: run them again
+                svc._start_jobs([engine.job(j) for j in point.pending_jobs])
             if args.replicate:  # after joining: a follower keeps them for when it leads
                 for map_id, spec in maps:
                     print(svc.load_map(map_id, spec), flush=True)
