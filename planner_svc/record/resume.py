@@ -13,7 +13,9 @@
    the state the agents saw);
 3. if the writer was killed (the last segment ends without its summary, or was not compacted
    yet), make that segment a finished, indexed file with :func:`~.recover.recover` (the
-   event whose outputs were cut off is dropped: none of its answers had left the service);
+   event whose outputs were cut off is dropped: none of its answers had left the service),
+   and remove the temporaries of rewrites the kill interrupted (as ``planner-replay recover
+   DIR`` does);
 4. return a :class:`ResumePoint`: the engine (knowledge with provenance and lifetimes, tasks,
    plans, counters: everything the engine holds is a function of its events), where the
    recorder continues (same ``run_id``, the next segment, the next event and output
@@ -44,7 +46,7 @@ from planner_svc.record.errors import RecordingBusy, RecordingError
 from planner_svc.record.format import CANONICAL, FILE_SUFFIX
 from planner_svc.record.lock import is_locked
 from planner_svc.record.reader import Recording, RunInfo, open_recordings
-from planner_svc.record.recover import RecoverReport, recover
+from planner_svc.record.recover import RecoverReport, recover, remove_stale_temporaries
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +89,7 @@ def resume(directory: str | Path, *, progress: Callable[[int], None] | None = No
     :class:`~.errors.RecordingError` (or a subclass: too new, incomplete, busy) for a recording
     that cannot be resumed, ``OSError`` for I/O."""
     d = Path(directory)
+    removed = remove_stale_temporaries(d)  # (of a compaction the kill interrupted; nobody holds them)
     recs = open_recordings([d])
     if len(recs) != 1:
         runs = ", ".join(r.run.run_id for r in recs)
@@ -117,7 +120,7 @@ def resume(directory: str | Path, *, progress: Callable[[int], None] | None = No
         pending_jobs=tuple(sorted(engine.jobs)),
         maps=maps,
         recovered=recovered,
-        notes=tuple(rec.notes),
+        notes=(*rec.notes, *(f"{p}: removed (a killed rewrite's temporary)" for p in removed)),
     )
 
 
