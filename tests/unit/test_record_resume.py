@@ -113,3 +113,31 @@ def test_what_cannot_be_resumed_is_refused(tmp_path: Path) -> None:
     with pytest.raises(RecordingError) as info:
         resume(tmp_path / "bad")
     assert type(info.value) is RecordingError and str(path) in str(info.value)
+
+
+def test_serve_resume_refuses_before_it_opens_a_session(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from planner_svc.bus.commands import serve_main
+
+    monkeypatch.delenv("PLANNER_SVC_RECORD", raising=False)
+    listen = ["--listen", "tcp/127.0.0.1:1"]  # (never opened: every case is refused before)
+
+    def refused(*argv: str) -> str:
+        assert serve_main([*listen, *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error [") and len(err.strip().splitlines()) == 1, err
+        return err
+
+    assert "needs a recording" in refused("--resume")
+    assert "needs a recording" in refused("--record", str(tmp_path), "--no-record", "--resume")
+    d = fleet_run()
+    record(d, tmp_path / "rec")
+    assert "unreplicated" in refused("--record", str(tmp_path / "rec"), "--resume", "--replicate")
+    err = refused("--record", str(tmp_path / "rec"), "--resume", "--budget", "7")
+    assert err.startswith("error [invalid_request]") and "same options" in err
+    (tmp_path / "two").mkdir()
+    for p in (tmp_path / "rec").iterdir():
+        shutil.copyfile(p, tmp_path / "two" / p.name)
+    record(d, tmp_path / "two")
+    assert refused("--record", str(tmp_path / "two"), "--resume").startswith("error [recording_invalid]")
