@@ -5,6 +5,8 @@ time: every later version must still read them with the same verdict (format ver
   office and Figure 2 fleet run of ``tests.unit.test_record_writer.fleet_run``).
 - ``format1-killed.mcap``: the same run's live file, copied while its writer was still open
   after 25 events (as a SIGKILL leaves it): the events flushed before the copy are readable.
+- ``format2-compacted.mcap``, ``format2-killed.mcap``: the same for ``planner-svc/recording@2``
+  (the envelopes carry ``time`` as ``{sec, nsec}``).
 """
 
 from __future__ import annotations
@@ -42,16 +44,22 @@ def _events(path: Path, seeking: bool) -> int:
     return n
 
 
-def test_format1_compacted_still_checks_ok(capsys: pytest.CaptureFixture[str]) -> None:
-    path = DATA / "format1-compacted.mcap"
+@pytest.mark.parametrize("version", [1, 2])
+def test_compacted_files_of_every_format_still_check_ok(
+    version: int, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = DATA / f"format{version}-compacted.mcap"
     assert main(["check", "--no-progress", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "format planner-svc/recording@1" in out
+    assert f"format planner-svc/recording@{version}" in out
     assert f"OK: {_events(path, seeking=True)} events" in out
 
 
-def test_format1_killed_still_reads_incomplete(capsys: pytest.CaptureFixture[str]) -> None:
-    path = DATA / "format1-killed.mcap"
+@pytest.mark.parametrize("version", [1, 2])
+def test_killed_files_of_every_format_still_read_incomplete(
+    version: int, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = DATA / f"format{version}-killed.mcap"
     assert main(["check", "--no-progress", str(path)]) == 0
     out = capsys.readouterr().out
     assert f"INCOMPLETE: {_events(path, seeking=False)} events" in out and "OK:" not in out
