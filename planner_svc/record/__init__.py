@@ -1,6 +1,7 @@
 """MCAP recordings of the fleet engine: the recorder, the reader, recovery (an adapter).
 
-- :mod:`.format`: the recording format, ``planner-svc/recording@1``, and its versioning rules.
+- :mod:`.format`: the recording format, ``planner-svc/recording@2``, and its versioning rules.
+- :mod:`.resume`: rebuild an engine from a recording and continue its run (``serve --resume``).
 - :mod:`.writer`: :class:`~.writer.Recorder`, the service's ``recorder(event, outputs)``:
   flush policy, rotation, crash safety.
 - :mod:`.reader`: read one file, several, or a directory of rotated segments as one
