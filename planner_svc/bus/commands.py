@@ -307,6 +307,8 @@ def serve_main(argv: list[str] | None = None) -> int:
         if point is not None:
             engine = point.engine
             print(point.describe(), flush=True)
+            for note in point.notes:
+                print(f"  note: {note}", flush=True)
     except (PlannerError, OSError) as exc:
         print(f"error [{getattr(exc, 'code', 'io')}]: {getattr(exc, 'message', exc)}", file=sys.stderr)
         return 2
