@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser(
         "export", add_help=False, help="write a map for Nav2, Open-RMF or GeoJSON (see: export --help)"
     )
+    sub.add_parser(
+        "security", add_help=False, help="certificates and zenoh configs with mTLS + ACL (security --help)"
+    )  # main() hands its arguments to planner_svc.security.cli
     return ap
 
 
@@ -228,6 +231,10 @@ def main(argv: list[str] | None = None) -> int:
         from planner_svc.maptools import export_main
 
         return export_main(args_rest)
+    if command == "security":
+        from planner_svc.security.cli import security_main
+
+        return security_main(args_rest)
     if command in ("trial", "voi"):
         from planner_svc.trial import trial_main, voi_main
 
