@@ -111,6 +111,15 @@ def access_control(prefix: str, agents: Sequence[str], services: Sequence[str]) 
             ["egress"],
             [f"{p}/maps/*", f"{p}/status", f"{p}/voi/*", f"{p}/knowledge/*", f"{p}/live/service/*"],
         ),
+        # the router tells a client which queryables exist: the service declares the agent
+        # queryables with a wildcard (``P/agents/*/next``); without this declaration an agent's
+        # querier stops reaching the service after its first query.  It reveals no data.
+        _rule(
+            "agent-see-service",
+            ["declare_queryable"],
+            ["egress"],
+            [f"{p}/agents/*/task", f"{p}/agents/*/next"],
+        ),
     ]
     subjects: list[Json] = [{"id": "services", "cert_common_names": [service_cn(s) for s in services]}]
     policies: list[Json] = [
@@ -134,6 +143,7 @@ def access_control(prefix: str, agents: Sequence[str], services: Sequence[str]) 
                 "rules": [
                     "agent-read-out",
                     "agent-read-in",
+                    "agent-see-service",
                     *(f"{out}-{k}" for k in ("get", "put", "sub", "live")),
                     f"{back}-reply",
                     f"{back}-put",
