@@ -60,6 +60,7 @@ from planner_svc.messages import Action, PlanUpdate, TaskAssigned
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.spec import MapSpec
 from planner_svc.model.ugraph import UGraph
+from planner_svc.names import EscapingFormatter
 from planner_svc.record.writer import MIB, Recorder, RecordOptions
 
 EXAMPLES = ("office", "figure2")
@@ -239,6 +240,8 @@ def serve_main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s"
     )
+    for h in logging.getLogger().handlers:  # no raw control or bidi characters in the log
+        h.setFormatter(EscapingFormatter("%(levelname)s %(message)s"))
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -105,6 +105,7 @@ from planner_svc.messages import (
     encode,
 )
 from planner_svc.model.spec import MapSpec
+from planner_svc.names import escape
 from planner_svc.record.format import CANONICAL
 
 from .keys import DEFAULT_PREFIX, Keys
@@ -403,7 +404,7 @@ class PlannerService:
             else:
                 q.reply(key, data, encoding=JSON)
         except zenoh.ZError as exc:
-            log.warning("could not answer %s: %s", key, exc)
+            log.warning("could not answer %s: %s", escape(key), exc)
         finally:
             cast(Any, q).drop()  # (untyped in the zenoh stubs)
 
@@ -411,7 +412,7 @@ class PlannerService:
         try:
             self.session.put(key, encode(msg), encoding=JSON)
         except zenoh.ZError as exc:
-            log.warning("could not publish on %s: %s", key, exc)
+            log.warning("could not publish on %s: %s", escape(key), exc)
 
     # ------------------------------------------------------------------ callbacks
 
@@ -456,7 +457,7 @@ class PlannerService:
         try:
             agent = self.keys.chunk(key, 1)
         except PlannerError as exc:
-            log.warning("report on %s ignored: %s", key, exc.message)
+            log.warning("report on %s ignored: %s", escape(key[:200]), exc.message)
             return
         try:
             req = decode(REPORT_DECODER, sample.payload.to_bytes(), f"report from {agent!r}")

@@ -11,27 +11,25 @@ from dataclasses import dataclass, field
 
 import msgspec
 
-from planner_svc.errors import InternalError, InvalidRequest
+from planner_svc.errors import InternalError
 from planner_svc.fleet.knowledge import SharedKnowledge
 from planner_svc.fleet.states import TaskState
 from planner_svc.messages import PlanSummary
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.ugraph import UGraph
+from planner_svc.names import check_id
 from planner_svc.planning.base import Decision, Plan
 
 REL_TOL = 1e-9
 MEMO_LIMIT = 256
 """Decisions remembered per plan (configuration -> decision and path costs)."""
 Memo = dict[tuple[int, int, int], tuple[Decision, tuple[float, ...]]]
-_BAD_CHUNK = frozenset("/*$?#")
 
 
 def check_name(name: str, what: str) -> None:
-    """Raise :class:`InvalidRequest` unless ``name`` can be one key-expression chunk."""
-    if not name or any(c in _BAD_CHUNK for c in name) or name.startswith("@") or name != name.strip():
-        raise InvalidRequest(
-            f"{what} {name!r} is not a valid name (one key chunk: no '/', '*', '$', '?', '#')"
-        )
+    """Raise :class:`InvalidRequest` unless ``name`` is a valid id (:mod:`planner_svc.names`):
+    one key chunk, the same limits live, in records and in replication."""
+    check_id(name, what)
 
 
 @dataclass(slots=True)

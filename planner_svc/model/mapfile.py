@@ -43,6 +43,7 @@ from planner_svc.errors import InvalidRequest, MapError, Problem
 from planner_svc.model.importopts import ImportOptions, parse_sidecar, sidecar_path
 from planner_svc.model.spec import MAP_FORMAT, Edge, MapSpec, Switch, Vertex
 from planner_svc.model.ugraph import UGraph
+from planner_svc.names import bad_label
 
 FORMATS = ("json", "yaml", "ctp", "geojson", "rmf")
 """Map formats that :func:`loads_map` and :func:`load_spec` accept."""
@@ -342,6 +343,8 @@ def validate(raw: Any, source: str = "map") -> MapSpec:
     for path, vid in raw_ids("vertices"):
         if vid == "":
             problems.append(Problem(f"{path}.id", "vertex: id must not be empty"))
+        elif (why := bad_label(vid)) is not None:
+            problems.append(Problem(f"{path}.id", f"vertex id {vid!r}: {why}"))
         elif vid in known:
             problems.append(Problem(f"{path}.id", f"duplicate vertex id {vid!r} (first at {known[vid]})"))
         else:
@@ -351,6 +354,8 @@ def validate(raw: Any, source: str = "map") -> MapSpec:
         what = "edge" if path.startswith("$.edges") else "switch"
         if cid == "":
             problems.append(Problem(f"{path}.id", f"{what}: id must not be empty"))
+        elif (why := bad_label(cid)) is not None:
+            problems.append(Problem(f"{path}.id", f"{what} id {cid!r}: {why}"))
         elif cid in first_id:
             problems.append(
                 Problem(f"{path}.id", f"{what} {cid!r}: duplicate connection id (first at {first_id[cid]})")
