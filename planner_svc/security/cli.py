@@ -7,8 +7,9 @@
     planner-svc security add-agent NAME --out DIR
 
 ``DIR`` receives ``ca.pem`` and ``ca.key`` (keep the key offline once the deployment is made),
-``router/``, ``service-{id}/`` and ``agent-{name}/`` (each ``cert.pem`` + ``key.pem``), the
-zenoh configs ``router.json5``, ``service-{id}.json5``, ``agent-{name}.json5`` and
+``router/``, ``service-{id}/``, ``agent-{name}/`` and with ``--fleet NAME`` ``fleet-NAME/``
+(each ``cert.pem`` + ``key.pem``), the zenoh configs ``router.json5``, ``service-{id}.json5``,
+``agent-{name}.json5`` (and ``fleet-NAME.json5``) and
 ``deployment.json`` (what ``add-agent`` needs to regenerate the router's access list).
 Errors: ``error [code]: message``, exit 2.
 """
@@ -61,12 +62,15 @@ def _write_configs(out: Path, m: dict[str, Any]) -> None:
     base = m["path_in_config"]
     _write_json(
         out / "router.json5",
-        configs.router_config(base, m["listen"], m["prefix"], m["agents"], m["replicas"]),
+        configs.router_config(base, m["listen"], m["prefix"], m["agents"], m["replicas"], m.get("fleet")),
     )
     for s in m["replicas"]:
         _write_json(out / f"service-{s}.json5", configs.client_config(base, f"service-{s}", m["connect"]))
     for a in m["agents"]:
         _write_json(out / f"agent-{a}.json5", configs.client_config(base, f"agent-{a}", m["connect"]))
+    if m.get("fleet"):
+        f = m["fleet"]
+        _write_json(out / f"fleet-{f}.json5", configs.client_config(base, f"fleet-{f}", m["connect"]))
 
 
 def init(args: argparse.Namespace) -> int:
@@ -89,6 +93,7 @@ def init(args: argparse.Namespace) -> int:
         "connect": connect,
         "router_hosts": hosts,
         "path_in_config": args.path_in_config or str(out.resolve()),
+        "fleet": check_id(args.fleet, "fleet id") if args.fleet else None,
     }
     from planner_svc.bus.keys import Keys
 
@@ -103,6 +108,8 @@ def init(args: argparse.Namespace) -> int:
         _leaf(out, ca, f"service-{s}", configs.service_cn(s))
     for a in agents:
         _leaf(out, ca, f"agent-{a}", configs.agent_cn(a))
+    if m["fleet"]:
+        _leaf(out, ca, f"fleet-{m['fleet']}", configs.fleet_cn(m["fleet"]))
     _write_configs(out, m)
     _write_json(out / MANIFEST, m)
     print(f"wrote a deployment for {len(agents)} agent(s) and {len(replicas)} replica(s) to {out}")
@@ -151,6 +158,12 @@ def parser() -> argparse.ArgumentParser:
     i.add_argument(
         "--path-in-config",
         help="where DIR is seen by the processes using the configs (for example a container mount)",
+    )
+    i.add_argument(
+        "--fleet",
+        metavar="NAME",
+        help="also a certificate fleet-NAME that may speak for every agent (a simulator such as"
+        " `planner-svc demo`, which runs all agents on one session; not for real robots)",
     )
     i.add_argument("--force", action="store_true", help="replace an existing deployment in DIR")
     i.set_defaults(func=init)

@@ -35,6 +35,10 @@ def agent_cn(name: str) -> str:
     return f"agent:{name}"
 
 
+def fleet_cn(name: str) -> str:
+    return f"fleet:{name}"
+
+
 def service_cn(name: str) -> str:
     return f"service:{name}"
 
@@ -78,8 +82,11 @@ def _rule(rid: str, messages: Sequence[str], flows: Sequence[str], keys: Sequenc
     }
 
 
-def access_control(prefix: str, agents: Sequence[str], services: Sequence[str]) -> Json:
-    """The router's ``access_control`` block (module doc)."""
+def access_control(
+    prefix: str, agents: Sequence[str], services: Sequence[str], fleet: str | None = None
+) -> Json:
+    """The router's ``access_control`` block (module doc).  ``fleet``: one more identity that may
+    speak for every agent (a simulator running all agents on one session, as the demo does)."""
     p = prefix
     rules: list[Json] = [
         _rule(
@@ -136,7 +143,8 @@ def access_control(prefix: str, agents: Sequence[str], services: Sequence[str]) 
             _rule(f"{back}-reply", ["reply", "declare_queryable"], ["egress"], [f"{own}/task", f"{own}/next"])
         )
         rules.append(_rule(f"{back}-put", ["put"], ["egress"], [f"{own}/updates"]))
-        subjects.append({"id": f"agent{i}", "cert_common_names": [agent_cn(name)]})
+        cns = [agent_cn(name), *([fleet_cn(fleet)] if fleet else [])]
+        subjects.append({"id": f"agent{i}", "cert_common_names": cns})
         policies.append(
             {
                 "id": f"agent{i}",
@@ -161,7 +169,12 @@ def access_control(prefix: str, agents: Sequence[str], services: Sequence[str]) 
 
 
 def router_config(
-    dirpath: str, listen: Sequence[str], prefix: str, agents: Sequence[str], services: Sequence[str]
+    dirpath: str,
+    listen: Sequence[str],
+    prefix: str,
+    agents: Sequence[str],
+    services: Sequence[str],
+    fleet: str | None = None,
 ) -> Json:
     """The router: mutual TLS only, the access list, size and report-rate limits."""
     return {
@@ -170,7 +183,7 @@ def router_config(
         **_NET,
         "transport": _tls(dirpath, "router", listen=True),
         "adminspace": {"enabled": False},
-        "access_control": access_control(prefix, agents, services),
+        "access_control": access_control(prefix, agents, services, fleet),
         "low_pass_filter": [
             {
                 "id": "all-messages",
