@@ -23,8 +23,9 @@ key expression                      how        payload (``planner_svc.messages``
 ==================================  =========  ==============================================
 
 Errors on gets come back with ``reply_err`` and an ``ErrorReply`` payload (a stable ``code``).
-All payloads are JSON (``application/json``).  ``{agent}`` and ``{map}`` are single chunks: no
-``/``, ``*``, ``$``, ``?``, ``#``, not starting with ``@``.
+All payloads are JSON (``application/json``).  ``{agent}``, ``{map}`` and ``{service}`` are
+ids (:mod:`planner_svc.names`): 1 to 64 characters from ``A-Z a-z 0-9 - _ . : ~ + =``, so one
+key chunk, never starting with ``@``; the same check live, in records and in replication.
 """
 
 from __future__ import annotations
