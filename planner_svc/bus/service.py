@@ -113,6 +113,20 @@ from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
+MAX_AHEAD = 100_000
+"""How far past its last entry a follower accepts a log entry (a larger gap is a forgery)."""
+
+
+def _implausible(entry: ReplicaEntry, last: int, replicas: set[str]) -> str | None:
+    """Why a follower refuses ``entry`` whatever its term: sent for a leader that is no live
+    replica, or numbered out of range.  ``None``: plausible."""
+    if entry.leader not in replicas:
+        return f"log entry {entry.seq} names leader {escape(entry.leader)!r}, which is no live replica"
+    if entry.seq > last + MAX_AHEAD:
+        return f"log entry {entry.seq} is more than {MAX_AHEAD} past the last one ({last})"
+    return None
+
+
 Recorder = Callable[[Event, list[Output]], None]
 """What records events: ``recorder(event, outputs)`` after every event.  A recorder whose
 ``takes_answers`` attribute is true (:class:`planner_svc.record.Recorder`) is called with a
@@ -621,6 +635,10 @@ class PlannerService:
         with self._electing_state:  # not the engine lock: the leader waits for this answer
             if self.role == "leader" or entry.term < self.term:
                 self._send(q, key, ErrorReply("stale_term", f"term {entry.term} < {self.term} ({self.role})"))
+                return
+            refused = _implausible(entry, self.log.last, self._replicas | {self.leader or ""})
+            if refused is not None:  # checked before anything changes (issue 16)
+                self._send(q, key, ErrorReply("refused_entry", refused))
                 return
             if entry.term > self.term:
                 self.term, self.leader = entry.term, entry.leader

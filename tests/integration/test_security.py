@@ -36,7 +36,7 @@ from planner_svc.security.cli import security_main
 ROOT = Path(__file__).resolve().parents[2]
 FORGED = b'{"type":"assigned","forged":true}'
 SERVICES = ("svc-1", "svc-2")  # one is elected leader, the other follows
-WAIT = 1.0  # seconds an attack's effect is waited for (each wait is bounded)
+WAIT = 2.0  # seconds an attack's effect is waited for (each wait is bounded)
 
 
 @dataclass
@@ -153,7 +153,7 @@ def test_a_report_under_another_agents_key_is_refused(dep: Deployment) -> None:
         before = knowledge(dep.honest, "office", prefix=dep.prefix)
         forged = SwitchReport("lab-door", False, at="lab", map="office")
         dep.attacker.put(f"{dep.prefix}/agents/r1/reports", encode(forged))
-        end = time.monotonic() + WAIT
+        end = time.monotonic() + 3 * WAIT  # the service applies it, then answers the get
         worked = False
         while time.monotonic() < end and not worked:
             now = knowledge(dep.honest, "office", prefix=dep.prefix)
@@ -286,16 +286,27 @@ def test_without_the_right_certificate_nobody_connects(dep: Deployment, tmp_path
 
 def test_the_replica_log_and_append_keys_are_closed_to_agents(dep: Deployment) -> None:
     p = dep.prefix
-    log = _replies(dep.attacker, f"{p}/@replica/log/svc-1?from=1")
+    key = f"{p}/@replica/append/{dep.follower}"
+    leader = next(sid for sid in SERVICES if sid != dep.follower)
+    log = _replies(dep.attacker, f"{p}/@replica/log/{leader}?from=1")
     forged = Inbound(0, "r1", SwitchReport("lab-door", False, at="lab", map="office"))
-    entry = ReplicaEntry(10**9, 99, "svc-evil", forged)  # far ahead: the inbox holds it
-    append = _replies(dep.attacker, f"{p}/@replica/append/svc-2", encode(entry))
-    expect(dep, bool(log) or bool(append))
-    if not dep.secure:
-        assert log and append, (log, append)
-    if not dep.secure:  # the follower now believes in term 99 and refuses the real leader
-        (got,) = [r.ok for r in append if r.ok is not None]
-        assert b'"term":99' in got.payload.to_bytes()
+    attempts = [
+        ReplicaEntry(10, 99, "svc-evil", forged),  # a leader that is no replica
+        ReplicaEntry(10**9, 99, leader, forged),  # far out of range
+    ]
+    answers = [_replies(dep.attacker, key, encode(e), 5.0) for e in attempts]
+    expect(dep, bool(log) or any(answers))
+    if not dep.secure:  # reached, but the follower refuses both (its own check, on any router)
+        assert log
+        for got in answers:
+            (r,) = got
+            assert r.err is not None and b"refused_entry" in r.err.payload.to_bytes(), r
+        # a plausible forgery (the real leader's name, the next seq, a high term) is still taken:
+        # only the router's access list keeps agents off these keys (README "Security")
+        (page,) = [r.ok for r in log if r.ok is not None]
+        last = int(json.loads(page.payload.to_bytes())["last"])
+        (r,) = _replies(dep.attacker, key, encode(ReplicaEntry(last + 1, 99, leader, forged)), 5.0)
+        assert r.ok is not None and b'"term":99' in r.ok.payload.to_bytes()
     status_of(dep.honest, p)  # the service still answers
 
 
