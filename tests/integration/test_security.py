@@ -284,6 +284,38 @@ def test_without_the_right_certificate_nobody_connects(dep: Deployment, tmp_path
             close_session(s)
 
 
+def test_oversized_messages_and_report_floods_are_cut_at_the_router(dep: Deployment) -> None:
+    """Malformed reports on the attacker's own key each earn it a notice: count them."""
+    notices: list[bytes] = []
+    lock = threading.Lock()
+
+    def got(s: zenoh.Sample) -> None:
+        with lock:
+            notices.append(s.payload.to_bytes())
+
+    own = f"{dep.prefix}/agents/r2"
+    sub = dep.attacker.declare_subscriber(f"{own}/updates", got)
+    try:
+        time.sleep(0.3)
+        dep.attacker.put(f"{own}/reports", b"x" * (300 * 1024))  # over the 256 KiB limit
+        time.sleep(3 * WAIT)
+        with lock:
+            big = len(notices)
+            notices.clear()
+        n = 60
+        for _ in range(n):  # as fast as the session sends: well over 20 per second
+            dep.attacker.put(f"{own}/reports", b"{not json")
+        time.sleep(3 * WAIT)
+        with lock:
+            flood = len(notices)
+    finally:
+        sub.undeclare()  # type: ignore[no-untyped-call]
+    if dep.secure:
+        assert big == 0 and flood < n // 2, (big, flood)
+    else:
+        assert big == 1 and flood == n, (big, flood)
+
+
 def test_the_replica_log_and_append_keys_are_closed_to_agents(dep: Deployment) -> None:
     p = dep.prefix
     key = f"{p}/@replica/append/{dep.follower}"
