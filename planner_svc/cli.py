@@ -51,6 +51,7 @@ COMMANDS: dict[str, str] = {
     "voi": "how much each unknown connection is worth knowing, for the fleet",
     "draw": "draw a map (and with --from/--to its conditional plan) as a PNG or SVG picture",
     "export": "write a map for Nav2, Open-RMF or GeoJSON",
+    "security": "certificates and zenoh configs with mutual TLS and access control (init, add-agent)",
     "warmup": "compile the planner's kernels now (once per install; later runs load them)",
 }
 
@@ -372,6 +373,10 @@ def _subcommand(name: str) -> Callable[[list[str]], int]:
         from planner_svc.maptools import export_main
 
         return export_main
+    if name == "security":
+        from planner_svc.security.cli import security_main
+
+        return security_main
     if name in ("demo", "serve"):
         from planner_svc.bus.commands import demo_main, serve_main
 

@@ -30,8 +30,9 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
-from planner_svc.errors import ERRORS, InternalError, InvalidRequest, MalformedMessage, PlannerError
+from planner_svc.errors import ERRORS, InternalError, MalformedMessage, PlannerError
 from planner_svc.model.spec import MapSpec
+from planner_svc.names import check_id
 
 PROTOCOL = "planner-svc/bus@1"
 """The version of this message contract (the key expressions are in ``bus/keys.py``)."""
@@ -40,11 +41,9 @@ _BAD_CHUNK = frozenset("/*$?#")
 
 
 def check_name(name: str, what: str) -> None:
-    """Raise :class:`InvalidRequest` unless ``name`` can be one key-expression chunk."""
-    if not name or any(c in _BAD_CHUNK for c in name) or name.startswith("@") or name != name.strip():
-        raise InvalidRequest(
-            f"{what} {name!r} is not a valid name (one key chunk: no '/', '*', '$', '?', '#')"
-        )
+    """Raise :class:`InvalidRequest` unless ``name`` is a valid id (:mod:`planner_svc.names`):
+    one key chunk, the same limits live, in records and in replication."""
+    check_id(name, what)
 
 
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=256)]

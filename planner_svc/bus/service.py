@@ -113,6 +113,7 @@ from planner_svc.messages import (
     error_reply,
 )
 from planner_svc.model.spec import MapSpec
+from planner_svc.names import escape
 from planner_svc.record.format import CANONICAL
 
 from .keys import DEFAULT_PREFIX, Keys
@@ -120,6 +121,20 @@ from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
+MAX_AHEAD = 100_000
+"""How far past its last entry a follower accepts a log entry (a larger gap is a forgery)."""
+
+
+def _implausible(entry: ReplicaEntry, last: int, replicas: set[str]) -> str | None:
+    """Why a follower refuses ``entry`` whatever its term: sent for a leader that is no live
+    replica, or numbered out of range.  ``None``: plausible."""
+    if entry.leader not in replicas:
+        return f"log entry {entry.seq} names leader {escape(entry.leader)!r}, which is no live replica"
+    if entry.seq > last + MAX_AHEAD:
+        return f"log entry {entry.seq} is more than {MAX_AHEAD} past the last one ({last})"
+    return None
+
+
 Recorder = Callable[[Event, list[Output]], None]
 """What records events: ``recorder(event, outputs)`` after every event.  A recorder whose
 ``takes_answers`` attribute is true (:class:`planner_svc.record.Recorder`) is called with a
@@ -414,7 +429,7 @@ class PlannerService:
             else:
                 q.reply(key, data, encoding=JSON)
         except zenoh.ZError as exc:
-            log.warning("could not answer %s: %s", key, exc)
+            log.warning("could not answer %s: %s", escape(key), exc)
         finally:
             cast(Any, q).drop()  # (untyped in the zenoh stubs)
 
@@ -422,7 +437,7 @@ class PlannerService:
         try:
             self.session.put(key, encode(msg), encoding=JSON)
         except zenoh.ZError as exc:
-            log.warning("could not publish on %s: %s", key, exc)
+            log.warning("could not publish on %s: %s", escape(key), exc)
 
     # ------------------------------------------------------------------ callbacks
 
@@ -467,7 +482,7 @@ class PlannerService:
         try:
             agent = self.keys.chunk(key, 1)
         except PlannerError as exc:
-            log.warning("report on %s ignored: %s", key, exc.message)
+            log.warning("report on %s ignored: %s", escape(key[:200]), exc.message)
             return
         try:
             req = decode(REPORT_DECODER, sample.payload.to_bytes(), f"report from {agent!r}")
@@ -629,6 +644,10 @@ class PlannerService:
         with self._electing_state:  # not the engine lock: the leader waits for this answer
             if self.role == "leader" or entry.term < self.term:
                 self._send(q, key, error_reply(StaleTerm(f"term {entry.term} < {self.term} ({self.role})")))
+                return
+            refused = _implausible(entry, self.log.last, self._replicas | {self.leader or ""})
+            if refused is not None:  # checked before anything changes (issue 16)
+                self._send(q, key, ErrorReply("refused_entry", refused))
                 return
             if entry.term > self.term:
                 self.term, self.leader = entry.term, entry.leader

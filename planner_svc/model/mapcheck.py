@@ -44,6 +44,7 @@ import yaml
 
 from planner_svc.errors import MapError, Problem
 from planner_svc.model.spec import MAP_FORMAT, Edge, MapSpec, Switch, Vertex
+from planner_svc.names import bad_label
 
 """Map formats that :func:`loads_map` and :func:`load_spec` accept."""
 
@@ -341,6 +342,8 @@ def validate(raw: Any, source: str = "map") -> MapSpec:
     for path, vid in raw_ids("vertices"):
         if vid == "":
             problems.append(Problem(f"{path}.id", "vertex: id must not be empty"))
+        elif (why := bad_label(vid)) is not None:
+            problems.append(Problem(f"{path}.id", f"vertex id {vid!r}: {why}"))
         elif vid in known:
             problems.append(Problem(f"{path}.id", f"duplicate vertex id {vid!r} (first at {known[vid]})"))
         else:
@@ -350,6 +353,8 @@ def validate(raw: Any, source: str = "map") -> MapSpec:
         what = "edge" if path.startswith("$.edges") else "switch"
         if cid == "":
             problems.append(Problem(f"{path}.id", f"{what}: id must not be empty"))
+        elif (why := bad_label(cid)) is not None:
+            problems.append(Problem(f"{path}.id", f"{what} id {cid!r}: {why}"))
         elif cid in first_id:
             problems.append(
                 Problem(f"{path}.id", f"{what} {cid!r}: duplicate connection id (first at {first_id[cid]})")

@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("planner_svc", "replay")
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors",),
+    ("errors", "names"),
     ("model",),
     ("planning",),
     ("messages",),
@@ -57,7 +57,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "evaluate_cmd",
         "progress",
         "security",
-        "names",
     ),
 )
 """Lowest first.  A unit is a sub-package or module of ``planner_svc`` (or ``replay``)."""
