@@ -15,8 +15,8 @@ Map families (``planner_svc.model.generate``):
   ``aisles``: every row one-way, alternating (a warehouse; columns two-way, no traps);
   ``serpentine``: also the certain openings between rooms one-way along the serpentine (a
   one-way circulation: nothing leads back through an opening).
-- delaunay: 200 random points, ``--switches`` switches, farthest pair; ``one-way p``: a fraction
-  p of the connections one-way in a random direction (traps appear).
+- delaunay: ``--points`` random points (60), ``--switches`` switches (20), farthest pair;
+  ``one-way p``: a fraction p of the connections one-way in a random direction (traps appear).
 """
 
 from __future__ import annotations
@@ -61,7 +61,8 @@ def _run(spec: MapSpec, start: str, goal: str, budget: int, repeat: int) -> dict
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--doors", type=int, default=20, help="doors of the building maps (default 20)")
-    ap.add_argument("--switches", type=int, default=40, help="switches of the Delaunay maps (default 40)")
+    ap.add_argument("--switches", type=int, default=20, help="switches of the Delaunay maps (default 20)")
+    ap.add_argument("--points", type=int, default=60, help="vertices of the Delaunay maps (default 60)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="map seeds (default 0 1)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per map, median reported (default 3)")
     ap.add_argument("--budget", type=int, default=1_000_000, help="expansions per plan (default 1,000,000)")
@@ -76,7 +77,7 @@ def main() -> None:
             rows.append(("building", str(seed), ow, _run(spec, *grid_task(100, 100), a.budget, a.repeat)))
     for seed in a.seeds:
         for p in (0.0, 0.5, 0.8):
-            spec, s, t = delaunay_map(200, seed=seed, switches=a.switches, one_way=p)
+            spec, s, t = delaunay_map(a.points, seed=seed, switches=a.switches, one_way=p)
             rows.append(
                 (
                     "delaunay",
