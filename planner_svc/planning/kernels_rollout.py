@@ -119,6 +119,37 @@ def dist_from(
 
 
 @_jit
+def dist_from_stopping(
+    n: int, src: int, fptr: Any, fto: Any, fw: Any, fsw: Any, iptr: Any, isw: Any, status: Any, dist: Any
+) -> None:
+    """:func:`dist_from` in the pessimistic graph, never passing *through* a key other than ``src``
+    with unknown switches (such keys are reached but not left): the walks an agent can make
+    without walking past something it would see."""
+    done = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        dist[i] = INF
+    dist[src] = 0.0
+    for _ in range(n):
+        u = -1
+        du = INF
+        for j in range(n):
+            if not done[j] and dist[j] < du:
+                du = dist[j]
+                u = j
+        if u < 0:
+            break
+        done[u] = True
+        if u != src and has_unknown(u, iptr, isw, status):
+            continue
+        for k in range(fptr[u], fptr[u + 1]):
+            if usable(status, fsw[k], False):
+                nd = du + fw[k]
+                v = fto[k]
+                if nd < dist[v]:
+                    dist[v] = nd
+
+
+@_jit
 def has_unknown(v: int, iptr: Any, isw: Any, status: Any) -> bool:
     for k in range(iptr[v], iptr[v + 1]):  # noqa: SIM110 (numba compiles loops, not generators)
         if status[isw[k]] == UNKNOWN:
@@ -579,13 +610,15 @@ def actions_at(
     one, the pessimistic distance for a good one); otherwise ``m`` actions are written to
     ``targets``/``costs``: first *commit* (target ``goal``) when the pessimistic graph reaches the
     goal, then *explore v* for every key ``v != pos`` with unknown switches that the pessimistic
-    graph reaches, in key order.  An explore action is dropped when its walk alone costs at least
-    the commit cost, or (``prune_by_goal_distance``, for worlds known to be solvable without
-    traps) when walk plus optimistic distance from ``v`` does."""
+    graph reaches, in key order.  Walks never pass through a key with unknown switches
+    (:func:`dist_from_stopping`): an action ends where something new can be seen.  An explore
+    action is dropped when its walk alone costs at least the commit cost, or
+    (``prune_by_goal_distance``, for worlds known to be solvable without traps) when walk plus
+    optimistic distance from ``v`` does."""
     dist_to_goal(n, goal, rptr, rfrom, rw, rsw, status, True, ho)
     if ho[pos] == INF:
         return -1, 0.0
-    dist_from(n, pos, fptr, fto, fw, fsw, status, False, dp)
+    dist_from_stopping(n, pos, fptr, fto, fw, fsw, iptr, isw, status, dp)
     dg = dp[goal]
     if dg <= ho[pos] * (1.0 + REL_TOL):
         return -1, dg

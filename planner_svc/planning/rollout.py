@@ -284,9 +284,12 @@ class KeyArrays:
             v = j
         return tuple(path), cost
 
-    def pessimistic_path(self, pos: int, target: int, on: int) -> tuple[tuple[int, ...], float]:
-        """A shortest known-traversable map path from key ``pos`` to key ``target`` and its cost."""
-        dist, pred = self.kg.shortest(pos, on)
+    def pessimistic_path(
+        self, pos: int, target: int, on: int, known: int | None = None
+    ) -> tuple[tuple[int, ...], float]:
+        """A shortest known-traversable map path from key ``pos`` to key ``target`` and its cost;
+        with ``known``, one that passes through no key with switches outside ``known``."""
+        dist, pred = self.kg.shortest(pos, on, self.kg.to_local(known) if known is not None else None)
         if dist[target] == INF:
             raise AssertionError("target is not reachable in the pessimistic graph")
         path, _ = self.kg.expand(pred, pos, target)
@@ -295,9 +298,23 @@ class KeyArrays:
     def decision_for(
         self, pos: int, config: Config, target: int, commit: bool, expected: float, p_success: float
     ) -> Decision:
-        """The decision to walk the pessimistic shortest path to key ``target`` (the goal if ``commit``)."""
-        path, cost = self.pessimistic_path(pos, target, config.on)
-        return Decision("goal" if commit else "explore", path, cost, expected, p_success)
+        """The decision to walk a pessimistic shortest path to key ``target`` (the goal if
+        ``commit``) that passes no vertex with unknown switches (a decision ends where something
+        new can be seen).  If every such path to ``target`` does, the walk stops at the first of
+        them (an ``explore`` decision), and the policy decides again there, knowing more."""
+        local = self.kg.to_local(config.known)
+        dist, pred = self.kg.shortest(pos, config.on, local)
+        if dist[target] < INF:
+            path, _ = self.kg.expand(pred, pos, target)
+            return Decision("goal" if commit else "explore", tuple(path), dist[target], expected, p_success)
+        dist, pred = self.kg.shortest(pos, config.on)
+        if dist[target] == INF:
+            raise AssertionError("target is not reachable in the pessimistic graph")
+        full, _ = self.kg.expand(pred, pos, target)
+        g = self.graph
+        cut = next(i for i in range(1, len(full)) if g.incident[full[i]] & ~config.known)
+        end = self.kg.key_of[full[cut]]  # a switch end: a key, and a prefix of a shortest path
+        return Decision("explore", tuple(full[: cut + 1]), dist[end], expected, p_success)
 
     def terminal_decision(self, pos: int, config: Config, value: float) -> Decision | None:
         """The decision at a terminal (arrived / unreachable / good terminal), else ``None``."""

@@ -32,6 +32,7 @@ Per planner:
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 from typing import Any
@@ -41,6 +42,7 @@ import pytest
 from planner_svc.model import UGraph
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
+from tests.contract_checks import Recorder, walked_past_unseen
 from tests.randmaps import Case, random_case
 from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
 
@@ -221,15 +223,21 @@ def _check(seed: int, labels: list[str]) -> None:
     task = Task(case.graph, case.start, case.goal)
     base_plan = get_planner("optimistic", samples=16, plan_samples=64, objective="A").plan(task)
     base = evaluate_policy(base_plan)
+    net = Net(case.graph)
     for label in labels:
         plan = _plan(label, case)
-        ev = evaluate_policy(plan, zero_closed=True)  # a switch with p_open 0 proves nothing open
+        recorder = Recorder(plan.policy)
+        # a switch with p_open 0 proves nothing open
+        ev = evaluate_policy(dataclasses.replace(plan, policy=recorder), zero_closed=True)
         where = (
             f"{label} on {case.dump()}: realised P {ev.p_success} cost {ev.expected_cost};"
             f" announced P {plan.p_success} cost {plan.expected_cost}; best P {p_best} cost {c_best};"
             f" optimistic P {base.p_success} cost {base.expected_cost}"
         )
         assert plan.objective == "safe", where
+        for cfg, d in recorder.seen:
+            past = walked_past_unseen(case.goal, cfg, d, net)
+            assert past is None, f"{where}: {d.kind} path {d.path} at {cfg} walks past {past}, unseen"
         assert ev.p_success <= p_best + P_TOL, where
         assert ev.p_success >= base.p_success - P_TOL, where
         assert ev.expected_cost <= generic + 1e-9, where

@@ -25,6 +25,7 @@ the safe objective's contract, on the maps where the two differ, is
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -33,8 +34,9 @@ import pytest
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import trap_free as exact_trap_free
 from planner_svc.planning.registry import PLANNERS, get_planner
+from tests.contract_checks import Recorder, walked_past_unseen
 from tests.randmaps import Case, random_case
-from tests.reference import brute_force_value, evaluate_policy, p_goal_reachable, trap_free
+from tests.reference import Net, brute_force_value, evaluate_policy, p_goal_reachable, trap_free
 
 SEEDS = range(400)
 TOL = 1e-9
@@ -78,11 +80,16 @@ def test_contract(seed: int) -> None:
     opt, _ = brute_force_value(case.graph, case.start, case.goal)
     generic = (case.graph.n_switches + 1) * _total_weight(case)
     values: dict[str, float] = {}
+    net = Net(case.graph)
     for name in RUN:
         plan = _plan(name, case)
-        ev = evaluate_policy(plan)
+        recorder = Recorder(plan.policy)
+        ev = evaluate_policy(dataclasses.replace(plan, policy=recorder))
         values[name] = ev.expected_cost
         where = f"{name} on {case.dump()}: value {ev.expected_cost}, optimum {opt}"
+        for cfg, d in recorder.seen:
+            past = walked_past_unseen(case.goal, cfg, d, net)
+            assert past is None, f"{where}: {d.kind} path {d.path} at {cfg} walks past {past}, unseen"
         assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), where
         assert ev.expected_cost <= generic + TOL, where
         if name in ("exact", "auto"):
