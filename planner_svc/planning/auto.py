@@ -83,4 +83,7 @@ class AutoPlanner:
             False,
             exact.states_expanded + out.states_expanded,
             out.objective,
+            estimator=out.estimator,
+            std_error=out.std_error,
+            p_std_error=out.p_std_error,
         )

@@ -79,6 +79,12 @@ class Plan:
     of :mod:`.objectives`; ``optimal`` says whether the plan is proven optimal for it over
     every policy of single-edge moves.  ``cost_if_success``: the expected cost in the worlds
     where the policy reaches the goal, where the planner computes it (``None`` otherwise).
+
+    ``estimator`` names how ``expected_cost`` and ``p_success`` were obtained: ``exact`` (the
+    exact planners: both are the policy's values), ``own-policy exact over N worlds`` (the
+    policy itself simulated in every world, weighted), ``own-policy N episodes`` or ``optimistic
+    rollouts N`` (Monte Carlo over sampled worlds of the policy itself); ``std_error`` and
+    ``p_std_error`` are the standard errors of the two (0 where not sampled).
     """
 
     task: Task
@@ -90,6 +96,9 @@ class Plan:
     states_expanded: int
     objective: str = "A"
     cost_if_success: float | None = None
+    estimator: str = "exact"
+    std_error: float = 0.0
+    p_std_error: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -35,7 +35,11 @@ policy" (a lower bound on ORO's own in expectation); HOP's is its hindsight esti
 assumes nothing is lost after the action (an upper bound).  Objective ``A`` keeps the cost-only
 choice.  On trap-free maps both objectives run the objective-A code unchanged.
 Decisions are deterministic for a given ``seed``: worlds are seeded by the configuration.
-``plan`` averages the policy's decisions over the start's outcomes; ``optimal`` is False.
+A decision's ``expected_cost`` is the estimate it chose by (HOP: hindsight, optimistic; ORO:
+"this action, then the optimistic policy").  ``plan`` announces instead an estimate of the
+policy's *own* value: the policy simulated in every world, or in ``announce`` sampled ones when
+there are too many, with standard errors (:func:`~planner_svc.planning.rollout.plan_by_episodes`);
+``optimal`` is False.
 """
 
 from __future__ import annotations
@@ -57,7 +61,7 @@ from planner_svc.planning.rollout import (
     check_objective,
     check_positive_int,
     lex_best,
-    plan_by_decisions,
+    plan_by_episodes,
 )
 
 
@@ -145,8 +149,10 @@ class HindsightPlanner:
         condition: str = "none",
         enumerate_up_to: int = 0,
         objective: str = "safe",
+        announce: int = 64,
     ) -> None:
         self.seed = seed
+        self.announce = check_positive_int("announce", announce)
         self.objective = check_objective(objective)
         self.samples = check_positive_int("samples", samples)
         self.condition = check_condition(condition)
@@ -170,7 +176,8 @@ class HindsightPlanner:
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         m = check_positive_int("budget", budget) if budget is not None else self.samples
-        return plan_by_decisions(self.name, task, self.policy(task, m), m, self.condition, self.objective)
+        pol = self.policy(task, m)
+        return plan_by_episodes(self.name, task, pol, m, self.condition, self.objective, self.announce)
 
 
 class RolloutPlanner(HindsightPlanner):
@@ -189,8 +196,9 @@ class RolloutPlanner(HindsightPlanner):
         enumerate_up_to: int = 0,
         rollout_bias: float = 0.0,
         objective: str = "safe",
+        announce: int = 64,
     ) -> None:
-        super().__init__(seed, samples, condition, enumerate_up_to, objective)
+        super().__init__(seed, samples, condition, enumerate_up_to, objective, announce)
         self.rollout_bias = check_bias(rollout_bias)
 
     def policy(self, task: Task, samples: int | None = None) -> RolloutPolicy:

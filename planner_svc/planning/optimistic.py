@@ -35,6 +35,8 @@ stops only on a proof) and the announcement is P(goal reachable) as before.  The
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -44,11 +46,14 @@ from planner_svc.planning.base import Decision, Plan, PlanOutcome, Task, require
 from planner_svc.planning.keygraph import INF
 from planner_svc.planning.rollout import (
     I8,
+    MEMO_LIMIT,
     KeyArrays,
     Worlds,
+    agresti_coull_se,
     check_condition,
     check_objective,
     check_positive_int,
+    plan_by_episodes,
     rng_for,
 )
 
@@ -65,8 +70,18 @@ class OptimisticPolicy:
         self.samples = samples
         self.condition = condition
         self.safe = safe
+        self.memo: dict[Config, Decision] = {}
 
     def decide(self, config: Config) -> Decision:
+        """The decision at ``config`` (memoised, like the search policies')."""
+        hit = self.memo.get(config)
+        if hit is None:
+            hit = self._decide(config)
+            if len(self.memo) < MEMO_LIMIT:
+                self.memo[config] = hit
+        return hit
+
+    def _decide(self, config: Config) -> Decision:
         a = self.arrays
         require_observed(a.graph, config)
         pos = a.key(config)
@@ -151,9 +166,13 @@ class OptimisticPlanner:
         pol = self.policy(task)
         a = pol.arrays
         m = check_positive_int("budget", budget) if budget is not None else self.plan_samples
+        if pol.safe:  # the kernel's safe episodes are not exactly the policy: simulate the policy
+            return plan_by_episodes(self.name, task, pol, self.samples, self.condition, self.objective, m)
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
-        worlds = a.sample_worlds(rng, st, m, a.start, self.condition)
+        limit = int(math.log2(m))
+        enumerated = a.enumerate_worlds(st, a.start, self.condition, limit) if limit > 0 else None
+        worlds = enumerated or a.sample_worlds(rng, st, m, a.start, self.condition)
         out = np.empty(len(worlds.rows))
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
@@ -161,5 +180,18 @@ class OptimisticPlanner:
             a.iptr, a.isw, st, worlds.rows, out, reached, pol.safe,
         )  # fmt: skip
         objective = "B" if worlds.conditioned else self.objective
-        p = announced_p(a, worlds, reached)
-        return Plan(task, pol, float(out.mean()), p, self.name, False, m, objective)
+        w = worlds.weights
+        n = len(out)
+        mean = float(np.dot(w, out))
+        scale = worlds.p_reach if worlds.conditioned else 1.0
+        rate = float(np.dot(w, reached))  # on trap-free maps: reached exactly where reachable
+        if enumerated is not None:
+            label, se, p_se = f"optimistic rollouts exact over {n} worlds", 0.0, 0.0
+        else:
+            label = f"optimistic rollouts {n}"
+            se = float(out.std(ddof=1)) / math.sqrt(n) if n > 1 else 0.0
+            p_se = scale * agresti_coull_se(rate, n)
+        return Plan(
+            task, pol, mean, rate * scale, self.name, False, m, objective,
+            estimator=label, std_error=se, p_std_error=p_se,
+        )  # fmt: skip

@@ -15,13 +15,13 @@ exact       optimal policy (proven); other objectives on small maps     objectiv
 optimistic  free-space assumption, replans at every observation         samples, plan_samples,
                                                                         condition
 hop         hindsight optimisation, one-step lookahead                  samples, condition,
-                                                                        enumerate_up_to
+                                                                        enumerate_up_to, announce
 oro         optimistic rollout, one-step lookahead                      samples, condition,
                                                                         enumerate_up_to,
-                                                                        rollout_bias
+                                                                        rollout_bias, announce
 ucto        UCT with optimistic rollouts (anytime)                      rollouts, c_explore,
                                                                         condition, backup, widen,
-                                                                        rollout_bias
+                                                                        rollout_bias, announce
 auto        exact within ``exact_budget`` states, else ``fallback``     exact_budget, fallback,
                                                                         rollouts, condition
 ==========  ==========================================================  =========================
@@ -30,6 +30,10 @@ auto        exact within ``exact_budget`` states, else ``fallback``     exact_bu
 (objective B/C, the CTP literature's scoring); the default plans for the safe objective (the
 highest P(success), then the lowest expected cost; equal to objective A where no agent can
 strand itself, see :mod:`.safe`).
+
+``announce``: how many episodes of the policy itself estimate the plan's announced expected cost
+and P(success) (every world, exactly, when there are at most that many; the plan's
+``estimator`` and ``std_error`` say which).
 
 Every planner is deterministic for a given seed and budget.  Unknown names and options raise
 :class:`~planner_svc.errors.InvalidRequest`.

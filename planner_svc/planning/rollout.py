@@ -30,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +47,7 @@ DIRECT_LIMIT = 500
 CONDITIONS = ("none", "solvable")
 OBJECTIVES = ("safe", "A")
 P_TOL = 1e-9  # estimated P(success) within this are equal (lex_best)
+MEMO_LIMIT = 1 << 16  # decisions a search policy remembers
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -385,6 +387,17 @@ class ActionPolicy:
         self.safe = objective == "safe" and not arrays.trap_free
         self.own_p = not arrays.trap_free
         self.prune = condition == "solvable" and not arrays.directed
+        self.memo: dict[Config, Decision] = {}
+
+    def decide(self, config: Config) -> Decision:
+        """The decision at ``config`` (memoised: decisions are a function of the configuration;
+        at most :data:`MEMO_LIMIT` are kept)."""
+        hit = self.memo.get(config)
+        if hit is None:
+            hit = self._decide(config)
+            if len(self.memo) < MEMO_LIMIT:
+                self.memo[config] = hit
+        return hit
 
     @staticmethod
     def own_p_success(worlds: Worlds, succ: float) -> float:
@@ -392,7 +405,7 @@ class ActionPolicy:
         the goal: scaled by P(goal reachable) when the worlds are conditioned on it."""
         return succ * worlds.p_reach if worlds.conditioned else succ
 
-    def decide(self, config: Config) -> Decision:
+    def _decide(self, config: Config) -> Decision:
         from planner_svc.planning.base import require_observed
 
         a = self.arrays
@@ -436,41 +449,96 @@ def argmin_first(values: F64) -> int:
     return best
 
 
-def plan_by_decisions(
-    name: str, task: Task, policy: Policy, work_per_decision: int, condition: str, objective: str
+def plan_by_episodes(
+    name: str,
+    task: Task,
+    policy: MemoPolicy,
+    work_per_decision: int,
+    condition: str,
+    objective: str,
+    episodes: int,
 ) -> Plan:
-    """A plan whose value estimate averages the policy's own estimates over the start's outcomes.
-
-    Up to 64 outcomes are enumerated exactly; beyond, 64 sampled worlds stand for them.  The plan
-    names ``objective`` (``safe`` or ``A``), or ``B`` with ``condition="solvable"``."""
-    from planner_svc.planning.base import start_outcomes
-
-    decide = policy.decide
-    outcomes = start_outcomes(task.graph, task.start, task.knowledge)
-    weighted: list[tuple[float, Config]] = []
-    if len(outcomes) <= 64:
-        weighted = [(q, Config(task.start, k.known, k.on)) for q, k in outcomes]
+    """A plan whose announced value is an estimate of ``policy``'s own value: the policy is
+    simulated from the initial configuration (observing at the start and at every decision's
+    end, as an agent would) in every world when at most ``log2(episodes)`` unknown switches are
+    uncertain (the estimator ``own-policy exact over N worlds``: exact, standard errors 0), else
+    in ``episodes`` worlds sampled with a seed of ``(name, seed, task)`` (``own-policy N
+    episodes``, with standard errors).  With ``condition="solvable"`` the worlds are those where
+    the goal is reachable, the cost is objective B's (the plan names ``B``) and P(success) is
+    the rate in those worlds times P(goal reachable).  Decisions are memoised by the policy, so
+    an evaluation that follows reuses them.  ``states_expanded`` is ``work_per_decision`` times
+    the number of distinct decisions made."""
+    a: KeyArrays = policy.arrays
+    graph = task.graph
+    k0, o0 = task.knowledge.known, task.knowledge.on
+    st = a.status(k0, o0)
+    limit = max(0, int(math.log2(episodes))) if episodes >= 1 else 0
+    worlds = a.enumerate_worlds(st, a.start, condition, limit) if limit > 0 else None
+    exact = worlds is not None
+    if worlds is None:
+        rng = rng_for("announce", name, policy.seed, task.start, k0, o0)
+        worlds = a.sample_worlds(rng, st, episodes, a.start, condition)
+    before = len(policy.memo)
+    costs = np.empty(len(worlds.rows))
+    reached = np.empty(len(worlds.rows))
+    for i, row in enumerate(worlds.rows):
+        costs[i], reached[i] = _episode(graph, task, policy, _mask_of(row))
+    w = worlds.weights
+    mean = float(np.dot(w, costs))
+    rate = float(np.dot(w, reached))
+    n = len(costs)
+    if exact or n < 2:
+        se = p_se = 0.0
+        label = f"own-policy exact over {n} worlds" if exact else f"own-policy {n} episodes"
     else:
-        rng = rng_for("start-outcomes", name, task.start, task.knowledge.known, task.knowledge.on)
-        a = KeyArrays(task)
-        st = a.status(task.knowledge.known, task.knowledge.on)
-        rows = a.sample_worlds(rng, st, 64, a.start, "none").rows
-        mask = task.graph.incident[task.start]
-        for r in rows:
-            on = task.knowledge.on | (_mask_of(r) & mask & ~task.knowledge.known)
-            weighted.append((1.0 / len(rows), Config(task.start, task.knowledge.known | mask, on)))
-    ev = 0.0
-    ps = 0.0
-    ev_solvable = 0.0
-    for q, cfg in weighted:
-        d = decide(cfg)
-        ev += q * d.expected_cost
-        ps += q * d.p_success
-        ev_solvable += q * d.p_success * d.expected_cost
-    if condition == "solvable":  # decisions report estimates conditioned on solvability (B)
+        se = float(costs.std(ddof=1)) / math.sqrt(n)
+        p_se = agresti_coull_se(rate, n)
+        label = f"own-policy {n} episodes"
+    if worlds.conditioned:
         objective = "B"
-        ev = ev_solvable / ps if ps > 0 else ev
-    return Plan(task, policy, ev, ps, name, False, work_per_decision * len(weighted), objective)
+        rate, p_se = rate * worlds.p_reach, p_se * worlds.p_reach
+    elif condition == "solvable":
+        objective = "B"
+    work = work_per_decision * max(1, len(policy.memo) - before)
+    return Plan(
+        task, policy, mean, rate, name, False, work, objective,
+        estimator=label, std_error=se, p_std_error=p_se,
+    )  # fmt: skip
+
+
+class MemoPolicy(Protocol):
+    """A sampling planner's policy: its arrays, its seed and its memo of decisions."""
+
+    arrays: KeyArrays
+    seed: int
+    memo: dict[Config, Decision]
+
+    def decide(self, config: Config) -> Decision: ...
+
+
+def agresti_coull_se(rate: float, n: int) -> float:
+    """A standard error for a success rate from ``n`` episodes that is not 0 when every episode
+    agreed (Agresti & Coull's adjusted estimate, two extra successes and failures)."""
+    adj = (rate * n + 2.0) / (n + 4.0)
+    return math.sqrt(adj * (1.0 - adj) / (n + 4.0))
+
+
+def _episode(graph: UGraph, task: Task, policy: Policy, world_on: int) -> tuple[float, bool]:
+    """``(cost, reached the goal)`` of ``policy`` from ``task``'s start in the world ``world_on``."""
+    known = task.knowledge.known | graph.incident[task.start]
+    on = task.knowledge.on | (world_on & graph.incident[task.start] & ~task.knowledge.known)
+    pos = task.start
+    cost = 0.0
+    for _ in range(graph.n_vertices * (graph.n_switches + 1) + 1):
+        d = policy.decide(Config(pos, known, on))
+        cost += d.cost
+        pos = d.path[-1]
+        if d.kind != "explore":
+            return cost, d.kind in ("goal", "arrived")
+        new = graph.incident[pos] & ~known
+        known |= new
+        on |= world_on & new
+    raise AssertionError("the policy loops: every explore decision must observe something new")
 
 
 def _mask_of(row: npt.NDArray[np.int8]) -> int:

@@ -61,6 +61,7 @@ from planner_svc.planning.rollout import (
     check_objective,
     check_positive_int,
     failure_penalty,
+    plan_by_episodes,
     rng_for,
 )
 
@@ -458,10 +459,14 @@ class UCTPlanner:
         widen: float = 0.5,
         rollout_bias: float = 0.0,
         objective: str = "safe",
+        announce: int = 16,
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
         self.seed = seed
+        if isinstance(announce, bool) or not isinstance(announce, int) or announce < 0:
+            raise InvalidRequest(f"announce must be an integer >= 0, got {announce!r}")
+        self.announce = announce
         self.objective = check_objective(objective)
         self.rollouts = check_positive_int("rollouts", rollouts)
         if not (isinstance(c_explore, int | float) and math.isfinite(c_explore) and c_explore >= 0):
@@ -490,9 +495,13 @@ class UCTPlanner:
         )
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
-        """The policy, with one search from the uncontrolled start estimating its value."""
+        """The policy, with an estimate of its own value (:func:`plan_by_episodes` over
+        ``announce`` worlds); ``announce=0`` instead announces one search's estimate from the
+        uncontrolled start (estimator ``ucto tree``: the tree's mean, not the policy's value)."""
         m = check_positive_int("budget", budget) if budget is not None else self.rollouts
         pol = self.policy(task, m)
+        if self.announce > 0:
+            return plan_by_episodes(self.name, task, pol, m, self.condition, self.objective, self.announce)
         a = pol.arrays
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("ucto-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
@@ -514,4 +523,4 @@ class UCTPlanner:
             c = int(child_next[c])
         cost, p = split(value / max(total, 1), miss / max(total, 1))
         objective = "B" if pol.condition == "solvable" else "safe" if self.objective == "safe" else "A"
-        return Plan(task, pol, cost, p, self.name, False, m, objective)
+        return Plan(task, pol, cost, p, self.name, False, m, objective, estimator="ucto tree")

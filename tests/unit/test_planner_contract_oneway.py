@@ -42,7 +42,7 @@ import pytest
 from planner_svc.model import UGraph
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
-from tests.contract_checks import Recorder, walked_past_unseen
+from tests.contract_checks import Recorder, check_announcement, walked_past_unseen
 from tests.randmaps import Case, random_case
 from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
 
@@ -246,6 +246,7 @@ def _check(seed: int, labels: list[str]) -> None:
             assert ev.expected_cost >= c_best - 1e-9 * max(1.0, c_best), where
             continue
         assert not plan.optimal, where
+        check_announcement(plan, ev.expected_cost, ev.p_success, where)
         if label == "oro":
             ref = evaluate_policy(_plan("optimistic", case))  # its rollout policy
             assert ev.p_success >= ref.p_success - P_TOL, where

@@ -34,7 +34,7 @@ import pytest
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import trap_free as exact_trap_free
 from planner_svc.planning.registry import PLANNERS, get_planner
-from tests.contract_checks import Recorder, walked_past_unseen
+from tests.contract_checks import Recorder, check_announcement, walked_past_unseen
 from tests.randmaps import Case, random_case
 from tests.reference import Net, brute_force_value, evaluate_policy, p_goal_reachable, trap_free
 
@@ -49,9 +49,12 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "optimistic": ("optimistic", {"samples": 16, "plan_samples": 64, **A}),
     "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, **A}),
     "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, **A}),
-    "ucto": ("ucto", {"rollouts": 3000, **A}),
-    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0, **A}),
-    "ucto-biased": ("ucto", {"rollouts": 3000, "rollout_bias": 1.0, **A}),
+    "ucto": ("ucto", {"rollouts": 3000, "announce": 64, **A}),
+    "ucto-mean": (
+        "ucto",
+        {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0, "announce": 64, **A},
+    ),
+    "ucto-biased": ("ucto", {"rollouts": 3000, "rollout_bias": 1.0, "announce": 64, **A}),
     "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0, **A}),
     "auto": ("auto", A),
 }
@@ -90,6 +93,7 @@ def test_contract(seed: int) -> None:
         for cfg, d in recorder.seen:
             past = walked_past_unseen(case.goal, cfg, d, net)
             assert past is None, f"{where}: {d.kind} path {d.path} at {cfg} walks past {past}, unseen"
+        check_announcement(plan, ev.expected_cost, ev.p_success, where)
         assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), where
         assert ev.expected_cost <= generic + TOL, where
         if name in ("exact", "auto"):
@@ -120,3 +124,21 @@ def test_policies_stay_valid_when_the_agent_learns_en_route(seed: int) -> None:
     for name in ("optimistic", "hop", "oro", "ucto", "ucto-mean", "oro-biased"):
         ev = evaluate_policy(_plan(name, case), observe_en_route=True)
         assert ev.expected_cost >= opt - TOL * max(1.0, abs(opt)), f"{name} on {case.dump()}"
+
+
+@pytest.mark.parametrize("name", ["hop", "oro", "ucto"])
+def test_sampled_announcements_are_within_their_standard_errors(name: str) -> None:
+    """With ``announce=32`` the plan's value comes from 32 sampled episodes of the policy itself
+    wherever more than 5 switches are uncertain: within ``ANNOUNCE_SIGMAS`` standard errors plus
+    ``ANNOUNCE_SLACK`` of the exact evaluation (tests/contract_checks.py)."""
+    options: dict[str, Any] = {"announce": 32, **A}
+    options |= {"rollouts": 500} if name == "ucto" else {"samples": 64}
+    sampled = 0
+    for seed in SEEDS:
+        case = random_case(seed)
+        plan = get_planner(name, **options).plan(Task(case.graph, case.start, case.goal))
+        assert isinstance(plan, Plan)
+        ev = evaluate_policy(plan)
+        sampled += plan.estimator == "own-policy 32 episodes"
+        check_announcement(plan, ev.expected_cost, ev.p_success, f"{name} on {case.dump()}")
+    assert sampled >= 5  # the sampled estimator ran, not only the exact one
