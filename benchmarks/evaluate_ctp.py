@@ -6,10 +6,13 @@ Usage::
     python benchmarks/evaluate_ctp.py aaai20  [...]
     python benchmarks/evaluate_ctp.py aaai50  [...]
     python benchmarks/evaluate_ctp.py aaai20 --print   # only print the command line
+    python benchmarks/evaluate_ctp.py guard20 [...]    # also guard50: UCTO vs its base policy
 
 ``small10`` scores objective A on the ten 10-vertex instances (prior worlds) with the exact
 optimum and each planner's ratio to it; ``aaai20`` / ``aaai50`` score objective C (solvable
-worlds only, as in Bonet & Geffner's tables) on the AAAI-10 sets.  Each writes a table to
+worlds only, as in Bonet & Geffner's tables) on the AAAI-10 sets; ``guard20`` / ``guard50``
+put UCTO at 250, 1000 and 4000 rollouts, with ``guard`` 0 and 2, beside the optimistic policy
+it rolls out (issue 19 item 3).  Each writes a table to
 stdout and ``DIR/NAME.json`` plus ``DIR/NAME.png`` (default ``out/``).  The instances are read
 from ``$PLANNER_SVC_CTP`` or ``../shared/benchmarks/ctp`` beside the repository.
 """
@@ -67,6 +70,18 @@ PRESETS: dict[str, dict[str, object]] = {
         "planners": [*C_PLANNERS[:3], "ucto:rollouts=2000,condition=solvable"],
     },
 }
+# Issue 19 item 3: UCTO against its rollout policy at small budgets, with and without the guard.
+GUARD_PLANNERS = ["optimistic"] + [
+    f"ucto:rollouts={r},condition=solvable,guard={g}" for r in (250, 1000, 4000) for g in (0, 2)
+]
+for _size in (20, 50):
+    PRESETS[f"guard{_size}"] = {
+        "maps": [f"test0{i}_{_size}_T.graph" for i in range(10)],
+        "worlds": "solvable",
+        "episodes": 100,
+        "extra": [],
+        "planners": GUARD_PLANNERS,
+    }
 
 
 def command(preset: str, episodes: int | None, seed: int, out: Path, planners: list[str] | None) -> list[str]:

@@ -21,7 +21,7 @@ oro         optimistic rollout, one-step lookahead                      samples,
                                                                         rollout_bias, announce
 ucto        UCT with optimistic rollouts (anytime)                      rollouts, c_explore,
                                                                         condition, backup, widen,
-                                                                        rollout_bias, announce
+                                                                        rollout_bias, announce, guard
 auto        exact within ``exact_budget`` states, else ``fallback``     exact_budget, fallback,
                                                                         rollouts, condition
 ==========  ==========================================================  =========================

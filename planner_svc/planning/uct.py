@@ -17,8 +17,23 @@ unknown switches) and *outcomes* (the statuses revealed on arrival).  Iteration 
    the episode with its exact cost.
 
 Costs along the path plus the leaf value are backed up into every action's mean.  The chosen
-action is the most visited root action (ties: lower mean, then lower index).  The root of
-``plan`` is the uncontrolled initial configuration: its children are the start's outcomes, so
+action is the most visited root action (ties: lower mean, then lower index), or with the
+default Bellman backup the lowest ``Q``.
+
+**Never worse than the base (``guard``; off by default until measured, see below).**  With few
+rollouts the tree's choice is noise, and following it can cost more than the rollout policy
+itself.  So the decision keeps the base policy's action (the optimistic walk's end, which is
+among the root's actions) unless the tree's choice has a mean return lower by more than
+``guard`` standard errors of the difference (Welch, from the returns of the iterations through
+each action: samples of "this action, then the tree").  ``guard=0`` (the default) turns this
+off: measured on two AAAI-20 instances (30 episodes, 250 and 1000 rollouts), guard 2 still beat
+the optimistic policy but gave up about 5 % against the unguarded search, and the large maps
+where small budgets hurt are not measured yet (``benchmarks/evaluate_ctp.py guard50``).  It is
+off with biased rollouts (their base is another policy) and under the safe objective on maps
+with traps (whose base is the safe optimistic policy).
+
+The root of ``plan``'s tree (``announce=0``) is the uncontrolled initial configuration: its
+children are the start's outcomes, so
 one search estimates objective A (or B) before the first observation.
 
 Work is counted in iterations (one rollout each): ``rollouts`` per decision, ``budget``
@@ -92,7 +107,7 @@ def uct_search(
     root_reach: Any,
     penalty: float,
     safe: bool,
-) -> tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any, Any]:
+) -> tuple[Any, ...]:
     """Run ``len(worlds)`` UCT iterations from ``(root_pos, root_status)`` (observing there first).
 
     Actions are stored in order of their optimistic lower bound; with ``widen > 0`` a node visited
@@ -109,10 +124,12 @@ def uct_search(
     exactly as objective A (misses are still counted; all False ``root_reach`` counts none).
 
     Returns ``(node_act0, node_nact, node_reach, node_term, node_v, act_target, act_cost,
-    act_n, act_q, child_node, child_next, root_head, act_m, node_m)``: node ``j``'s actions are
-    ``node_act0[j] : node_act0[j] + node_nact[j]``; ``node_v`` is the node's value estimate
-    (exact at terminals, up to the world-dependent miss of a bad one); ``root_head`` starts the
-    linked list (through ``child_next``) of the root's outcome children."""
+    act_n, act_q, child_node, child_next, root_head, act_m, node_m, act_sum, act_sq)``: node
+    ``j``'s actions are ``node_act0[j] : node_act0[j] + node_nact[j]``; ``act_sum`` /
+    ``act_sq`` are the sums of the returns (and their squares) of the iterations through each
+    action; ``node_v`` is the node's value estimate (exact at terminals, up to the
+    world-dependent miss of a bad one); ``root_head`` starts the linked list (through
+    ``child_next``) of the root's outcome children."""
     iters = worlds.shape[0]
     cap_nodes = iters + 2
     cap_acts = cap_nodes * (n + 1) + 1
@@ -130,6 +147,7 @@ def uct_search(
     act_cost = np.empty(cap_acts, dtype=np.float64)
     act_n = np.empty(cap_acts, dtype=np.int64)
     act_sum = np.empty(cap_acts, dtype=np.float64)
+    act_sq = np.zeros(cap_acts, dtype=np.float64)  # sum of squared returns
     act_q = np.empty(cap_acts, dtype=np.float64)
     act_msum = np.zeros(cap_acts, dtype=np.float64)
     act_qm = np.zeros(cap_acts, dtype=np.float64)  # miss part of act_q
@@ -297,6 +315,7 @@ def uct_search(
             g += act_cost[a2]
             act_n[a2] += 1
             act_sum[a2] += g
+            act_sq[a2] += g * g
             act_msum[a2] += miss
             if act_commit[a2]:
                 act_q[a2] = act_cost[a2]
@@ -348,6 +367,8 @@ def uct_search(
         act_head[0],
         act_qm[:n_acts],
         node_tm[:n_nodes],
+        act_sum[:n_acts],
+        act_sq[:n_acts],
     )
 
 
@@ -384,8 +405,10 @@ class UCTPolicy(ActionPolicy):
         widen: float,
         rollout_bias: float = 0.0,
         objective: str = "safe",
+        guard: float = 0.0,
     ) -> None:
         super().__init__(arrays, seed, condition, objective)
+        self.guard = guard
         self.penalty = failure_penalty(arrays.graph) if self.safe else 0.0
         self.rollouts = rollouts
         self.c_explore = c_explore
@@ -430,13 +453,43 @@ class UCTPolicy(ActionPolicy):
         if len(targets) == 1 and targets[0] == self.arrays.goal:
             return 0, float(costs[0]), 1.0
         out, _, split = self.search(rng, pos, status)
-        node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head, act_m, _ = out
+        node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head, act_m = out[:13]
+        act_sum, act_sq = out[14], out[15]
         root = int(child_node[head])  # a controlled root has a single outcome
         a0 = int(node_act0[root])
         best = _best_action(a0, int(node_nact[root]), act_n, act_q, self.bellman)
+        if self.guard > 0.0 and not self.safe:
+            base = self.base_target(pos, status)
+            tree = [int(t) for t in act_target[a0 : a0 + int(node_nact[root])]]
+            if base in tree and tree.index(base) + a0 != best:
+                b = tree.index(base) + a0
+                if not _significantly_better(best, b, act_n, act_sum, act_sq, self.guard):
+                    best = b
         index = [int(t) for t in targets].index(int(act_target[best]))  # the tree sorts actions
         cost, p = split(float(act_q[best]), float(act_m[best]))
         return index, cost, p
+
+    def base_target(self, pos: int, status: I8) -> int:
+        """The key the rollout policy (the optimistic policy, unbiased) would walk to from ``pos``:
+        the end of its optimistic walk, or the goal at a good terminal."""
+        a = self.arrays
+        ho = np.empty(a.n)
+        K.dist_to_goal(a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, status, True, ho)
+        arcs = np.empty(a.n + a.k + 2, dtype=np.int64)
+        m = K.walk(a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.iptr, a.isw, status, ho, True, arcs)
+        return int(a.fto[arcs[m - 1]]) if m > 0 else -1
+
+
+def _significantly_better(u: int, b: int, act_n: I64, act_sum: F64, act_sq: F64, z: float) -> bool:
+    """Whether action ``u``'s mean return is lower than action ``b``'s by more than ``z`` standard
+    errors of the difference (Welch; returns of different iterations are independent draws)."""
+    nu, nb = int(act_n[u]), int(act_n[b])
+    if nu < 2 or nb < 2:
+        return nb == 0 and nu >= 2  # nothing is known about the base action: trust the tree
+    mu, mb = float(act_sum[u]) / nu, float(act_sum[b]) / nb
+    vu = max(0.0, float(act_sq[u]) / nu - mu * mu) * nu / (nu - 1)
+    vb = max(0.0, float(act_sq[b]) / nb - mb * mb) * nb / (nb - 1)
+    return mu + z * math.sqrt(vu / nu + vb / nb) < mb
 
 
 BACKUPS = ("mean", "bellman")
@@ -460,10 +513,14 @@ class UCTPlanner:
         rollout_bias: float = 0.0,
         objective: str = "safe",
         announce: int = 16,
+        guard: float = 0.0,
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
         self.seed = seed
+        if not (isinstance(guard, int | float) and not isinstance(guard, bool) and 0.0 <= guard <= 10.0):
+            raise InvalidRequest(f"guard must be a number in [0, 10], got {guard!r}")
+        self.guard = float(guard)
         if isinstance(announce, bool) or not isinstance(announce, int) or announce < 0:
             raise InvalidRequest(f"announce must be an integer >= 0, got {announce!r}")
         self.announce = announce
@@ -492,6 +549,7 @@ class UCTPlanner:
             self.widen,
             self.rollout_bias,
             self.objective,
+            self.guard if self.rollout_bias == 0.0 else 0.0,
         )
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
