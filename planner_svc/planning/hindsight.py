@@ -36,10 +36,13 @@ assumes nothing is lost after the action (an upper bound).  Objective ``A`` keep
 choice.  On trap-free maps both objectives run the objective-A code unchanged.
 Decisions are deterministic for a given ``seed``: worlds are seeded by the configuration.
 A decision's ``expected_cost`` is the estimate it chose by (HOP: hindsight, optimistic; ORO:
-"this action, then the optimistic policy").  ``plan`` announces instead an estimate of the
-policy's *own* value: the policy simulated in every world, or in ``announce`` sampled ones when
-there are too many, with standard errors (:func:`~planner_svc.planning.rollout.plan_by_episodes`);
-``optimal`` is False.
+"this action, then the optimistic policy").  By default (``announce=0``) ``plan`` averages those
+over the start's outcomes (estimator ``NAME first-decision estimate``).  With ``announce=N`` it
+announces an estimate of the policy's *own* value instead: the policy simulated in every world,
+or in ``N`` sampled ones when there are too many, with standard errors
+(:func:`~planner_svc.planning.rollout.plan_by_episodes`).  That costs up to ``N`` episodes of
+decisions (measured under load: ORO, 64 episodes, a 50-vertex CTP: 294 s against 2 s), so it is
+opt-in.  ``optimal`` is False.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ from planner_svc.planning.rollout import (
     check_objective,
     check_positive_int,
     lex_best,
+    plan_by_decisions,
     plan_by_episodes,
 )
 
@@ -149,10 +153,12 @@ class HindsightPlanner:
         condition: str = "none",
         enumerate_up_to: int = 0,
         objective: str = "safe",
-        announce: int = 64,
+        announce: int = 0,
     ) -> None:
         self.seed = seed
-        self.announce = check_positive_int("announce", announce)
+        if isinstance(announce, bool) or not isinstance(announce, int) or announce < 0:
+            raise InvalidRequest(f"announce must be an integer >= 0, got {announce!r}")
+        self.announce = announce
         self.objective = check_objective(objective)
         self.samples = check_positive_int("samples", samples)
         self.condition = check_condition(condition)
@@ -177,6 +183,8 @@ class HindsightPlanner:
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
         m = check_positive_int("budget", budget) if budget is not None else self.samples
         pol = self.policy(task, m)
+        if self.announce == 0:
+            return plan_by_decisions(self.name, task, pol, m, self.condition, self.objective)
         return plan_by_episodes(self.name, task, pol, m, self.condition, self.objective, self.announce)
 
 
@@ -196,7 +204,7 @@ class RolloutPlanner(HindsightPlanner):
         enumerate_up_to: int = 0,
         rollout_bias: float = 0.0,
         objective: str = "safe",
-        announce: int = 64,
+        announce: int = 0,
     ) -> None:
         super().__init__(seed, samples, condition, enumerate_up_to, objective, announce)
         self.rollout_bias = check_bias(rollout_bias)

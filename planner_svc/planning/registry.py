@@ -31,9 +31,9 @@ auto        exact within ``exact_budget`` states, else ``fallback``     exact_bu
 highest P(success), then the lowest expected cost; equal to objective A where no agent can
 strand itself, see :mod:`.safe`).
 
-``announce``: how many episodes of the policy itself estimate the plan's announced expected cost
-and P(success) (every world, exactly, when there are at most that many; the plan's
-``estimator`` and ``std_error`` say which).
+``announce``: 0 (default) announces the planner's own search estimate; ``N`` > 0 makes ``N``
+episodes of the policy itself estimate the plan's expected cost and P(success) (every world,
+exactly, when there are at most ``N``); the plan's ``estimator`` and ``std_error`` say which.
 
 Every planner is deterministic for a given seed and budget.  Unknown names and options raise
 :class:`~planner_svc.errors.InvalidRequest`.

@@ -449,6 +449,48 @@ def argmin_first(values: F64) -> int:
     return best
 
 
+def plan_by_decisions(
+    name: str, task: Task, policy: Policy, work_per_decision: int, condition: str, objective: str
+) -> Plan:
+    """A plan whose value estimate averages the policy's first decisions' estimates over the
+    start's outcomes (estimator ``NAME first-decision estimate``: what the planner chose by, not
+    its policy's value; cheap, no standard error).
+
+    Up to 64 outcomes are enumerated exactly; beyond, 64 sampled worlds stand for them.  The plan
+    names ``objective`` (``safe`` or ``A``), or ``B`` with ``condition="solvable"``."""
+    from planner_svc.planning.base import start_outcomes
+
+    decide = policy.decide
+    outcomes = start_outcomes(task.graph, task.start, task.knowledge)
+    weighted: list[tuple[float, Config]] = []
+    if len(outcomes) <= 64:
+        weighted = [(q, Config(task.start, k.known, k.on)) for q, k in outcomes]
+    else:
+        rng = rng_for("start-outcomes", name, task.start, task.knowledge.known, task.knowledge.on)
+        a = KeyArrays(task)
+        st = a.status(task.knowledge.known, task.knowledge.on)
+        rows = a.sample_worlds(rng, st, 64, a.start, "none").rows
+        mask = task.graph.incident[task.start]
+        for r in rows:
+            on = task.knowledge.on | (_mask_of(r) & mask & ~task.knowledge.known)
+            weighted.append((1.0 / len(rows), Config(task.start, task.knowledge.known | mask, on)))
+    ev = 0.0
+    ps = 0.0
+    ev_solvable = 0.0
+    for q, cfg in weighted:
+        d = decide(cfg)
+        ev += q * d.expected_cost
+        ps += q * d.p_success
+        ev_solvable += q * d.p_success * d.expected_cost
+    if condition == "solvable":  # decisions report estimates conditioned on solvability (B)
+        objective = "B"
+        ev = ev_solvable / ps if ps > 0 else ev
+    return Plan(
+        task, policy, ev, ps, name, False, work_per_decision * len(weighted), objective,
+        estimator=f"{name} first-decision estimate",
+    )  # fmt: skip
+
+
 def plan_by_episodes(
     name: str,
     task: Task,

@@ -512,7 +512,7 @@ class UCTPlanner:
         widen: float = 0.5,
         rollout_bias: float = 0.0,
         objective: str = "safe",
-        announce: int = 16,
+        announce: int = 0,
         guard: float = 0.0,
     ) -> None:
         from planner_svc.errors import InvalidRequest
@@ -553,9 +553,10 @@ class UCTPlanner:
         )
 
     def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
-        """The policy, with an estimate of its own value (:func:`plan_by_episodes` over
-        ``announce`` worlds); ``announce=0`` instead announces one search's estimate from the
-        uncontrolled start (estimator ``ucto tree``: the tree's mean, not the policy's value)."""
+        """The policy, with one search's estimate from the uncontrolled start (``announce=0``, the
+        default; estimator ``ucto tree``: the tree's mean, not the policy's value), or with
+        ``announce=N`` an estimate of its own value (:func:`plan_by_episodes` over ``N`` worlds;
+        about 50 times the work on an AAAI-20 instance with 16 episodes)."""
         m = check_positive_int("budget", budget) if budget is not None else self.rollouts
         pol = self.policy(task, m)
         if self.announce > 0:

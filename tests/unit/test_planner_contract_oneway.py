@@ -54,10 +54,13 @@ SEEDS = [
 CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "exact": ("exact", {}),
     "optimistic": ("optimistic", {"samples": 16, "plan_samples": 4000}),
-    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12}),
-    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12}),
-    "ucto": ("ucto", {"rollouts": 3000}),
-    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0}),
+    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, "announce": 64}),
+    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, "announce": 64}),
+    "ucto": ("ucto", {"rollouts": 3000, "announce": 64}),
+    "ucto-mean": (
+        "ucto",
+        {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0, "announce": 64},
+    ),
     "auto": ("auto", {}),
 }
 NEED_EXACT = ("exact", "auto")

@@ -47,15 +47,15 @@ A = {"objective": "A"}
 CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "exact": ("exact", A),
     "optimistic": ("optimistic", {"samples": 16, "plan_samples": 64, **A}),
-    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, **A}),
-    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, **A}),
+    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, "announce": 64, **A}),
+    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, "announce": 64, **A}),
     "ucto": ("ucto", {"rollouts": 3000, "announce": 64, **A}),
     "ucto-mean": (
         "ucto",
         {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0, "announce": 64, **A},
     ),
     "ucto-biased": ("ucto", {"rollouts": 3000, "rollout_bias": 1.0, "announce": 64, **A}),
-    "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0, **A}),
+    "oro-biased": ("oro", {"samples": 64, "enumerate_up_to": 12, "rollout_bias": 1.0, "announce": 64, **A}),
     "auto": ("auto", A),
 }
 RUN = list(CONFIGS)
