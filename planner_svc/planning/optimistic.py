@@ -31,6 +31,12 @@ on such maps the announced P(success) is the fraction of its own rollouts that r
 goal is reachable.  On trap-free maps the two coincide (the policy
 stops only on a proof) and the announcement is P(goal reachable) as before.  The plan's
 ``objective`` names the objective asked for (``safe`` or ``A``; ``B`` when conditioned).
+
+``plan``'s announcement (``estimator``, ``std_error``): every world, exactly, when at most
+``log2(plan_samples)`` switches are uncertain, else ``plan_samples`` sampled rollouts.  On maps
+with traps under the safe objective the kernel's rollouts differ from the policy in a few
+worlds (its safe moves walk other paths), so there the policy itself is simulated, in at most
+:data:`SAFE_EPISODES` episodes (:func:`~planner_svc.planning.rollout.plan_by_episodes`).
 """
 
 from __future__ import annotations
@@ -56,6 +62,10 @@ from planner_svc.planning.rollout import (
     plan_by_episodes,
     rng_for,
 )
+
+SAFE_EPISODES = 256
+"""At most this many episodes of the policy itself estimate a safe plan's value on maps with traps
+(each runs the policy's decisions, with their estimates, instead of one kernel rollout)."""
 
 
 class OptimisticPolicy:
@@ -167,7 +177,9 @@ class OptimisticPlanner:
         a = pol.arrays
         m = check_positive_int("budget", budget) if budget is not None else self.plan_samples
         if pol.safe:  # the kernel's safe episodes are not exactly the policy: simulate the policy
-            return plan_by_episodes(self.name, task, pol, self.samples, self.condition, self.objective, m)
+            episodes = min(m, SAFE_EPISODES)
+            obj = self.objective
+            return plan_by_episodes(self.name, task, pol, self.samples, self.condition, obj, episodes)
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
         limit = int(math.log2(m))

@@ -320,7 +320,8 @@ def test_a_replan_from_the_plan_cache_supersedes_a_running_decision() -> None:
 def test_a_decision_computed_before_the_agents_own_report_is_not_used() -> None:
     """An agent planning with its own observations (share false, policy latest) reports the
     lab door closed while the decision it asked for, made with the door open, is computed:
-    the request is answered afresh, through the stairs."""
+    the request is answered afresh, through the stairs, as far as the workshop: the fire door
+    ends there, unknown to B, so the decision ends where it becomes visible (issue 19)."""
     d = office("latest")
     d.request("b", AssignTask("office", "hall_e", "lab", planner="hop", share=False))
     d.auto_plan = False
@@ -330,7 +331,7 @@ def test_a_decision_computed_before_the_agents_own_report_is_not_used() -> None:
     while d.jobs:
         d.finish()
     (reply,) = [o.answer for outs in d.outputs for o in outs if isinstance(o, SendReply) and o.rid == rid]
-    assert isinstance(reply, Action) and reply.path == ("hall_e", "stairs", "workshop", "lab")
+    assert isinstance(reply, Action) and reply.path == ("hall_e", "stairs", "workshop")
 
 
 LINE = validate(
