@@ -30,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +47,7 @@ DIRECT_LIMIT = 500
 CONDITIONS = ("none", "solvable")
 OBJECTIVES = ("safe", "A")
 P_TOL = 1e-9  # estimated P(success) within this are equal (lex_best)
+MEMO_LIMIT = 1 << 16  # decisions a search policy remembers
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -284,9 +286,12 @@ class KeyArrays:
             v = j
         return tuple(path), cost
 
-    def pessimistic_path(self, pos: int, target: int, on: int) -> tuple[tuple[int, ...], float]:
-        """A shortest known-traversable map path from key ``pos`` to key ``target`` and its cost."""
-        dist, pred = self.kg.shortest(pos, on)
+    def pessimistic_path(
+        self, pos: int, target: int, on: int, known: int | None = None
+    ) -> tuple[tuple[int, ...], float]:
+        """A shortest known-traversable map path from key ``pos`` to key ``target`` and its cost;
+        with ``known``, one that passes through no key with switches outside ``known``."""
+        dist, pred = self.kg.shortest(pos, on, self.kg.to_local(known) if known is not None else None)
         if dist[target] == INF:
             raise AssertionError("target is not reachable in the pessimistic graph")
         path, _ = self.kg.expand(pred, pos, target)
@@ -295,9 +300,23 @@ class KeyArrays:
     def decision_for(
         self, pos: int, config: Config, target: int, commit: bool, expected: float, p_success: float
     ) -> Decision:
-        """The decision to walk the pessimistic shortest path to key ``target`` (the goal if ``commit``)."""
-        path, cost = self.pessimistic_path(pos, target, config.on)
-        return Decision("goal" if commit else "explore", path, cost, expected, p_success)
+        """The decision to walk a pessimistic shortest path to key ``target`` (the goal if
+        ``commit``) that passes no vertex with unknown switches (a decision ends where something
+        new can be seen).  If every such path to ``target`` does, the walk stops at the first of
+        them (an ``explore`` decision), and the policy decides again there, knowing more."""
+        local = self.kg.to_local(config.known)
+        dist, pred = self.kg.shortest(pos, config.on, local)
+        if dist[target] < INF:
+            path, _ = self.kg.expand(pred, pos, target)
+            return Decision("goal" if commit else "explore", tuple(path), dist[target], expected, p_success)
+        dist, pred = self.kg.shortest(pos, config.on)
+        if dist[target] == INF:
+            raise AssertionError("target is not reachable in the pessimistic graph")
+        full, _ = self.kg.expand(pred, pos, target)
+        g = self.graph
+        cut = next(i for i in range(1, len(full)) if g.incident[full[i]] & ~config.known)
+        end = self.kg.key_of[full[cut]]  # a switch end: a key, and a prefix of a shortest path
+        return Decision("explore", tuple(full[: cut + 1]), dist[end], expected, p_success)
 
     def terminal_decision(self, pos: int, config: Config, value: float) -> Decision | None:
         """The decision at a terminal (arrived / unreachable / good terminal), else ``None``."""
@@ -368,6 +387,17 @@ class ActionPolicy:
         self.safe = objective == "safe" and not arrays.trap_free
         self.own_p = not arrays.trap_free
         self.prune = condition == "solvable" and not arrays.directed
+        self.memo: dict[Config, Decision] = {}
+
+    def decide(self, config: Config) -> Decision:
+        """The decision at ``config`` (memoised: decisions are a function of the configuration;
+        at most :data:`MEMO_LIMIT` are kept)."""
+        hit = self.memo.get(config)
+        if hit is None:
+            hit = self._decide(config)
+            if len(self.memo) < MEMO_LIMIT:
+                self.memo[config] = hit
+        return hit
 
     @staticmethod
     def own_p_success(worlds: Worlds, succ: float) -> float:
@@ -375,7 +405,7 @@ class ActionPolicy:
         the goal: scaled by P(goal reachable) when the worlds are conditioned on it."""
         return succ * worlds.p_reach if worlds.conditioned else succ
 
-    def decide(self, config: Config) -> Decision:
+    def _decide(self, config: Config) -> Decision:
         from planner_svc.planning.base import require_observed
 
         a = self.arrays
@@ -422,7 +452,9 @@ def argmin_first(values: F64) -> int:
 def plan_by_decisions(
     name: str, task: Task, policy: Policy, work_per_decision: int, condition: str, objective: str
 ) -> Plan:
-    """A plan whose value estimate averages the policy's own estimates over the start's outcomes.
+    """A plan whose value estimate averages the policy's first decisions' estimates over the
+    start's outcomes (estimator ``NAME first-decision estimate``: what the planner chose by, not
+    its policy's value; cheap, no standard error).
 
     Up to 64 outcomes are enumerated exactly; beyond, 64 sampled worlds stand for them.  The plan
     names ``objective`` (``safe`` or ``A``), or ``B`` with ``condition="solvable"``."""
@@ -453,7 +485,102 @@ def plan_by_decisions(
     if condition == "solvable":  # decisions report estimates conditioned on solvability (B)
         objective = "B"
         ev = ev_solvable / ps if ps > 0 else ev
-    return Plan(task, policy, ev, ps, name, False, work_per_decision * len(weighted), objective)
+    return Plan(
+        task, policy, ev, ps, name, False, work_per_decision * len(weighted), objective,
+        estimator=f"{name} first-decision estimate",
+    )  # fmt: skip
+
+
+def plan_by_episodes(
+    name: str,
+    task: Task,
+    policy: MemoPolicy,
+    work_per_decision: int,
+    condition: str,
+    objective: str,
+    episodes: int,
+) -> Plan:
+    """A plan whose announced value is an estimate of ``policy``'s own value: the policy is
+    simulated from the initial configuration (observing at the start and at every decision's
+    end, as an agent would) in every world when at most ``log2(episodes)`` unknown switches are
+    uncertain (the estimator ``own-policy exact over N worlds``: exact, standard errors 0), else
+    in ``episodes`` worlds sampled with a seed of ``(name, seed, task)`` (``own-policy N
+    episodes``, with standard errors).  With ``condition="solvable"`` the worlds are those where
+    the goal is reachable, the cost is objective B's (the plan names ``B``) and P(success) is
+    the rate in those worlds times P(goal reachable).  Decisions are memoised by the policy, so
+    an evaluation that follows reuses them.  ``states_expanded`` is ``work_per_decision`` times
+    the number of distinct decisions made."""
+    a: KeyArrays = policy.arrays
+    graph = task.graph
+    k0, o0 = task.knowledge.known, task.knowledge.on
+    st = a.status(k0, o0)
+    limit = max(0, int(math.log2(episodes))) if episodes >= 1 else 0
+    worlds = a.enumerate_worlds(st, a.start, condition, limit) if limit > 0 else None
+    exact = worlds is not None
+    if worlds is None:
+        rng = rng_for("announce", name, policy.seed, task.start, k0, o0)
+        worlds = a.sample_worlds(rng, st, episodes, a.start, condition)
+    before = len(policy.memo)
+    costs = np.empty(len(worlds.rows))
+    reached = np.empty(len(worlds.rows))
+    for i, row in enumerate(worlds.rows):
+        costs[i], reached[i] = _episode(graph, task, policy, _mask_of(row))
+    w = worlds.weights
+    mean = float(np.dot(w, costs))
+    rate = float(np.dot(w, reached))
+    n = len(costs)
+    if exact or n < 2:
+        se = p_se = 0.0
+        label = f"own-policy exact over {n} worlds" if exact else f"own-policy {n} episodes"
+    else:
+        se = float(costs.std(ddof=1)) / math.sqrt(n)
+        p_se = agresti_coull_se(rate, n)
+        label = f"own-policy {n} episodes"
+    if worlds.conditioned:
+        objective = "B"
+        rate, p_se = rate * worlds.p_reach, p_se * worlds.p_reach
+    elif condition == "solvable":
+        objective = "B"
+    work = work_per_decision * max(1, len(policy.memo) - before)
+    return Plan(
+        task, policy, mean, rate, name, False, work, objective,
+        estimator=label, std_error=se, p_std_error=p_se,
+    )  # fmt: skip
+
+
+class MemoPolicy(Protocol):
+    """A sampling planner's policy: its arrays, its seed and its memo of decisions."""
+
+    arrays: KeyArrays
+    seed: int
+    memo: dict[Config, Decision]
+
+    def decide(self, config: Config) -> Decision: ...
+
+
+def agresti_coull_se(rate: float, n: int) -> float:
+    """A standard error for a success rate from ``n`` episodes that is not 0 when every episode
+    agreed (Agresti & Coull's adjusted estimate, two extra successes and failures)."""
+    adj = (rate * n + 2.0) / (n + 4.0)
+    return math.sqrt(adj * (1.0 - adj) / (n + 4.0))
+
+
+def _episode(graph: UGraph, task: Task, policy: Policy, world_on: int) -> tuple[float, bool]:
+    """``(cost, reached the goal)`` of ``policy`` from ``task``'s start in the world ``world_on``."""
+    known = task.knowledge.known | graph.incident[task.start]
+    on = task.knowledge.on | (world_on & graph.incident[task.start] & ~task.knowledge.known)
+    pos = task.start
+    cost = 0.0
+    for _ in range(graph.n_vertices * (graph.n_switches + 1) + 1):
+        d = policy.decide(Config(pos, known, on))
+        cost += d.cost
+        pos = d.path[-1]
+        if d.kind != "explore":
+            return cost, d.kind in ("goal", "arrived")
+        new = graph.incident[pos] & ~known
+        known |= new
+        on |= world_on & new
+    raise AssertionError("the policy loops: every explore decision must observe something new")
 
 
 def _mask_of(row: npt.NDArray[np.int8]) -> int:

@@ -32,6 +32,7 @@ Per planner:
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 from typing import Any
@@ -41,6 +42,7 @@ import pytest
 from planner_svc.model import UGraph
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
+from tests.contract_checks import Recorder, check_announcement, walked_past_unseen
 from tests.randmaps import Case, random_case
 from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
 
@@ -52,10 +54,13 @@ SEEDS = [
 CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "exact": ("exact", {}),
     "optimistic": ("optimistic", {"samples": 16, "plan_samples": 4000}),
-    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12}),
-    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12}),
-    "ucto": ("ucto", {"rollouts": 3000}),
-    "ucto-mean": ("ucto", {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0}),
+    "hop": ("hop", {"samples": 64, "enumerate_up_to": 12, "announce": 64}),
+    "oro": ("oro", {"samples": 64, "enumerate_up_to": 12, "announce": 64}),
+    "ucto": ("ucto", {"rollouts": 3000, "announce": 64}),
+    "ucto-mean": (
+        "ucto",
+        {"rollouts": 3000, "backup": "mean", "widen": 0.0, "c_explore": 1.0, "announce": 64},
+    ),
     "auto": ("auto", {}),
 }
 NEED_EXACT = ("exact", "auto")
@@ -221,15 +226,21 @@ def _check(seed: int, labels: list[str]) -> None:
     task = Task(case.graph, case.start, case.goal)
     base_plan = get_planner("optimistic", samples=16, plan_samples=64, objective="A").plan(task)
     base = evaluate_policy(base_plan)
+    net = Net(case.graph)
     for label in labels:
         plan = _plan(label, case)
-        ev = evaluate_policy(plan, zero_closed=True)  # a switch with p_open 0 proves nothing open
+        recorder = Recorder(plan.policy)
+        # a switch with p_open 0 proves nothing open
+        ev = evaluate_policy(dataclasses.replace(plan, policy=recorder), zero_closed=True)
         where = (
             f"{label} on {case.dump()}: realised P {ev.p_success} cost {ev.expected_cost};"
             f" announced P {plan.p_success} cost {plan.expected_cost}; best P {p_best} cost {c_best};"
             f" optimistic P {base.p_success} cost {base.expected_cost}"
         )
         assert plan.objective == "safe", where
+        for cfg, d in recorder.seen:
+            past = walked_past_unseen(case.goal, cfg, d, net)
+            assert past is None, f"{where}: {d.kind} path {d.path} at {cfg} walks past {past}, unseen"
         assert ev.p_success <= p_best + P_TOL, where
         assert ev.p_success >= base.p_success - P_TOL, where
         assert ev.expected_cost <= generic + 1e-9, where
@@ -238,6 +249,7 @@ def _check(seed: int, labels: list[str]) -> None:
             assert ev.expected_cost >= c_best - 1e-9 * max(1.0, c_best), where
             continue
         assert not plan.optimal, where
+        check_announcement(plan, ev.expected_cost, ev.p_success, where)
         if label == "oro":
             ref = evaluate_policy(_plan("optimistic", case))  # its rollout policy
             assert ev.p_success >= ref.p_success - P_TOL, where
