@@ -311,7 +311,16 @@ def test_a_lagging_follower_applies_everything_it_acknowledged_before_it_leads(p
     r1 = r2 = None
     clients: list[PlannerClient] = []
     try:
-        r1 = PlannerService(session(), Engine(), prefix=prefix, service_id="r1", replicate=True).start()
+        r1 = PlannerService(  # waits for acknowledgements even on a loaded machine (default 2 s:
+            # an entry whose acknowledgement came too late is rightly not held by r2, and then
+            # r2's log is shorter than r1's for reasons that are not what this test checks)
+            session(),
+            Engine(),
+            prefix=prefix,
+            service_id="r1",
+            replicate=True,
+            replica_timeout=30,
+        ).start()
         r1.load_map("office", OFFICE.spec)
         r2 = PlannerService(  # (replica_timeout: how long the old code waited for its backlog)
             session(), _SlowInPlace(), prefix=prefix, service_id="r2", replicate=True, replica_timeout=0.3
