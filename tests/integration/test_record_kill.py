@@ -41,7 +41,7 @@ def _agent(
     """Assign tasks and walk them, one decision at a time, until ``stop`` or the service dies."""
     rng = random.Random(seed)
     try:
-        with PlannerClient(agents, name, prefix=prefix, timeout=5) as c:
+        with PlannerClient(agents, name, prefix=prefix, timeout=15) as c:  # (a loaded CI machine)
             while not stop.is_set():
                 start, goal = rng.sample(VERTICES, 2)
                 a = c.assign("office", start, goal)
@@ -79,7 +79,7 @@ def test_kill_9_loses_nothing_that_was_answered(prefix: str, tmp_path: Path) -> 
             )
             t.start()
             threads.append(t)
-        end = time.monotonic() + 30
+        end = time.monotonic() + 90  # (ends at 60 answers: seconds when the machine is idle)
         while len(received) < 60 and time.monotonic() < end:
             time.sleep(0.01)
         proc.kill()  # SIGKILL, mid-run: agents are asking right now
@@ -88,7 +88,7 @@ def test_kill_9_loses_nothing_that_was_answered(prefix: str, tmp_path: Path) -> 
             answered = list(received)
         stop.set()
         for t in threads:
-            t.join(15)
+            t.join(20)
     finally:
         stop.set()
         if proc.poll() is None:
