@@ -317,3 +317,23 @@ def test_a_switch_that_is_never_open_opens_no_way() -> None:
     from planner_svc.model import Config
 
     assert safe.policy.decide(Config(task.start, 0, 0)).kind == "unreachable"
+
+
+@pytest.mark.parametrize("seed", range(0, N_ONE_WAY, 5), ids=lambda s: f"seed={s}")
+def test_the_python_solver_gives_the_compiled_answers(seed: int) -> None:
+    """Beyond 62 switches (and with ``jit=False``) the safe objective runs ``SafeSolver``, whose
+    step 1 is a threshold branch and bound: the same values as the compiled search and the
+    brute force, and the same first decision."""
+    from planner_svc.model import Config
+
+    case = one_way_case(seed)
+    task = Task(case.graph, case.start, case.goal)
+    py = ExactPlanner(jit=False).plan(task)
+    jit = ExactPlanner(jit=True).plan(task)
+    assert isinstance(py, Plan) and isinstance(jit, Plan)
+    p, cost = brute_force_safe(case.graph, case.start, case.goal)
+    assert close(py.p_success, p) and close(py.expected_cost, cost), case.dump()
+    assert close(py.p_success, jit.p_success) and close(py.expected_cost, jit.expected_cost), case.dump()
+    if case.graph.incident[case.start] == 0:
+        at = Config(case.start, 0, 0)
+        assert py.policy.decide(at) == jit.policy.decide(at), case.dump()
