@@ -181,6 +181,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from planner_svc.progress import WorkMeter
 
     parse_spec(args.planner)  # a bad spec is refused before the map is read
+    from planner_svc.planning.registry import planner_from_spec
+
+    planner_from_spec(args.planner, seed=args.seed, objective=args.objective)  # and before compiling
     graph = _load(args.map, args.format, args)
     start, goal = args.start, args.goal
     if args.format == "ctp" or (args.format is None and args.map.endswith(".graph")):
@@ -190,6 +193,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise UsageError(
             "planner-svc plan: --from and --to are required (they default to 1 and N only for CTP maps)"
         )
+    graph.vertex(start, "start")  # an unknown vertex is refused before anything compiles
+    graph.vertex(goal, "goal")
     budget = None if args.budget == 0 else args.budget
     _jit.ensure_compiled(_jit.groups_for(args.planner), planner=args.planner)  # before the meter
     with WorkMeter("plan", "expansions", total=budget) as meter:

@@ -24,6 +24,7 @@
      +-- WorkBudgetExceeded           "budget_exceeded": a computation ran out of work budget
      +-- Unavailable                  "unavailable": the service is stopping or not reachable
      +-- StaleTerm                    "stale_term": a replication entry from a deposed leader
+     +-- RefusedEntry                 "refused_entry": a replication entry no real leader sent
      +-- RequestTimeout               "timeout": no answer within the caller's timeout
      +-- InternalError                "internal": a bug in planner-svc
      +-- ServiceError                 an error reply the client received (any code)
@@ -213,6 +214,13 @@ class StaleTerm(PlannerError):
     """A replication entry or vote from a leader of an older term (a deposed leader)."""
 
     code = "stale_term"
+
+
+class RefusedEntry(PlannerError):
+    """A replication entry from a leader that holds no service token, or far ahead of the log:
+    refused before the follower changes anything (issue 16)."""
+
+    code = "refused_entry"
 
 
 class RequestTimeout(PlannerError):

@@ -110,7 +110,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     from . import check as check_mod
 
     code = 0
-    for rec in open_recordings(args.paths):
+    recordings = list(open_recordings(args.paths))  # a file that is no recording: refused first
+    _jit.ensure_compiled(_jit.groups_for("exact"))  # replanning must not count compile time
+    for rec in recordings:
         bar = _bar(rec, "check", args.progress)
         try:
             report = check_mod.check(rec, max_shown=args.max_diffs, progress=bar)
@@ -198,8 +200,6 @@ def _main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     if args.command is None:
         raise UsageError("planner-replay: a command is required (see: planner-replay --help)")
-    if args.command == "check":
-        _jit.ensure_compiled(_jit.groups_for("exact"))  # replanning must not count compile time
     return COMMANDS[args.command](args)
 
 

@@ -76,6 +76,7 @@ from planner_svc.errors import (
     InternalError,
     InvalidRequest,
     PlannerError,
+    RefusedEntry,
     ServiceError,
     StaleTerm,
     Unavailable,
@@ -647,7 +648,7 @@ class PlannerService:
                 return
             refused = _implausible(entry, self.log.last, self._replicas | {self.leader or ""})
             if refused is not None:  # checked before anything changes (issue 16)
-                self._send(q, key, ErrorReply("refused_entry", refused))
+                self._send(q, key, error_reply(RefusedEntry(refused)))
                 return
             if entry.term > self.term:
                 self.term, self.leader = entry.term, entry.leader

@@ -188,6 +188,9 @@ def _voi(argv: list[str]) -> int:
             tasks.append((f"agent{i + 1}", graph.vertex(start, "agent vertex"), graph.vertex(goal, "goal")))
         if not tasks:
             raise InvalidRequest("give at least one --agent FROM:TO")
+        from planner_svc.planning.registry import planner_from_spec
+
+        planner_from_spec(args.planner)  # a bad spec is refused before anything compiles
         _jit.ensure_compiled(_jit.groups_for(args.planner))
         report = fleet_voi(graph, k, tasks, map_id=name, planner=args.planner, budget=args.budget)
     assert isinstance(report, VoiReport)
