@@ -6,7 +6,7 @@ default objective (``safe``), and its policy is evaluated world by world by
 :func:`tests.reference.evaluate_policy` (independent of the planners).  P(success) is checked
 first, then cost, against references computed here from the map alone:
 
-- :func:`best_safe_value`: a brute-force DP over (vertex, status of every switch) with
+- :func:`tests.reference.brute_force_safe`: a brute-force DP over (vertex, switch statuses) with
   single-edge moves, where the agent may stop anywhere: the highest achievable P(success) and
   the least objective-A cost among the policies that achieve it.
 - the realised P(success) and cost of the optimistic policy under objective A (the plain
@@ -33,7 +33,6 @@ Per planner:
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import math
 from typing import Any
 
@@ -44,7 +43,7 @@ from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import PLANNERS, get_planner
 from tests.contract_checks import Recorder, check_announcement, walked_past_unseen
 from tests.randmaps import Case, random_case
-from tests.reference import INF, Net, _outcomes, evaluate_policy, trap_free
+from tests.reference import Net, brute_force_safe, evaluate_policy, trap_free
 
 P_TOL = 1e-9
 SEEDS = [
@@ -64,107 +63,6 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "auto": ("auto", {}),
 }
 NEED_EXACT = ("exact", "auto")
-
-
-def best_safe_value(graph: UGraph, start: int, goal: int) -> tuple[float, float]:
-    """``(best P(success), least objective-A cost at that P(success))`` before observing at ``start``.
-
-    The state is (vertex, status of every switch); entering a vertex with unknown switches
-    observes them.  Within one knowledge state the moves are deterministic, so a controlled
-    vertex's best P(success) is the best value of any *exit* it can walk to through controlled
-    vertices with known-traversable arcs (the goal side of a good terminal: 1; a vertex that
-    observes: the expectation over its outcomes; a known dead end may not be entered), or 0 by
-    stopping.  Its cost is a shortest path to an exit of that same P(success): every vertex on
-    such a path has that P(success) too (it reaches the exit and is reached from the start),
-    so a backward Dijkstra from the exits, relaxing only between vertices of equal P(success),
-    finds it.  Lexicographic values compose under expectation: a policy that attains the best
-    P(success) must attain it in every outcome, and among those the cheapest continuation is
-    the cheapest in each outcome.
-    """
-    net = Net(graph)
-    memo: dict[tuple[int, int], tuple[list[float], list[float]]] = {}
-
-    def same(a: float, b: float) -> bool:
-        return abs(a - b) <= 1e-12
-
-    def arrive(w: int, kn: int, kon: int) -> tuple[float, float]:
-        ps = 0.0
-        ev = 0.0
-        for q, k2, o2 in _outcomes(net, net.observe[w] & ~kn, kn, kon):
-            probs, costs = level(k2, o2)
-            ps += q * probs[w]
-            ev += q * costs[w]
-        return ps, ev
-
-    def level(kn: int, kon: int) -> tuple[list[float], list[float]]:
-        hit = memo.get((kn, kon))
-        if hit is not None:
-            return hit
-        n = net.n
-        opt = net.dist_to(goal, net.optimistic(kn, kon))
-        pess = net.dist_to(goal, kon)
-        controlled = [not (net.observe[v] & ~kn) for v in range(n)]
-        prob = [0.0] * n
-        cost = [INF] * n
-        exit_ = [False] * n
-        free = [False] * n
-        for v in range(n):
-            if not controlled[v]:
-                continue
-            if opt[v] == INF:
-                prob[v], cost[v] = 0.0, 0.0  # a known dead end: stop there (never entered)
-            elif pess[v] < INF and pess[v] - opt[v] <= 1e-12 * max(1.0, opt[v]):
-                prob[v], cost[v], exit_[v] = 1.0, pess[v], True
-            else:
-                free[v] = True
-        for v in range(n):
-            if free[v]:
-                for arc in net.out[v]:
-                    w = arc.dst
-                    if not controlled[w] and not exit_[w] and net.usable(arc, kon):
-                        prob[w], cost[w] = arrive(w, kn, kon)
-                        exit_[w] = True
-        # best P(success) of a free vertex: the best exit reachable through free vertices
-        for v in range(n):
-            if not free[v]:
-                continue
-            best = 0.0
-            seen = {v}
-            stack = [v]
-            while stack:
-                u = stack.pop()
-                for arc in net.out[u]:
-                    w = arc.dst
-                    if w in seen or not net.usable(arc, kon):
-                        continue
-                    seen.add(w)
-                    if exit_[w]:
-                        best = max(best, prob[w])
-                    elif free[w]:
-                        stack.append(w)
-            prob[v] = best
-        heap = [(cost[v], v) for v in range(n) if exit_[v]]
-        heapq.heapify(heap)
-        done = [False] * n
-        while heap:
-            d, x = heapq.heappop(heap)
-            if done[x] or d > cost[x]:
-                continue
-            done[x] = True
-            for arc in net.into[x]:
-                u = arc.src
-                if free[u] and net.usable(arc, kon) and same(prob[u], prob[x]) and d + arc.weight < cost[u]:
-                    cost[u] = d + arc.weight
-                    heapq.heappush(heap, (cost[u], u))
-        for v in range(n):
-            if free[v] and prob[v] <= 1e-12:
-                cost[v] = 0.0  # nothing can succeed from here: stopping is cheapest
-            if free[v] and cost[v] == INF:
-                raise AssertionError("a free vertex with no exit of its own P(success)")
-        memo[(kn, kon)] = (prob, cost)
-        return prob, cost
-
-    return arrive(start, 0, 0)
 
 
 def _total_weight(case: Case) -> float:
@@ -203,10 +101,10 @@ def test_the_brute_force_knows_the_paper_figure_and_a_trap() -> None:
         ],
         "switches": [{"id": "s", "from": "b", "to": "g", "p_open": 0.5, "weight": 1.0}],
     }
-    assert best_safe_value(graph(raw), 0, 2) == (1.0, 10.0)
+    assert brute_force_safe(graph(raw), 0, 2) == (1.0, 10.0)
     # with a way back b -> a (cost 1) the gamble is safe: 0.5 * 2 + 0.5 * (1 + 1 + 10)
     raw["edges"].append({"from": "b", "to": "a", "weight": 1.0, "directed": True})
-    assert best_safe_value(graph(raw), 0, 2) == (1.0, 7.0)
+    assert brute_force_safe(graph(raw), 0, 2) == (1.0, 7.0)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -221,7 +119,7 @@ def test_safe_contract_exact(seed: int) -> None:
 
 def _check(seed: int, labels: list[str]) -> None:
     case = random_case(seed)
-    p_best, c_best = best_safe_value(case.graph, case.start, case.goal)
+    p_best, c_best = brute_force_safe(case.graph, case.start, case.goal)
     generic = (case.graph.n_switches + 1) * _total_weight(case)
     task = Task(case.graph, case.start, case.goal)
     base_plan = get_planner("optimistic", samples=16, plan_samples=64, objective="A").plan(task)
