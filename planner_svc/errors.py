@@ -21,7 +21,9 @@
      |    +-- MapInUse                "map_in_use": replacing a map that active tasks use
      |    +-- TooManyAgents           "too_many_agents"
      |    +-- BusConfigError          "bus_config": a zenoh configuration that cannot be used
+     |    +-- LimitExceeded           "limit_exceeded": over a configured bound (named in it)
      +-- WorkBudgetExceeded           "budget_exceeded": a computation ran out of work budget
+     +-- Cancelled                    "cancelled": a job stopped before it finished
      +-- Unavailable                  "unavailable": the service is stopping or not reachable
      +-- StaleTerm                    "stale_term": a replication entry from a deposed leader
      +-- RefusedEntry                 "refused_entry": a replication entry no real leader sent
@@ -197,11 +199,34 @@ class BusConfigError(InputError):
     code = "bus_config"
 
 
+class LimitExceeded(InputError):
+    """A request or an input over one of the configured bounds (issue 15).  ``limit`` names
+    the bound (as in the README's table of limits, e.g. ``max_map_vertices``), ``value`` is
+    what was asked for or found, ``bound`` the configured maximum; the message says all three."""
+
+    code = "limit_exceeded"
+
+    def __init__(self, limit: str, value: int | float, bound: int | float, what: str = "") -> None:
+        self.limit = limit
+        self.value = value
+        self.bound = bound
+        detail = f" ({what})" if what else ""
+        super().__init__(f"{limit} exceeded{detail}: {value} > {bound}")
+
+
 class WorkBudgetExceeded(PlannerError):
     """A computation that must finish (the value of information) ran out of its work budget.
     A *plan* that exceeds its budget is an outcome, not this error."""
 
     code = "budget_exceeded"
+
+
+class Cancelled(PlannerError):
+    """A job stopped before it finished because its runner asked it to (a cooperative cancel:
+    its task ended or was superseded, or the service is stopping).  Never sent to an agent for
+    a task that still wants the result."""
+
+    code = "cancelled"
 
 
 class Unavailable(PlannerError):

@@ -458,10 +458,13 @@ class Inbound(_Record, frozen=True, tag="inbound"):
 
 class PlanFinished(_Record, frozen=True, tag="plan_finished"):
     """Engine event: planning job ``job`` has finished (its result is recomputed on replay:
-    planning is a pure function of the job)."""
+    planning is a pure function of the job).  ``cancelled``: the runner stopped it before it
+    finished (only a job the engine no longer wants, :meth:`Engine.wanted`): it has no result,
+    and replay does not run it."""
 
     time_ns: int
     job: int
+    cancelled: bool = False
 
 
 Event = MapLoaded | Inbound | PlanFinished

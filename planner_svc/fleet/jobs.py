@@ -16,7 +16,7 @@ import msgspec
 from planner_svc.errors import InternalError, PlannerError
 from planner_svc.messages import PlanSummary
 from planner_svc.model.knowledge import Config
-from planner_svc.planning.base import BudgetExceeded, Decision, Plan, Task
+from planner_svc.planning.base import BudgetExceeded, CancelFlag, Decision, Plan, Task
 from planner_svc.planning.registry import planner_from_spec
 
 JobKind = Literal["plan", "decide"]
@@ -89,12 +89,13 @@ class PlanJob:
         are not thread-safe, and a cached plan's policy may be shared by several agents)."""
         return self.kind == "decide"
 
-    def run(self) -> JobResult:
+    def run(self, stop: CancelFlag | None = None) -> JobResult:
         """Compute.  A plan job reads only immutable data, so plan jobs may run at once on any
         threads.  A decide job asks a cached plan's policy, which several agents may share and
         which may memoise as it answers: whoever runs decide jobs on several threads serialises
         them (:attr:`needs_exclusive`; the zenoh adapter holds one lock for them, replay runs
-        them in place).  Never raises: a planner's
+        them in place).  ``stop``: a cooperative cancel (:class:`CancelFlag`); a stopped job
+        returns :class:`~planner_svc.errors.Cancelled`.  Never raises: a planner's
         :class:`PlannerError` is returned, any other exception becomes an
         :class:`InternalError` (a planner bug, reported as ``internal``)."""
         try:
@@ -103,7 +104,9 @@ class PlanJob:
                     raise InternalError("a decide job needs a plan and a configuration")
                 return self.plan.policy.decide(self.config)
             planner = planner_from_spec(self.planner, seed=self.seed, objective=self.objective)
-            return planner.plan(self.task, self.budget)
+            if stop is None:
+                return planner.plan(self.task, self.budget)
+            return planner.plan(self.task, self.budget, stop=stop)  # type: ignore[call-arg]
         except PlannerError as exc:
             return exc
         except Exception as exc:  # a bug in a planner must not take the service down

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
+import numpy as np
+
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.ugraph import UGraph
@@ -116,10 +118,36 @@ class BudgetExceeded:
 PlanOutcome = Plan | BudgetExceeded
 
 
+class CancelFlag:
+    """A cooperative cancel for one planning call (issue 15).
+
+    Whoever runs the call keeps the flag and may :meth:`set` it from any thread; the planner
+    polls :meth:`is_set` in its loops (compiled kernels read ``array[0]``, so the flag works
+    while they run without the GIL) and then raises :class:`~planner_svc.errors.Cancelled`.
+    The core never sets it itself, so a plan's outcome still depends on its inputs alone: a
+    cancelled call has no outcome, and whoever cancelled it records that it did.
+    """
+
+    __slots__ = ("array",)
+
+    def __init__(self) -> None:
+        self.array = np.zeros(1, dtype=np.uint8)
+
+    def set(self) -> None:
+        self.array[0] = 1
+
+    def is_set(self) -> bool:
+        return bool(self.array[0])
+
+
 class Planner(Protocol):
     name: str
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome: ...
+    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+        """Plan ``task`` within ``budget`` work units.  (Issue 15 adds ``*, stop: CancelFlag |
+        None = None`` to every planner: raise :class:`~planner_svc.errors.Cancelled` soon after
+        ``stop`` is set.)"""
+        ...
 
 
 def require_observed(graph: UGraph, config: Config) -> None:
