@@ -19,6 +19,7 @@ from planner_svc.cliutil import Parser, output_file, run
 from planner_svc.errors import InvalidRequest, Problem
 from planner_svc.model.export import TARGETS, to_geojson, to_rmf
 from planner_svc.model.importopts import import_options_help, parse_assignments
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapfile import FORMATS, import_options_for, load_map
 
 
@@ -30,6 +31,33 @@ def add_import_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--import-option", action="append", default=[], metavar="KEY=VALUE", help=import_options_help()
     )
+    lim = p.add_argument_group("map limits (a map over one is refused before it is built: limit_exceeded)")
+    d = DEFAULT_LIMITS
+    for flag, field, what in (
+        ("--max-map-bytes", "max_map_bytes", "bytes of the map file"),
+        ("--max-map-vertices", "max_map_vertices", "vertices"),
+        ("--max-map-connections", "max_map_connections", "edges plus switches (Nav2 edges, RMF lanes)"),
+        ("--max-yaml-aliases", "max_yaml_aliases", "nodes that YAML aliases add when expanded; 0: none"),
+    ):
+        lim.add_argument(
+            flag, type=_count, dest=field, metavar="N", help=f"{what} (default {getattr(d, field):,})"
+        )
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text[:40]!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, not {value}")
+    return value
+
+
+def map_limits(args: argparse.Namespace) -> MapLimits:
+    """The map limits: the defaults with the command line's ``--max-*`` flags applied."""
+    names = ("max_map_bytes", "max_map_vertices", "max_map_connections", "max_yaml_aliases")
+    return DEFAULT_LIMITS.updated(**{k: getattr(args, k, None) for k in names})
 
 
 def import_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -50,7 +78,7 @@ def print_warnings(warnings: list[Problem], source: str) -> None:
 def load_with_options(path: str, fmt: str | None, args: argparse.Namespace) -> Any:
     """Load a map for a command: its sidecar, then the command line's options; warnings to stderr."""
     warnings: list[Problem] = []
-    g = load_map(path, warnings=warnings, overrides=import_overrides(args), fmt=fmt)
+    g = load_map(path, warnings=warnings, overrides=import_overrides(args), fmt=fmt, limits=map_limits(args))
     print_warnings(warnings, path)
     return g
 

@@ -31,6 +31,7 @@ from typing import Annotated, Any, Literal, TypeVar
 import msgspec
 
 from planner_svc.errors import ERRORS, InternalError, MalformedMessage, PlannerError
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, check_json
 from planner_svc.model.spec import MapSpec
 from planner_svc.names import check_id
 
@@ -600,11 +601,33 @@ def encode(msg: msgspec.Struct) -> bytes:
     return ENCODER.encode(msg)
 
 
-def decode(decoder: msgspec.json.Decoder[_T], data: bytes | None, what: str) -> _T:
-    """Decode ``data`` with ``decoder``; raises :class:`MalformedMessage` naming ``what``."""
+_CARRIES_MAPS = frozenset(map(id, (EVENT_DECODER, MAP_DOCUMENT_DECODER, REPLICA_DECODER)))
+"""Decoders of payloads that can hold a whole map: bounded by ``max_map_bytes``."""
+_REQUESTS = frozenset(map(id, (TASK_DECODER, NEXT_DECODER, REPORT_DECODER)))
+"""Decoders of an agent's requests: bounded by ``max_payload_bytes``.  The others (answers to
+a client, a replica's log page that can hold several maps) have no byte bound beyond the
+transport's; their depth is checked all the same."""
+
+
+def decode(
+    decoder: msgspec.json.Decoder[_T], data: bytes | None, what: str, limits: MapLimits = DEFAULT_LIMITS
+) -> _T:
+    """Decode ``data`` with ``decoder``: the one decoding path for payloads from the bus.
+
+    The payload's size and nesting depth are checked against ``limits`` first, before msgspec
+    builds anything (:func:`~planner_svc.model.limits.check_json`): an agent's requests against
+    ``max_payload_bytes``, a replica entry or a map document against ``max_map_bytes``, every
+    payload against ``max_json_depth``.  Raises :class:`~planner_svc.errors.LimitExceeded` over a bound
+    and :class:`MalformedMessage` naming ``what`` for anything that does not decode.
+    """
     if not data:
         raise MalformedMessage(f"{what}: empty payload (expected a JSON object)")
+    key = id(decoder)
+    bound = "max_payload_bytes" if key in _REQUESTS else "max_map_bytes" if key in _CARRIES_MAPS else None
+    check_json(data, limits, what, bound)
     try:
         return decoder.decode(data)
     except msgspec.DecodeError as exc:  # ValidationError is a DecodeError
         raise MalformedMessage(f"{what}: {exc}") from None
+    except RecursionError:  # not expected below max_json_depth; never a traceback
+        raise MalformedMessage(f"{what}: nested too deeply to decode") from None

@@ -459,7 +459,7 @@ class PlannerService:
             payload = q.payload
             data = None if payload is None else payload.to_bytes()
             try:
-                req = decoder.decode(data) if data else None
+                req = decode(decoder, data, f"{op} request from {agent!r}") if data else None
             except msgspec.DecodeError:
                 req = None
             if req is None:  # the slow path says what is wrong

@@ -19,18 +19,39 @@ from __future__ import annotations
 
 import re
 
-from planner_svc.errors import MapError, Problem
+from planner_svc.errors import LimitExceeded, MapError, Problem
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapcheck import remap_problems, validate
 from planner_svc.model.spec import MapSpec
 
 _INT = re.compile(r"[0-9]+\Z")
+_MAX_DIGITS = 18  # any count or vertex number with more digits is over every bound (and int()
+# of a few thousand digits raises ValueError)
+
+
+def _shown(token: str) -> str:
+    return repr(token if len(token) <= 24 else f"{token[:20]}... ({len(token)} characters)")
+
+
+def _declared(token: str, limit: str, limits: MapLimits, lineno: int, source: str) -> int:
+    """A header count, refused over its bound before anything is allocated."""
+    if len(token) > _MAX_DIGITS:
+        bound = getattr(limits, limit)
+        raise LimitExceeded(limit, float(token), bound, f"{source} line {lineno}: a {len(token)}-digit count")
+    value = int(token)
+    limits.check(limit, value, f"{source} line {lineno}: declared in the 'p' line")
+    return value
+
+
 _NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\Z")
 
 
-def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
+def parse_ctp(text: str, source: str = "ctp", limits: MapLimits = DEFAULT_LIMITS) -> MapSpec:
     """Parse CTP text into a validated :class:`~planner_svc.model.spec.MapSpec`.
 
-    Raises :class:`MapError` listing every malformed line (``line N`` as the path).
+    Raises :class:`MapError` listing every malformed line (``line N`` as the path), and
+    :class:`~planner_svc.errors.LimitExceeded` as soon as the ``p`` line declares more vertices
+    or edges than ``limits`` allow (before any vertex is built).
     """
     problems: list[Problem] = []
     header: tuple[int, int, int] | None = None  # (line, N, M)
@@ -42,17 +63,22 @@ def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
         where = f"line {lineno}"
         if parts[0] == "p":
             if len(parts) != 3 or not (_INT.match(parts[1]) and _INT.match(parts[2])):
-                problems.append(Problem(where, f"expected 'p N M' with integers N, M; got {line.strip()!r}"))
+                problems.append(
+                    Problem(where, f"expected 'p N M' with integers N, M; got {_shown(line.strip())}")
+                )
             elif header is not None:
                 problems.append(Problem(where, f"a second 'p' line (the first is line {header[0]})"))
             else:
-                header = (lineno, int(parts[1]), int(parts[2]))
+                n_ = _declared(parts[1], "max_map_vertices", limits, lineno, source)
+                header = (lineno, n_, _declared(parts[2], "max_map_connections", limits, lineno, source))
                 if header[1] == 0:
                     problems.append(Problem(where, "the map has no vertices (N = 0)"))
         elif parts[0] == "e":
             lines.append((lineno, parts))
         else:
-            problems.append(Problem(where, f"unknown line type {parts[0]!r} (expected 'p', 'e' or 'c')"))
+            problems.append(
+                Problem(where, f"unknown line type {_shown(parts[0])} (expected 'p', 'e' or 'c')")
+            )
     if header is None:
         problems.append(Problem("line 1", "missing 'p N M' header"))
     elif header[2] != len(lines):
@@ -68,15 +94,15 @@ def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
     for lineno, parts in lines:
         where = f"line {lineno}"
         if len(parts) != 5:
-            problems.append(Problem(where, f"expected 'e U V P COST', got {' '.join(parts)!r}"))
+            problems.append(Problem(where, f"expected 'e U V P COST', got {_shown(' '.join(parts))}"))
             continue
         _, su, sv, sp, sc = parts
         bad = False
         ends: list[int] = []
         for s in (su, sv):
-            if not _INT.match(s) or (n is not None and not 1 <= int(s) <= n):
+            if not _INT.match(s) or len(s) > _MAX_DIGITS or (n is not None and not 1 <= int(s) <= n):
                 rng = f" in 1..{n}" if n is not None else ""
-                problems.append(Problem(where, f"vertex {s!r} is not an integer{rng}"))
+                problems.append(Problem(where, f"vertex {_shown(s)} is not an integer{rng}"))
                 bad = True
             else:
                 ends.append(int(s))
@@ -84,10 +110,10 @@ def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
             problems.append(Problem(where, f"edge {su}-{sv} connects vertex {su} to itself"))
             bad = True
         if not _NUMBER.match(sp) or not 0.0 <= float(sp) <= 1.0:
-            problems.append(Problem(where, f"P must be a number in [0, 1], got {sp!r}"))
+            problems.append(Problem(where, f"P must be a number in [0, 1], got {_shown(sp)}"))
             bad = True
         if not _NUMBER.match(sc) or not float(sc) > 0.0 or float(sc) == float("inf"):
-            problems.append(Problem(where, f"COST must be a finite number > 0, got {sc!r}"))
+            problems.append(Problem(where, f"COST must be a finite number > 0, got {_shown(sc)}"))
             bad = True
         if bad:
             continue
@@ -112,6 +138,6 @@ def parse_ctp(text: str, source: str = "ctp") -> MapSpec:
         "switches": switches,
     }
     try:
-        return validate(raw, source)
-    except MapError as exc:  # not expected: every rule is checked above
+        return validate(raw, source, limits)
+    except MapError as exc:  # not expected (but for too large weights): the rules are checked above
         raise remap_problems(exc, origins, source) from None

@@ -33,6 +33,7 @@ import datetime
 import json
 import math
 import re
+import sys
 import types
 import typing
 from collections.abc import Sequence
@@ -42,7 +43,8 @@ from typing import Any
 import msgspec
 import yaml
 
-from planner_svc.errors import MapError, Problem
+from planner_svc.errors import LimitExceeded, MapError, Problem
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, check_json
 from planner_svc.model.spec import MAP_FORMAT, Edge, MapSpec, Switch, Vertex
 from planner_svc.names import bad_label
 
@@ -152,14 +154,103 @@ def _duplicate_problems(doc: Any, path: str, dups: Dups, out: list[Problem]) -> 
             _duplicate_problems(v, f"{path}[{i}]", dups, out)
 
 
-def decode_document(data: bytes, suffix: str, source: str) -> Any:
+def _check_yaml_nodes(root: yaml.Node, limits: MapLimits, source: str) -> None:
+    """Refuse a composed YAML node graph whose aliases expand too far or that nests too deeply.
+
+    An alias is the same node object as its anchor, so the node graph is a DAG (or has a cycle,
+    for a recursive alias): each node's expanded size is computed once, children first, by an
+    explicit stack, so that the time is linear in the number of distinct nodes whatever the
+    expansion would be.  The depth of a node counts the aliases it goes through.
+    """
+    size: dict[int, int] = {}
+    height: dict[int, int] = {}
+    distinct = 0
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    on_path: set[int] = set()
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            on_path.discard(key)
+            kids = _yaml_children(node)
+            size[key] = 1 + sum(size[id(c)] for c in kids)
+            height[key] = 1 + max((height[id(c)] for c in kids), default=0)
+            continue
+        if key in size:
+            continue
+        if key in on_path:
+            raise MapError(
+                [Problem("$", "not valid YAML: a recursive alias (an anchor used inside itself)")], source
+            )
+        distinct += 1
+        on_path.add(key)
+        stack.append((node, True))
+        for c in _yaml_children(node):
+            if id(c) not in size:
+                stack.append((c, False))
+    added = size[id(root)] - distinct
+    if added > limits.max_yaml_aliases:
+        raise LimitExceeded(
+            "max_yaml_aliases", added, limits.max_yaml_aliases, f"{source}: nodes added by aliases"
+        )
+    limits.check("max_json_depth", height[id(root)] - 1, f"{source}: YAML nesting")
+
+
+def _yaml_children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
+
+
+_ANCHOR = re.compile(r"&[^\s,\[\]{}]")
+
+
+def _surrogate_problems(doc: Any, out: list[Problem]) -> None:
+    """Every string (key or value) of ``doc`` that holds a lone surrogate (``"\\ud800"`` in
+    JSON decodes to one; no UTF-8 text can hold it, so it would fail when encoded later)."""
+    stack: list[tuple[Any, str]] = [(doc, "$")]
+    while stack:
+        obj, path = stack.pop()
+        if isinstance(obj, str):
+            if not obj.isascii() and _has_surrogate(obj):
+                out.append(Problem(path, f"the string {obj!r} holds a lone surrogate (not Unicode text)"))
+        elif isinstance(obj, dict):
+            for k, v in obj.items():
+                kp = key_path(path, k) if not (isinstance(k, str) and _has_surrogate(k)) else f"{path}[{k!r}]"
+                if isinstance(k, str) and _has_surrogate(k):
+                    out.append(Problem(kp, f"the key {k!r} holds a lone surrogate (not Unicode text)"))
+                stack.append((v, kp))
+        elif isinstance(obj, list):
+            stack.extend((v, f"{path}[{i}]") for i, v in enumerate(obj))
+    out.sort(key=lambda p: p.path)
+
+
+def _has_surrogate(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
+def decode_document(data: bytes, suffix: str, source: str, limits: MapLimits = DEFAULT_LIMITS) -> Any:
     """Decode JSON or YAML bytes (``suffix`` ``.yaml``/``.yml`` means YAML) into plain Python objects.
 
-    Syntax errors (with line and column), ``NaN``/``Infinity`` in JSON, text that is not UTF-8
-    and keys given twice in one object become a :class:`MapError`.
+    Syntax errors (with line and column), ``NaN``/``Infinity`` in JSON, text that is not UTF-8,
+    a lone surrogate in a string and keys given twice in one object become a :class:`MapError`.
+    Before anything is built, ``limits`` are checked (:class:`~planner_svc.errors.LimitExceeded`):
+    the size (``max_map_bytes``), the nesting (``max_json_depth``: a byte scan for JSON, the
+    composed node graph for a YAML file with anchors; libyaml refuses more than 1000 levels) and,
+    for YAML, the nodes that aliases add when expanded (``max_yaml_aliases``; the check runs on
+    the node graph, so a "billion laughs" file costs time linear in its size).
     """
     is_yaml = suffix in (".yaml", ".yml")
     what = "YAML" if is_yaml else "JSON"
+    limits.check("max_map_bytes", len(data), source)
+    if not is_yaml:
+        check_json(data, limits, source, None)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -180,7 +271,13 @@ def decode_document(data: bytes, suffix: str, source: str) -> Any:
             loader = _YamlLoader(text)  # a SafeLoader: plain data only
             loader.dups = dups
             try:
-                doc = loader.get_single_data()
+                node = loader.get_single_node()
+                if node is None:
+                    doc = None
+                else:
+                    if _ANCHOR.search(text) is not None:  # else no alias (and libyaml nests <= 1000)
+                        _check_yaml_nodes(node, limits, source)
+                    doc = loader.construct_document(node)
             finally:
                 loader.dispose()
         else:
@@ -197,6 +294,11 @@ def decode_document(data: bytes, suffix: str, source: str) -> Any:
         found: list[Problem] = []
         _duplicate_problems(doc, "$", dups, found)
         raise MapError(found, source)
+    if not is_yaml and "\\u" in text:  # only an escape can make a lone surrogate
+        bad: list[Problem] = []
+        _surrogate_problems(doc, bad)
+        if bad:
+            raise MapError(bad, source)
     return doc
 
 
@@ -287,15 +389,56 @@ def _connection_label(what: str, c: Edge | Switch) -> str:
     return f"{what} {c.source!r}{'->' if c.directed else '-'}{c.target!r}"
 
 
-def validate(raw: Any, source: str = "map") -> MapSpec:
+def check_counts(vertices: int, connections: int, source: str, limits: MapLimits = DEFAULT_LIMITS) -> None:
+    """Refuse a map of more than ``max_map_vertices`` vertices or ``max_map_connections``
+    connections (:class:`~planner_svc.errors.LimitExceeded`), before its elements are built."""
+    limits.check("max_map_vertices", vertices, f"{source}: vertices")
+    limits.check("max_map_connections", connections, f"{source}: connections")
+
+
+def _list_len(value: Any) -> int:
+    return len(value) if isinstance(value, list) else 0
+
+
+def weight_problem(weights: Sequence[float], n_switches: int) -> Problem | None:
+    """Why a map's finite weights could overflow a path's or a policy's cost, or ``None``.
+
+    A simple path costs at most the sum ``W`` of all weights, and a policy of generic
+    transitions (shortest paths, each ending where a switch is revealed, or at the goal) makes
+    at most ``switches + 1`` of them, so ``(switches + 1) * W`` bounds every cost a planner
+    adds up; if that is not a finite float, a sum of finite weights would become ``inf`` and
+    the goal would look unreachable.
+    """
+    total = 0.0
+    for w in weights:
+        total += w
+    if math.isfinite(total) and math.isfinite(total * (n_switches + 1)):
+        return None
+    return Problem(
+        "$",
+        f"the weights are too large: their sum ({total:.4g}) times (switches + 1) = {n_switches + 1}"
+        f" is over {sys.float_info.max:.4g}, the largest float, so a path's cost could overflow"
+        " to infinity (and a reachable goal look unreachable); scale the weights down",
+    )
+
+
+def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) -> MapSpec:
     """Validate a decoded JSON/YAML document and return the :class:`MapSpec`.
 
     Raises :class:`MapError` listing every problem found, in a stable order: the shape of the
-    document and its elements first, then ids, references and values.
+    document and its elements first, then ids, references and values; the weights last
+    (:func:`weight_problem`).  A map over ``limits`` is refused first, with
+    :class:`~planner_svc.errors.LimitExceeded`.
     """
     problems: list[Problem] = []
     if not isinstance(raw, dict):
         raise MapError([Problem("$", f"a map must be an object, got {kind(raw)}")], source)
+    check_counts(
+        _list_len(raw.get("vertices")),
+        _list_len(raw.get("edges")) + _list_len(raw.get("switches")),
+        source,
+        limits,
+    )
     top = {f.encode_name for f in msgspec.structs.fields(MapSpec)}
     for key in raw:
         if key not in top:
@@ -409,6 +552,12 @@ def validate(raw: Any, source: str = "map") -> MapSpec:
                 )
                 break
 
+    if not problems:
+        too_big = weight_problem(
+            [c.weight for _, c in edges] + [c.weight for _, c in switches], len(switches)
+        )
+        if too_big is not None:
+            problems.append(too_big)
     if problems:
         raise MapError(problems, source)
     spec = MapSpec(

@@ -14,6 +14,7 @@ from typing import Any
 from planner_svc.errors import InvalidRequest, MapError, Problem
 from planner_svc.model.ctp import parse_ctp
 from planner_svc.model.importopts import ImportOptions, parse_sidecar, sidecar_path
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapcheck import (
     Arc,
     connections_document,
@@ -73,6 +74,7 @@ def spec_from_document(
     source: str = "map",
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Validate a decoded document, recognising Nav2 route graphs and Open-RMF nav graphs.
 
@@ -86,10 +88,10 @@ def spec_from_document(
         raise MapError([Problem("$", hint)], source)
     opts = options or ImportOptions()
     if isinstance(doc, dict) and doc.get("type") == "FeatureCollection":
-        return parse_geojson(doc, source, options=opts, warnings=warnings)
+        return parse_geojson(doc, source, options=opts, warnings=warnings, limits=limits)
     if isinstance(doc, dict) and "levels" in doc and "vertices" not in doc:
-        return parse_nav_graph(doc, source, options=opts, warnings=warnings)
-    return validate(doc, source)
+        return parse_nav_graph(doc, source, options=opts, warnings=warnings, limits=limits)
+    return validate(doc, source, limits)
 
 
 def load_spec(
@@ -98,31 +100,37 @@ def load_spec(
     source: str = "map",
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Decode and validate map data in format ``fmt`` (one of :data:`FORMATS`).
 
     ``json`` and ``yaml`` documents are recognised by content (see :func:`spec_from_document`);
     ``geojson`` and ``rmf`` force the importer.  ``options`` are the importers' parameters;
     ``warnings``, if given, receives what an importer accepted but noted (a duplicate Nav2 edge
-    id, a self-loop dropped).  Raises :class:`MapError` or
-    :class:`~planner_svc.errors.InvalidRequest` (unknown ``fmt``).
+    id, a self-loop dropped).  Raises :class:`MapError`,
+    :class:`~planner_svc.errors.LimitExceeded` (over ``limits``, checked before anything is
+    built) or :class:`~planner_svc.errors.InvalidRequest` (unknown ``fmt``).
     """
     if isinstance(data, str):
         data = data.encode()
+    limits.check("max_map_bytes", len(data), source)
     fmt = {"yml": "yaml", "nav2": "geojson", "graph": "ctp"}.get(fmt, fmt)
     if fmt == "ctp":
-        return parse_ctp(data.decode("utf-8", errors="replace"), source=source)
+        return parse_ctp(data.decode("utf-8", errors="replace"), source=source, limits=limits)
     if fmt in ("geojson", "rmf"):
-        doc = decode_document(data, ".json" if fmt == "geojson" else ".yaml", source)
+        doc = decode_document(data, ".json" if fmt == "geojson" else ".yaml", source, limits)
         hint = detect_neighbour(doc)
         if hint is not None:
             raise MapError([Problem("$", hint)], source)
+        opts = options or ImportOptions()
         if fmt == "geojson":
-            return parse_geojson(doc, source, options=options or ImportOptions(), warnings=warnings)
-        return parse_nav_graph(doc, source, options=options or ImportOptions(), warnings=warnings)
+            return parse_geojson(doc, source, options=opts, warnings=warnings, limits=limits)
+        return parse_nav_graph(doc, source, options=opts, warnings=warnings, limits=limits)
     if fmt not in ("json", "yaml"):
         raise InvalidRequest(f"unknown map format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    return spec_from_document(decode_document(data, "." + fmt, source), source, options, warnings)
+    doc = decode_document(data, "." + fmt, source, limits)
+    del data  # (the caller may hold it; this frame does not)
+    return spec_from_document(doc, source, options, warnings, limits)
 
 
 def import_options_for(path: str | Path, base: ImportOptions | None = None) -> ImportOptions:
@@ -143,6 +151,7 @@ def load_map(
     warnings: list[Problem] | None = None,
     overrides: dict[str, Any] | None = None,
     fmt: str | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> UGraph:
     """Load a map file; the format follows the suffix (or ``fmt``).
 
@@ -150,16 +159,18 @@ def load_map(
     by content), ``.geojson`` (a Nav2 route graph) and ``.graph`` (the CTP format); any other
     suffix is read as JSON.  The importers' parameters are ``options`` (default: the defaults),
     then the map's sidecar file (:func:`~.importopts.sidecar_path`), then ``overrides`` (the
-    command line's explicit values).  Raises :class:`MapError` (every problem, with its path)
-    or ``OSError`` if the file cannot be read.
+    command line's explicit values).  Raises :class:`MapError` (every problem, with its path),
+    :class:`~planner_svc.errors.LimitExceeded` (a file over ``limits.max_map_bytes`` is refused
+    before it is read; see :func:`load_spec` for the other bounds) or ``OSError`` if the file
+    cannot be read.
     """
     p = Path(path)
-    data = p.read_bytes()
+    limits.check("max_map_bytes", p.stat().st_size, str(p))
     opts = import_options_for(p, options)
     if overrides:
         opts = opts.updated(overrides, "command line")
     kind_ = fmt or _SUFFIX_FORMAT.get(p.suffix.lower(), "json")
-    return UGraph(load_spec(data, kind_, str(p), opts, warnings))
+    return UGraph(load_spec(p.read_bytes(), kind_, str(p), opts, warnings, limits))
 
 
 def loads_map(
@@ -168,9 +179,10 @@ def loads_map(
     source: str = "map",
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> UGraph:
     """Like :func:`load_map` for in-memory data in format ``fmt`` (see :func:`load_spec`)."""
-    return UGraph(load_spec(data, fmt, source, options, warnings))
+    return UGraph(load_spec(data, fmt, source, options, warnings, limits))
 
 
 __all__ = [

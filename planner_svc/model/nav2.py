@@ -44,8 +44,10 @@ from typing import Any
 
 from planner_svc.errors import MapError, Problem
 from planner_svc.model.importopts import ImportOptions
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapcheck import (
     Arc,
+    check_counts,
     connections_document,
     decode_document,
     kind,
@@ -108,6 +110,7 @@ def parse_geojson(
     *,
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Convert a decoded Nav2 GeoJSON route graph into a validated :class:`MapSpec`.
 
@@ -125,6 +128,12 @@ def parse_geojson(
             [Problem("$.features", f"expected an array of features, got {kind(features)}")], source
         )
 
+    points = sum(
+        1
+        for f in features
+        if isinstance(f, dict) and isinstance(g := f.get("geometry"), dict) and g.get("type") == "Point"
+    )
+    check_counts(points, len(features) - points, source, limits)  # before anything is built
     transforms = opts.frame_table()
     vertices: list[dict[str, Any]] = []
     vorigins: dict[str, str] = {}
@@ -367,7 +376,7 @@ def parse_geojson(
     if isinstance(doc.get("name"), str):
         raw["name"] = doc["name"]
     try:
-        return validate(raw, source)
+        return validate(raw, source, limits)
     except MapError as exc:
         raise remap_problems(exc, origins, source) from None
 
@@ -377,16 +386,22 @@ def loads(
     source: str = "geojson",
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Decode GeoJSON bytes and convert them (see :func:`parse_geojson`)."""
     if isinstance(data, str):
         data = data.encode()
-    return parse_geojson(decode_document(data, ".json", source), source, options=options, warnings=warnings)
+    doc = decode_document(data, ".json", source, limits)
+    return parse_geojson(doc, source, options=options, warnings=warnings, limits=limits)
 
 
 def load(
-    path: str | Path, options: ImportOptions | None = None, warnings: list[Problem] | None = None
+    path: str | Path,
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Read a Nav2 GeoJSON route graph file (see :func:`parse_geojson`); ``OSError`` if unreadable."""
     p = Path(path)
-    return loads(p.read_bytes(), str(p), options, warnings)
+    limits.check("max_map_bytes", p.stat().st_size, str(p))
+    return loads(p.read_bytes(), str(p), options, warnings, limits)

@@ -54,8 +54,10 @@ from typing import Any
 
 from planner_svc.errors import MapError, Problem
 from planner_svc.model.importopts import ImportOptions
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapcheck import (
     Arc,
+    check_counts,
     connections_document,
     decode_document,
     key_path,
@@ -105,6 +107,7 @@ def parse_nav_graph(
     *,
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Convert a decoded Open-RMF nav graph into a validated :class:`MapSpec`.
 
@@ -119,6 +122,13 @@ def parse_nav_graph(
     levels = doc.get("levels")
     if not isinstance(levels, dict):
         raise MapError([Problem("$.levels", f"expected an object of levels, got {kind(levels)}")], source)
+
+    n_vertices = n_lanes = 0
+    for level in levels.values():
+        if isinstance(level, dict):
+            n_vertices += len(vs) if isinstance(vs := level.get("vertices"), list) else 0
+            n_lanes += len(ls) if isinstance(ls := level.get("lanes"), list) else 0
+    check_counts(n_vertices, n_lanes, source, limits)  # before anything is built (lift edges: below)
 
     vertices: list[dict[str, Any]] = []
     origins: dict[str, str] = {}
@@ -325,7 +335,7 @@ def parse_nav_graph(
     if isinstance(doc.get("building_name"), str):
         raw["name"] = doc["building_name"]
     try:
-        return validate(raw, source)
+        return validate(raw, source, limits)
     except MapError as exc:
         raise remap_problems(exc, origins, source) from None
 
@@ -335,16 +345,22 @@ def loads(
     source: str = "rmf",
     options: ImportOptions | None = None,
     warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Decode nav-graph YAML (or JSON) and convert it (see :func:`parse_nav_graph`)."""
     if isinstance(data, str):
         data = data.encode()
-    return parse_nav_graph(decode_document(data, ".yaml", source), source, options=options, warnings=warnings)
+    doc = decode_document(data, ".yaml", source, limits)
+    return parse_nav_graph(doc, source, options=options, warnings=warnings, limits=limits)
 
 
 def load(
-    path: str | Path, options: ImportOptions | None = None, warnings: list[Problem] | None = None
+    path: str | Path,
+    options: ImportOptions | None = None,
+    warnings: list[Problem] | None = None,
+    limits: MapLimits = DEFAULT_LIMITS,
 ) -> MapSpec:
     """Read an Open-RMF nav-graph file (see :func:`parse_nav_graph`); ``OSError`` if unreadable."""
     p = Path(path)
-    return loads(p.read_bytes(), str(p), options, warnings)
+    limits.check("max_map_bytes", p.stat().st_size, str(p))
+    return loads(p.read_bytes(), str(p), options, warnings, limits)

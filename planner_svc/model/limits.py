@@ -1,0 +1,111 @@
+"""The bounds on inputs that a parser checks before it builds anything (issue 15).
+
+One struct, :class:`MapLimits`, holds every bound on what a map file or a bus payload may
+hold; every loader takes ``limits: MapLimits = DEFAULT_LIMITS`` and refuses an input over a
+bound with :class:`~planner_svc.errors.LimitExceeded` naming the field (the names are those of
+the README's table of limits).  The checks are ordered so that the cheap one comes first:
+
+- ``max_map_bytes``: the file size, from ``stat`` before the file is read (or the length of
+  in-memory data); also the largest bus payload that carries a map (a replica entry, a map
+  document);
+- ``max_json_depth``: nesting of ``[`` and ``{``, found by a byte scan (:func:`json_depth`)
+  before any JSON decoder recurses; YAML nesting is counted on the composed node graph;
+- ``max_yaml_aliases``: the nodes that YAML aliases add when they are expanded, counted on the
+  composed node graph before anything is constructed (a "billion laughs" file is refused in
+  time linear in its size);
+- ``max_map_vertices`` and ``max_map_connections``: declared counts (a CTP header) are checked
+  before any list is allocated; counted ones (JSON, YAML, GeoJSON, Open-RMF) as soon as the
+  document is decoded, before the importers build their elements;
+- ``max_payload_bytes``: a request an agent sends (assign, next, report).
+
+The defaults fit a 24 GB machine: a map at the vertex bound takes a few GB to load and plan on
+(see the README's memory per vertex).  Pure: no I/O, no state.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from planner_svc.errors import InvalidRequest, LimitExceeded
+
+
+@dataclass(frozen=True, slots=True)
+class MapLimits:
+    """Bounds on map files and payloads (module doc).  Every field is a positive integer."""
+
+    max_map_bytes: int = 1 << 30
+    """Bytes of a map file (1 GiB), checked before it is read."""
+    max_map_vertices: int = 2_000_000
+    """Vertices of a map, checked before they are built."""
+    max_map_connections: int = 8_000_000
+    """Edges plus switches (plus Nav2 edges, Open-RMF lanes) of a map."""
+    max_yaml_aliases: int = 10_000
+    """Nodes that the aliases of a YAML document add when expanded (0: no alias at all)."""
+    max_json_depth: int = 64
+    """Nesting depth of arrays and objects in JSON or YAML (a map needs 6)."""
+    max_payload_bytes: int = 1 << 20
+    """Bytes of one request from an agent (1 MiB)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise InvalidRequest(f"{f.name} must be an integer >= 0, got {value!r}")
+            if value == 0 and f.name != "max_yaml_aliases":
+                raise InvalidRequest(f"{f.name} must be positive, got 0")
+
+    def updated(self, **changes: Any) -> MapLimits:
+        """A copy with the given fields changed (``None`` values are ignored)."""
+        return replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def check(self, limit: str, value: int, what: str = "") -> None:
+        """Raise :class:`LimitExceeded` if ``value`` is over the field ``limit``."""
+        bound = getattr(self, limit)
+        if value > bound:
+            raise LimitExceeded(limit, value, bound, what)
+
+
+DEFAULT_LIMITS = MapLimits()
+"""The defaults, used by every loader unless told otherwise."""
+
+LIMIT_FIELDS = tuple(f.name for f in fields(MapLimits))
+
+_ESCAPE = re.compile(rb"\\.", re.DOTALL)
+_STRING = re.compile(rb'"[^"]*"')
+_NOT_BRACKET = bytes(sorted(set(range(256)) - set(b"[]{}")))
+
+
+def json_depth(data: bytes) -> int:
+    """The largest nesting depth of ``[``/``{`` in JSON ``data``, outside strings.
+
+    A byte scan in C (regular expressions, ``bytes.translate``, a numpy prefix sum): no JSON
+    object is built, and the memory is one copy of ``data`` at most.  For malformed JSON (an
+    unterminated string) the result is an upper bound of the depth a decoder reaches.
+    """
+    opens = data.count(b"[") + data.count(b"{")
+    if opens <= 1:
+        return opens
+    text = _ESCAPE.sub(b"", data) if b"\\" in data else data
+    brackets = _STRING.sub(b"", text).translate(None, _NOT_BRACKET)
+    del text
+    if not brackets:
+        return 0
+    import numpy as np  # only for payloads with brackets: the CLI's start-up does not pay for it
+
+    a = np.frombuffer(brackets, dtype=np.uint8)
+    step = (a == 0x5B) | (a == 0x7B)
+    depth = np.cumsum(step.astype(np.int32) * 2 - 1, dtype=np.int32)  # < 2**31 brackets
+    return max(0, int(depth.max()))
+
+
+def check_json(
+    data: bytes, limits: MapLimits, what: str, max_bytes: str | None = "max_payload_bytes"
+) -> None:
+    """Refuse JSON ``data`` over ``limits`` (its size against the field ``max_bytes``, unless
+    ``None``, then its depth) with :class:`LimitExceeded`, before anything decodes it."""
+    if max_bytes is not None:
+        limits.check(max_bytes, len(data), what)
+    if data.count(b"[") + data.count(b"{") > limits.max_json_depth:
+        limits.check("max_json_depth", json_depth(data), what)
