@@ -84,9 +84,8 @@ def json_depth(data: bytes) -> int:
     object is built, and the memory is one copy of ``data`` at most.  For malformed JSON (an
     unterminated string) the result is an upper bound of the depth a decoder reaches.
     """
-    opens = data.count(b"[") + data.count(b"{")
-    if opens <= 1:
-        return opens
+    if b"[" not in data and b"{" not in data:
+        return 0
     text = _ESCAPE.sub(b"", data) if b"\\" in data else data
     brackets = _STRING.sub(b"", text).translate(None, _NOT_BRACKET)
     del text
