@@ -30,13 +30,14 @@ conversion guarantees that nothing this module accepts is rejected by the schema
 from __future__ import annotations
 
 import datetime
+import itertools
 import json
 import math
 import re
 import sys
 import types
 import typing
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -469,41 +470,45 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
     edges: list[tuple[int, Edge]] = elements("edges", Edge, "edge")
     switches: list[tuple[int, Switch]] = elements("switches", Switch, "switch")
 
-    def raw_ids(key: str) -> list[tuple[str, str]]:
-        """``(path, id)`` of every element with a string id, well-formed or not."""
+    def raw_ids(key: str) -> Iterator[tuple[str, int, str]]:
+        """``(key, index, id)`` of every element with a string id, well-formed or not (the
+        paths are made only for a problem: a million of them would cost more than the map)."""
         value = raw.get(key)
         if not isinstance(value, list):
-            return []
-        return [
-            (f"$.{key}[{i}]", item["id"])
-            for i, item in enumerate(value)
-            if isinstance(item, dict) and isinstance(item.get("id"), str)
-        ]
+            return
+        for i, item in enumerate(value):
+            if isinstance(item, dict) and isinstance(ident := item.get("id"), str):
+                yield key, i, ident
 
     # Ids first, from the raw elements, so that a malformed element still counts.
-    known: dict[str, str] = {}
-    for path, vid in raw_ids("vertices"):
+    known: dict[str, int] = {}
+    for _, i, vid in raw_ids("vertices"):
+        path = f"$.vertices[{i}]"
         if vid == "":
             problems.append(Problem(f"{path}.id", "vertex: id must not be empty"))
         elif (why := bad_label(vid)) is not None:
             problems.append(Problem(f"{path}.id", f"vertex id {vid!r}: {why}"))
         elif vid in known:
-            problems.append(Problem(f"{path}.id", f"duplicate vertex id {vid!r} (first at {known[vid]})"))
+            first = f"$.vertices[{known[vid]}]"
+            problems.append(Problem(f"{path}.id", f"duplicate vertex id {vid!r} (first at {first})"))
         else:
-            known[vid] = path
-    first_id: dict[str, str] = {}
-    for path, cid in raw_ids("edges") + raw_ids("switches"):
-        what = "edge" if path.startswith("$.edges") else "switch"
+            known[vid] = i
+    first_id: dict[str, tuple[str, int]] = {}
+    for key, i, cid in itertools.chain(raw_ids("edges"), raw_ids("switches")):
+        path = f"$.{key}[{i}]"
+        what = "edge" if key == "edges" else "switch"
         if cid == "":
             problems.append(Problem(f"{path}.id", f"{what}: id must not be empty"))
         elif (why := bad_label(cid)) is not None:
             problems.append(Problem(f"{path}.id", f"{what} id {cid!r}: {why}"))
         elif cid in first_id:
+            k0, i0 = first_id[cid]
             problems.append(
-                Problem(f"{path}.id", f"{what} {cid!r}: duplicate connection id (first at {first_id[cid]})")
+                Problem(f"{path}.id", f"{what} {cid!r}: duplicate connection id (first at $.{k0}[{i0}])")
             )
         else:
-            first_id[cid] = path
+            first_id[cid] = (key, i)
+    del first_id
 
     for i, v in vertices:
         for axis in ("x", "y"):
@@ -527,12 +532,22 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
                 Problem(f"{path}.weight", f"{label}: weight must be finite and > 0, got {c.weight!r}")
             )
 
+    # Only the vertex pairs that a switch joins can make an edge-and-switch conflict: the edges'
+    # pairs are kept for those alone (a set per edge would cost more than the edge).
+    switch_pairs = {(s.source, s.target) for _, s in switches} | {
+        (s.target, s.source) for _, s in switches if not s.directed
+    }
     edge_pairs: dict[tuple[str, str], int] = {}
     for i, e in edges:
-        check_connection(e, f"$.edges[{i}]", _connection_label("edge", e))
-        edge_pairs.setdefault((e.source, e.target), i)
-        if not e.directed:
-            edge_pairs.setdefault((e.target, e.source), i)
+        if not (math.isfinite(e.weight) and e.weight > 0) or e.source == e.target or not (
+            e.source in known and e.target in known
+        ):
+            check_connection(e, f"$.edges[{i}]", _connection_label("edge", e))
+        if switch_pairs:
+            for pair in ((e.source, e.target), (e.target, e.source))[: 1 if e.directed else 2]:
+                if pair in switch_pairs:
+                    edge_pairs.setdefault(pair, i)
+    del switch_pairs
 
     for i, s in switches:
         path = f"$.switches[{i}]"
@@ -568,10 +583,23 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
         version=raw.get("version"),
     )
     try:  # the schema's own rules (spec.py); any failure here is a check missing above
-        msgspec.convert(msgspec.to_builtins(spec), MapSpec)
+        _schema_check(spec)
     except msgspec.ValidationError as exc:
         raise MapError([Problem("$", str(exc))], source) from None
     return spec
+
+
+_CHUNK = 4096
+
+
+def _schema_check(spec: MapSpec) -> None:
+    """Round-trip ``spec`` through the schema's types, a chunk of elements at a time (the same
+    rules as converting the whole map, without a second copy of it in memory)."""
+    head = MapSpec(vertices=spec.vertices[:1], name=spec.name, version=spec.version)
+    msgspec.convert(msgspec.to_builtins(head), MapSpec)
+    for items, tp in ((spec.vertices, Vertex), (spec.edges, Edge), (spec.switches, Switch)):
+        for k in range(0, len(items), _CHUNK):
+            msgspec.convert(msgspec.to_builtins(items[k : k + _CHUNK]), list[tp])  # type: ignore[valid-type]
 
 
 def remap_problems(err: MapError, origins: dict[str, str], source: str) -> MapError:

@@ -1,0 +1,163 @@
+"""Benchmark loading big maps in every format; prints a markdown table.
+
+For each size (default 1e5 and 1e6 vertices) a grid map is generated once (``--dir``, reused
+if present): ``W x H`` vertices 1 m apart, an edge to the right and one down from each vertex,
+every 50th connection a door (a switch, ``p_open`` 0.5, weight 9: 1 m plus the
+door's 8 s), other weights = lengths.  It is written in
+each format with the project's own writers: planner-svc JSON and YAML, CTP (``.graph``), a Nav2
+route graph (``.geojson``, :func:`~planner_svc.model.export.to_geojson`) and an Open-RMF nav
+graph (``.yaml``, :func:`~planner_svc.model.export.to_rmf`).
+
+Each load runs in a fresh subprocess (``planner_svc.model.mapfile.load_map``, the ``validate``
+command's path: file to :class:`UGraph`); the child reports its wall time and its peak RSS
+(``resource.getrusage(RUSAGE_SELF).ru_maxrss``) and its RSS after the imports, before the load.
+The table gives the median of ``--runs`` runs: seconds, peak RSS, and bytes per vertex of the
+load itself (peak minus the RSS before loading, over the vertex count).
+
+Run with ``nice``: ``nice -n 10 .venv/bin/python benchmarks/bench_bigmaps.py [--sizes 100000,1000000]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+FORMATS = ("json", "yaml", "ctp", "nav2", "rmf")
+_SUFFIX = {"json": ".json", "yaml": ".yaml", "ctp": ".graph", "nav2": ".geojson", "rmf": ".rmf.yaml"}
+_FMT = {"json": "json", "yaml": "yaml", "ctp": "ctp", "nav2": "geojson", "rmf": "rmf"}
+
+CHILD = r"""
+import resource, sys, time
+from planner_svc.model.mapfile import load_map
+try:
+    from planner_svc.model.limits import MapLimits
+    kw = {"limits": MapLimits(max_map_vertices=10_000_000, max_map_connections=40_000_000)}
+except ImportError:  # a tree from before issue 15 (--tree), for a before/after comparison
+    kw = {}
+def rss_now():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize()
+before = rss_now()
+t = time.perf_counter()
+g = load_map(sys.argv[1], fmt=sys.argv[2], **kw)
+dt = time.perf_counter() - t
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(dt, peak, before, g.n_vertices)
+"""
+
+
+def grid(n: int) -> dict[str, Any]:
+    """A planner-svc map document: a grid of about ``n`` vertices (module doc)."""
+    w = int(math.sqrt(n))
+    h = n // w
+    vertices = [{"id": f"v{i}", "x": float(i % w), "y": float(i // w)} for i in range(w * h)]
+    edges: list[dict[str, Any]] = []
+    switches: list[dict[str, Any]] = []
+    k = 0
+    for i in range(w * h):
+        x, y = i % w, i // w
+        for j, ok in ((i + 1, x + 1 < w), (i + w, y + 1 < h)):
+            if not ok:
+                continue
+            k += 1
+            if k % 50 == 0:
+                switches.append({"id": f"d{k}", "from": f"v{i}", "to": f"v{j}", "weight": 9.0, "p_open": 0.5})
+            else:
+                edges.append({"from": f"v{i}", "to": f"v{j}", "weight": 1.0})
+    return {"name": f"grid{w}x{h}", "vertices": vertices, "edges": edges, "switches": switches}
+
+
+def ctp_text(doc: dict[str, Any]) -> str:
+    num = {v["id"]: i + 1 for i, v in enumerate(doc["vertices"])}
+    lines = [f"p {len(num)} {len(doc['edges']) + len(doc['switches'])}"]
+    lines += [f"e {num[e['from']]} {num[e['to']]} 1 {e['weight']}" for e in doc["edges"]]
+    lines += [f"e {num[s['from']]} {num[s['to']]} {s['p_open']} {s['weight']}" for s in doc["switches"]]
+    return "\n".join(lines) + "\n"
+
+
+def write_maps(n: int, folder: Path) -> dict[str, Path]:
+    from planner_svc.model.export import to_geojson, to_rmf
+    from planner_svc.model.mapcheck import validate
+
+    out = {f: folder / f"grid{n}{_SUFFIX[f]}" for f in FORMATS}
+    if all(p.exists() for p in out.values()):
+        return out
+    doc = grid(n)
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    out["json"].write_text(json.dumps(doc))
+    out["yaml"].write_text(yaml.dump(doc, Dumper=dumper, default_flow_style=None, sort_keys=False))
+    out["ctp"].write_text(ctp_text(doc))
+    spec = validate(doc)
+    out["nav2"].write_text(json.dumps(to_geojson(spec, nav2=True)))
+    rmf = to_rmf(spec)
+    out["rmf"].write_text(yaml.dump(rmf, Dumper=dumper, default_flow_style=None, sort_keys=False))
+    return out
+
+
+def measure(path: Path, fmt: str, tree: Path | None = None) -> tuple[float, int, int, int]:
+    env = None if tree is None else {**os.environ, "PYTHONPATH": str(tree)}
+    r = subprocess.run(
+        [sys.executable, "-c", CHILD, str(path), _FMT[fmt]],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+    )
+    if r.returncode != 0:
+        raise SystemExit(f"loading {path} failed:\n{r.stderr[-3000:]}")
+    dt, peak, before, nv = r.stdout.split()
+    return float(dt), int(peak), int(before), int(nv)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", default="100000,1000000", help="vertex counts, comma-separated")
+    ap.add_argument("--runs", type=int, default=3, help="loads per map (the median is shown)")
+    ap.add_argument("--formats", default=",".join(FORMATS))
+    ap.add_argument(
+        "--dir", type=Path, help="where the generated maps are kept (default: a temporary folder)"
+    )
+    ap.add_argument(
+        "--tree",
+        type=Path,
+        help="also load with the planner_svc of this source tree (an older commit), side by side",
+    )
+    args = ap.parse_args()
+    folder = args.dir or Path(tempfile.mkdtemp(prefix="bigmaps-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    print(f"maps in {folder}; median of {args.runs} loads, each in a fresh process\n")
+    trees: list[Path | None] = [None] + ([args.tree] if args.tree else [])
+    print(
+        "| code | format | vertices | file MB | load s | peak RSS MB | RSS before MB | bytes/vertex (load) |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for n in (int(s) for s in args.sizes.split(",")):
+        paths = write_maps(n, folder)
+        for fmt in args.formats.split(","):
+            for tree in trees:
+                runs = [measure(paths[fmt], fmt, tree) for _ in range(args.runs)]
+                dt = statistics.median(r[0] for r in runs)
+                peak = statistics.median(r[1] for r in runs)
+                before = statistics.median(r[2] for r in runs)
+                nv = runs[0][3]
+                size = paths[fmt].stat().st_size
+                code = "this" if tree is None else tree.name
+                print(
+                    f"| {code} | {fmt} | {nv:,} | {size / 1e6:.1f} | {dt:.2f} | {peak / 2**20:,.0f} |"
+                    f" {before / 2**20:,.0f} | {(peak - before) / nv:,.0f} |",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
