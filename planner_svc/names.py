@@ -51,6 +51,8 @@ def bad_label(name: object) -> str | None:
         return f"longer than {MAX_LABEL} characters"
     if name != name.strip():
         return "leading or trailing white space"
+    if name.isascii() and name.isprintable():  # (letters, digits, punctuation, space: all fine)
+        return None
     for c in name:
         if unicodedata.category(c) in _BAD_CATEGORIES:
             return f"the character U+{ord(c):04X} (control, format or unassigned)"

@@ -74,20 +74,21 @@ LIMIT_FIELDS = tuple(f.name for f in fields(MapLimits))
 
 _ESCAPE = re.compile(rb"\\.", re.DOTALL)
 _STRING = re.compile(rb'"[^"]*"')
-_NOT_BRACKET = bytes(sorted(set(range(256)) - set(b"[]{}")))
+_NOT_SPECIAL = bytes(sorted(set(range(256)) - set(b'[]{}"')))
 
 
 def json_depth(data: bytes) -> int:
     """The largest nesting depth of ``[``/``{`` in JSON ``data``, outside strings.
 
-    A byte scan in C (regular expressions, ``bytes.translate``, a numpy prefix sum): no JSON
-    object is built, and the memory is one copy of ``data`` at most.  For malformed JSON (an
-    unterminated string) the result is an upper bound of the depth a decoder reaches.
+    A byte scan in C (``bytes.translate``, regular expressions, a numpy prefix sum): escapes
+    are dropped (only if there is a backslash), then every byte but brackets and quotes, then
+    the strings (now short); no JSON object is built.  For malformed JSON (an unterminated
+    string) the result bounds the depth a decoder reaches before it fails.
     """
     if b"[" not in data and b"{" not in data:
         return 0
     text = _ESCAPE.sub(b"", data) if b"\\" in data else data
-    brackets = _STRING.sub(b"", text).translate(None, _NOT_BRACKET)
+    brackets = _STRING.sub(b"", text.translate(None, _NOT_SPECIAL)).replace(b'"', b"")
     del text
     if not brackets:
         return 0

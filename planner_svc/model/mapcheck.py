@@ -539,8 +539,10 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
     }
     edge_pairs: dict[tuple[str, str], int] = {}
     for i, e in edges:
-        if not (math.isfinite(e.weight) and e.weight > 0) or e.source == e.target or not (
-            e.source in known and e.target in known
+        if (
+            not (math.isfinite(e.weight) and e.weight > 0)
+            or e.source == e.target
+            or not (e.source in known and e.target in known)
         ):
             check_connection(e, f"$.edges[{i}]", _connection_label("edge", e))
         if switch_pairs:
