@@ -101,6 +101,41 @@ def travel_time(length: float, speed: float, accel: float | None) -> float:
     return 2.0 * math.sqrt(length / accel)
 
 
+def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def diameter(points: list[tuple[float, float]]) -> float:
+    """The largest distance between two of ``points`` (not empty), in O(n log n): the convex
+    hull (Andrew's monotone chain), then rotating calipers over its antipodal pairs.  (All
+    pairs would take quadratic time: a lift of 10,000 waypoints, a minute.)"""
+    pts = sorted(set(points))
+    if len(pts) <= 3:
+        return max(math.dist(p, q) for p in pts for q in pts)
+    lower: list[tuple[float, float]] = []
+    upper: list[tuple[float, float]] = []
+    for p in pts:
+        while len(lower) >= 2 and _cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and _cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    hull = lower[:-1] + upper[:-1]  # counter-clockwise, no collinear points
+    h = len(hull)
+    if h <= 3:
+        return max(math.dist(p, q) for p in hull for q in hull)
+    best = 0.0
+    j = 1
+    for i in range(h):
+        a, b = hull[i], hull[(i + 1) % h]
+        while abs(_cross(a, b, hull[(j + 1) % h])) > abs(_cross(a, b, hull[j])):
+            j = (j + 1) % h
+        best = max(best, math.dist(a, hull[j]), math.dist(b, hull[j]))
+    return best
+
+
 def parse_nav_graph(
     doc: Any,
     source: str = "rmf",
@@ -222,9 +257,7 @@ def parse_nav_graph(
     for lift, members in lifts.items():
         xs = [vertices[m]["x"] for m in members]
         ys = [vertices[m]["y"] for m in members]
-        spread = max(
-            math.dist((xs[p], ys[p]), (xs[q], ys[q])) for p in range(len(xs)) for q in range(len(xs))
-        )
+        spread = diameter(list(zip(xs, ys, strict=True)))
         if spread > 0.1:
             problems.append(
                 Problem(

@@ -328,3 +328,22 @@ def test_limits_are_validated() -> None:
         MapLimits(max_json_depth=-1)
     assert MapLimits(max_yaml_aliases=0).max_yaml_aliases == 0
     assert DEFAULT_LIMITS.updated(max_map_vertices=5, max_map_bytes=None).max_map_vertices == 5
+
+
+def test_the_lift_spread_is_the_exact_diameter_without_all_pairs() -> None:
+    import math
+
+    from planner_svc.model.rmf import diameter
+
+    seed = 15
+    rng = random.Random(seed)
+    for t in range(600):
+        n = rng.randrange(1, 25)
+        if t % 3 == 0:
+            pts = [(rng.random(), rng.random()) for _ in range(n)]
+        elif t % 3 == 1:  # duplicates and collinear points
+            pts = [(float(rng.randrange(3)), float(rng.randrange(3))) for _ in range(n)]
+        else:  # every point on the hull
+            pts = [(math.cos(a), math.sin(a)) for a in (rng.random() * 6.3 for _ in range(n))]
+        brute = max(math.dist(p, q) for p in pts for q in pts)
+        assert diameter(pts) == pytest.approx(brute, rel=1e-12, abs=1e-15), (seed, pts)
