@@ -35,8 +35,8 @@ from planner_svc.errors import InvalidRequest, LimitExceeded
 class MapLimits:
     """Bounds on map files and payloads (module doc).  Every field is a positive integer."""
 
-    max_map_bytes: int = 1 << 30
-    """Bytes of a map file (1 GiB), checked before it is read."""
+    max_map_bytes: int = 2 << 30
+    """Bytes of a map file (2 GiB: a Nav2 GeoJSON graph of 1e6 vertices is about 1 GB)."""
     max_map_vertices: int = 2_000_000
     """Vertices of a map, checked before they are built."""
     max_map_connections: int = 8_000_000

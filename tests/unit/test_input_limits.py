@@ -162,7 +162,11 @@ def test_a_yaml_alias_bomb_is_refused_in_linear_time(tmp_path: Path) -> None:
     assert info.value.limit == "max_yaml_aliases" and info.value.value > 10**9
     f = tmp_path / "bomb.yaml"
     f.write_text(text)
-    for cmd in (["validate", f], ["plan", f, "--from", "a", "--to", "a"]):
+    for cmd in (
+        ["validate", f],
+        ["plan", f, "--from", "a", "--to", "a"],
+        ["serve", "--map", f, "--no-record"],
+    ):
         assert_refused(cli(*cmd, timeout=30), "limit_exceeded", "max_yaml_aliases")
 
 
