@@ -11,8 +11,11 @@ graph (``.yaml``, :func:`~planner_svc.model.export.to_rmf`).
 Each load runs in a fresh subprocess (``planner_svc.model.mapfile.load_map``, the ``validate``
 command's path: file to :class:`UGraph`); the child reports its wall time and its peak RSS
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) and its RSS after the imports, before the load.
-The table gives the median of ``--runs`` runs: seconds, peak RSS, and bytes per vertex of the
-load itself (peak minus the RSS before loading, over the vertex count).
+The table gives the median of ``--runs`` runs: wall seconds, CPU seconds of the load (the fair
+figure on a shared machine), peak RSS, and bytes per vertex of the load itself (peak minus the
+RSS before loading, over the vertex count).  ``--tree DIR`` loads each map also with the
+``planner_svc`` package found in ``DIR`` (for example ``git archive main planner_svc | tar -x
+-C DIR``), in the next row.
 
 Run with ``nice``: ``nice -n 10 .venv/bin/python benchmarks/bench_bigmaps.py [--sizes 100000,1000000]``.
 """
@@ -48,11 +51,11 @@ def rss_now():
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * resource.getpagesize()
 before = rss_now()
-t = time.perf_counter()
+t, c = time.perf_counter(), time.process_time()
 g = load_map(sys.argv[1], fmt=sys.argv[2], **kw)
-dt = time.perf_counter() - t
+dt, cpu = time.perf_counter() - t, time.process_time() - c
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-print(dt, peak, before, g.n_vertices)
+print(dt, cpu, peak, before, g.n_vertices)
 """
 
 
@@ -104,7 +107,7 @@ def write_maps(n: int, folder: Path) -> dict[str, Path]:
     return out
 
 
-def measure(path: Path, fmt: str, tree: Path | None = None) -> tuple[float, int, int, int]:
+def measure(path: Path, fmt: str, tree: Path | None = None) -> tuple[float, float, int, int, int]:
     env = None if tree is None else {**os.environ, "PYTHONPATH": str(tree)}
     r = subprocess.run(
         [sys.executable, "-c", CHILD, str(path), _FMT[fmt]],
@@ -115,8 +118,8 @@ def measure(path: Path, fmt: str, tree: Path | None = None) -> tuple[float, int,
     )
     if r.returncode != 0:
         raise SystemExit(f"loading {path} failed:\n{r.stderr[-3000:]}")
-    dt, peak, before, nv = r.stdout.split()
-    return float(dt), int(peak), int(before), int(nv)
+    dt, cpu, peak, before, nv = r.stdout.split()
+    return float(dt), float(cpu), int(peak), int(before), int(nv)
 
 
 def main() -> None:
@@ -147,13 +150,14 @@ def main() -> None:
             for tree in trees:
                 runs = [measure(paths[fmt], fmt, tree) for _ in range(args.runs)]
                 dt = statistics.median(r[0] for r in runs)
-                peak = statistics.median(r[1] for r in runs)
-                before = statistics.median(r[2] for r in runs)
-                nv = runs[0][3]
+                cpu = statistics.median(r[1] for r in runs)
+                peak = statistics.median(r[2] for r in runs)
+                before = statistics.median(r[3] for r in runs)
+                nv = runs[0][4]
                 size = paths[fmt].stat().st_size
                 code = "this" if tree is None else tree.name
                 print(
-                    f"| {code} | {fmt} | {nv:,} | {size / 1e6:.1f} | {dt:.2f} | {peak / 2**20:,.0f} |"
+                    f"| {code} | {fmt} | {nv:,} | {size / 1e6:.1f} | {dt:.2f} | {cpu:.2f} | {peak / 2**20:,.0f} |"
                     f" {before / 2**20:,.0f} | {(peak - before) / nv:,.0f} |",
                     flush=True,
                 )
