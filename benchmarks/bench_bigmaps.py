@@ -157,8 +157,8 @@ def main() -> None:
                 size = paths[fmt].stat().st_size
                 code = "this" if tree is None else tree.name
                 print(
-                    f"| {code} | {fmt} | {nv:,} | {size / 1e6:.1f} | {dt:.2f} | {cpu:.2f} | {peak / 2**20:,.0f} |"
-                    f" {before / 2**20:,.0f} | {(peak - before) / nv:,.0f} |",
+                    f"| {code} | {fmt} | {nv:,} | {size / 1e6:.1f} | {dt:.2f} | {cpu:.2f} |"
+                    f" {peak / 2**20:,.0f} | {before / 2**20:,.0f} | {(peak - before) / nv:,.0f} |",
                     flush=True,
                 )
 
