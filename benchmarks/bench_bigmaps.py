@@ -140,10 +140,8 @@ def main() -> None:
     folder.mkdir(parents=True, exist_ok=True)
     print(f"maps in {folder}; median of {args.runs} loads, each in a fresh process\n")
     trees: list[Path | None] = [None] + ([args.tree] if args.tree else [])
-    print(
-        "| code | format | vertices | file MB | load s | peak RSS MB | RSS before MB | bytes/vertex (load) |"
-    )
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    print("| code | format | vertices | file MB | load s | CPU s | peak RSS MB | RSS before MB | B/vertex |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
         paths = write_maps(n, folder)
         for fmt in args.formats.split(","):
