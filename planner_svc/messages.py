@@ -291,17 +291,19 @@ class SwitchState(msgspec.Struct, frozen=True, omit_defaults=True):
 class SwitchConflict(msgspec.Struct, frozen=True, omit_defaults=True):
     """A report that contradicted the fleet's knowledge, and what the conflict policy did.
 
-    ``outcome``: ``kept`` (policy ``first``: the known status stands), ``applied`` (policy
-    ``latest``: the report replaced it) or ``stale`` (policy ``latest``: the same source had
-    reported a newer observation already).  ``known_*`` describe the status it contradicted;
-    ``version`` is the knowledge version after the report was handled.
+    ``outcome``: ``kept`` (the known status stands), ``applied`` (the report replaced it),
+    ``stale`` (the same source had reported a newer observation already) or ``contested``
+    (policy ``witness``: two remote reports of equal weight disagree, and the status is
+    forgotten); see :mod:`planner_svc.fleet.knowledge` for which policy does what.
+    ``known_*`` describe the status it contradicted; ``version`` is the knowledge version
+    after the report was handled.
     """
 
     switch: str
     reported: bool
     source: str
     time_ns: int
-    outcome: Literal["kept", "applied", "stale"]
+    outcome: Literal["kept", "applied", "stale", "contested"]
     known_source: str
     known_version: int
     version: int
@@ -310,8 +312,8 @@ class SwitchConflict(msgspec.Struct, frozen=True, omit_defaults=True):
 
 class KnowledgeUpdate(_Answer, frozen=True, tag="knowledge"):
     """Published on a map's knowledge key when the fleet's knowledge of it changes: switches
-    learnt or changed (``changed``), statuses forgotten because their lifetime ended
-    (``expired``, switch ids)."""
+    learnt or changed (``changed``), statuses forgotten because their lifetime ended or (policy
+    ``witness``) because they were contested (``expired``, switch ids)."""
 
     map: str
     version: int
@@ -323,7 +325,8 @@ class KnowledgeSnapshot(_Answer, frozen=True, tag="knowledge_snapshot"):
     """Everything known about a map's switches (answer to a get on its knowledge key):
     ``conflicts`` counts every conflict so far, ``recent_conflicts`` are the latest ones
     (oldest first, at most :data:`planner_svc.fleet.knowledge.CONFLICT_LOG`); ``policy`` is
-    the conflict policy."""
+    the conflict policy; ``distrusted``: the sources that policy ``witness`` no longer trusts
+    (sorted)."""
 
     map: str
     map_digest: str
@@ -332,6 +335,7 @@ class KnowledgeSnapshot(_Answer, frozen=True, tag="knowledge_snapshot"):
     conflicts: int = 0
     policy: str = "first"
     recent_conflicts: tuple[SwitchConflict, ...] = ()
+    distrusted: tuple[str, ...] = ()
 
 
 class MapInfo(msgspec.Struct, frozen=True, omit_defaults=True):

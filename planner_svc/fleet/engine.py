@@ -234,7 +234,14 @@ class Engine:
         m = self._map(map_id)
         k = m.knowledge
         return KnowledgeSnapshot(
-            map_id, m.graph.digest, k.version, k.states(), k.conflicts, k.policy, k.recent_conflicts()
+            map_id,
+            m.graph.digest,
+            k.version,
+            k.states(),
+            k.conflicts,
+            k.policy,
+            k.recent_conflicts(),
+            k.distrusted_sources(),
         )
 
     def fleet_tasks(self, map_id: str) -> list[tuple[str, int, int]]:
@@ -347,7 +354,9 @@ class Engine:
         self._next_task += 1
         self.tasks[ev.agent] = task
         task.own = with_obs(task.own, obs)
-        self._learn(m, obs, ev.agent, start, ev.time_ns, ev.agent, out, _ttls(m, req.observations))
+        self._learn(
+            m, obs, ev.agent, start, ev.time_ns, ev.agent, out, _ttls(m, req.observations), direct=True
+        )
         task.pending.append(Pending(ev.rid, "assign", start))
         self._start_job(task, start, "assign", out)
 
@@ -393,7 +402,7 @@ class Engine:
         if obs:  # (nothing to learn from a request without observations: a re-ask)
             task.own = after if task.own is k else with_masks(task.own, mask, on)
             ttl = _ttls(m, req.observations) if any(o.ttl_ns is not None for o in req.observations) else None
-            self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out, ttl)
+            self._learn(m, obs, ev.agent, at, ev.time_ns, ev.agent, out, ttl, direct=True)
         task.pos = at
         if task.state in (TaskState.PLANNING, TaskState.REPLANNING) or task.job is not None:
             task.pending.append(Pending(ev.rid, "next", at))
@@ -887,11 +896,14 @@ class Engine:
         out: list[Output],
         ttl: dict[int, int] | None = None,
         now: int | None = None,
+        *,
+        direct: bool = False,
     ) -> None:
         """Merge ``obs`` seen by ``source`` at vertex ``at`` (observation time ``t``; event time
         ``now``, default ``t``) into the map's knowledge; publish what changed, report
         conflicts, and replan every other agent whose plan no longer holds (``exclude``: the
-        requester, whose own request decides what it does next)."""
+        requester, whose own request decides what it does next).  ``direct``: ``source``
+        stands at ``at``, a position this engine accepted (conflict policy ``witness``)."""
         if not obs:
             return
         kn = m.knowledge
@@ -899,16 +911,17 @@ class Engine:
             mask, on = obs_masks(obs)
             if kn.known & mask == mask and kn.on & mask == on:
                 return  # duplicates only
-        merge = kn.merge(obs, source, at, t, now_ns=now, ttl_ns=ttl)
+        merge = kn.merge(obs, source, at, t, now_ns=now, ttl_ns=ttl, direct=direct)
         g = m.graph
         for c in merge.conflicts:
             sw = g.switches[c.switch].id
             seen = "open" if c.reported else "closed"
-            if c.outcome == "applied":  # policy latest: recorded, and said in the log
+            if c.outcome in ("applied", "contested"):  # policies latest, witness: said in the log
+                what = "replacing" if c.outcome == "applied" else "contesting (now unknown)"
                 out.append(
                     Logged(
                         "knowledge_conflict",
-                        f"map {m.map_id!r}: {source!r} saw switch {sw!r} {seen}, replacing the record of"
+                        f"map {m.map_id!r}: {source!r} saw switch {sw!r} {seen}, {what} the record of"
                         f" {c.known_by.source!r} (version {c.known_by.version}): version {c.version}",
                     )
                 )
@@ -924,10 +937,31 @@ class Engine:
                     Notice("knowledge_conflict", f"{source!r} saw switch {sw!r} {seen}; {why}", source),
                 )
             )
+        for name in merge.flagged:  # policy witness: a source lost the fleet's trust
+            out.append(
+                Logged(
+                    "source_distrusted",
+                    f"map {m.map_id!r}: {name!r} was contradicted by direct observations"
+                    f" {kn.strikes[name]} times: its reports no longer outweigh anyone's",
+                )
+            )
+        if merge.distrusted:
+            ids = [g.switches[s].id for s in merge.distrusted]
+            out.append(
+                SendUpdate(
+                    source,
+                    Notice(
+                        "knowledge_conflict",
+                        f"{source!r} is distrusted: its report of {ids} was not learnt",
+                        source,
+                    ),
+                )
+            )
         updated = merge.updated
-        if not updated:
+        if not updated and not merge.forgotten:
             return
-        out.append(SendKnowledge(KnowledgeUpdate(m.map_id, kn.version, kn.states(updated))))
+        gone = tuple(g.switches[s].id for s in merge.forgotten)
+        out.append(SendKnowledge(KnowledgeUpdate(m.map_id, kn.version, kn.states(updated), gone)))
         self._replan_affected(m, exclude, out)
 
     def _expire(self, now: int, out: list[Output]) -> None:

@@ -39,7 +39,10 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     - ``max_budget``: larger task budgets are an ``invalid_request``.
     - ``max_agents``: agents with a task (any state) at once.
     - ``plan_cache``: solved plans kept for re-use (least recently used out).
-    - ``conflict_policy``: what a contradicting switch report does (``first``: the first stands).
+    - ``conflict_policy``: what a contradicting switch report does (:mod:`.knowledge`):
+      ``witness`` (the default: a direct observation outranks a remote report, sources
+      contradicted by direct observations lose their weight), ``first`` (the first stands; the
+      default of recordings made before ``witness`` existed, which record it) or ``latest``.
     - ``inline_decisions``: planner specs whose policies answer from a cache (the exact policy:
       a dictionary look-up), so the engine asks them directly; other policies may search at
       every decision (UCT, rollouts), so their decisions run as jobs, off the engine.
@@ -57,7 +60,7 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_budget: int = 5_000_000
     max_agents: int = 10_000
     plan_cache: int = 256
-    conflict_policy: str = "first"
+    conflict_policy: str = "witness"
     inline_decisions: tuple[str, ...] = ("exact",)
     objective: Literal["safe", "A"] = "safe"
     semantics: Literal[1, 2] = 2

@@ -190,6 +190,8 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
         config = msgspec.json.decode(text, type=EngineConfig)
         if '"semantics"' not in text:  # recorded before the field existed: the rules of then
             config = msgspec.structs.replace(config, objective="A", semantics=1)
+        if '"conflict_policy"' not in text:  # (every recording names it; the default changed)
+            config = msgspec.structs.replace(config, conflict_policy="first")
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(

@@ -282,7 +282,7 @@ def test_interrupted_walks_still_realise_the_plan() -> None:
 
 
 def test_errors_are_typed_and_the_engine_keeps_serving() -> None:
-    d = office()
+    d = office(config=EngineConfig(conflict_policy="first"))  # (first refuses a contradiction)
     assert error(d.request("ghost", NextAction("lobby"))) == "unknown_agent"
     assert error(d.request("ghost", CancelTask())) == "unknown_agent"
     assert error(d.request("r1", AssignTask("nowhere", "a", "b"))) == "unknown_map"
@@ -311,7 +311,7 @@ def test_errors_are_typed_and_the_engine_keeps_serving() -> None:
 
 
 def test_report_problems_come_back_as_notices() -> None:
-    d = office()
+    d = office(config=EngineConfig(conflict_policy="first"))  # (first tells the contradicting reporter)
     outs = d.publish("r1", SwitchReport("lab-door", False))  # no task and no map named
     assert [o.update.code for o in outs if isinstance(o, SendUpdate)] == ["unknown_agent"]
     outs = d.publish("r1", SwitchReport("lab-door", False, map="office", at="lobby"))

@@ -63,6 +63,7 @@ class CheckedDriver(SyncDriver):
         self.asked: list[int] = []
         self.replies: collections.Counter[int] = collections.Counter()
         self.logged: list[Logged] = []
+        self.quiet = {"map_loaded", "knowledge_conflict"}  # logged codes that are no finding
 
     def _apply(self, event: Event) -> list[Output]:
         if isinstance(event, Inbound) and event.rid is not None:
@@ -71,7 +72,7 @@ class CheckedDriver(SyncDriver):
         for o in outs:
             if isinstance(o, SendReply):
                 self.replies[o.rid] += 1
-            elif isinstance(o, Logged) and o.code not in ("map_loaded", "knowledge_conflict"):
+            elif isinstance(o, Logged) and o.code not in self.quiet:
                 self.logged.append(o)
         return outs
 
@@ -158,14 +159,18 @@ def run(
     budget: int | None = None,
     retask: float = 0.0,
     heavy: bool = False,
+    flips: bool | None = None,
 ) -> tuple[CheckedDriver, list[Agent], World]:
     """``heavy``: many more reports and door changes, agents that walk on while waiting or do
-    not hear updates, and planning jobs of superseded plans left to the end."""
+    not hear updates, and planning jobs of superseded plans left to the end.  ``flips``: doors
+    change in the world (default: under policy ``latest``)."""
     rng = random.Random(seed)
     p_job, p_scout, p_rep, impatient = (0.15, 0.4, 0.45, 0.3) if heavy else (0.25, 0.33, 0.36, 0.1)
     world = sample_world(graph, rng)
     d = CheckedDriver(auto_plan=False, config=EngineConfig(conflict_policy=policy))
-    sim = Sim(rng, d, world, flips=policy == "latest")
+    sim = Sim(rng, d, world, flips=policy == "latest" if flips is None else flips)
+    if sim.flips:  # an honest report without a lifetime, contradicted after the door changed
+        d.quiet.add("source_distrusted")
     d.load("office", graph.spec)
     names = list(graph.vertex_ids)
     agents = []
@@ -288,6 +293,13 @@ def test_doors_that_change_under_the_latest_policy(seed: int) -> None:
     ended_well(agents, world, changing=True)
 
 
+@pytest.mark.parametrize("seed", range(30))
+def test_doors_that_change_under_the_witness_policy(seed: int) -> None:
+    """Policy ``witness`` with doors that change: what an agent sees at a door always lands."""
+    _, agents, world = run(seed, 4, "witness", flips=True)
+    ended_well(agents, world, changing=True)
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_cancelled_and_new_tasks_mid_walk_under_any_order(seed: int) -> None:
     """Agents are also cancelled and given new goals from wherever they stand (mid-route,
@@ -319,7 +331,7 @@ def test_random_maps_under_any_order(seed: int) -> None:
     ended_well(agents, world, changing=seed % 3 == 0)
 
 
-@pytest.mark.parametrize("policy", ["first", "latest"])
+@pytest.mark.parametrize("policy", ["first", "latest", "witness"])
 @pytest.mark.parametrize("seed", range(40))
 def test_heavy_traffic_impatient_and_deaf_agents(seed: int, policy: str) -> None:
     """Many reports and door changes; agents that walk on while a request waits and ask further
