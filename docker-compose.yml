@@ -32,7 +32,8 @@ services:
     build: .
     image: planner-svc:latest
     command: ["serve", "--config", "/etc/planner-svc/security/service-svc-1.json5", "--service-id", "svc-1",
-              "--prefix", "planner", "--workers", "2"]
+              "--prefix", "planner", "--workers", "2",
+              "--sign-key", "/etc/planner-svc/security/signing/key.pem"]
     volumes: *secure-volumes
     depends_on:
       - router
@@ -43,7 +44,8 @@ services:
   agents:
     image: planner-svc:latest
     command: ["demo", "--no-service", "--config", "/etc/planner-svc/security/fleet-demo.json5",
-              "--prefix", "planner", "--agents", "3", "--seed", "1", "--wait", "60"]
+              "--prefix", "planner", "--agents", "3", "--seed", "1", "--wait", "60",
+              "--verify-key", "/etc/planner-svc/security/signing/public.pem"]
     volumes: *secure-volumes
     depends_on:
       - planner

@@ -28,6 +28,7 @@
      +-- StaleTerm                    "stale_term": a replication entry from a deposed leader
      +-- RefusedEntry                 "refused_entry": a replication entry no real leader sent
      +-- RequestTimeout               "timeout": no answer within the caller's timeout
+     +-- Unauthenticated              "unauthenticated": answers not signed by the trusted service
      +-- InternalError                "internal": a bug in planner-svc
      +-- ServiceError                 an error reply the client received (any code)
 
@@ -252,6 +253,13 @@ class RequestTimeout(PlannerError):
     """No answer within the caller's timeout."""
 
     code = "timeout"
+
+
+class Unauthenticated(PlannerError):
+    """Answers came, but none signed by the service this client trusts (a forger answered, or
+    the service does not sign: ``serve --sign-key``); nothing was accepted."""
+
+    code = "unauthenticated"
 
 
 class InternalError(PlannerError):

@@ -25,6 +25,14 @@ declares the code (``except UnknownAgent`` works; a code this library does not k
 Plan updates (someone else's discovery changed this agent's plan) and notices arrive on the
 agent's updates key: :meth:`PlannerClient.updates` returns those received so far, and
 ``on_update`` (called on a zenoh thread) is told at once.
+
+**Verified answers** (``verify=ReplyVerifier.from_file("DIR/signing/public.pem")``, with a
+service run as ``serve --sign-key DIR/signing/key.pem``; see :mod:`planner_svc.bus.signing`):
+every get sends a fresh nonce and accepts only a reply signed over its key, that nonce and its
+payload; unsigned or forged replies are skipped, and if only such replies came the call raises
+:class:`~planner_svc.errors.Unauthenticated`.  Updates that do not verify are dropped and
+counted (:attr:`PlannerClient.forged`).  Error replies cannot be signed (zenoh's
+``reply_err`` has no attachment): they are raised as before.
 """
 
 from __future__ import annotations
@@ -40,11 +48,13 @@ import msgspec
 import zenoh
 
 from planner_svc.bus.keys import DEFAULT_PREFIX, Keys
+from planner_svc.bus.signing import ReplyVerifier, new_nonce
 from planner_svc.errors import (
     MalformedMessage,
     PlannerError,
     RequestTimeout,
     ServiceError,
+    Unauthenticated,
     Unavailable,
     remote,
 )
@@ -72,6 +82,10 @@ from planner_svc.messages import (
 )
 
 JSON = zenoh.Encoding.APPLICATION_JSON
+_EVERY_REPLY: dict[str, Any] = {
+    "target": zenoh.QueryTarget.ALL,
+    "consolidation": zenoh.ConsolidationMode.NONE,
+}
 _A = TypeVar("_A")
 Observations = Iterable[SwitchObs | tuple[str, bool]]
 
@@ -86,9 +100,12 @@ def _get(
     what: str,
     timeout: float,
     grace: float = 0.0,
+    accept: Callable[[Any], bool] | None = None,
 ) -> bytes:
     """One get: the first successful reply's bytes, as soon as it arrives (the service's final
-    message, which ends the query, is not waited for); error replies raise (module doc).  With no replies at
+    message, which ends the query, is not waited for); error replies raise (module doc).
+    ``accept(sample)``: whether a successful reply is genuine (verified answers, module doc);
+    one that is not is skipped, and only such replies raise ``Unauthenticated``.  With no replies at
     all it tries again for up to ``grace`` seconds: usually no service matched, so nothing was
     done (a session that has just connected may not know the service's declarations yet); if a
     leader died after applying the request, the next leader has it from the log and applies it
@@ -97,15 +114,23 @@ def _get(
     end = time.monotonic() + grace
     while True:
         replies = []
+        forged = 0
         try:
             for r in getter(payload):
                 if r.ok is not None:  # done: no need to wait for the end of the query
-                    return cast(bytes, r.ok.payload.to_bytes())
+                    if accept is None or accept(r.ok):
+                        return cast(bytes, r.ok.payload.to_bytes())
+                    forged += 1
+                    continue
                 replies.append(r)
         except zenoh.ZError as exc:
             raise Unavailable(f"{what}: {exc}") from None
         if replies:
             break
+        if forged:
+            raise Unauthenticated(
+                f"{what}: {forged} answer(s) came, none signed by the service this client trusts"
+            )
         if time.monotonic() >= end:
             raise Unavailable(f"{what}: no planner service answers (is one running on this prefix?)")
         time.sleep(0.02)
@@ -134,9 +159,10 @@ class PlannerClient:
     """One agent's connection to the service (``agent`` is its id: one key chunk).
 
     Declares the agent's liveliness token (``liveliness=False`` to skip) and subscribes to its
-    updates.  ``timeout`` (seconds) bounds every get; ``grace`` is how long a request that no
-    service received is retried (a freshly connected session learns routes within ms).
-    Requests of one client are sent one at a time; use one client per agent.
+    updates.  ``verify``: accept only answers and updates signed by the service (module doc).
+    ``timeout`` (seconds) bounds every get; ``grace`` is how long a request that no service
+    received is retried (a freshly connected session learns routes within ms).  Requests of
+    one client are sent one at a time; use one client per agent.
     """
 
     def __init__(
@@ -149,8 +175,12 @@ class PlannerClient:
         liveliness: bool = True,
         on_update: Callable[[Update], None] | None = None,
         grace: float = 1.0,
+        verify: ReplyVerifier | None = None,
     ) -> None:
         self.session = session
+        self.verify = verify
+        self.forged = 0
+        """Updates dropped because they were not signed by the trusted service (``verify``)."""
         self.agent = agent
         self.keys = keys = Keys(prefix)
         self.timeout = timeout
@@ -160,8 +190,11 @@ class PlannerClient:
         self._on_update = on_update
         self._lock = threading.Lock()
         try:
-            self._next = session.declare_querier(keys.next(agent), timeout=timeout)
-            self._task = session.declare_querier(keys.task(agent), timeout=timeout)
+            # verified: ask every queryable and keep every reply (a forger must not win a race
+            # for the one best-matching queryable, nor have the real answer consolidated away)
+            kw: dict[str, Any] = {} if verify is None else _EVERY_REPLY
+            self._next = session.declare_querier(keys.next(agent), timeout=timeout, **kw)
+            self._task = session.declare_querier(keys.task(agent), timeout=timeout, **kw)
             self._sub = session.declare_subscriber(keys.updates(agent), self._received)
             self._token = session.liveliness().declare_token(keys.live_agent(agent)) if liveliness else None
         except zenoh.ZError as exc:
@@ -213,18 +246,18 @@ class PlannerClient:
 
     def _call(self, querier: zenoh.Querier, msg: msgspec.Struct, tp: type[_A], what: str) -> _A:
         with self._lock:
-            data = _get(
-                lambda p: querier.get(payload=p, encoding=JSON),
-                encode(msg),
-                f"{what} for {self.agent!r}",
-                self.timeout,
-                self.grace,
+            getter, accept = _signed(
+                lambda p, a: querier.get(payload=p, encoding=JSON, attachment=a), self.verify
             )
+            data = _get(getter, encode(msg), f"{what} for {self.agent!r}", self.timeout, self.grace, accept)
         return _expect(data, ANSWER_DECODER, tp, what)
 
     # ------------------------------------------------------------------ updates
 
     def _received(self, sample: zenoh.Sample) -> None:
+        if self.verify is not None and not self.verify.sample(sample):
+            self.forged += 1  # (not signed by the service: dropped)
+            return
         try:
             u = decode(UPDATE_DECODER, sample.payload.to_bytes(), "update")
         except PlannerError:
@@ -265,15 +298,44 @@ class PlannerClient:
         self.close()
 
 
-def status(session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX, timeout: float = 5.0) -> ServiceStatus:
-    """The service's status and health."""
-    key = Keys(prefix).status
-    data = _get(lambda p: session.get(key, timeout=timeout), None, "status", timeout)
+def _signed(
+    get: Callable[[bytes | None, bytes | None], Any], verify: ReplyVerifier | None
+) -> tuple[Callable[[bytes | None], Any], Callable[[Any], bool] | None]:
+    """A getter and reply check for one get: with ``verify``, a fresh nonce goes with the query
+    and a reply is accepted only if signed over it (module doc)."""
+    if verify is None:
+        return (lambda p: get(p, None)), None
+    nonce = new_nonce()
+    return (lambda p: get(p, nonce)), (lambda sample: verify.sample(sample, nonce))
+
+
+def _session_get(
+    session: zenoh.Session, key: str, what: str, timeout: float, verify: ReplyVerifier | None
+) -> bytes:
+    kw: dict[str, Any] = {} if verify is None else _EVERY_REPLY
+    getter, accept = _signed(lambda p, a: session.get(key, timeout=timeout, attachment=a, **kw), verify)
+    return _get(getter, None, what, timeout, accept=accept)
+
+
+def status(
+    session: zenoh.Session,
+    *,
+    prefix: str = DEFAULT_PREFIX,
+    timeout: float = 5.0,
+    verify: ReplyVerifier | None = None,
+) -> ServiceStatus:
+    """The service's status and health (``verify``: accept only a signed answer, module doc)."""
+    data = _session_get(session, Keys(prefix).status, "status", timeout, verify)
     return _expect(data, STATUS_DECODER, ServiceStatus, "status")
 
 
 def wait_for_service(
-    session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX, timeout: float = 10.0, poll: float = 0.1
+    session: zenoh.Session,
+    *,
+    prefix: str = DEFAULT_PREFIX,
+    timeout: float = 10.0,
+    poll: float = 0.1,
+    verify: ReplyVerifier | None = None,
 ) -> ServiceStatus:
     """Ask for the status until a service on ``prefix`` answers (a session that has just
     connected, or a service still starting); its status.  After ``timeout`` seconds the last
@@ -281,7 +343,7 @@ def wait_for_service(
     end = time.monotonic() + timeout
     while True:
         try:
-            return status(session, prefix=prefix, timeout=min(2.0, max(timeout, 0.1)))
+            return status(session, prefix=prefix, timeout=min(2.0, max(timeout, 0.1)), verify=verify)
         except PlannerError:
             if time.monotonic() > end:
                 raise
@@ -289,18 +351,26 @@ def wait_for_service(
 
 
 def knowledge(
-    session: zenoh.Session, map_id: str, *, prefix: str = DEFAULT_PREFIX, timeout: float = 5.0
+    session: zenoh.Session,
+    map_id: str,
+    *,
+    prefix: str = DEFAULT_PREFIX,
+    timeout: float = 5.0,
+    verify: ReplyVerifier | None = None,
 ) -> KnowledgeSnapshot:
     """Everything the fleet knows about ``map_id``'s switches."""
-    key = Keys(prefix).knowledge(map_id)
-    data = _get(lambda p: session.get(key, timeout=timeout), None, "knowledge", timeout)
+    data = _session_get(session, Keys(prefix).knowledge(map_id), "knowledge", timeout, verify)
     return _expect(data, KNOWLEDGE_DECODER, KnowledgeSnapshot, "knowledge")
 
 
 def map_document(
-    session: zenoh.Session, map_id: str, *, prefix: str = DEFAULT_PREFIX, timeout: float = 5.0
+    session: zenoh.Session,
+    map_id: str,
+    *,
+    prefix: str = DEFAULT_PREFIX,
+    timeout: float = 5.0,
+    verify: ReplyVerifier | None = None,
 ) -> MapDocument:
     """The map ``map_id`` as the service has it (spec and digest)."""
-    key = Keys(prefix).map(map_id)
-    data = _get(lambda p: session.get(key, timeout=timeout), None, "map", timeout)
+    data = _session_get(session, Keys(prefix).map(map_id), "map", timeout, verify)
     return _expect(data, MAP_DOCUMENT_DECODER, MapDocument, "map")

@@ -58,6 +58,7 @@ from planner_svc.bus.client import PlannerClient, map_document, status, wait_for
 from planner_svc.bus.config import close_session, describe, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService
+from planner_svc.bus.signing import ReplySigner, ReplyVerifier
 from planner_svc.cliutil import Parser, UsageError, output_dir, run
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
@@ -224,6 +225,20 @@ def serve_parser() -> argparse.ArgumentParser:
         help="objective of tasks that name none: safe (default; the highest P(success), then the lowest"
         " cost) or A (the paper's; may strand agents on maps with one-way traps)",
     )
+    ap.add_argument(
+        "--conflict-policy",
+        choices=("witness", "first", "latest"),
+        default=EngineConfig().conflict_policy,
+        help="what a report contradicting the fleet's knowledge does: witness (default; an agent at"
+        " the door outranks a remote report, contradicted sources lose weight), first (the first"
+        " stands: the default before witness existed; to --resume such a recording) or latest",
+    )
+    ap.add_argument(
+        "--sign-key",
+        metavar="PEM",
+        help="sign every reply and publication with this Ed25519 key (security init writes"
+        " signing/key.pem; agents verify with signing/public.pem); needs planner-svc[security]",
+    )
     ap.add_argument("--service-id", help="this replica's id (default: svc-<zenoh id>)")
     ap.add_argument(
         "--replicate",
@@ -305,7 +320,16 @@ def _serve(argv: list[str]) -> int:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
     maps = load_maps(args.map, not args.no_examples, args)
     cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
-    engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget, objective=args.objective))
+    engine = Engine(
+        EngineConfig(
+            args.planner,
+            args.budget,
+            args.max_budget,
+            conflict_policy=args.conflict_policy,
+            objective=args.objective,
+        )
+    )
+    signer = None if args.sign_key is None else ReplySigner.from_file(args.sign_key)
     recording = record_dir(args, dict(os.environ))
     record_options(args)
     if recording is not None:
@@ -332,6 +356,7 @@ def _serve(argv: list[str]) -> int:
             service_id=args.service_id,
             replicate=args.replicate,
         )
+        svc.signer = signer
         try:
             if point is None:
                 rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
@@ -396,6 +421,12 @@ def demo_parser() -> argparse.ArgumentParser:
         "--wait", type=float, default=30.0, help="seconds to wait for a service (with --no-service)"
     )
     ap.add_argument("--max-turns", type=int, default=200, help="stop the agents after this many turns")
+    ap.add_argument(
+        "--verify-key",
+        metavar="PEM",
+        help="with --no-service: accept only answers and updates signed by the service with this"
+        " public key (security init writes signing/public.pem; the service runs with --sign-key)",
+    )
     _record_args(ap, env_default=False)
     return ap
 
@@ -441,11 +472,13 @@ def _describe_action(a: Action) -> str:
     return f"{a.kind} (decision {a.decision})"
 
 
-def _wait_idle(session: zenoh.Session, prefix: str, timeout: float = 10.0) -> None:
+def _wait_idle(
+    session: zenoh.Session, prefix: str, timeout: float = 10.0, verify: ReplyVerifier | None = None
+) -> None:
     """Until the service runs no planning job (so plan updates have been published)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if status(session, prefix=prefix).fleet.jobs_running == 0:
+        if status(session, prefix=prefix, verify=verify).fleet.jobs_running == 0:
             time.sleep(0.02)  # let the last publications arrive
             return
         time.sleep(0.01)
@@ -456,7 +489,9 @@ def run_demo(session: zenoh.Session, args: argparse.Namespace, out: list[str]) -
         out.append(line)
         print(line, flush=True)
 
-    doc = map_document(session, args.map, prefix=args.prefix)
+    key = getattr(args, "verify_key", None)
+    verify = None if key is None else ReplyVerifier.from_file(key)
+    doc = map_document(session, args.map, prefix=args.prefix, verify=verify)
     g = UGraph(doc.spec)
     rng = random.Random(args.seed)
     world = sample_world(g, rng)
@@ -468,7 +503,7 @@ def run_demo(session: zenoh.Session, args: argparse.Namespace, out: list[str]) -
     agents = []
     for i, (start, goal) in enumerate(_tasks(g, args.agents, rng, args.map)):
         name = f"r{i + 1}"
-        c = PlannerClient(session, name, prefix=args.prefix)
+        c = PlannerClient(session, name, prefix=args.prefix, verify=verify)
         a = c.assign(args.map, start, goal)
         _print_assigned(say, name, goal, a)
         agents.append(_Agent(name, c, start, goal, at=start, announced=a.summary.expected_cost))
@@ -479,7 +514,7 @@ def run_demo(session: zenoh.Session, args: argparse.Namespace, out: list[str]) -
                 break
             for ag in active:
                 _turn_of(ag, world, say)
-                _wait_idle(session, args.prefix)
+                _wait_idle(session, args.prefix, verify=verify)
         _summary(say, agents)
     finally:
         for ag in agents:
@@ -555,6 +590,10 @@ def _demo(argv: list[str]) -> int:
         )
     if recording is not None:
         output_dir(recording, "recording folder")
+    if args.verify_key is not None and not args.no_service:
+        raise InvalidRequest(
+            "--verify-key is for a running service (--no-service): the embedded one does not sign"
+        )
     if not args.no_service:
         _jit.ensure_compiled(_jit.groups_for("exact"))
     svc_session = None

@@ -119,6 +119,7 @@ from planner_svc.record.format import CANONICAL
 
 from .keys import DEFAULT_PREFIX, Keys
 from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
+from .signing import ReplySigner
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -235,6 +236,7 @@ class PlannerService:
         self._electing = threading.Lock()
         self._electing_state = threading.Lock()  # role and term changes vs. incoming entries
         self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
+        self.signer: ReplySigner | None = None  # signs replies and publications (bus/signing.py)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -428,7 +430,8 @@ class PlannerService:
             if isinstance(answer, ErrorReply):
                 q.reply_err(data, encoding=JSON)
             else:
-                q.reply(key, data, encoding=JSON)
+                att = None if self.signer is None else self.signer.for_query(q, key, data)
+                q.reply(key, data, encoding=JSON, attachment=att)
         except zenoh.ZError as exc:
             log.warning("could not answer %s: %s", escape(key), exc)
         finally:
@@ -436,7 +439,9 @@ class PlannerService:
 
     def _put(self, key: str, msg: msgspec.Struct) -> None:
         try:
-            self.session.put(key, encode(msg), encoding=JSON)
+            data = encode(msg)
+            att = None if self.signer is None else self.signer.publication(key, data)
+            self.session.put(key, data, encoding=JSON, attachment=att)
         except zenoh.ZError as exc:
             log.warning("could not publish on %s: %s", escape(key), exc)
 

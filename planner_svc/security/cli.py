@@ -9,7 +9,9 @@
 ``DIR`` receives ``ca.pem`` and ``ca.key`` (keep the key offline once the deployment is made),
 ``router/``, ``service-{id}/``, ``agent-{name}/`` and with ``--fleet NAME`` ``fleet-NAME/``
 (each ``cert.pem`` + ``key.pem``), the zenoh configs ``router.json5``, ``service-{id}.json5``,
-``agent-{name}.json5`` (and ``fleet-NAME.json5``) and
+``agent-{name}.json5`` (and ``fleet-NAME.json5``),
+``signing/key.pem`` and ``signing/public.pem`` (the service signs its answers with the key,
+``serve --sign-key``; agents verify them with the public key: :mod:`planner_svc.bus.signing`) and
 ``deployment.json`` (what ``add-agent`` needs to regenerate the router's access list).
 Errors: ``error [code]: message``, exit 2.
 """
@@ -23,6 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from planner_svc.bus import signing
 from planner_svc.errors import InvalidRequest, PlannerError
 from planner_svc.names import check_id
 from planner_svc.security import configs, pki
@@ -110,6 +113,9 @@ def init(args: argparse.Namespace) -> int:
         _leaf(out, ca, f"agent-{a}", configs.agent_cn(a))
     if m["fleet"]:
         _leaf(out, ca, f"fleet-{m['fleet']}", configs.fleet_cn(m["fleet"]))
+    private, public = signing.make_keys()
+    _write(out / "signing" / "key.pem", private, secret=True)
+    _write(out / "signing" / "public.pem", public)
     _write_configs(out, m)
     _write_json(out / MANIFEST, m)
     print(f"wrote a deployment for {len(agents)} agent(s) and {len(replicas)} replica(s) to {out}")

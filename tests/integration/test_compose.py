@@ -105,18 +105,30 @@ def rewritten(service: str, tmp: Path, port: int) -> Path:
     return path
 
 
-def _run(router_cfg: Path, service_cfg: Path, agents: str, demo_cfg: str, capsys: Any) -> None:
-    prefix = arg(COMPOSE["services"]["planner"]["command"], "--prefix")
+def _run(
+    router_cfg: Path, service_cfg: Path, agents: str, demo_cfg: str, capsys: Any, mounted: Path | None = None
+) -> None:
+    """``mounted``: where the test has the secure deployment's folder (the service then signs
+    with the key its command names, and the agents verify with theirs)."""
+    planner = COMPOSE["services"]["planner"]["command"]
+    prefix = arg(planner, "--prefix")
     router = zenoh.open(zenoh.Config.from_file(router_cfg))
     service_session = None
     svc = None
     try:
         service_session = zenoh.open(zenoh.Config.from_file(service_cfg))
-        svc = PlannerService(service_session, prefix=prefix).start()
+        svc = PlannerService(service_session, prefix=prefix)
+        if mounted is not None:
+            from planner_svc.bus.signing import ReplySigner
+
+            svc.signer = ReplySigner.from_file(arg(planner, "--sign-key").replace(MOUNT, str(mounted)))
+        svc.start()
         svc.load_map("office", OFFICE.spec)
         wait_for_service(service_session, prefix)
         demo = list(COMPOSE["services"][agents]["command"][1:])
         demo[demo.index("--config") + 1] = demo_cfg
+        if mounted is not None:
+            demo = [a.replace(MOUNT, str(mounted)) for a in demo]
         assert demo_main(demo) == 0  # the agents container's command, against this router
         out = capsys.readouterr().out
         assert out.count("arrived") >= 3 and "announced" in out
@@ -162,4 +174,4 @@ def test_the_secure_configs_work_with_a_python_router(tmp_path: Path, capsys: An
         n: Path(arg(s[n]["command"], "-c" if n == "router" else "--config").replace(MOUNT, str(d)))
         for n in SECURE
     }
-    _run(local["router"], local["planner"], "agents", str(local["agents"]), capsys)
+    _run(local["router"], local["planner"], "agents", str(local["agents"]), capsys, d)

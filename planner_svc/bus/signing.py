@@ -1,0 +1,165 @@
+"""Signed answers: an agent can tell the real service's replies and updates from a forger's.
+
+The access list of a secure deployment (:mod:`planner_svc.security.configs`) already stops
+any identity but the service's from declaring the agent queryables or publishing on agent
+keys -- *at a router we run*.  The signature is the end-to-end check that holds whatever the
+routers in between do (a deployment whose router is not ours, a router misconfigured or
+compromised):
+
+- ``planner-svc security init`` writes an Ed25519 key pair: ``signing/key.pem`` (secret, for
+  the service replicas: ``planner-svc serve --sign-key``) and ``signing/public.pem`` (for the
+  agents: ``PlannerClient(..., verify=ReplyVerifier.from_file(...))``).
+- Every successful reply carries, in its zenoh **attachment**, a signature over the reply's key
+  expression, the query's **nonce** (16 random bytes the client sends as the query's
+  attachment) and the payload: a forged answer does not verify, and a recorded genuine answer
+  does not verify for another query.  Every publication (plan updates, notices, knowledge)
+  carries a signature over its key and payload (no nonce: a subscriber cannot send one; a
+  replayed genuine update is detectable by its decision ids and versions, not by this).
+- What it does not cover: **error replies** (zenoh 1.10's ``Query.reply_err`` carries no
+  attachment) are not signed; a verifying client still raises them as typed errors, so a
+  forger who can reach the agent can refuse on the service's behalf (deny service), not steer
+  it.  Liveliness tokens carry no payload and are not signed.
+
+Signed bytes: ``DOMAIN || kind || u32 len(key) || key || u32 len(nonce) || nonce || payload``
+with ``kind`` ``r`` (reply) or ``p`` (publication); the attachment is ``TAG || signature``.
+Needs the ``cryptography`` package (``pip install 'planner-svc[security]'``), imported only
+when a key is loaded.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+from typing import Any
+
+from planner_svc.errors import InvalidRequest
+
+DOMAIN = b"planner-svc signed answer v1\0"
+TAG = b"ps1:"
+NONCE_BYTES = 16
+MAX_NONCE = 64
+"""Longer query attachments are not used as a nonce (the reply is signed with none)."""
+
+
+def _message(kind: bytes, key: str, nonce: bytes, payload: bytes) -> bytes:
+    k = key.encode()
+    return b"".join(
+        (DOMAIN, kind, struct.pack(">I", len(k)), k, struct.pack(">I", len(nonce)), nonce, payload)
+    )
+
+
+def _serialization() -> Any:
+    try:
+        from cryptography.hazmat.primitives import serialization
+    except ImportError:
+        raise InvalidRequest(
+            "signed answers need the 'cryptography' package: pip install 'planner-svc[security]'"
+        ) from None
+    return serialization
+
+
+def _read(path: str | Path, what: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise InvalidRequest(f"cannot read the {what} {str(path)!r}: {exc.strerror or exc}") from None
+
+
+def new_nonce() -> bytes:
+    """A fresh nonce for one query (it only has to be unpredictable to a forger)."""
+    return os.urandom(NONCE_BYTES)
+
+
+def make_keys() -> tuple[bytes, bytes]:
+    """A new Ed25519 key pair as PEM: ``(private, public)``."""
+    ser = _serialization()
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    key = Ed25519PrivateKey.generate()
+    private = key.private_bytes(ser.Encoding.PEM, ser.PrivateFormat.PKCS8, ser.NoEncryption())
+    public = key.public_key().public_bytes(ser.Encoding.PEM, ser.PublicFormat.SubjectPublicKeyInfo)
+    return private, public
+
+
+class ReplySigner:
+    """Signs the service's replies and publications (module doc)."""
+
+    def __init__(self, private_pem: bytes) -> None:
+        ser = _serialization()
+        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+        try:
+            key = ser.load_pem_private_key(private_pem, password=None)
+        except (ValueError, TypeError) as exc:
+            raise InvalidRequest(f"not a usable signing key: {exc}") from None
+        if not isinstance(key, Ed25519PrivateKey):
+            raise InvalidRequest("the signing key is not an Ed25519 key (use the one security init writes)")
+        self._key = key
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> ReplySigner:
+        return cls(_read(path, "signing key"))
+
+    def reply(self, key: str, nonce: bytes | None, payload: bytes) -> bytes:
+        """The attachment of a reply on ``key`` to a query whose attachment was ``nonce``."""
+        n = nonce if nonce is not None and len(nonce) <= MAX_NONCE else b""
+        return TAG + bytes(self._key.sign(_message(b"r", key, n, payload)))
+
+    def publication(self, key: str, payload: bytes) -> bytes:
+        """The attachment of a publication on ``key``."""
+        return TAG + bytes(self._key.sign(_message(b"p", key, b"", payload)))
+
+    def for_query(self, query: Any, key: str, payload: bytes) -> bytes:
+        """:meth:`reply` for a zenoh ``Query`` (its attachment is the nonce)."""
+        att = query.attachment
+        return self.reply(key, None if att is None else bytes(att.to_bytes()), payload)
+
+
+class ReplyVerifier:
+    """Checks signatures with the service's public key (module doc).  Never raises for a bad
+    signature: the checks answer ``False``."""
+
+    def __init__(self, public_pem: bytes) -> None:
+        ser = _serialization()
+        from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+
+        try:
+            key = ser.load_pem_public_key(public_pem)
+        except (ValueError, TypeError) as exc:
+            raise InvalidRequest(f"not a usable public key: {exc}") from None
+        if not isinstance(key, Ed25519PublicKey):
+            raise InvalidRequest("the public key is not an Ed25519 key (use the one security init writes)")
+        self._key = key
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> ReplyVerifier:
+        return cls(_read(path, "service public key"))
+
+    def _check(self, message: bytes, attachment: bytes | None) -> bool:
+        from cryptography.exceptions import InvalidSignature
+
+        if attachment is None or not attachment.startswith(TAG):
+            return False
+        try:
+            self._key.verify(attachment[len(TAG) :], message)
+        except InvalidSignature:
+            return False
+        return True
+
+    def reply(self, key: str, nonce: bytes, payload: bytes, attachment: bytes | None) -> bool:
+        """Whether a reply on ``key`` to the query with ``nonce`` is the service's."""
+        return self._check(_message(b"r", key, nonce, payload), attachment)
+
+    def publication(self, key: str, payload: bytes, attachment: bytes | None) -> bool:
+        """Whether a publication on ``key`` is the service's."""
+        return self._check(_message(b"p", key, b"", payload), attachment)
+
+    def sample(self, sample: Any, nonce: bytes | None = None) -> bool:
+        """Check a zenoh ``Sample``: a reply's (with the query's ``nonce``) or a publication's."""
+        att = sample.attachment
+        raw = None if att is None else bytes(att.to_bytes())
+        payload = bytes(sample.payload.to_bytes())
+        if nonce is None:
+            return self.publication(str(sample.key_expr), payload, raw)
+        return self.reply(str(sample.key_expr), nonce, payload, raw)

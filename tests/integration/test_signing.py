@@ -1,0 +1,120 @@
+"""Signed answers over real zenoh sessions (issue 16, item 2: a service nobody can impersonate).
+
+The router here is *not* one we control (plain tcp, no access list): a second session answers
+the agent's keys and publishes on its updates key, as in the issue's attack table.  A client
+that verifies (``verify=``) takes only the service's signed answers and updates; one that does
+not is fooled, which shows the attack is real on this set-up.  Loopback only, multicast
+scouting off, every wait bounded.
+"""
+
+from __future__ import annotations
+
+import time
+
+import msgspec
+import pytest
+import zenoh
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.client import PlannerClient, knowledge, status
+from planner_svc.errors import Unauthenticated, UnknownAgent
+from planner_svc.messages import Notice, TaskAssigned, encode
+
+from .conftest import endpoint, running_service
+
+pytest.importorskip("cryptography")
+
+from planner_svc.bus.signing import ReplySigner, ReplyVerifier, make_keys
+
+FORGED_TASK = 999_999
+
+
+def _forger(session: zenoh.Session, prefix: str, forged: bytes) -> list[zenoh.Queryable[None]]:
+    def answer(q: zenoh.Query) -> None:
+        with q:
+            q.reply(q.key_expr, forged)
+
+    return [
+        session.declare_queryable(f"{prefix}/agents/r1/{k}", answer, complete=True) for k in ("task", "next")
+    ]
+
+
+def test_a_verifying_agent_takes_only_the_services_answers(prefix: str) -> None:
+    private, public = make_keys()
+    verify = ReplyVerifier(public)
+    with running_service(prefix) as run:
+        run.service.signer = ReplySigner(private)
+        with PlannerClient(run.agents, "r1", prefix=prefix, timeout=10, verify=verify) as c:
+            real = c.assign("office", "lobby", "lab")
+        forged = encode(msgspec.structs.replace(real, task=FORGED_TASK))
+        attacker = zenoh.open(make_config(mode="client", connect=[endpoint(run.port)]))
+        entities = _forger(attacker, prefix, forged)
+        try:
+            time.sleep(0.3)  # the declarations reach the service's session
+            fooled = 0
+            with PlannerClient(run.agents, "r1", prefix=prefix, timeout=10) as plain:
+                for _ in range(10):
+                    plain._task.undeclare()  # type: ignore[no-untyped-call]
+                    plain._task = run.agents.declare_querier(
+                        f"{prefix}/agents/r1/task", timeout=10, target=zenoh.QueryTarget.ALL
+                    )
+                    fooled += plain.assign("office", "lobby", "lab").task == FORGED_TASK
+            assert fooled, "the forger never got its answer taken: this set-up proves nothing"
+            with PlannerClient(run.agents, "r1", prefix=prefix, timeout=10, verify=verify) as c:
+                for _ in range(10):
+                    a = c.assign("office", "lobby", "lab")
+                    assert isinstance(a, TaskAssigned) and a.task != FORGED_TASK
+                    act = c.next_action("lobby", [("yard-gate", False)])
+                    assert act.task == a.task
+                assert knowledge(run.agents, "office", prefix=prefix, verify=verify).map == "office"
+                assert status(run.agents, prefix=prefix, verify=verify).service == run.service.service_id
+        finally:
+            for e in entities:
+                e.undeclare()  # type: ignore[no-untyped-call]
+            close_session(attacker)
+
+
+def test_unsigned_answers_are_refused_and_error_replies_still_raise(prefix: str) -> None:
+    private, public = make_keys()
+    verify = ReplyVerifier(public)
+    with running_service(prefix) as run:  # a service that does not sign: a forger, to the agent
+        with PlannerClient(run.agents, "r1", prefix=prefix, timeout=10, verify=verify) as c:
+            with pytest.raises(Unauthenticated, match="none signed"):
+                c.assign("office", "lobby", "lab")
+            with pytest.raises(Unauthenticated):
+                status(run.agents, prefix=prefix, verify=verify)
+        run.service.signer = ReplySigner(make_keys()[0])  # signs, but with a key the agent does not trust
+        with (
+            PlannerClient(run.agents, "r2", prefix=prefix, timeout=10, verify=verify) as c,
+            pytest.raises(Unauthenticated),
+        ):
+            c.assign("office", "lobby", "lab")
+        run.service.signer = ReplySigner(private)
+        with (
+            PlannerClient(run.agents, "r3", prefix=prefix, timeout=10, verify=verify) as c,
+            pytest.raises(UnknownAgent),  # an error reply: unsigned (zenoh), raised as typed
+        ):
+            c.next_action("lobby")
+
+
+def test_forged_updates_are_dropped_and_signed_ones_arrive(prefix: str) -> None:
+    private, public = make_keys()
+    with running_service(prefix) as run:
+        run.service.signer = ReplySigner(private)
+        attacker = zenoh.open(make_config(mode="client", connect=[endpoint(run.port)]))
+        try:
+            with PlannerClient(
+                run.agents, "r1", prefix=prefix, timeout=10, verify=ReplyVerifier(public)
+            ) as c:
+                time.sleep(0.3)
+                forged = Notice("knowledge_conflict", "forged: stop where you are", "r1")
+                attacker.put(f"{prefix}/agents/r1/updates", encode(forged))
+                c.report("moon-door", True, map_id="office")  # the service answers with a notice
+                got = c.wait_update(5.0)
+                assert isinstance(got, Notice) and got.code == "unknown_switch", got
+                end = time.monotonic() + 5.0
+                while c.forged < 1 and time.monotonic() < end:
+                    time.sleep(0.02)
+                assert c.forged == 1 and c.updates() == []
+        finally:
+            close_session(attacker)
