@@ -122,12 +122,16 @@ def simulate(
     share: bool = True,
     max_turns: int = 1_000_000,
     on_turn: Callable[[int], None] | None = None,
+    look_ahead: bool = False,
 ) -> list[AgentRun]:
     """Run ``tasks`` in ``world`` through ``port`` (module doc); the runs in task order.
 
     ``on_turn(n)`` is called before the ``n``-th turn (from 0): a test's hook to break things
     mid-trial.  Raises :class:`SimError` if the service sends an agent through a closed switch
-    or the fleet does not finish within ``max_turns``.
+    or the fleet does not finish within ``max_turns``.  ``look_ahead``: an agent whose next hop
+    is a closed switch stops and asks again where it stands, reporting what it sees (for
+    trials with a lying source, whose "open" the service may have believed: then a route
+    through a closed switch is no bug of the service).
     """
     runs = [AgentRun(a, s, g, visited=[s]) for a, s, g in tasks]
     for r in runs:
@@ -170,7 +174,14 @@ def simulate(
             route[i] = a.path
         path = route[i]
         nxt = path[path.index(at[i]) + 1]
-        c = world.hop(at[i], nxt)
+        try:
+            c = world.hop(at[i], nxt)
+        except SimError:
+            if not look_ahead:
+                raise
+            ask[i] = True  # sees the door ahead shut: asks again from here
+            heapq.heappush(clock, (t, i))
+            continue
         r.cost += c
         r.steps += 1
         at[i] = nxt
