@@ -907,7 +907,7 @@ class Engine:
         if not obs:
             return
         kn = m.knowledge
-        if not ttl:
+        if not ttl and kn.policy != "witness":  # (under witness a duplicate can confirm, and strike)
             mask, on = obs_masks(obs)
             if kn.known & mask == mask and kn.on & mask == on:
                 return  # duplicates only

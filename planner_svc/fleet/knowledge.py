@@ -181,7 +181,7 @@ class SharedKnowledge:
         self.on = 0
         self.version = version
         self.conflicts = 0
-        """Every conflict so far (kept, applied or stale), including those the engine refused
+        """Every conflict so far (kept, applied, stale or contested), including those the engine refused
         in a request (:meth:`reject`)."""
         self.log: deque[Conflict] = deque(maxlen=CONFLICT_LOG)
         self.provenance: dict[int, Provenance] = {}

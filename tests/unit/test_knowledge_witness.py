@@ -136,6 +136,32 @@ def test_two_remote_words_against_each_other_leave_the_door_unknown() -> None:
     assert door(d) is True and d.engine.maps["office"].knowledge.strikes == {"mallory": 1}
 
 
+def test_an_agent_confirming_a_door_makes_it_a_witness_s_status() -> None:
+    """A scout's remote word, confirmed by B standing there: a later remote lie is kept and
+    struck, not a tie of two remote words (which would forget the door)."""
+    d = office()
+    d.publish("scout", SwitchReport("lab-door", True, map="office"))
+    d.request("b", AssignTask("office", "hall_e", "lab", observations=(SwitchObs("lab-door", True),)))
+    lie(d)
+    assert door(d) is True
+    assert d.engine.knowledge_snapshot("office").recent_conflicts[-1].outcome == "kept"
+    assert d.engine.maps["office"].knowledge.strikes == {"mallory": 1}
+
+
+def test_two_agents_at_the_door_strike_an_agent_that_lied_there() -> None:
+    """Mallory has a task through the lab door and says at hall_e that it is shut; B and C,
+    standing there after it, see it open: the second confirmation strikes mallory."""
+    d = office()
+    seen = (SwitchObs("lab-door", False),)
+    assert isinstance(
+        d.request("mallory", AssignTask("office", "hall_e", "lab", observations=seen)), TaskAssigned
+    )
+    for agent in ("b", "c"):
+        d.request(agent, AssignTask("office", "hall_e", "lab", observations=(SwitchObs("lab-door", True),)))
+    assert door(d) is True
+    assert d.engine.maps["office"].knowledge.strikes == {"mallory": 1}
+
+
 def test_a_run_with_a_liar_replays_byte_for_byte_and_the_policy_is_recorded() -> None:
     d = office()
     lie(d)
