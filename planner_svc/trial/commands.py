@@ -57,7 +57,9 @@ def trial_parser() -> argparse.ArgumentParser:
         metavar="TURN",
         help="kill the leading replica at this turn (shared run)",
     )
-    ap.add_argument("--policy", choices=("first", "latest"), default="first", help="conflict policy")
+    ap.add_argument(
+        "--policy", choices=("first", "latest", "witness"), default="first", help="conflict policy"
+    )
     ap.add_argument("--workers", type=int, default=2, help="planning workers per replica")
     ap.add_argument("--no-record", action="store_true", help="do not record to MCAP")
     ap.add_argument("--no-plot", action="store_true", help="do not draw trial.png")
