@@ -192,6 +192,13 @@ class Action(_Answer, frozen=True, tag="action"):
     ``goal`` means the end is the goal), ``arrived``, ``unreachable`` (stop: the goal is proven
     unreachable) or ``no_plan`` (no plan within the budget: ``reason``).  ``expected_cost`` is
     the expected remaining cost from ``at`` (objective A), ``path_cost`` the cost of ``path``.
+
+    For a map imported from a robot's own file (Nav2, Open-RMF), a ``move`` also names, in the
+    file's own ids: ``edge_ids``, the edges or lanes that ``path`` walks, in order;
+    ``closed_edge_ids``, those of every switch known closed, and ``unknown_edge_ids``, those of
+    every switch not yet observed (in the knowledge the agent plans with).  A robot's route
+    planner given ``path[0]`` -> ``path[-1]`` with both sets blocked keeps to the leg
+    (README "Plans a robot can execute").  Empty (and left out of the JSON) otherwise.
     """
 
     agent: str
@@ -213,6 +220,9 @@ class Action(_Answer, frozen=True, tag="action"):
     optimal: bool = False
     map_version: str | None = None
     reason: str | None = None
+    edge_ids: tuple[str, ...] = ()
+    closed_edge_ids: tuple[str, ...] = ()
+    unknown_edge_ids: tuple[str, ...] = ()
 
 
 class TaskCancelled(_Answer, frozen=True, tag="cancelled"):

@@ -6,6 +6,7 @@ from planner_svc.errors import InternalError
 from planner_svc.fleet.records import AgentTask, MapEntry, Route
 from planner_svc.fleet.states import TaskState
 from planner_svc.messages import Action, PlanSummary, TaskAssigned
+from planner_svc.model.robots import blocked_edge_ids, path_edge_ids
 
 
 def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
@@ -17,6 +18,14 @@ def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
     kind = r.kind
     moving = kind == "explore" or kind == "goal"
     base = r.cum[i]
+    edges: tuple[str, ...] = ()
+    closed: tuple[str, ...] = ()
+    unknown: tuple[str, ...] = ()
+    if moving:  # the file's own ids (imported maps only; empty, hence omitted, otherwise)
+        k = m.knowledge.knowledge if task.share else task.own
+        edges = path_edge_ids(g, r.path[i:], k)
+        if edges:
+            closed, unknown = blocked_edge_ids(g, k)
     return Action(
         task.agent,
         task.task_id,
@@ -37,6 +46,9 @@ def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
         plan.plan.optimal if plan else False,
         g.spec.version,
         task.unreachable_reason if kind == "unreachable" else None,
+        edges,
+        closed,
+        unknown,
     )
 
 

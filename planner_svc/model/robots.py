@@ -5,7 +5,13 @@ Pure functions over a compiled map (:class:`~planner_svc.model.ugraph.UGraph`):
 - :func:`route_legs` turns a vertex path (an ``Action``'s ``path``) into legs that name the
   source file's own edge or lane ids and the vertices' poses, so that a Nav2
   ``ComputeAndTrackRoute`` (start and goal node ids, the edge ids to expect) or an Open-RMF
-  lane sequence can be formed without looking anything up.
+  lane sequence can be formed without looking anything up.  A hop names the connection the
+  route uses: the cheapest certain one or switch known open (with no knowledge: any switch).
+- :func:`path_edge_ids` and :func:`blocked_edge_ids` give the same for the wire ``Action``
+  (``edge_ids``; ``closed_edge_ids`` and ``unknown_edge_ids``: the file ids of the switches
+  known closed and of those not yet observed, which a Nav2 client closes with
+  ``adjust_edges`` before it sends ``ComputeAndTrackRoute`` from ``path[0]`` to ``path[-1]``,
+  so that Nav2 keeps to the leg).  Both are memoised per map digest (and knowledge).
 - :func:`switch_reports` maps an event of the robot's stack to switch reports (``SwitchReport
   {switch, open}``):
 
@@ -31,12 +37,14 @@ Pure functions over a compiled map (:class:`~planner_svc.model.ugraph.UGraph`):
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 from planner_svc.errors import InvalidRequest
+from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.spec import Edge, Switch, Vertex
 from planner_svc.model.ugraph import UGraph
 
@@ -60,37 +68,117 @@ def _pose(v: Vertex) -> Pose | None:
     return None if v.x is None or v.y is None else Pose(v.x, v.y, v.level)
 
 
-def _hop(graph: UGraph, a: str, b: str) -> tuple[str, ...]:
-    """File ids of the cheapest connection ``a`` -> ``b`` (certain before a switch, then map order)."""
-    best: tuple[float, int, int, tuple[str, ...]] | None = None
+class _Hops(NamedTuple):
+    """A map's connections by vertex pair, for naming a path's file edges quickly."""
+
+    pairs: dict[tuple[int, int], tuple[tuple[int, tuple[str, ...]], ...]]
+    """``(a, b)`` -> the connections ``a -> b``, cheapest first (certain before a switch, then
+    map order): ``(switch index or -1, file ids walked a -> b)``."""
+    switch_ids: tuple[tuple[str, ...], ...]
+    """Per switch, every file id it stands for (both directions, file order, no repeats)."""
+    has_ids: bool
+    """Whether any connection names a file id (an imported map)."""
+
+
+_HOPS: dict[str, _Hops] = {}
+_BLOCKED: dict[tuple[str, int, int], tuple[tuple[str, ...], tuple[str, ...]]] = {}
+_CACHE = 32  # maps whose tables are kept (a small bounded memo keyed by the map's digest)
+
+
+def _hops(graph: UGraph) -> _Hops:
+    h = _HOPS.get(graph.digest)
+    if h is not None:
+        return h
+    cand: dict[tuple[int, int], list[tuple[float, int, int, int, tuple[str, ...]]]] = {}
     conns: list[Edge | Switch] = [*graph.spec.edges, *graph.spec.switches]
+    n_edges = len(graph.spec.edges)
+    has_ids = False
     for k, c in enumerate(conns):
-        kind = 0 if isinstance(c, Edge) else 1
-        if (c.source, c.target) == (a, b):
-            ids = tuple(c.origin.ids) if c.origin else ()
-        elif not c.directed and (c.target, c.source) == (a, b):
-            ids = tuple(c.origin.back) if c.origin else ()
-        else:
-            continue
-        key = (c.weight, kind, k, ids)
-        if best is None or key[:3] < best[:3]:
-            best = key
-    if best is None:
-        raise InvalidRequest(f"no connection from {a!r} to {b!r} in the map")
-    return best[3]
+        kind, sw = (0, -1) if k < n_edges else (1, k - n_edges)
+        a, b = graph.index[c.source], graph.index[c.target]
+        o = c.origin
+        has_ids = has_ids or bool(o and (o.ids or o.back))
+        cand.setdefault((a, b), []).append((c.weight, kind, k, sw, tuple(o.ids) if o else ()))
+        if not c.directed:
+            cand.setdefault((b, a), []).append((c.weight, kind, k, sw, tuple(o.back) if o else ()))
+    pairs = {ab: tuple((x[3], x[4]) for x in sorted(v, key=lambda x: x[:3])) for ab, v in cand.items()}
+    switch_ids = tuple(
+        tuple(dict.fromkeys([*s.origin.ids, *s.origin.back])) if s.origin else () for s in graph.spec.switches
+    )
+    h = _Hops(pairs, switch_ids, has_ids)
+    if len(_HOPS) >= _CACHE:
+        with contextlib.suppress(KeyError, StopIteration, RuntimeError):  # (another thread evicted)
+            _HOPS.pop(next(iter(_HOPS)))
+    _HOPS[graph.digest] = h
+    return h
 
 
-def route_legs(graph: UGraph, vertex_path: Sequence[str]) -> list[Leg]:
+def _hop(graph: UGraph, h: _Hops, a: int, b: int, on: int | None) -> tuple[str, ...]:
+    """File ids of the connection ``a`` -> ``b`` that a route takes: the cheapest usable one
+    (certain, or a switch open in ``on``; with ``on`` None every switch counts as usable)."""
+    cands = h.pairs.get((a, b))
+    if not cands:
+        raise InvalidRequest(
+            f"no connection from {graph.vertex_ids[a]!r} to {graph.vertex_ids[b]!r} in the map"
+        )
+    for sw, ids in cands:
+        if sw < 0 or on is None or on >> sw & 1:
+            return ids
+    return cands[0][1]  # (no usable one: a stale route; name the cheapest)
+
+
+def route_legs(graph: UGraph, vertex_path: Sequence[str], knowledge: Knowledge | None = None) -> list[Leg]:
     """One :class:`Leg` per hop of ``vertex_path`` (vertex ids, as in an ``Action``).
 
-    Raises :class:`~planner_svc.errors.UnknownVertex` or ``InvalidRequest`` (no connection).
+    A hop names the cheapest connection the route can use: a certain one, or a switch known
+    open in ``knowledge`` (with ``knowledge`` None: any switch).  Raises
+    :class:`~planner_svc.errors.UnknownVertex` or ``InvalidRequest`` (no connection).
     """
-    for v in vertex_path:
-        graph.vertex(v)
-    by_id = {v.id: v for v in graph.spec.vertices}
-    return [
-        Leg(_hop(graph, a, b), (_pose(by_id[a]), _pose(by_id[b]))) for a, b in itertools.pairwise(vertex_path)
-    ]
+    idx = [graph.vertex(v) for v in vertex_path]
+    h = _hops(graph)
+    on = None if knowledge is None else knowledge.on
+    vs = graph.spec.vertices
+    return [Leg(_hop(graph, h, a, b, on), (_pose(vs[a]), _pose(vs[b]))) for a, b in itertools.pairwise(idx)]
+
+
+def path_edge_ids(graph: UGraph, path: Sequence[int], knowledge: Knowledge) -> tuple[str, ...]:
+    """The file edge or lane ids that a route through vertex indices ``path`` walks, in order
+    (:func:`route_legs` flattened; empty for a map without file ids).  For ``Action.edge_ids``."""
+    h = _hops(graph)
+    if not h.has_ids:
+        return ()
+    on = knowledge.on
+    out: list[str] = []
+    for a, b in itertools.pairwise(path):
+        out.extend(_hop(graph, h, a, b, on))
+    return tuple(out)
+
+
+def blocked_edge_ids(graph: UGraph, knowledge: Knowledge) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The file ids of the switches known closed, and of those whose status is unknown (map
+    order), for ``Action.closed_edge_ids`` and ``unknown_edge_ids``: a robot's route planner
+    (Nav2 ``adjust_edges``) blocks both so that it keeps to the planned leg."""
+    h = _hops(graph)
+    if not h.has_ids:
+        return (), ()
+    key = (graph.digest, knowledge.known, knowledge.on)
+    got = _BLOCKED.get(key)
+    if got is not None:
+        return got
+    closed: list[str] = []
+    unknown: list[str] = []
+    known, on = knowledge.known, knowledge.on
+    for i, ids in enumerate(h.switch_ids):
+        if not known >> i & 1:
+            unknown.extend(ids)
+        elif not on >> i & 1:
+            closed.extend(ids)
+    got = (tuple(dict.fromkeys(closed)), tuple(dict.fromkeys(unknown)))
+    if len(_BLOCKED) >= 8 * _CACHE:
+        with contextlib.suppress(KeyError, StopIteration, RuntimeError):
+            _BLOCKED.pop(next(iter(_BLOCKED)))
+    _BLOCKED[key] = got
+    return got
 
 
 @dataclass(frozen=True, slots=True)
