@@ -20,10 +20,20 @@ import msgspec
 from planner_svc import __version__
 from planner_svc.errors import PlannerError
 from planner_svc.fleet.engine import Engine
-from planner_svc.messages import AssignTask, Event, Inbound, MapLoaded, NextAction, PlanFinished, SwitchReport
+from planner_svc.messages import (
+    AssignTask,
+    Event,
+    Inbound,
+    MapLoaded,
+    NextAction,
+    Output,
+    PlanFinished,
+    SwitchReport,
+)
 from planner_svc.record.errors import RecordingError
 from planner_svc.record.format import CANONICAL, is_decision
-from planner_svc.record.reader import Entry, Progress, Recording, RunInfo
+from planner_svc.record.reader import OUTPUT_DECODER, Entry, Progress, Recording, RunInfo
+from planner_svc.record.scene import SceneBuilder
 
 from .diff import MISSING, FieldDiff, diff
 
@@ -68,10 +78,13 @@ class CheckReport:
     seconds: float = 0.0
     incomplete: str | None = None
     """Why the recording ends early (a killed writer): then it is never reported as OK."""
+    scene_messages: int = 0
+    """Scene messages (:mod:`planner_svc.record.scene`) found and compared with their derivation."""
+    scene_problems: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return self.mismatched_events == 0
+        return self.mismatched_events == 0 and not self.scene_problems
 
     def lines(self) -> list[str]:
         r = self.run
@@ -83,6 +96,9 @@ class CheckReport:
         out.extend(f"  note: {n}" for n in self.notes)
         rate = f"{self.decisions / self.seconds:,.0f} decisions/s" if self.seconds > 0 else "-"
         counts = f"{self.events} events, {self.outputs} outputs, {self.decisions} decisions"
+        if self.scene_messages:
+            counts += f", {self.scene_messages} scene messages"
+        out.extend(f"  SCENE MISMATCH: {p}" for p in self.scene_problems)
         if self.ok and self.incomplete is not None:
             out.append(
                 f"  INCOMPLETE: {counts} readable, every output identical byte for byte; the rest of"
@@ -93,6 +109,9 @@ class CheckReport:
             out.append(f"  OK: {counts}, every output identical byte for byte ({self.seconds:.2f} s, {rate})")
             return out
         shown = len({m.seq for m in self.mismatches})
+        if not self.mismatched_events:
+            out.append(f"  FAILED: {counts} replayed; the scene channel is not what the records give")
+            return out
         out.append(
             f"  MISMATCH: {self.mismatched_events} of {self.events} events replay differently"
             f" (the first {shown} shown):"
@@ -123,6 +142,7 @@ def check(rec: Recording, *, max_shown: int = 10, progress: Progress | None = No
     encode = CANONICAL.encode
     apply = engine.apply
     shown: set[int] = set()
+    scenes = _Scenes(rec)
     t0 = time.perf_counter()
     for e in rec.entries(progress):
         outs = apply(e.event)
@@ -135,10 +155,74 @@ def check(rec: Recording, *, max_shown: int = 10, progress: Progress | None = No
             if len(shown) < max_shown:
                 shown.add(e.seq)
                 report.mismatches.extend(mismatches(e, got))
+            outs = _recorded(e)  # (the scene is derived from what was recorded)
+        scenes.feed(e, outs)
     report.seconds = time.perf_counter() - t0
+    report.scene_messages, problems = scenes.compare()
+    report.scene_problems.extend(problems)
     report.notes.extend(rec.notes)
     report.incomplete = rec.incomplete
     return report
+
+
+class _Scenes:
+    """Each file's scene channel derived again from the records, to compare (``check``); each
+    file is compared (and its messages dropped) as soon as the next file's first event comes."""
+
+    def __init__(self, rec: Recording) -> None:
+        self.segments = rec.segments
+        self.first = {s.run.first_event: i for i, s in enumerate(rec.segments)}
+        self.builder = SceneBuilder()
+        self.own: SceneBuilder | None = None  # (a segment whose scene starts empty)
+        self.expected: list[tuple[int, bytes]] = []
+        self.current = -1
+        self.found = 0
+        self.problems: list[str] = []
+
+    def feed(self, e: Entry, outs: list[Output]) -> None:
+        i = self.first.get(e.seq)
+        if i is not None:
+            self._finish()
+            self.current = i
+            self.own = SceneBuilder() if self.segments[i].scene_start == "empty" else None
+            b = self.own or self.builder
+            ids = b.entity_ids()
+            if ids:
+                self.expected.append((e.log_time, b.render(ids, e.log_time)))
+        changed = self.builder.apply(e.event, outs)
+        if self.own is not None:
+            changed = self.own.apply(e.event, outs)
+        if changed:
+            b = self.own or self.builder
+            self.expected.append((e.log_time, b.render(changed, e.log_time)))
+
+    def _finish(self) -> None:
+        if self.current < 0:
+            return
+        seg = self.segments[self.current]
+        got, want = seg.scene, self.expected
+        self.found += len(got)
+        if got and got != want:  # (a file not compacted yet has no scene: nothing to compare)
+            k = next((j for j, (a, b) in enumerate(zip(got, want, strict=False)) if a != b), None)
+            k = min(len(got), len(want)) if k is None else k
+            self.problems.append(
+                f"{seg.path}: scene message {k + 1} of {len(got)} differs from the one the records"
+                f" give ({len(want)} expected)"
+            )
+        seg.scene = []
+        self.expected = []
+
+    def compare(self) -> tuple[int, list[str]]:
+        self._finish()
+        self.current = -1
+        return self.found, self.problems
+
+
+def _recorded(e: Entry) -> list[Output]:
+    try:
+        return [OUTPUT_DECODER.decode(o) for o in e.outputs]
+    except msgspec.DecodeError:
+        return []
 
 
 def mismatches(e: Entry, got: list[bytes]) -> list[Mismatch]:

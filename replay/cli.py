@@ -95,6 +95,13 @@ def parser() -> Parser:
     )
     k.add_argument("paths", nargs="+", metavar="FILE|DIR", help="recordings")
     k.add_argument("-o", "--output", help="write here (one file only; default: in place)")
+    for x in (r, k):
+        x.add_argument(
+            "--no-scene",
+            dest="scene",
+            action="store_false",
+            help="write no Foxglove scene channel (/planner/scene) into a file that has none",
+        )
     k.set_defaults(compact=True)
     r.set_defaults(compact=False)
     return ap
@@ -172,6 +179,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_recover(args: argparse.Namespace) -> int:
     from planner_svc.record.reader import expand
     from planner_svc.record.recover import recover, remove_stale_temporaries
+    from planner_svc.record.scene import SceneBuilder
 
     files = expand(args.paths)
     if args.output and len(files) != 1:
@@ -181,8 +189,17 @@ def cmd_recover(args: argparse.Namespace) -> int:
     for d in sorted({f.parent for f in files}):
         for p in remove_stale_temporaries(d):
             print(f"{p}: removed (the temporary of a rewrite whose process was killed)", flush=True)
+    carry: tuple[str, SceneBuilder | None] = ("", None)  # (a run's scene state, file to file)
     for f in files:
-        report = recover(f, Path(args.output) if args.output else None, compact=args.compact)
+        run = f.name.rpartition("_")[0]  # PREFIX-RUNID: the next segment of a run continues its scene
+        report = recover(
+            f,
+            Path(args.output) if args.output else None,
+            compact=args.compact,
+            scene=carry[1] if carry[0] == run else None,
+            scene_channel=args.scene,
+        )
+        carry = (run, report.scene_end)
         print(report.describe(), flush=True)
     return 0
 

@@ -268,6 +268,7 @@ def _continue(svc: PlannerService, rec: Recorder | None, point: ResumePoint) -> 
             outputs=point.outputs,
             last_time=point.last_time,
             maps=point.maps,
+            scene=point.scene,
         )
     # request ids go on after the recorded ones (a pending request's id is never reused)
     svc._rid = itertools.count(point.max_rid + 1)  # (private: no public setter yet)

@@ -49,6 +49,7 @@ from planner_svc.record.format import (
     parse_format,
 )
 from planner_svc.record.mcapread import BadRecord, Channel, Header, McapRecords, Message, Metadata, Schema
+from planner_svc.record.scene import SCENE_SCHEMA, SCENE_TOPIC
 
 OUTPUT_DECODER = msgspec.json.Decoder(Output)
 
@@ -137,6 +138,12 @@ class Segment:
         self.events = 0
         self.chunked = False
         """After :meth:`entries`: whether the file is in chunks (compacted, indexed)."""
+        self.scene: list[tuple[int, bytes]] = []
+        self.scene_start = "state"
+        """``state``: the scene starts from the run's state at the file's first event; ``empty``:
+        from nothing (a later segment recovered on its own)."""
+        """After :meth:`entries`: the file's scene messages (:mod:`.scene`), ``(log_time, JSON)``
+        in file order (a derived channel: ``planner-replay check`` compares it)."""
 
     @staticmethod
     def open(path: str | Path) -> Segment:
@@ -171,6 +178,7 @@ class Segment:
         self.finished = False
         self.problem = None
         self.maps = []
+        self.scene = []
         self.events = 0
         n = 0
         last_time = -1
@@ -191,6 +199,9 @@ class Segment:
                         _check_times(rec, out.seq, current, stream, where)
                         _check_time(out.time, current.event.time_ns, out.seq, version, stream, where)
                         current.outputs.append(bytes(out.output))
+                        continue
+                    if topic == SCENE_TOPIC:
+                        self.scene.append((rec.log_time, bytes(rec.data)))
                         continue
                     if topic != EVENTS_TOPIC:
                         continue  # another channel: not ours to replay
@@ -213,6 +224,19 @@ class Segment:
                         check_schema(rec, schemas.get(rec.schema_id), self.run, f"{where}: {stream.where()}")
                         if rec.topic in topics.values():
                             raise RecordingError(f"{where}: {stream.where()}: a second {rec.topic} channel")
+                    elif rec.topic == SCENE_TOPIC:
+                        sch = schemas.get(rec.schema_id)
+                        if (
+                            sch is None
+                            or sch.name != SCENE_SCHEMA
+                            or rec.message_encoding != MESSAGE_ENCODING
+                        ):
+                            raise RecordingError(
+                                f"{where}: {stream.where()}: channel {SCENE_TOPIC} is not json {SCENE_SCHEMA}"
+                            )
+                        if rec.topic in topics.values():
+                            raise RecordingError(f"{where}: {stream.where()}: a second {rec.topic} channel")
+                        self.scene_start = rec.metadata.get("start", "state")
                     topics[rec.id] = rec.topic
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec

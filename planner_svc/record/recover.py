@@ -16,25 +16,37 @@ when it is finished, so that indexed readers can seek in it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 from mcap.exceptions import McapError
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
+from planner_svc.messages import Event, Output
 from planner_svc.record.errors import RecordingError
 from planner_svc.record.format import (
     EVENT_RECORD_DECODER,
     EVENTS_TOPIC,
     FILE_SUFFIX,
     MAP_METADATA,
+    MESSAGE_ENCODING,
     OUTPUTS_TOPIC,
     RECOVERED_METADATA,
+    SCHEMA_ENCODING,
 )
 from planner_svc.record.lock import lock
 from planner_svc.record.mcapread import Channel, Footer, Header, McapRecords, Message, Metadata, Schema
-from planner_svc.record.reader import Segment, guarded
+from planner_svc.record.reader import OUTPUT_DECODER, Segment, guarded
+from planner_svc.record.scene import (
+    SCENE_SCHEMA,
+    SCENE_TOPIC,
+    SceneBuilder,
+    scene_messages,
+    scene_schema_bytes,
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +62,8 @@ class RecoverReport:
     backup: Path | None = None
     size_before: int = 0
     size_after: int = 0
+    scene_end: SceneBuilder | None = None
+    """The scene state after the file's last event, if its scene was drawn (:mod:`.scene`)."""
 
     def describe(self) -> str:
         if self.written is None:
@@ -68,10 +82,25 @@ class RecoverReport:
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
-def compact(path: str | Path, *, compression: str = "zstd", chunk_size: int = 1 << 20) -> RecoverReport:
+def compact(
+    path: str | Path,
+    *,
+    compression: str = "zstd",
+    chunk_size: int = 1 << 20,
+    scene: SceneBuilder | None = None,
+    scene_channel: bool = True,
+) -> RecoverReport:
     """Rewrite the recording ``path`` in place in ``chunk_size`` chunks compressed with
-    ``compression``, with indexes (what the recorder does with every finished file)."""
-    return recover(path, compact=True, compression=compression, chunk_size=chunk_size)
+    ``compression``, with indexes (what the recorder does with every finished file); ``scene``:
+    the scene state at the start of the file (:mod:`.scene`; the recorder passes it)."""
+    return recover(
+        path,
+        compact=True,
+        compression=compression,
+        chunk_size=chunk_size,
+        scene=scene,
+        scene_channel=scene_channel,
+    )
 
 
 def recover(
@@ -81,6 +110,8 @@ def recover(
     compact: bool = False,
     compression: str = "zstd",
     chunk_size: int = 1 << 20,
+    scene: SceneBuilder | None = None,
+    scene_channel: bool = True,
 ) -> RecoverReport:
     """Recover ``source`` into ``target`` (default: in place, a damaged original kept as
     ``.orig``), written in ``chunk_size`` chunks with ``compression`` and indexes.
@@ -89,27 +120,52 @@ def recover(
     finished file that is not in chunks yet (its writer was killed before it compacted it) is
     compacted.  Raises :class:`RecordingBusy` if a live process holds the file's lock (it
     still writes or compacts it), :class:`RecordingError` if ``source`` is not a recording
-    or is damaged (``OSError`` for I/O)."""
+    or is damaged (``OSError`` for I/O).
+
+    The new file has a scene channel (:mod:`.scene`): the source's, copied, if it has one;
+    else derived from its complete events, starting from ``scene`` (the state at the start of
+    the file; default: nothing, right for a run's first segment; a later segment recovered on
+    its own shows what its own events load and say); none with ``scene_channel`` False."""
     src = Path(source)
     with open(src, "rb") as held:
         lock(held, src)  # until the rewrite is renamed into place: nobody else rewrites it
-        return _recover(src, target, compact, compression, chunk_size)
+        return _recover(src, target, compact, compression, chunk_size, scene, scene_channel)
 
 
 def _recover(
-    src: Path, target: str | Path | None, compact: bool, compression: str, chunk_size: int
+    src: Path,
+    target: str | Path | None,
+    compact: bool,
+    compression: str,
+    chunk_size: int,
+    scene: SceneBuilder | None = None,
+    scene_channel: bool = True,
 ) -> RecoverReport:
     seg = Segment.open(src)
     where = str(src)
-    # pass 1: which events are complete (their outputs all present)
+    # pass 1: which events are complete (their outputs all present), and what they show
     complete: set[int] = set()
+    shown: list[tuple[int, Event, list[Output]]] = []
     events = 0
     for e in seg.entries():
         events += 1
         if e.complete:
             complete.add(e.seq)
+            if not scene_channel:
+                continue
+            with contextlib.suppress(msgspec.DecodeError):  # (a newer writer's output: not drawn)
+                shown.append((e.log_time, e.event, [OUTPUT_DECODER.decode(o) for o in e.outputs]))
     if seg.finished and seg.problem is None and seg.chunked and not compact:
         return RecoverReport(src, None, events, 0, 0, None)
+    scene_messages_: list[tuple[int, bytes]] = []
+    scene_end = None
+    if scene_channel:
+        end = scene.copy() if scene is not None else SceneBuilder()
+        derived = scene_messages(shown, end)  # (end: the state after them)
+        if not seg.scene:
+            scene_messages_ = derived
+        if scene is not None or seg.run.segment == 0:  # (else: not the run's true state)
+            scene_end = end
     dst = Path(target) if target is not None else src
     tmp = dst.with_name(dst.name + TEMP_SUFFIX)
     messages = dropped = 0
@@ -143,6 +199,16 @@ def _recover(
                     )
                 elif isinstance(rec, Message):
                     topic = topics.get(rec.channel_id)
+                    if topic == SCENE_TOPIC:  # (already derived: copied as it is)
+                        w.add_message(
+                            channel_ids[rec.channel_id],
+                            rec.log_time,
+                            rec.data,
+                            rec.publish_time,
+                            rec.sequence,
+                        )
+                        messages += 1
+                        continue
                     if topic == EVENTS_TOPIC:
                         current = EVENT_RECORD_DECODER.decode(rec.data).seq
                     keep = topic not in (EVENTS_TOPIC, OUTPUTS_TOPIC) or current in complete
@@ -157,6 +223,13 @@ def _recover(
                     break
             if w is None:
                 raise RecordingError(f"{where}: no MCAP header")
+            if scene_messages_:
+                sid = w.register_schema(SCENE_SCHEMA, SCHEMA_ENCODING, scene_schema_bytes())
+                start = "state" if scene is not None or seg.run.segment == 0 else "empty"
+                cid = w.register_channel(SCENE_TOPIC, MESSAGE_ENCODING, sid, {"derived": "1", "start": start})
+                for i, (t, data) in enumerate(scene_messages_, 1):
+                    w.add_message(cid, t, data, t, i & 0xFFFFFFFF)
+                    messages += 1
             if not seg.finished or seg.problem is not None:
                 w.add_metadata(
                     RECOVERED_METADATA,
@@ -183,7 +256,9 @@ def _recover(
         os.replace(src, backup)
     os.replace(tmp, dst)
     after = dst.stat().st_size
-    return RecoverReport(src, dst, len(complete), messages, dropped, seg.problem, backup, before, after)
+    return RecoverReport(
+        src, dst, len(complete), messages, dropped, seg.problem, backup, before, after, scene_end
+    )
 
 
 TEMP_SUFFIX = ".rewriting"

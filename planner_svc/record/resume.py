@@ -47,6 +47,7 @@ from planner_svc.record.format import CANONICAL, FILE_SUFFIX
 from planner_svc.record.lock import is_locked
 from planner_svc.record.reader import Recording, RunInfo, open_recordings
 from planner_svc.record.recover import RecoverReport, recover, remove_stale_temporaries
+from planner_svc.record.scene import SceneBuilder
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +68,8 @@ class ResumePoint:
     maps: dict[str, str]
     recovered: RecoverReport | None = None
     notes: tuple[str, ...] = field(default=())
+    scene: SceneBuilder | None = None
+    """The scene state after the last event (:mod:`.scene`): the recorder goes on from it."""
 
     def describe(self) -> str:
         jobs = len(self.pending_jobs)
@@ -103,10 +106,11 @@ def resume(directory: str | Path, *, progress: Callable[[int], None] | None = No
             f"{last.path}: a live process is writing this recording (it holds the file's lock);"
             " stop it before resuming from it"
         )
-    engine, events, outputs, last_time, max_rid = _replay(rec, progress)
+    scene = SceneBuilder()
+    engine, events, outputs, last_time, max_rid, last_start = _replay(rec, progress, scene)
     recovered = None
     if last.problem is not None or not last.finished or not last.chunked:
-        recovered = recover(last.path)
+        recovered = recover(last.path, scene=last_start)
     maps = {m: engine.maps[m].graph.digest for m in sorted(engine.maps)}
     return ResumePoint(
         engine=engine,
@@ -120,11 +124,15 @@ def resume(directory: str | Path, *, progress: Callable[[int], None] | None = No
         pending_jobs=tuple(sorted(engine.jobs)),
         maps=maps,
         recovered=recovered,
+        scene=scene,
         notes=(*rec.notes, *(f"{p}: removed (a killed rewrite's temporary)" for p in removed)),
     )
 
 
-def _replay(rec: Recording, progress: Callable[[int], None] | None) -> tuple[Engine, int, int, int, int]:
+def _replay(
+    rec: Recording, progress: Callable[[int], None] | None, scene: SceneBuilder
+) -> tuple[Engine, int, int, int, int, SceneBuilder | None]:
+    """Replay into a fresh engine (and ``scene``); the scene state at the last segment's start."""
     try:
         engine = Engine(rec.run.config)
     except PlannerError as exc:
@@ -134,17 +142,23 @@ def _replay(rec: Recording, progress: Callable[[int], None] | None) -> tuple[Eng
     encode = CANONICAL.encode
     apply = engine.apply
     events = outputs = last_time = max_rid = 0
+    last_first = rec.segments[-1].run.first_event
+    last_start: SceneBuilder | None = None
     for e in rec.entries(progress):
-        got = [encode(o) for o in apply(e.event)]
+        if e.seq == last_first:
+            last_start = scene.copy()
+        outs = apply(e.event)
+        got = [encode(o) for o in outs]
         if got != e.outputs:
             raise RecordingError(
                 f"{rec.label}: event {e.seq} does not replay to its recorded outputs (planner-replay"
                 " check shows how): this software cannot rebuild the state the agents saw"
             )
+        scene.apply(e.event, outs)
         events = e.seq
         outputs += len(got)
         last_time = e.log_time
         ev = e.event
         if type(ev) is Inbound and ev.rid is not None and ev.rid > max_rid:
             max_rid = ev.rid
-    return engine, events, outputs, last_time, max_rid
+    return engine, events, outputs, last_time, max_rid, last_start

@@ -105,6 +105,7 @@ from planner_svc.record.format import (
 )
 from planner_svc.record.lock import lock
 from planner_svc.record.mcapwrite import McapWriter
+from planner_svc.record.scene import SceneBuilder
 
 log = logging.getLogger("planner_svc.record")
 
@@ -124,7 +125,8 @@ class RecordOptions:
 
     ``max_bytes`` 0 and ``max_seconds`` 0 turn that rotation off.  ``compact``: rewrite each
     finished file in ``chunk_size`` chunks with ``compression`` (``zstd``, ``lz4`` or
-    ``none``) and indexes.  ``prefix`` starts every file name.
+    ``none``) and indexes, and with ``scene`` draw the Foxglove scene channel into it
+    (:mod:`.scene`).  ``prefix`` starts every file name.
     """
 
     max_bytes: int = 64 * MIB
@@ -135,6 +137,7 @@ class RecordOptions:
     chunk_size: int = 1 * MIB
     compact: bool = True
     prefix: str = "planner"
+    scene: bool = True
 
     def check(self) -> RecordOptions:
         """``self``; raises :class:`InvalidRequest` for a value that cannot work."""
@@ -215,9 +218,21 @@ class Recorder:
         self._compactions: list[threading.Thread] = []
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
+        self._scene_ends: dict[int, tuple[threading.Event, list[SceneBuilder | None]]] = {}
+        """Per file (index in :attr:`paths`): set when its compaction has drawn its scene, with
+        the scene state at its end (``None``: not drawn), which the next file's scene starts
+        from (:mod:`.scene`: nothing of it runs on the answers' path)."""
+        self._scene_initial: SceneBuilder | None = SceneBuilder()
 
     def continue_at(
-        self, *, segment: int, events: int, outputs: int, last_time: int, maps: Mapping[str, str]
+        self,
+        *,
+        segment: int,
+        events: int,
+        outputs: int,
+        last_time: int,
+        maps: Mapping[str, str],
+        scene: SceneBuilder | None = None,
     ) -> None:
         """Continue a recorded run instead of starting one (:mod:`.resume`; give the run's
         ``run_id`` to the constructor): the next event opens segment ``segment + 1``, and
@@ -233,6 +248,7 @@ class Recorder:
             self.outputs = outputs
             self._last_time = last_time
             self._maps = dict(maps)
+            self._scene_initial = scene.copy() if scene is not None else None  # (None: draw no scene)
 
     # ------------------------------------------------------------------ recording
 
@@ -376,6 +392,7 @@ class Recorder:
             path = self.directory / f"{self.options.prefix}-{self.run_id}_{self._segment:04d}{FILE_SUFFIX}"
             f = open(path, "xb", buffering=0)  # noqa: SIM115 (closed by _close_segment); a flush = 1 write
             lock(f, path)  # held until the file is closed: recover and compact refuse it meanwhile
+            self._scene_ends[len(self.paths)] = (threading.Event(), [None])
             self.paths.append(path)
         self._file = f
         w = McapWriter(f)
@@ -446,11 +463,31 @@ class Recorder:
         """Compact a finished file in place; on failure it stays as it is (valid, unindexed)."""
         from planner_svc.record.recover import compact  # (recover reads with .reader)
 
+        o = self.options
+        i = self.paths.index(path)
+        done, end = self._scene_ends[i]
+        start: SceneBuilder | None = None
+        if o.scene:
+            if i == 0:
+                start = self._scene_initial
+            else:  # the previous file's compaction (started before this one) gives the state
+                prev_done, prev_end = self._scene_ends[i - 1]
+                prev_done.wait()
+                start = prev_end[0]
         try:
-            compact(path, compression=self.options.compression, chunk_size=self.options.chunk_size)
+            report = compact(
+                path,
+                compression=o.compression,
+                chunk_size=o.chunk_size,
+                scene=start,
+                scene_channel=start is not None,
+            )
+            end[0] = report.scene_end
             self.compacted.append(path)
         except (OSError, PlannerError) as exc:
             log.warning("could not compact %s (it stays valid, unindexed): %s", path, exc)
+        finally:
+            done.set()  # (end[0] None unless drawn: the next files draw no scene)
 
     def _fail(self, exc: BaseException) -> None:
         self.failed = f"{type(exc).__name__}: {exc}"

@@ -26,6 +26,7 @@ import pytest
 from planner_svc.record import Recorder, RecordOptions
 from planner_svc.record.format import EVENTS_TOPIC, OUTPUTS_TOPIC
 from planner_svc.record.mcapread import Channel, McapRecords, Message, Metadata, Schema
+from planner_svc.record.scene import SCENE_TOPIC
 from tests.unit.test_record_writer import fleet_run, record
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -132,15 +133,17 @@ def test_mcap_core_reads_our_finished_files(js_dir: Path, tmp_path: Path) -> Non
         js = node_read(js_dir, path)
         py = ours(path)
         assert py["finished"] and js["library"].startswith("planner-svc/")
-        assert js["schemas"] == py["schemas"] and len(js["schemas"]) == 2
-        assert js["channels"] == py["channels"] and len(js["channels"]) == 2
+        assert js["schemas"] == py["schemas"] and len(js["schemas"]) == 3  # events, outputs, scene
+        assert js["channels"] == py["channels"] and len(js["channels"]) == 3
         assert js["metadata"] == py["metadata"] and js["metadata"][0]["name"] == "run"
         stats = {k: v for k, v in js["statistics"]["channelMessageCounts"].items() if v}
         assert js["counted"] == py["counted"] == stats
         assert js["jsonOk"]
         for k, v in js["counted"].items():
             total[k] = total.get(k, 0) + v
+    scene = total.pop(SCENE_TOPIC)
     assert total == {"/planner/events": len(d.events), "/planner/outputs": sum(map(len, d.outputs))}
+    assert scene > len(rec.paths)  # (the state at each file's start, and the changes)
 
 
 def test_mcap_core_streams_a_file_whose_writer_was_killed(js_dir: Path, tmp_path: Path) -> None:
@@ -202,7 +205,8 @@ def test_mcap_core_reads_every_format_2_time_exactly(js_dir: Path, tmp_path: Pat
     got = {topic: [t for t in js["times"] if t["topic"] == topic] for topic in (EVENTS_TOPIC, OUTPUTS_TOPIC)}
     assert [t["time"] for t in got[EVENTS_TOPIC]] == want_events
     assert [t["time"] for t in got[OUTPUTS_TOPIC]] == want_outputs
-    assert all(t["time"] == t["publishTime"] for t in js["times"])  # MCAP's own uint64 agrees
+    ours_ = [t for t in js["times"] if t["topic"] != SCENE_TOPIC]  # (scene stamps are in its entities)
+    assert all(t["time"] == t["publishTime"] for t in ours_)  # MCAP's own uint64 agrees
     # ... and the plain integer is what JavaScript cannot read: JSON.parse rounds it
     parsed = [t["parsedTimeNs"] for t in got[EVENTS_TOPIC]]
     assert sum(int(p) != ev.time_ns for p, ev in zip(parsed, events, strict=True)) > len(events) // 2

@@ -23,6 +23,7 @@ from planner_svc.record import (
 )
 from planner_svc.record.errors import RecordingBusy
 from planner_svc.record.format import CANONICAL, OutputRecord, Time, config_from_json
+from planner_svc.record.scene import SCENE_TOPIC
 from tests.unit.test_record_writer import fleet_run, record
 
 
@@ -54,7 +55,10 @@ def test_recover_in_place_keeps_every_event_and_makes_an_indexed_file(tmp_path: 
         r = make_reader(f)
         summary = r.get_summary()
         assert summary is not None and summary.statistics is not None
-        assert summary.statistics.message_count == n + sum(map(len, d.outputs[:n]))
+        scene = {c.id for c in summary.channels.values() if c.topic == SCENE_TOPIC}
+        counts = summary.statistics.channel_message_counts
+        assert len(scene) == 1 and counts[next(iter(scene))] > 0  # the recovered file gets a scene
+        assert sum(v for k, v in counts.items() if k not in scene) == n + sum(map(len, d.outputs[:n]))
         names = [m.name for m in r.iter_metadata()]
     assert names[0] == "run" and "recovered" in names and names.count("map") == 2
     seg = Segment.open(killed)

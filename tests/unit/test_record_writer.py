@@ -142,7 +142,7 @@ def test_the_fleet_run_exercises_every_kind_of_event_and_output() -> None:
 
 def test_the_official_reader_sees_run_metadata_schemas_channels_and_every_message(tmp_path: Path) -> None:
     d = fleet_run()
-    rec = record(d, tmp_path)
+    rec = record(d, tmp_path, scene=False)  # (our two channels; the scene: test_record_scene)
     (path,) = rec.paths
     with open(path, "rb") as f:
         r = make_reader(f)
@@ -539,8 +539,8 @@ def test_the_fast_envelopes_are_what_msgspec_writes(answers: bool) -> None:
 def test_finished_files_are_compacted_or_not(tmp_path: Path) -> None:
     d = fleet_run()
     sizes = {}
-    for compact in (True, False):
-        rec = record(d, tmp_path / str(compact), compact=compact)
+    for compact in (True, False):  # (no scene: the same messages either way; test_record_scene has it)
+        rec = record(d, tmp_path / str(compact), compact=compact, scene=False)
         (path,) = rec.paths
         with open(path, "rb") as f:
             summary = make_reader(f).get_summary()

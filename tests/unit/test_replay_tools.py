@@ -164,7 +164,7 @@ def test_compact_on_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     d = fleet_run()
     (path,) = record(d, tmp_path, compact=False).paths
     before = path.stat().st_size
-    assert cli.main(["compact", str(tmp_path)]) == 0
+    assert cli.main(["compact", "--no-scene", str(tmp_path)]) == 0  # (the same messages: half the size)
     assert "compacted" in capsys.readouterr().out and path.stat().st_size < before / 2
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
