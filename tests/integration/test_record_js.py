@@ -32,12 +32,15 @@ from tests.unit.test_record_writer import fleet_run, record
 ROOT = Path(__file__).resolve().parents[2]
 JS = ROOT / "tests" / "js"
 SCRIPT = "read_mcap.mjs"
+SCHEMAS = "foxglove_schema.mjs"
 
 
 def _installed(d: Path) -> bool:
-    return (d / "node_modules" / "@mcap" / "core" / "package.json").is_file() and (
-        d / "node_modules" / "fzstd"
-    ).is_dir()
+    return (
+        (d / "node_modules" / "@mcap" / "core" / "package.json").is_file()
+        and (d / "node_modules" / "fzstd").is_dir()
+        and (d / "node_modules" / "@foxglove" / "schemas" / "package.json").is_file()
+    )
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +74,8 @@ def js_dir() -> Path:
             os.replace(tmp, d)
         except OSError:  # another run installed it meanwhile
             shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copyfile(JS / SCRIPT, d / SCRIPT)
+    for script in (SCRIPT, SCHEMAS):
+        shutil.copyfile(JS / script, d / script)
     return d
 
 
@@ -210,3 +214,58 @@ def test_mcap_core_reads_every_format_2_time_exactly(js_dir: Path, tmp_path: Pat
     # ... and the plain integer is what JavaScript cannot read: JSON.parse rounds it
     parsed = [t["parsedTimeNs"] for t in got[EVENTS_TOPIC]]
     assert sum(int(p) != ev.time_ns for p, ev in zip(parsed, events, strict=True)) > len(events) // 2
+
+
+def foxglove_schema(js_dir: Path, name: str) -> dict[str, Any]:
+    """Foxglove's own published JSON Schema ``name`` (``@foxglove/schemas``, pinned by the lock)."""
+    p = subprocess.run(
+        ["node", str(js_dir / SCHEMAS), name], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert p.returncode == 0, p.stderr
+    out: dict[str, Any] = json.loads(p.stdout)[name]
+    return out
+
+
+def _shape(schema: Any) -> Any:
+    """The fields of a schema, recursively: property names, which are required, item shapes."""
+    if not isinstance(schema, dict):
+        return None
+    if "properties" in schema:
+        return {
+            "required": sorted(schema.get("required", [])),
+            "properties": {k: _shape(v) for k, v in sorted(schema["properties"].items())},
+        }
+    if "items" in schema:
+        return {"items": _shape(schema["items"])}
+    if "oneOf" in schema:  # an enum (ours also says "type": "integer", as every field of ours has a type)
+        return "enum"
+    return schema.get("type")
+
+
+def test_scene_messages_validate_against_foxglove_published_schema(js_dir: Path, tmp_path: Path) -> None:
+    """Every scene message of a recording is a valid ``foxglove.SceneUpdate`` by Foxglove's own
+    schema (not ours), and the schema we write in the file has the same fields, required the same."""
+    import jsonschema
+    from mcap.reader import make_reader
+
+    from planner_svc.record.scene import SCENE_SCHEMA
+
+    official = foxglove_schema(js_dir, "SceneUpdate")
+    assert official["title"] == SCENE_SCHEMA
+    validator = jsonschema.Draft202012Validator(official)
+    d = fleet_run()
+    rec = record(d, tmp_path, max_bytes=30_000)
+    n = 0
+    for path in rec.paths:
+        with open(path, "rb") as f:
+            r = make_reader(f)
+            summary = r.get_summary()
+            assert summary is not None
+            (ch,) = [c for c in summary.channels.values() if c.topic == SCENE_TOPIC]
+            ours_schema = json.loads(summary.schemas[ch.schema_id].data)
+            for _, _, m in r.iter_messages(topics=[SCENE_TOPIC]):
+                errors = [e.message for e in validator.iter_errors(json.loads(m.data))]
+                assert not errors, errors[:3]
+                n += 1
+        assert _shape(ours_schema) == _shape(official)
+    assert n > len(rec.paths)
