@@ -16,8 +16,8 @@ when it is finished, so that indexed readers can seek in it.
 
 from __future__ import annotations
 
-import contextlib
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -143,25 +143,31 @@ def _recover(
 ) -> RecoverReport:
     seg = Segment.open(src)
     where = str(src)
-    # pass 1: which events are complete (their outputs all present), and what they show
+    # pass 1: which events are complete (their outputs all present), and the scene they draw
     complete: set[int] = set()
-    shown: list[tuple[int, Event, list[Output]]] = []
-    events = 0
-    for e in seg.entries():
-        events += 1
-        if e.complete:
-            complete.add(e.seq)
-            if not scene_channel:
-                continue
-            with contextlib.suppress(msgspec.DecodeError):  # (a newer writer's output: not drawn)
-                shown.append((e.log_time, e.event, [OUTPUT_DECODER.decode(o) for o in e.outputs]))
-    if seg.finished and seg.problem is None and seg.chunked and not compact:
-        return RecoverReport(src, None, events, 0, 0, None)
+    counted = [0]
+
+    def drawn() -> Iterator[tuple[int, Event, list[Output]]]:
+        for e in seg.entries():
+            counted[0] += 1
+            if e.complete:
+                complete.add(e.seq)
+                if scene_channel:
+                    try:
+                        outs = [OUTPUT_DECODER.decode(o) for o in e.outputs]
+                    except msgspec.DecodeError:  # (a newer writer's output: not drawn)
+                        continue
+                    yield e.log_time, e.event, outs
+
     scene_messages_: list[tuple[int, bytes]] = []
     scene_end = None
+    end = scene.copy() if scene is not None else SceneBuilder()
+    # (streamed: only the scene's bytes are kept; ``end`` becomes the state after the file)
+    derived = scene_messages(drawn(), end)
+    events = counted[0]
+    if seg.finished and seg.problem is None and seg.chunked and not compact:
+        return RecoverReport(src, None, events, 0, 0, None)
     if scene_channel:
-        end = scene.copy() if scene is not None else SceneBuilder()
-        derived = scene_messages(shown, end)  # (end: the state after them)
         if not seg.scene:
             scene_messages_ = derived
         if scene is not None or seg.run.segment == 0:  # (else: not the run's true state)

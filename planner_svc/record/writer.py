@@ -32,7 +32,10 @@ When a file is finished (rotation, :meth:`Recorder.close`), it gets its summary,
 with ``compact`` (the default), it is rewritten by the official ``mcap`` writer in
 ``chunk_size`` chunks compressed with ``compression``, with chunk and message indexes, and
 renamed into place (:func:`planner_svc.record.recover.compact`): indexed readers (Foxglove,
-``@mcap/core``) then seek in it, and with zstd it is about an eighth of the size.  A rotated file is
+``@mcap/core``) then seek in it, and with zstd it is about an eighth of the size.  With
+``scene`` (the default) the compaction also draws the Foxglove scene channel from the file's
+records (:mod:`.scene`), starting from the state the previous file's compaction ended with: so
+nothing of the scene runs on the answers' path.  A rotated file is
 compacted on a background thread; :meth:`Recorder.close` compacts the last one and waits for
 the others.  A file whose writer was killed has no summary: the reader streams it
 (:mod:`.reader`), and ``planner-replay recover`` turns it into a compacted, indexed file.
