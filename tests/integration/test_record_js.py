@@ -26,17 +26,21 @@ import pytest
 from planner_svc.record import Recorder, RecordOptions
 from planner_svc.record.format import EVENTS_TOPIC, OUTPUTS_TOPIC
 from planner_svc.record.mcapread import Channel, McapRecords, Message, Metadata, Schema
+from planner_svc.record.scene import SCENE_TOPIC
 from tests.unit.test_record_writer import fleet_run, record
 
 ROOT = Path(__file__).resolve().parents[2]
 JS = ROOT / "tests" / "js"
 SCRIPT = "read_mcap.mjs"
+SCHEMAS = "foxglove_schema.mjs"
 
 
 def _installed(d: Path) -> bool:
-    return (d / "node_modules" / "@mcap" / "core" / "package.json").is_file() and (
-        d / "node_modules" / "fzstd"
-    ).is_dir()
+    return (
+        (d / "node_modules" / "@mcap" / "core" / "package.json").is_file()
+        and (d / "node_modules" / "fzstd").is_dir()
+        and (d / "node_modules" / "@foxglove" / "schemas" / "package.json").is_file()
+    )
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +74,8 @@ def js_dir() -> Path:
             os.replace(tmp, d)
         except OSError:  # another run installed it meanwhile
             shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copyfile(JS / SCRIPT, d / SCRIPT)
+    for script in (SCRIPT, SCHEMAS):
+        shutil.copyfile(JS / script, d / script)
     return d
 
 
@@ -132,15 +137,17 @@ def test_mcap_core_reads_our_finished_files(js_dir: Path, tmp_path: Path) -> Non
         js = node_read(js_dir, path)
         py = ours(path)
         assert py["finished"] and js["library"].startswith("planner-svc/")
-        assert js["schemas"] == py["schemas"] and len(js["schemas"]) == 2
-        assert js["channels"] == py["channels"] and len(js["channels"]) == 2
+        assert js["schemas"] == py["schemas"] and len(js["schemas"]) == 3  # events, outputs, scene
+        assert js["channels"] == py["channels"] and len(js["channels"]) == 3
         assert js["metadata"] == py["metadata"] and js["metadata"][0]["name"] == "run"
         stats = {k: v for k, v in js["statistics"]["channelMessageCounts"].items() if v}
         assert js["counted"] == py["counted"] == stats
         assert js["jsonOk"]
         for k, v in js["counted"].items():
             total[k] = total.get(k, 0) + v
+    scene = total.pop(SCENE_TOPIC)
     assert total == {"/planner/events": len(d.events), "/planner/outputs": sum(map(len, d.outputs))}
+    assert scene > len(rec.paths)  # (the state at each file's start, and the changes)
 
 
 def test_mcap_core_streams_a_file_whose_writer_was_killed(js_dir: Path, tmp_path: Path) -> None:
@@ -202,7 +209,63 @@ def test_mcap_core_reads_every_format_2_time_exactly(js_dir: Path, tmp_path: Pat
     got = {topic: [t for t in js["times"] if t["topic"] == topic] for topic in (EVENTS_TOPIC, OUTPUTS_TOPIC)}
     assert [t["time"] for t in got[EVENTS_TOPIC]] == want_events
     assert [t["time"] for t in got[OUTPUTS_TOPIC]] == want_outputs
-    assert all(t["time"] == t["publishTime"] for t in js["times"])  # MCAP's own uint64 agrees
+    ours_ = [t for t in js["times"] if t["topic"] != SCENE_TOPIC]  # (scene stamps are in its entities)
+    assert all(t["time"] == t["publishTime"] for t in ours_)  # MCAP's own uint64 agrees
     # ... and the plain integer is what JavaScript cannot read: JSON.parse rounds it
     parsed = [t["parsedTimeNs"] for t in got[EVENTS_TOPIC]]
     assert sum(int(p) != ev.time_ns for p, ev in zip(parsed, events, strict=True)) > len(events) // 2
+
+
+def foxglove_schema(js_dir: Path, name: str) -> dict[str, Any]:
+    """Foxglove's own published JSON Schema ``name`` (``@foxglove/schemas``, pinned by the lock)."""
+    p = subprocess.run(
+        ["node", str(js_dir / SCHEMAS), name], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert p.returncode == 0, p.stderr
+    out: dict[str, Any] = json.loads(p.stdout)[name]
+    return out
+
+
+def _shape(schema: Any) -> Any:
+    """The fields of a schema, recursively: property names, which are required, item shapes."""
+    if not isinstance(schema, dict):
+        return None
+    if "properties" in schema:
+        return {
+            "required": sorted(schema.get("required", [])),
+            "properties": {k: _shape(v) for k, v in sorted(schema["properties"].items())},
+        }
+    if "items" in schema:
+        return {"items": _shape(schema["items"])}
+    if "oneOf" in schema:  # an enum (ours also says "type": "integer", as every field of ours has a type)
+        return "enum"
+    return schema.get("type")
+
+
+def test_scene_messages_validate_against_foxglove_published_schema(js_dir: Path, tmp_path: Path) -> None:
+    """Every scene message of a recording is a valid ``foxglove.SceneUpdate`` by Foxglove's own
+    schema (not ours), and the schema we write in the file has the same fields, required the same."""
+    import jsonschema
+    from mcap.reader import make_reader
+
+    from planner_svc.record.scene import SCENE_SCHEMA
+
+    official = foxglove_schema(js_dir, "SceneUpdate")
+    assert official["title"] == SCENE_SCHEMA
+    validator = jsonschema.Draft202012Validator(official)
+    d = fleet_run()
+    rec = record(d, tmp_path, max_bytes=30_000)
+    n = 0
+    for path in rec.paths:
+        with open(path, "rb") as f:
+            r = make_reader(f)
+            summary = r.get_summary()
+            assert summary is not None
+            (ch,) = [c for c in summary.channels.values() if c.topic == SCENE_TOPIC]
+            ours_schema = json.loads(summary.schemas[ch.schema_id].data)
+            for _, _, m in r.iter_messages(topics=[SCENE_TOPIC]):
+                errors = [e.message for e in validator.iter_errors(json.loads(m.data))]
+                assert not errors, errors[:3]
+                n += 1
+        assert _shape(ours_schema) == _shape(official)
+    assert n > len(rec.paths)
