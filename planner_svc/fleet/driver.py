@@ -73,6 +73,12 @@ class SyncDriver:
         self.jobs.remove(job)
         return self._apply(PlanFinished(self.now(), job))
 
+    def cancel(self, job: int) -> list[Output]:
+        """Report waiting job ``job`` stopped by its runner (``PlanFinished(cancelled=True)``),
+        as the service does for a job the engine no longer wants (:meth:`Engine.wanted`)."""
+        self.jobs.remove(job)
+        return self._apply(PlanFinished(self.now(), job, cancelled=True))
+
     def _apply(self, event: Event) -> list[Output]:
         outs = self.engine.apply(event)
         self.events.append(event)

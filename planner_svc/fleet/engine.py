@@ -58,7 +58,7 @@ import math
 
 import msgspec
 
-from planner_svc.errors import InternalError, InvalidRequest, PlannerError
+from planner_svc.errors import Cancelled, InternalError, InvalidRequest, PlannerError
 from planner_svc.fleet import answers
 from planner_svc.fleet.errors import (
     InvalidObservation,
@@ -192,6 +192,18 @@ class Engine:
     def job(self, job: int) -> PlanJob:
         """The runnable job announced by ``StartPlan(job=job)`` (raises ``KeyError`` once finished)."""
         return self.jobs[job]
+
+    def wanted(self, job: int) -> bool:
+        """Whether job ``job``'s result can still matter: it is running and it is still the job
+        of its agent's current task.  False once its task ended, was replaced, or a newer job
+        superseded it; then whatever it returns is ignored, so a runner may stop it and apply
+        ``PlanFinished(job, cancelled=True)``.  Monotone: a job that is not wanted never is
+        again (tasks and jobs get new ids, never old ones)."""
+        j = self.jobs.get(job)
+        if j is None:
+            return False
+        t = self.tasks.get(j.agent)
+        return t is not None and t.task_id == j.task_id and t.job == job
 
     def graph(self, map_id: str) -> UGraph:
         return self._map(map_id).graph
@@ -434,9 +446,20 @@ class Engine:
         self._learn(m, obs, ev.agent, at, seen, None, out, ttl, ev.time_ns)
 
     def _plan_finished(self, ev: PlanFinished, outcome: JobResult | None, out: list[Output]) -> None:
-        job = self.jobs.pop(ev.job, None)
-        if job is None:
+        if ev.job not in self.jobs:
             raise InternalError(f"plan_finished for job {ev.job}, which is not running")
+        if ev.cancelled:
+            if not self.wanted(ev.job):
+                self._cancelled(self.jobs.pop(ev.job), out)
+                return
+            # A bug of the caller: only unwanted jobs may be stopped.  The job is run here
+            # instead, so the task still gets its result (a Cancelled is never the outcome of a
+            # task that wants it), and replay, which sees the same event, does the same.
+            out.append(
+                Logged("internal", f"job {ev.job} was reported cancelled but is still wanted: recomputed")
+            )
+            outcome = None
+        job = self.jobs.pop(ev.job)
         if outcome is not None and not outcome_fits(job, outcome):  # a bug of the caller
             out.append(Logged("internal", f"the outcome given for job {ev.job} is not its own: recomputed"))
             outcome = None
@@ -481,6 +504,14 @@ class Engine:
             cached=False,
             out=out,
         )
+
+    def _cancelled(self, job: PlanJob, out: list[Output]) -> None:
+        """A job its runner stopped (not wanted any more): nothing run, nothing cached."""
+        why = "cancelled: its result was no longer wanted (the task moved on)"
+        g = job.task.graph
+        origin = g.vertex_ids[job.task.start if job.config is None else job.config.pos]
+        s = summarize(0, job.planner, Cancelled(why), origin, job.knowledge_version, job.budget)
+        out.append(PlanDone(job.agent, job.task_id, s, False, job.job, note=why))
 
     # ------------------------------------------------------------------ planning
 

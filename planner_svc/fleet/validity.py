@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 
-from planner_svc.errors import PlannerError
+from planner_svc.errors import Cancelled, PlannerError
 from planner_svc.fleet.jobs import JobResult, PlanJob
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.ugraph import UGraph
@@ -27,7 +27,10 @@ def arrival(at: int) -> Decision:
 
 def outcome_fits(job: PlanJob, outcome: JobResult) -> bool:
     """Could ``outcome`` be ``job``'s?  (A decision at its configuration, or a plan outcome for
-    its task; an error fits either.)"""
+    its task; an error fits either, except :class:`Cancelled`: a stopped job is reported with
+    ``PlanFinished(cancelled=True)`` and no outcome, so that replay does not run it either.)"""
+    if isinstance(outcome, Cancelled):
+        return False
     if isinstance(outcome, PlannerError):
         return True
     if job.kind == "decide":
