@@ -103,6 +103,11 @@ class SyncDriver:
                 return o.answer
         return None
 
+    def apply_request(self, agent: str, req: Request) -> list[Output]:
+        """Send ``req`` as a query; every output it caused (with ``auto_plan``, its jobs')."""
+        self._rid += 1
+        return self.apply(Inbound(self.now(), agent, req, self._rid))
+
     def answer(self, rid: int) -> Answer | None:
         """The answer to request ``rid`` if one has been produced."""
         for outs in self.outputs:

@@ -76,7 +76,7 @@ from planner_svc.fleet.errors import (
 )
 from planner_svc.fleet.jobs import EngineConfig, JobReason, JobResult, PlanJob, summarize
 from planner_svc.fleet.knowledge import CONFLICT_POLICIES, SharedKnowledge, conflicts_with, consistent
-from planner_svc.fleet.plancache import PlanCache, cache_key
+from planner_svc.fleet.plancache import CacheKey, PlanCache, cache_key
 from planner_svc.fleet.records import (
     MEMO_LIMIT,
     REL_TOL,
@@ -151,7 +151,8 @@ class Engine:
         self.maps: dict[str, MapEntry] = {}
         self.tasks: dict[str, AgentTask] = {}
         self.jobs: dict[int, PlanJob] = {}
-        self.cache = PlanCache(self.config.plan_cache)
+        self.cache = PlanCache(self.config.plan_cache, self.config.plan_cache_bytes)
+        self._ended: list[AgentTask] = []  # tasks ended by the current event (plans to release)
         self._valid_planners: set[tuple[str, int]] = set()
         self.events = 0
         self.jobs_started = 0
@@ -187,6 +188,7 @@ class Engine:
             if self.raise_internal:
                 raise
             self._failed(event, InternalError(f"{type(exc).__name__}: {exc}"), out)
+        self._settle()
         return out
 
     def job(self, job: int) -> PlanJob:
@@ -264,6 +266,24 @@ class Engine:
         m = self._map(map_id)
         return MapDocument(map_id, m.graph.digest, m.graph.spec)
 
+    def _settle(self) -> None:
+        """After every event: release the plans of the tasks it ended, then evict unused plans
+        over the cache's byte bound (:mod:`.plancache`)."""
+        ended, self._ended = self._ended, []
+        for t in ended:
+            if t.state.terminal:
+                self._release(t)
+        self.cache.trim()
+
+    def _release(self, task: AgentTask) -> None:
+        """``task`` no longer follows its plan: drop the plan's memory (idempotent)."""
+        rec = task.plan
+        if rec is not None and rec.held is not None:
+            rec.held = None
+            rec.memo = {}
+            if rec.key is not None:
+                self.cache.unuse(rec.key)
+
     # ------------------------------------------------------------------ events
 
     def _failed(self, event: Event, exc: PlannerError, out: list[Output]) -> None:
@@ -290,6 +310,7 @@ class Engine:
             if users:
                 raise MapInUse(f"map {ev.map!r} cannot be replaced: agents {users} have tasks on it")
             for a in sorted(a for a, t in self.tasks.items() if t.map_id == ev.map):
+                self._release(self.tasks[a])
                 del self.tasks[a]  # finished tasks on the old map are forgotten with it
         version = 0 if old is None else old.knowledge.version + 1
         knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
@@ -474,12 +495,10 @@ class Engine:
             return
         if isinstance(outcome, Decision):
             raise InternalError(f"plan job {ev.job} produced a decision")
-        memo = self.cache.put(
-            cache_key(
-                job.task, planner=job.planner, seed=job.seed, budget=job.budget, objective=job.objective
-            ),
-            outcome,
+        key = cache_key(
+            job.task, planner=job.planner, seed=job.seed, budget=job.budget, objective=job.objective
         )
+        memo = self.cache.put(key, outcome)
         if task is None or not current:
             g = job.task.graph
             s = summarize(
@@ -498,6 +517,7 @@ class Engine:
             job=job.job,
             result=outcome,
             memo=memo,
+            key=key,
             planned=job.task,
             version=job.knowledge_version,
             reason=job.reason,
@@ -528,6 +548,7 @@ class Engine:
                 job=None,
                 result=hit[0],
                 memo=hit[1],
+                key=key,
                 planned=t,
                 version=m.knowledge.version,
                 reason=reason,
@@ -581,6 +602,7 @@ class Engine:
         job: int | None,
         result: JobResult,
         memo: Memo,
+        key: CacheKey,
         planned: Task,
         version: int,
         reason: JobReason,
@@ -609,6 +631,7 @@ class Engine:
         pending, task.pending = task.pending, []
         if not isinstance(result, Plan):
             task.state = step(task.state, Trigger.PLAN_FAILED)
+            self._ended.append(task)
             task.failure = summary
             if reason == "update" and task.route is not None and not pending:
                 action = self._terminal(task, task.pos)
@@ -632,7 +655,9 @@ class Engine:
                         out,
                     )
             return
-        task.plan = PlanRec(summary.plan, result, origin, accounted, summary, memo)
+        self._release(task)  # (the plan it followed, if any, is replaced)
+        task.plan = PlanRec(summary.plan, result, origin, accounted, summary, memo, key)
+        self.cache.use(key, result)
         self._basis[task.agent] = planned.knowledge
         task.point = origin
         task.state = step(task.state, Trigger.PLAN_READY)
@@ -849,6 +874,8 @@ class Engine:
         task.route = route
         task.point = d.path[-1]
         task.decisions += 1
+        if d.kind in ("arrived", "unreachable"):
+            self._ended.append(task)
         if d.kind == "arrived":
             task.state = step(task.state, Trigger.ARRIVE)
             task.allowed = {task.goal}
@@ -900,6 +927,7 @@ class Engine:
 
     def _end(self, task: AgentTask, why: str, out: list[Output]) -> None:
         task.state = step(task.state, Trigger.CANCEL)
+        self._ended.append(task)
         task.job = None
         pending, task.pending = task.pending, []
         for p in pending:

@@ -39,6 +39,13 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     - ``max_budget``: larger task budgets are an ``invalid_request``.
     - ``max_agents``: agents with a task (any state) at once.
     - ``plan_cache``: solved plans kept for re-use (least recently used out).
+    - ``plan_cache_bytes``: the estimated bytes of cached plans and their decision memos that
+      no task uses, at most (:mod:`planner_svc.fleet.plancache`; 0: no byte bound, as in
+      recordings made before the field existed).
+    - ``agent_idle_ns``: an agent whose task has ended and that has sent nothing for this long
+      (event time) loses its slot (0: never, as in recordings made before the field existed);
+      ``CancelTask(release=True)`` frees it at once.
+    - ``max_status_agents``: agents listed in one status page, at most.
     - ``conflict_policy``: what a contradicting switch report does (``first``: the first stands).
     - ``inline_decisions``: planner specs whose policies answer from a cache (the exact policy:
       a dictionary look-up), so the engine asks them directly; other policies may search at
@@ -57,6 +64,9 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_budget: int = 5_000_000
     max_agents: int = 10_000
     plan_cache: int = 256
+    plan_cache_bytes: int = 2 * 1024**3
+    agent_idle_ns: int = 600 * 10**9
+    max_status_agents: int = 1_000
     conflict_policy: str = "first"
     inline_decisions: tuple[str, ...] = ("exact",)
     objective: Literal["safe", "A"] = "safe"

@@ -40,14 +40,25 @@ class MapEntry:
 @dataclass(slots=True)
 class PlanRec:
     """The plan an agent follows: made from ``origin``; ``accounted`` is the mask of switches
-    whose status it has accounted for (module doc of :mod:`.engine`); ``memo`` its decisions."""
+    whose status it has accounted for (module doc of :mod:`.engine`); ``memo`` its decisions;
+    ``key`` the plan cache key of its outcome.  When the task ends the engine *releases* the
+    plan (``held`` None, memo emptied): an ended task answers from its summary only, and the
+    plan's memory can be freed."""
 
     plan_id: int
-    plan: Plan
+    held: Plan | None
     origin: int
     accounted: int
     summary: PlanSummary
     memo: Memo
+    key: tuple[object, ...] | None = None
+
+    @property
+    def plan(self) -> Plan:
+        """The plan itself (an :class:`InternalError` once released: a bug)."""
+        if self.held is None:
+            raise InternalError(f"plan {self.plan_id} was released (its task ended)")
+        return self.held
 
 
 class Route(msgspec.Struct, frozen=True):

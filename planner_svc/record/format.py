@@ -190,6 +190,8 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
         config = msgspec.json.decode(text, type=EngineConfig)
         if '"semantics"' not in text:  # recorded before the field existed: the rules of then
             config = msgspec.structs.replace(config, objective="A", semantics=1)
+        if '"plan_cache_bytes"' not in text:  # recorded before issue 15's bounds: none of them
+            config = msgspec.structs.replace(config, plan_cache_bytes=0, agent_idle_ns=0)
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(
@@ -200,10 +202,19 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
     except msgspec.DecodeError as exc:
         raise RecordingError(f"{where}: bad engine configuration: {exc}") from None
     c = config
-    if not (1 <= c.default_budget <= c.max_budget and c.max_agents >= 1 and c.plan_cache >= 0):
+    if not (
+        1 <= c.default_budget <= c.max_budget
+        and c.max_agents >= 1
+        and c.plan_cache >= 0
+        and c.plan_cache_bytes >= 0
+        and c.agent_idle_ns >= 0
+        and c.max_status_agents >= 1
+    ):
         raise RecordingError(
             f"{where}: an engine configuration that no service runs (budgets {c.default_budget} and"
-            f" {c.max_budget}, max_agents {c.max_agents}, plan_cache {c.plan_cache}): replay could not"
+            f" {c.max_budget}, max_agents {c.max_agents}, plan_cache {c.plan_cache}, plan_cache_bytes"
+            f" {c.plan_cache_bytes}, agent_idle_ns {c.agent_idle_ns}, max_status_agents"
+            f" {c.max_status_agents}): replay could not"
             " reproduce it honestly"
         )
     return config
