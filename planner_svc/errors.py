@@ -125,8 +125,16 @@ class UnknownMap(InputError):
 
     code = "unknown_map"
 
-    def __init__(self, map_id: str, known: list[str]) -> None:
-        super().__init__(f"unknown map {map_id!r}; loaded maps: {known}")
+    SHOWN = 5
+    """Loaded map ids named in the message at most (the smallest, in sorted order)."""
+
+    def __init__(self, map_id: str, known: list[str], total: int | None = None) -> None:
+        """``known``: loaded map ids (only the :data:`SHOWN` smallest are named; ``total``: how
+        many are loaded, if ``known`` is already cut short)."""
+        n = len(known) if total is None else total
+        shown = sorted(known)[: self.SHOWN]
+        more = f" and {n - len(shown)} more" if n > len(shown) else ""
+        super().__init__(f"unknown map {map_id!r}; loaded maps: {shown}{more}")
 
 
 class UnknownSwitch(InputError):
@@ -188,7 +196,9 @@ class MapInUse(InputError):
 
 
 class TooManyAgents(InputError):
-    """More agents with a task than the engine allows."""
+    """More agents with a task than the engine allows.  No longer sent: since issue 15 the cap
+    is refused as :class:`LimitExceeded` naming ``max_agents`` (kept so that clients that
+    catch it still import)."""
 
     code = "too_many_agents"
 

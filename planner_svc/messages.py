@@ -30,9 +30,9 @@ from typing import Annotated, Any, Literal, TypeVar
 
 import msgspec
 
-from planner_svc.errors import ERRORS, InternalError, MalformedMessage, PlannerError
+from planner_svc.errors import ERRORS, InternalError, InvalidRequest, MalformedMessage, PlannerError
 from planner_svc.model.spec import MapSpec
-from planner_svc.names import check_id
+from planner_svc.names import MAX_ID, check_id
 
 PROTOCOL = "planner-svc/bus@1"
 """The version of this message contract (the key expressions are in ``bus/keys.py``)."""
@@ -47,6 +47,10 @@ def check_name(name: str, what: str) -> None:
 
 
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=256)]
+Id = Annotated[str, msgspec.Meta(min_length=1, max_length=MAX_ID)]
+"""An agent, map or service id in a record or a replication entry: the same length limit as
+live (:data:`planner_svc.names.MAX_ID`), so that whatever the service accepts, its records and
+followers accept too, and a longer id is refused live before anything is recorded."""
 Budget = Annotated[int, msgspec.Meta(ge=1)]
 Lifetime = Annotated[int, msgspec.Meta(ge=1)]
 """A time to live in nanoseconds (knowledge of a changeable switch expires after it)."""
@@ -107,9 +111,14 @@ class AssignTask(_Request, frozen=True, tag="assign"):
 
 
 class CancelTask(_Request, frozen=True, tag="cancel"):
-    """Cancel the agent's task.  Answered with :class:`TaskCancelled` (idempotent)."""
+    """Cancel the agent's task.  Answered with :class:`TaskCancelled` (idempotent).
+
+    ``release`` true also frees the agent's slot at once (see ``max_agents`` and
+    ``agent_idle_ns`` in the README's limits): the service forgets the agent, whose next
+    request other than an assign is ``unknown_agent``."""
 
     reason: str | None = None
+    release: bool = False
 
 
 class NextAction(_Request, frozen=True, tag="next"):
@@ -358,7 +367,10 @@ class AgentStatus(msgspec.Struct, frozen=True, omit_defaults=True):
 
 
 class FleetStatus(msgspec.Struct, frozen=True, omit_defaults=True):
-    """The engine's view: maps, agents (sorted by id) and counters."""
+    """The engine's view: maps, counters, and one page of agents (sorted by id): ``agents``
+    holds those from the ``agents_offset``-th on, ``agents_total`` is how many have a slot,
+    ``by_state`` how many are in each task state.  The next page starts at ``agents_offset +
+    len(agents)`` (a status request's ``offset`` and ``limit``, :func:`status_query`)."""
 
     events: int
     decisions: int
@@ -367,6 +379,9 @@ class FleetStatus(msgspec.Struct, frozen=True, omit_defaults=True):
     conflicts: int
     maps: tuple[MapInfo, ...] = ()
     agents: tuple[AgentStatus, ...] = ()
+    agents_total: int = 0
+    agents_offset: int = 0
+    by_state: dict[str, int] = msgspec.field(default_factory=dict)
 
 
 class ServiceStatus(_Answer, frozen=True, tag="status"):
@@ -387,6 +402,26 @@ class ServiceStatus(_Answer, frozen=True, tag="status"):
     leader: str | None = None
     term: int = 0
     log_seq: int = 0
+
+
+def status_query(parameters: str) -> tuple[int, int | None]:
+    """The page a status request asks for: ``(offset, limit)`` from its selector parameters,
+    ``offset=N;limit=M`` (both optional; ``&`` also separates).  Raises :class:`InvalidRequest`
+    for anything else (the bound on ``limit`` is the engine's, ``max_status_agents``)."""
+    offset, limit = 0, None
+    for part in parameters.replace("&", ";").split(";"):
+        if not part:
+            continue
+        name, _, value = part.partition("=")
+        if name not in ("offset", "limit") or not (value.isascii() and value.isdigit()) or len(value) > 12:
+            raise InvalidRequest(
+                f"bad status parameter {part[:40]!r}: expected offset=N and limit=N (non-negative integers)"
+            )
+        if name == "offset":
+            offset = int(value)
+        else:
+            limit = int(value)
+    return offset, limit
 
 
 class MapDocument(_Answer, frozen=True, tag="map"):
@@ -442,7 +477,7 @@ class MapLoaded(_Record, frozen=True, tag="map_loaded"):
     """Engine event: load (or idempotently reload) ``spec`` as map ``map``."""
 
     time_ns: int
-    map: Name
+    map: Id
     spec: MapSpec
 
 
@@ -451,7 +486,7 @@ class Inbound(_Record, frozen=True, tag="inbound"):
     publications)."""
 
     time_ns: int
-    agent: Name
+    agent: Id
     request: Request
     rid: int | None = None
 
@@ -545,7 +580,7 @@ class ReplicaEntry(_Record, frozen=True, tag="replica_entry"):
 
     seq: int
     term: int
-    leader: str
+    leader: Id
     event: Event
 
 

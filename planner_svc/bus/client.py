@@ -265,9 +265,21 @@ class PlannerClient:
         self.close()
 
 
-def status(session: zenoh.Session, *, prefix: str = DEFAULT_PREFIX, timeout: float = 5.0) -> ServiceStatus:
-    """The service's status and health."""
+def status(
+    session: zenoh.Session,
+    *,
+    prefix: str = DEFAULT_PREFIX,
+    timeout: float = 5.0,
+    offset: int = 0,
+    limit: int | None = None,
+) -> ServiceStatus:
+    """The service's status and health, with one page of agents (``limit`` of them from the
+    ``offset``-th in id order; default: the service's first page; see
+    :class:`~planner_svc.messages.FleetStatus`)."""
     key = Keys(prefix).status
+    params = ([f"offset={offset}"] if offset else []) + ([] if limit is None else [f"limit={limit}"])
+    if params:
+        key += "?" + ";".join(params)
     data = _get(lambda p: session.get(key, timeout=timeout), None, "status", timeout)
     return _expect(data, STATUS_DECODER, ServiceStatus, "status")
 

@@ -112,6 +112,7 @@ from planner_svc.messages import (
     decode,
     encode,
     error_reply,
+    status_query,
 )
 from planner_svc.model.spec import MapSpec
 from planner_svc.names import escape
@@ -502,9 +503,14 @@ class PlannerService:
         self.submit(Inbound(self.clock(), agent, req))
 
     def _on_status(self, q: zenoh.Query) -> None:
-        with self._lock:
-            fleet = self.engine.status()
-            role, leader, term = self.role, self.leader, self.term
+        try:  # (a page of agents: ?offset=N;limit=M, at most max_status_agents)
+            offset, limit = status_query(str(q.parameters))
+            with self._lock:
+                fleet = self.engine.status(offset, limit)
+                role, leader, term = self.role, self.leader, self.term
+        except PlannerError as exc:
+            self._send(q, self.keys.status, error_reply(exc))
+            return
         status = ServiceStatus(
             service=self.service_id,
             software=__version__,

@@ -54,11 +54,13 @@ hashing of strings.
 
 from __future__ import annotations
 
+import bisect
+import heapq
 import math
 
 import msgspec
 
-from planner_svc.errors import Cancelled, InternalError, InvalidRequest, PlannerError
+from planner_svc.errors import Cancelled, InternalError, InvalidRequest, LimitExceeded, PlannerError
 from planner_svc.fleet import answers
 from planner_svc.fleet.errors import (
     InvalidObservation,
@@ -69,7 +71,6 @@ from planner_svc.fleet.errors import (
     PositionInconsistent,
     StaleTask,
     Superseded,
-    TooManyAgents,
     UnknownAgent,
     UnknownMap,
     UnknownSwitch,
@@ -132,6 +133,9 @@ from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.exact import trap_free
 from planner_svc.planning.registry import planner_from_spec
 
+STATUS_PAGE = 100
+"""Agents in a status page when the request names no limit."""
+
 
 class Engine:
     """The fleet's state machine (module doc).  Not thread-safe: one caller at a time.
@@ -147,12 +151,29 @@ class Engine:
                 f"unknown conflict policy {self.config.conflict_policy!r};"
                 f" expected one of {', '.join(CONFLICT_POLICIES)}"
             )
+        c = self.config
+        for name, value, low in (
+            ("plan_cache", c.plan_cache, 0),
+            ("plan_cache_bytes", c.plan_cache_bytes, 0),
+            ("agent_idle_ns", c.agent_idle_ns, 0),
+            ("max_status_agents", c.max_status_agents, 1),
+            ("max_agents", c.max_agents, 1),
+        ):
+            if value < low:
+                raise InvalidRequest(f"engine configuration: {name} must be at least {low}, not {value}")
         self.raise_internal = raise_internal
         self.maps: dict[str, MapEntry] = {}
         self.tasks: dict[str, AgentTask] = {}
         self.jobs: dict[int, PlanJob] = {}
         self.cache = PlanCache(self.config.plan_cache, self.config.plan_cache_bytes)
         self._ended: list[AgentTask] = []  # tasks ended by the current event (plans to release)
+        self._now = 0  # the current event's time
+        self._names: list[str] = []  # the agents with a task, sorted (status pages)
+        self._idle: list[tuple[int, str]] = []  # heap of (when to look at the agent again, agent)
+        self._idle_due: dict[str, int] = {}  # agent -> its one valid entry of _idle
+        self._counts = dict.fromkeys(TaskState, 0)  # tasks by state
+        self._expiry: list[tuple[int, str]] = []  # heap of (a map's next expiry, map id)
+        self._expiry_at: dict[str, int] = {}  # map id -> its one valid entry of _expiry
         self._valid_planners: set[tuple[str, int]] = set()
         self.events = 0
         self.jobs_started = 0
@@ -172,7 +193,9 @@ class Engine:
         """
         self.events += 1
         out: list[Output] = []
+        self._now = event.time_ns
         try:
+            self._free_idle(event.time_ns, out)
             self._expire(event.time_ns, out)
             if isinstance(event, Inbound):
                 self._inbound(event, out)
@@ -214,10 +237,21 @@ class Engine:
         t = self.tasks.get(agent)
         return None if t is None else t.state
 
-    def status(self) -> FleetStatus:
+    def status(self, offset: int = 0, limit: int | None = None) -> FleetStatus:
+        """The fleet's counters, every map, the number of agents by state, and one page of
+        agents: ``limit`` of them (default :data:`STATUS_PAGE`, at most ``max_status_agents``:
+        else :class:`LimitExceeded`) from the ``offset``-th in id order.  Its cost is the
+        page's, not the fleet's (the ids are kept sorted, the counts kept up to date)."""
+        bound = self.config.max_status_agents
+        if limit is None:
+            limit = min(STATUS_PAGE, bound)
+        if offset < 0 or limit < 0:
+            raise InvalidRequest(f"status page offset {offset} and limit {limit} must not be negative")
+        if limit > bound:
+            raise LimitExceeded("max_status_agents", limit, bound, "agents in one status page")
         maps = tuple(self._map_info(m) for _, m in sorted(self.maps.items()))
         agents = []
-        for name in sorted(self.tasks):
+        for name in self._names[offset : offset + limit]:
             t = self.tasks[name]
             g = self.maps[t.map_id].graph
             agents.append(
@@ -242,6 +276,9 @@ class Engine:
             conflicts=sum(m.knowledge.conflicts for m in self.maps.values()),
             maps=maps,
             agents=tuple(agents),
+            agents_total=len(self.tasks),
+            agents_offset=offset,
+            by_state={st.value: n for st, n in self._counts.items() if n},
         )
 
     def knowledge_snapshot(self, map_id: str) -> KnowledgeSnapshot:
@@ -272,8 +309,71 @@ class Engine:
         ended, self._ended = self._ended, []
         for t in ended:
             if t.state.terminal:
+                t.ended_ns = self._now
                 self._release(t)
         self.cache.trim()
+
+    def _step(self, task: AgentTask, trigger: Trigger) -> None:
+        """Move ``task`` by ``trigger`` (:func:`~.states.step`), keeping the counts by state."""
+        new = step(task.state, trigger)
+        self._counts[task.state] -= 1
+        self._counts[new] += 1
+        task.state = new
+
+    # ------------------------------------------------------------------ identities
+
+    def _add_agent(self, task: AgentTask) -> None:
+        """``task`` is the first of an agent without one: it takes a slot."""
+        self.tasks[task.agent] = task
+        self._counts[task.state] += 1
+        bisect.insort(self._names, task.agent)
+        if self.config.agent_idle_ns > 0:
+            self._look_again(task.agent, task.last_ns + self.config.agent_idle_ns)
+
+    def _forget_agent(self, agent: str) -> None:
+        """Free ``agent``'s slot: its task (ended), plan and basis are forgotten."""
+        task = self.tasks.pop(agent)
+        self._counts[task.state] -= 1
+        self._release(task)
+        self._basis.pop(agent, None)
+        self._idle_due.pop(agent, None)
+        i = bisect.bisect_left(self._names, agent)
+        if i < len(self._names) and self._names[i] == agent:
+            del self._names[i]
+
+    def _look_again(self, agent: str, when: int) -> None:
+        self._idle_due[agent] = when
+        heapq.heappush(self._idle, (when, agent))
+
+    def _free_idle(self, now: int, out: list[Output]) -> None:
+        """Free the slots of agents whose task has ended and that have been silent for
+        ``agent_idle_ns`` by ``now`` (event time).  Every agent with a task has one entry in a
+        heap ordered by when to look at it again (ties by agent id), so an event costs a heap
+        look-up, not a scan of the fleet."""
+        idle = self.config.agent_idle_ns
+        heap = self._idle
+        while heap and heap[0][0] <= now:
+            when, agent = heapq.heappop(heap)
+            if self._idle_due.get(agent) != when:
+                continue  # (an entry replaced by a later one)
+            del self._idle_due[agent]
+            t = self.tasks.get(agent)
+            if t is None:
+                continue
+            if not t.state.terminal:
+                self._look_again(agent, max(t.last_ns + idle, now + idle))
+                continue
+            free_at = max(t.last_ns, t.ended_ns) + idle
+            if free_at > now:
+                self._look_again(agent, free_at)
+                continue
+            self._forget_agent(agent)
+            out.append(
+                Logged(
+                    "agent_freed",
+                    f"{agent!r}: slot freed, task {t.task_id} {t.state.value} and no request for {idle} ns",
+                )
+            )
 
     def _release(self, task: AgentTask) -> None:
         """``task`` no longer follows its plan: drop the plan's memory (idempotent)."""
@@ -310,13 +410,13 @@ class Engine:
             if users:
                 raise MapInUse(f"map {ev.map!r} cannot be replaced: agents {users} have tasks on it")
             for a in sorted(a for a, t in self.tasks.items() if t.map_id == ev.map):
-                self._release(self.tasks[a])
-                del self.tasks[a]  # finished tasks on the old map are forgotten with it
+                self._forget_agent(a)  # finished tasks on the old map are forgotten with it
         version = 0 if old is None else old.knowledge.version + 1
         knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
         self.maps[ev.map] = MapEntry(
             ev.map, graph, knowledge, {s.id: s.index for s in graph.switches}, trap_free(graph)
         )
+        self._schedule_expiry(self.maps[ev.map])
         out.append(
             Logged(
                 "map_loaded",
@@ -326,8 +426,11 @@ class Engine:
         )
 
     def _inbound(self, ev: Inbound, out: list[Output]) -> None:
-        if ev.agent not in self.tasks:  # (names of known agents were checked already)
+        known = self.tasks.get(ev.agent)
+        if known is None:  # (names of known agents were checked already)
             check_name(ev.agent, "agent id")
+        else:
+            known.last_ns = ev.time_ns  # (not idle: agent_idle_ns counts from here)
         req = ev.request
         if isinstance(req, NextAction):
             self._next(ev, req, out)
@@ -355,7 +458,13 @@ class Engine:
             raise InvalidRequest(f"budget {budget} exceeds this service's maximum {self.config.max_budget}")
         prev = self.tasks.get(ev.agent)
         if prev is None and len(self.tasks) >= self.config.max_agents:
-            raise TooManyAgents(f"this service already serves {len(self.tasks)} agents (its maximum)")
+            raise LimitExceeded(
+                "max_agents",
+                len(self.tasks) + 1,
+                self.config.max_agents,
+                "agents with a task; an ended task's slot is freed after agent_idle_ns without a"
+                " request, or at once by a cancel with release",
+            )
         obs = self._observations(m, req.observations, start)
         if req.share:
             self._check_conflicts(m, m.knowledge.knowledge, obs, ev.agent, start, ev.time_ns)
@@ -376,9 +485,16 @@ class Engine:
             pos=start,
             allowed={start},
             objective=self.config.objective if req.objective is None else req.objective,
+            last_ns=ev.time_ns,
         )
         self._next_task += 1
-        self.tasks[ev.agent] = task
+        if prev is None:
+            self._add_agent(task)
+        else:
+            self.tasks[ev.agent] = task
+            self._counts[prev.state] -= 1
+            self._counts[task.state] += 1
+            self._release(prev)  # (ended above, or before)
         task.own = with_obs(task.own, obs)
         self._learn(m, obs, ev.agent, start, ev.time_ns, ev.agent, out, _ttls(m, req.observations))
         task.pending.append(Pending(ev.rid, "assign", start))
@@ -392,6 +508,8 @@ class Engine:
             )
         if ev.rid is not None:
             out.append(SendReply(ev.rid, ev.agent, TaskCancelled(ev.agent, task.task_id, task.state.value)))
+        if req.release:  # the agent is done with the service: its slot is free at once
+            self._forget_agent(ev.agent)
 
     def _next(self, ev: Inbound, req: NextAction, out: list[Output]) -> None:
         task = self._task(ev.agent)
@@ -630,7 +748,7 @@ class Engine:
         out.append(PlanDone(task.agent, task.task_id, summary, True, job, cached))
         pending, task.pending = task.pending, []
         if not isinstance(result, Plan):
-            task.state = step(task.state, Trigger.PLAN_FAILED)
+            self._step(task, Trigger.PLAN_FAILED)
             self._ended.append(task)
             task.failure = summary
             if reason == "update" and task.route is not None and not pending:
@@ -660,7 +778,7 @@ class Engine:
         self.cache.use(key, result)
         self._basis[task.agent] = planned.knowledge
         task.point = origin
-        task.state = step(task.state, Trigger.PLAN_READY)
+        self._step(task, Trigger.PLAN_READY)
         if (
             reason == "update"
             and task.route is not None
@@ -752,7 +870,7 @@ class Engine:
                 task.decisions += 1
                 self._reply(task, rid, self._action(task, task.route, 0), out)
                 return
-        task.state = step(task.state, Trigger.INVALIDATE)
+        self._step(task, Trigger.INVALIDATE)
         task.replans += 1
         task.pending.append(Pending(rid, "next", at))
         self._start_job(task, at, "next", out)
@@ -877,10 +995,10 @@ class Engine:
         if d.kind in ("arrived", "unreachable"):
             self._ended.append(task)
         if d.kind == "arrived":
-            task.state = step(task.state, Trigger.ARRIVE)
+            self._step(task, Trigger.ARRIVE)
             task.allowed = {task.goal}
         elif d.kind == "unreachable":
-            task.state = step(task.state, Trigger.PROVE_UNREACHABLE)
+            self._step(task, Trigger.PROVE_UNREACHABLE)
             task.allowed = {d.path[0]}
             if self.config.semantics >= 2:
                 task.unreachable_reason = self._why_unreachable(task)
@@ -926,7 +1044,7 @@ class Engine:
             out.append(SendReply(rid, task.agent, ErrorReply(exc.code, exc.message, task.agent)))
 
     def _end(self, task: AgentTask, why: str, out: list[Output]) -> None:
-        task.state = step(task.state, Trigger.CANCEL)
+        self._step(task, Trigger.CANCEL)
         self._ended.append(task)
         task.job = None
         pending, task.pending = task.pending, []
@@ -959,6 +1077,7 @@ class Engine:
             if kn.known & mask == mask and kn.on & mask == on:
                 return  # duplicates only
         merge = kn.merge(obs, source, at, t, now_ns=now, ttl_ns=ttl)
+        self._schedule_expiry(m)
         g = m.graph
         for c in merge.conflicts:
             sw = g.switches[c.switch].id
@@ -989,14 +1108,38 @@ class Engine:
         out.append(SendKnowledge(KnowledgeUpdate(m.map_id, kn.version, kn.states(updated))))
         self._replan_affected(m, exclude, out)
 
+    def _schedule_expiry(self, m: MapEntry) -> None:
+        """Keep ``m``'s next expiry in the heap (after anything that may change it)."""
+        t = m.knowledge.next_expiry()
+        if t is None:
+            self._expiry_at.pop(m.map_id, None)
+        elif self._expiry_at.get(m.map_id) != t:
+            self._expiry_at[m.map_id] = t
+            heapq.heappush(self._expiry, (t, m.map_id))
+
     def _expire(self, now: int, out: list[Output]) -> None:
-        """Forget the statuses whose lifetime ended by ``now`` (module doc)."""
-        due = [i for i, m in self.maps.items() if (t := m.knowledge.next_expiry()) is not None and t <= now]
-        if not due:  # (every event passes here)
+        """Forget the statuses whose lifetime ended by ``now`` (module doc).  The maps' next
+        expiries are in a heap keyed on time (ties by map id), so an event with nothing due
+        costs one comparison, whatever the number of maps; due maps are handled in map id order."""
+        heap = self._expiry
+        if not heap or heap[0][0] > now:  # (every event passes here)
             return
+        due = []
+        while heap and heap[0][0] <= now:
+            t, map_id = heapq.heappop(heap)
+            if self._expiry_at.get(map_id) == t:  # (else replaced by a later entry)
+                del self._expiry_at[map_id]
+                due.append(map_id)
         for map_id in sorted(due):
-            m = self.maps[map_id]
+            m = self.maps.get(map_id)
+            if m is None:
+                continue
+            nxt = m.knowledge.next_expiry()
+            if nxt is None or nxt > now:  # (cannot happen: every change reschedules; kept exact)
+                self._schedule_expiry(m)
+                continue
             gone = m.knowledge.expire(now)
+            self._schedule_expiry(m)
             ids = tuple(m.graph.switches[s].id for s in gone)
             out.append(SendKnowledge(KnowledgeUpdate(map_id, m.knowledge.version, (), ids)))
             self._replan_affected(m, None, out)
@@ -1010,7 +1153,7 @@ class Engine:
             if name == exclude or t2.map_id != m.map_id or not t2.share or t2.state is not TaskState.ACTIVE:
                 continue
             if not self._holds(t2, k):
-                t2.state = step(t2.state, Trigger.INVALIDATE)
+                self._step(t2, Trigger.INVALIDATE)
                 t2.replans += 1
                 self._start_job(t2, t2.pos, "update", out)
 
@@ -1067,7 +1210,7 @@ class Engine:
     def _map(self, map_id: str) -> MapEntry:
         m = self.maps.get(map_id)
         if m is None:
-            raise UnknownMap(map_id, sorted(self.maps))
+            raise UnknownMap(map_id, heapq.nsmallest(UnknownMap.SHOWN, self.maps), len(self.maps))
         return m
 
     def _task(self, agent: str) -> AgentTask:

@@ -114,6 +114,8 @@ class AgentTask:
     pending: list[Pending] = field(default_factory=list)
     decisions: int = 0
     replans: int = 0
+    last_ns: int = 0  # the time of the agent's last request (identity lifecycle)
+    ended_ns: int = 0  # when the task ended (if it has)
 
 
 def obs_masks(obs: list[tuple[int, bool]]) -> tuple[int, int]:

@@ -89,6 +89,10 @@ def test_errors_are_typed_replies_and_the_service_keeps_serving(prefix: str) -> 
             assert a.kind == "move" and a.path == ("lobby", "yard")
         st = status(s, prefix=prefix)
         assert st.state == "serving" and st.malformed == 3 and st.fleet.agents[0].agent == "r1"
+        assert st.fleet.agents_total == 1 and st.fleet.by_state == {"active": 1}
+        assert status(s, prefix=prefix, offset=1, limit=5).fleet.agents == ()  # (a page past the end)
+        assert raw(f"{prefix}/status?limit=100000", b"").code == "limit_exceeded"  # max_status_agents
+        assert raw(f"{prefix}/status?limit=x", b"").code == "invalid_request"
         assert knowledge(s, "office", prefix=prefix).switches[0].switch == "yard-gate"
         assert map_document(s, "office", prefix=prefix).digest == OFFICE.digest
         r.service.close()

@@ -348,7 +348,7 @@ def test_too_many_agents() -> None:
     d = office(config=EngineConfig(max_agents=2))
     assign(d, "a", "lobby", "lab")
     assign(d, "b", "lobby", "lab")
-    assert error(d.request("c", AssignTask("office", "lobby", "lab"))) == "too_many_agents"
+    assert error(d.request("c", AssignTask("office", "lobby", "lab"))) == "limit_exceeded"  # max_agents
     assign(d, "a", "lobby", "stairs")  # re-assigning an existing agent is fine
 
 
