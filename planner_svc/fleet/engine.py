@@ -169,6 +169,7 @@ class Engine:
         self._ended: list[AgentTask] = []  # tasks ended by the current event (plans to release)
         self._now = 0  # the current event's time
         self._names: list[str] = []  # the agents with a task, sorted (status pages)
+        self._on_map: dict[str, list[str]] = {}  # map id -> the agents with a task on it, sorted
         self._idle: list[tuple[int, str]] = []  # heap of (when to look at the agent again, agent)
         self._idle_due: dict[str, int] = {}  # agent -> its one valid entry of _idle
         self._counts = dict.fromkeys(TaskState, 0)  # tasks by state
@@ -293,11 +294,8 @@ class Engine:
         with the fleet's knowledge, sorted by agent (the vertex is its last reported one).
         Raises :class:`~planner_svc.fleet.errors.UnknownMap`."""
         self._map(map_id)
-        return [
-            (a, t.pos, t.goal)
-            for a, t in sorted(self.tasks.items())
-            if t.map_id == map_id and t.share and not t.state.terminal
-        ]
+        tasks = [self.tasks[a] for a in self._on_map.get(map_id, ())]
+        return [(t.agent, t.pos, t.goal) for t in tasks if t.share and not t.state.terminal]
 
     def map_document(self, map_id: str) -> MapDocument:
         m = self._map(map_id)
@@ -327,6 +325,7 @@ class Engine:
         self.tasks[task.agent] = task
         self._counts[task.state] += 1
         bisect.insort(self._names, task.agent)
+        bisect.insort(self._on_map.setdefault(task.map_id, []), task.agent)
         if self.config.agent_idle_ns > 0:
             self._look_again(task.agent, task.last_ns + self.config.agent_idle_ns)
 
@@ -337,9 +336,15 @@ class Engine:
         self._release(task)
         self._basis.pop(agent, None)
         self._idle_due.pop(agent, None)
-        i = bisect.bisect_left(self._names, agent)
-        if i < len(self._names) and self._names[i] == agent:
-            del self._names[i]
+        _remove(self._names, agent)
+        self._unindex(agent, task.map_id)
+
+    def _unindex(self, agent: str, map_id: str) -> None:
+        on = self._on_map.get(map_id)
+        if on is not None:
+            _remove(on, agent)
+            if not on:
+                del self._on_map[map_id]
 
     def _look_again(self, agent: str, when: int) -> None:
         self._idle_due[agent] = when
@@ -406,10 +411,11 @@ class Engine:
                     Logged("map_unchanged", f"map {ev.map!r} reloaded unchanged ({graph.digest[:12]})")
                 )
                 return
-            users = sorted(a for a, t in self.tasks.items() if t.map_id == ev.map and not t.state.terminal)
+            on = list(self._on_map.get(ev.map, ()))  # (sorted)
+            users = [a for a in on if not self.tasks[a].state.terminal]
             if users:
                 raise MapInUse(f"map {ev.map!r} cannot be replaced: agents {users} have tasks on it")
-            for a in sorted(a for a, t in self.tasks.items() if t.map_id == ev.map):
+            for a in on:
                 self._forget_agent(a)  # finished tasks on the old map are forgotten with it
         version = 0 if old is None else old.knowledge.version + 1
         knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
@@ -492,6 +498,9 @@ class Engine:
             self._add_agent(task)
         else:
             self.tasks[ev.agent] = task
+            if prev.map_id != task.map_id:
+                self._unindex(ev.agent, prev.map_id)
+                bisect.insort(self._on_map.setdefault(task.map_id, []), ev.agent)
             self._counts[prev.state] -= 1
             self._counts[task.state] += 1
             self._release(prev)  # (ended above, or before)
@@ -1148,9 +1157,9 @@ class Engine:
         """Replan every active agent on ``m`` that plans with the fleet's knowledge and whose
         plan no longer holds; the others are not disturbed."""
         k = m.knowledge.knowledge
-        for name in sorted(self.tasks):
+        for name in self._on_map.get(m.map_id, []).copy():  # (the agents on m, sorted)
             t2 = self.tasks[name]
-            if name == exclude or t2.map_id != m.map_id or not t2.share or t2.state is not TaskState.ACTIVE:
+            if name == exclude or not t2.share or t2.state is not TaskState.ACTIVE:
                 continue
             if not self._holds(t2, k):
                 self._step(t2, Trigger.INVALIDATE)
@@ -1242,6 +1251,13 @@ class Engine:
     def _new_decision(self) -> int:
         self._next_decision += 1
         return self._next_decision - 1
+
+
+def _remove(names: list[str], name: str) -> None:
+    """Remove ``name`` from the sorted list ``names`` (if there)."""
+    i = bisect.bisect_left(names, name)
+    if i < len(names) and names[i] == name:
+        del names[i]
 
 
 def _moved_on(pending: list[Pending]) -> list[bool]:
