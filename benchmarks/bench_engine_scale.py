@@ -10,7 +10,9 @@ sends events, and the engine time of each kind is measured (median over ``--even
 - ``assign+cancel``: the probe takes a new task and cancels it (two events: the slot is
   taken and freed, ``release``).
 
-Each table shows the median and its ratio to the smallest fleet in the same run.  A switch
+Each fleet is measured in a fresh process (a process that once held 1,000 maps stays slower
+for every later fleet, whatever its size: not the engine's cost per event).  Each table shows
+the median and its ratio to the smallest fleet in the same run.  A switch
 report that *changes* the knowledge costs, on top, a check of every active agent on that map
 (and a replan of those whose plan it invalidates): that is work per affected agent, not per
 fleet, and is not measured here.
@@ -23,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -141,15 +145,25 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--events", type=int, default=2000, help="events of each kind per fleet (default 2000)")
     ap.add_argument("--quick", action="store_true", help="smaller fleets (maps to 1,000, agents to 10,000)")
+    ap.add_argument("--one", nargs=2, type=int, metavar=("MAPS", "AGENTS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.one:  # (one fleet, in this process: what the parent runs in a child)
+        print(json.dumps(measure(args.one[0], args.one[1], args.events)))
+        return 0
+
+    def child(maps: int, agents: int) -> dict[str, float]:
+        cmd = [sys.executable, __file__, "--events", str(args.events), "--one", str(maps), str(agents)]
+        done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+        result: dict[str, float] = json.loads(done.stdout)
+        return result
+
     map_counts = [1, 10, 100, 1_000] + ([] if args.quick else [10_000])
     agent_counts = [1, 10, 100, 1_000, 10_000] + ([] if args.quick else [100_000])
     py = sys.version.split()[0]
     print(f"planner-svc engine time per event against fleet size (Python {py}, in process)")
-    rows = [(m, measure(m, 100, args.events)) for m in map_counts]
-    gc.collect()
+    rows = [(m, child(m, 100)) for m in map_counts]
     table("By maps loaded (100 agents, one status with a lifetime per map)", "maps", rows)
-    rows = [(a, measure(1, a, args.events)) for a in agent_counts]
+    rows = [(a, child(1, a)) for a in agent_counts]
     table("By agents with a task (one map)", "agents", rows)
     return 0
 
