@@ -367,7 +367,8 @@ class AgentStatus(msgspec.Struct, frozen=True, omit_defaults=True):
 
 
 class FleetStatus(msgspec.Struct, frozen=True, omit_defaults=True):
-    """The engine's view: maps, counters, and one page of agents (sorted by id): ``agents``
+    """The engine's view: counters, maps (the first ``max_status_agents`` by id, of
+    ``maps_total``), and one page of agents (sorted by id): ``agents``
     holds those from the ``agents_offset``-th on, ``agents_total`` is how many have a slot,
     ``by_state`` how many are in each task state.  The next page starts at ``agents_offset +
     len(agents)`` (a status request's ``offset`` and ``limit``, :func:`status_query`)."""
@@ -379,6 +380,7 @@ class FleetStatus(msgspec.Struct, frozen=True, omit_defaults=True):
     conflicts: int
     maps: tuple[MapInfo, ...] = ()
     agents: tuple[AgentStatus, ...] = ()
+    maps_total: int = 0
     agents_total: int = 0
     agents_offset: int = 0
     by_state: dict[str, int] = msgspec.field(default_factory=dict)

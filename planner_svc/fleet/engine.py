@@ -239,10 +239,11 @@ class Engine:
         return None if t is None else t.state
 
     def status(self, offset: int = 0, limit: int | None = None) -> FleetStatus:
-        """The fleet's counters, every map, the number of agents by state, and one page of
-        agents: ``limit`` of them (default :data:`STATUS_PAGE`, at most ``max_status_agents``:
-        else :class:`LimitExceeded`) from the ``offset``-th in id order.  Its cost is the
-        page's, not the fleet's (the ids are kept sorted, the counts kept up to date)."""
+        """The fleet's counters, the maps (the first ``max_status_agents`` in id order), the
+        number of agents by state, and one page of agents: ``limit`` of them (default
+        :data:`STATUS_PAGE`, at most ``max_status_agents``: else :class:`LimitExceeded`) from
+        the ``offset``-th in id order.  Its cost is the page's, not the fleet's (the ids are
+        kept sorted, the counts kept up to date)."""
         bound = self.config.max_status_agents
         if limit is None:
             limit = min(STATUS_PAGE, bound)
@@ -250,7 +251,8 @@ class Engine:
             raise InvalidRequest(f"status page offset {offset} and limit {limit} must not be negative")
         if limit > bound:
             raise LimitExceeded("max_status_agents", limit, bound, "agents in one status page")
-        maps = tuple(self._map_info(m) for _, m in sorted(self.maps.items()))
+        first = heapq.nsmallest(bound, self.maps) if len(self.maps) > bound else sorted(self.maps)
+        maps = tuple(self._map_info(self.maps[m]) for m in first)
         agents = []
         for name in self._names[offset : offset + limit]:
             t = self.tasks[name]
@@ -277,6 +279,7 @@ class Engine:
             conflicts=sum(m.knowledge.conflicts for m in self.maps.values()),
             maps=maps,
             agents=tuple(agents),
+            maps_total=len(self.maps),
             agents_total=len(self.tasks),
             agents_offset=offset,
             by_state={st.value: n for st, n in self._counts.items() if n},

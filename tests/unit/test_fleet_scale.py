@@ -88,6 +88,7 @@ def test_status_is_paged_and_counts_agents_by_state() -> None:
         pages.extend(a.agent for a in page.agents)
         offset += len(page.agents)
     assert pages == ids
+    assert [m.map for m in s.maps] == ["office"] and s.maps_total == 1
     with pytest.raises(LimitExceeded, match="max_status_agents"):
         d.engine.status(0, 51)
     with pytest.raises(InvalidRequest):
@@ -104,3 +105,11 @@ def test_status_query_parameters() -> None:
     for bad in ("offset=-1", "limit=x", "page=2", "limit=²", "limit=" + "9" * 13):
         with pytest.raises(InvalidRequest):
             status_query(bad)
+
+
+def test_status_lists_a_bounded_number_of_maps() -> None:
+    d = SyncDriver(config=EngineConfig(max_status_agents=3))
+    for name in ("m5", "m1", "m4", "m2", "m3"):
+        d.load(name, OFFICE.spec)
+    s = d.engine.status()
+    assert [m.map for m in s.maps] == ["m1", "m2", "m3"] and s.maps_total == 5
