@@ -322,10 +322,19 @@ def status(
     *,
     prefix: str = DEFAULT_PREFIX,
     timeout: float = 5.0,
+    offset: int = 0,
+    limit: int | None = None,
     verify: ReplyVerifier | None = None,
 ) -> ServiceStatus:
-    """The service's status and health (``verify``: accept only a signed answer, module doc)."""
-    data = _session_get(session, Keys(prefix).status, "status", timeout, verify)
+    """The service's status and health, with one page of agents (``limit`` of them from the
+    ``offset``-th in id order; default: the service's first page; see
+    :class:`~planner_svc.messages.FleetStatus`); ``verify``: accept only a signed answer
+    (module doc)."""
+    key = Keys(prefix).status
+    params = ([f"offset={offset}"] if offset else []) + ([] if limit is None else [f"limit={limit}"])
+    if params:
+        key += "?" + ";".join(params)
+    data = _session_get(session, key, "status", timeout, verify)
     return _expect(data, STATUS_DECODER, ServiceStatus, "status")
 
 

@@ -73,6 +73,12 @@ class SyncDriver:
         self.jobs.remove(job)
         return self._apply(PlanFinished(self.now(), job))
 
+    def cancel(self, job: int) -> list[Output]:
+        """Report waiting job ``job`` stopped by its runner (``PlanFinished(cancelled=True)``),
+        as the service does for a job the engine no longer wants (:meth:`Engine.wanted`)."""
+        self.jobs.remove(job)
+        return self._apply(PlanFinished(self.now(), job, cancelled=True))
+
     def _apply(self, event: Event) -> list[Output]:
         outs = self.engine.apply(event)
         self.events.append(event)
@@ -96,6 +102,11 @@ class SyncDriver:
             if isinstance(o, SendReply) and o.rid == rid:
                 return o.answer
         return None
+
+    def apply_request(self, agent: str, req: Request) -> list[Output]:
+        """Send ``req`` as a query; every output it caused (with ``auto_plan``, its jobs')."""
+        self._rid += 1
+        return self.apply(Inbound(self.now(), agent, req, self._rid))
 
     def answer(self, rid: int) -> Answer | None:
         """The answer to request ``rid`` if one has been produced."""

@@ -54,11 +54,13 @@ hashing of strings.
 
 from __future__ import annotations
 
+import bisect
+import heapq
 import math
 
 import msgspec
 
-from planner_svc.errors import InternalError, InvalidRequest, PlannerError
+from planner_svc.errors import Cancelled, InternalError, InvalidRequest, LimitExceeded, PlannerError
 from planner_svc.fleet import answers
 from planner_svc.fleet.errors import (
     InvalidObservation,
@@ -69,14 +71,13 @@ from planner_svc.fleet.errors import (
     PositionInconsistent,
     StaleTask,
     Superseded,
-    TooManyAgents,
     UnknownAgent,
     UnknownMap,
     UnknownSwitch,
 )
 from planner_svc.fleet.jobs import EngineConfig, JobReason, JobResult, PlanJob, summarize
 from planner_svc.fleet.knowledge import CONFLICT_POLICIES, SharedKnowledge, conflicts_with, consistent
-from planner_svc.fleet.plancache import PlanCache, cache_key
+from planner_svc.fleet.plancache import CacheKey, PlanCache, cache_key
 from planner_svc.fleet.records import (
     MEMO_LIMIT,
     REL_TOL,
@@ -132,6 +133,9 @@ from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.exact import trap_free
 from planner_svc.planning.registry import planner_from_spec
 
+STATUS_PAGE = 100
+"""Agents in a status page when the request names no limit."""
+
 
 class Engine:
     """The fleet's state machine (module doc).  Not thread-safe: one caller at a time.
@@ -147,11 +151,30 @@ class Engine:
                 f"unknown conflict policy {self.config.conflict_policy!r};"
                 f" expected one of {', '.join(CONFLICT_POLICIES)}"
             )
+        c = self.config
+        for name, value, low in (
+            ("plan_cache", c.plan_cache, 0),
+            ("plan_cache_bytes", c.plan_cache_bytes, 0),
+            ("agent_idle_ns", c.agent_idle_ns, 0),
+            ("max_status_agents", c.max_status_agents, 1),
+            ("max_agents", c.max_agents, 1),
+        ):
+            if value < low:
+                raise InvalidRequest(f"engine configuration: {name} must be at least {low}, not {value}")
         self.raise_internal = raise_internal
         self.maps: dict[str, MapEntry] = {}
         self.tasks: dict[str, AgentTask] = {}
         self.jobs: dict[int, PlanJob] = {}
-        self.cache = PlanCache(self.config.plan_cache)
+        self.cache = PlanCache(self.config.plan_cache, self.config.plan_cache_bytes)
+        self._ended: list[AgentTask] = []  # tasks ended by the current event (plans to release)
+        self._now = 0  # the current event's time
+        self._names: list[str] = []  # the agents with a task, sorted (status pages)
+        self._on_map: dict[str, list[str]] = {}  # map id -> the agents with a task on it, sorted
+        self._idle: list[tuple[int, str]] = []  # heap of (when to look at the agent again, agent)
+        self._idle_due: dict[str, int] = {}  # agent -> its one valid entry of _idle
+        self._counts = dict.fromkeys(TaskState, 0)  # tasks by state
+        self._expiry: list[tuple[int, str]] = []  # heap of (a map's next expiry, map id)
+        self._expiry_at: dict[str, int] = {}  # map id -> its one valid entry of _expiry
         self._valid_planners: set[tuple[str, int]] = set()
         self.events = 0
         self.jobs_started = 0
@@ -171,7 +194,9 @@ class Engine:
         """
         self.events += 1
         out: list[Output] = []
+        self._now = event.time_ns
         try:
+            self._free_idle(event.time_ns, out)
             self._expire(event.time_ns, out)
             if isinstance(event, Inbound):
                 self._inbound(event, out)
@@ -187,11 +212,24 @@ class Engine:
             if self.raise_internal:
                 raise
             self._failed(event, InternalError(f"{type(exc).__name__}: {exc}"), out)
+        self._settle()
         return out
 
     def job(self, job: int) -> PlanJob:
         """The runnable job announced by ``StartPlan(job=job)`` (raises ``KeyError`` once finished)."""
         return self.jobs[job]
+
+    def wanted(self, job: int) -> bool:
+        """Whether job ``job``'s result can still matter: it is running and it is still the job
+        of its agent's current task.  False once its task ended, was replaced, or a newer job
+        superseded it; then whatever it returns is ignored, so a runner may stop it and apply
+        ``PlanFinished(job, cancelled=True)``.  Monotone: a job that is not wanted never is
+        again (tasks and jobs get new ids, never old ones)."""
+        j = self.jobs.get(job)
+        if j is None:
+            return False
+        t = self.tasks.get(j.agent)
+        return t is not None and t.task_id == j.task_id and t.job == job
 
     def graph(self, map_id: str) -> UGraph:
         return self._map(map_id).graph
@@ -200,10 +238,23 @@ class Engine:
         t = self.tasks.get(agent)
         return None if t is None else t.state
 
-    def status(self) -> FleetStatus:
-        maps = tuple(self._map_info(m) for _, m in sorted(self.maps.items()))
+    def status(self, offset: int = 0, limit: int | None = None) -> FleetStatus:
+        """The fleet's counters, the maps (the first ``max_status_agents`` in id order), the
+        number of agents by state, and one page of agents: ``limit`` of them (default
+        :data:`STATUS_PAGE`, at most ``max_status_agents``: else :class:`LimitExceeded`) from
+        the ``offset``-th in id order.  Its cost is the page's, not the fleet's (the ids are
+        kept sorted, the counts kept up to date)."""
+        bound = self.config.max_status_agents
+        if limit is None:
+            limit = min(STATUS_PAGE, bound)
+        if offset < 0 or limit < 0:
+            raise InvalidRequest(f"status page offset {offset} and limit {limit} must not be negative")
+        if limit > bound:
+            raise LimitExceeded("max_status_agents", limit, bound, "agents in one status page")
+        first = heapq.nsmallest(bound, self.maps) if len(self.maps) > bound else sorted(self.maps)
+        maps = tuple(self._map_info(self.maps[m]) for m in first)
         agents = []
-        for name in sorted(self.tasks):
+        for name in self._names[offset : offset + limit]:
             t = self.tasks[name]
             g = self.maps[t.map_id].graph
             agents.append(
@@ -228,6 +279,10 @@ class Engine:
             conflicts=sum(m.knowledge.conflicts for m in self.maps.values()),
             maps=maps,
             agents=tuple(agents),
+            maps_total=len(self.maps),
+            agents_total=len(self.tasks),
+            agents_offset=offset,
+            by_state={st.value: n for st, n in self._counts.items() if n},
         )
 
     def knowledge_snapshot(self, map_id: str) -> KnowledgeSnapshot:
@@ -249,15 +304,100 @@ class Engine:
         with the fleet's knowledge, sorted by agent (the vertex is its last reported one).
         Raises :class:`~planner_svc.fleet.errors.UnknownMap`."""
         self._map(map_id)
-        return [
-            (a, t.pos, t.goal)
-            for a, t in sorted(self.tasks.items())
-            if t.map_id == map_id and t.share and not t.state.terminal
-        ]
+        tasks = [self.tasks[a] for a in self._on_map.get(map_id, ())]
+        return [(t.agent, t.pos, t.goal) for t in tasks if t.share and not t.state.terminal]
 
     def map_document(self, map_id: str) -> MapDocument:
         m = self._map(map_id)
         return MapDocument(map_id, m.graph.digest, m.graph.spec)
+
+    def _settle(self) -> None:
+        """After every event: release the plans of the tasks it ended, then evict unused plans
+        over the cache's byte bound (:mod:`.plancache`)."""
+        ended, self._ended = self._ended, []
+        for t in ended:
+            if t.state.terminal:
+                t.ended_ns = self._now
+                self._release(t)
+        self.cache.trim()
+
+    def _step(self, task: AgentTask, trigger: Trigger) -> None:
+        """Move ``task`` by ``trigger`` (:func:`~.states.step`), keeping the counts by state."""
+        new = step(task.state, trigger)
+        self._counts[task.state] -= 1
+        self._counts[new] += 1
+        task.state = new
+
+    # ------------------------------------------------------------------ identities
+
+    def _add_agent(self, task: AgentTask) -> None:
+        """``task`` is the first of an agent without one: it takes a slot."""
+        self.tasks[task.agent] = task
+        self._counts[task.state] += 1
+        bisect.insort(self._names, task.agent)
+        bisect.insort(self._on_map.setdefault(task.map_id, []), task.agent)
+        if self.config.agent_idle_ns > 0:
+            self._look_again(task.agent, task.last_ns + self.config.agent_idle_ns)
+
+    def _forget_agent(self, agent: str) -> None:
+        """Free ``agent``'s slot: its task (ended), plan and basis are forgotten."""
+        task = self.tasks.pop(agent)
+        self._counts[task.state] -= 1
+        self._release(task)
+        self._basis.pop(agent, None)
+        self._idle_due.pop(agent, None)
+        _remove(self._names, agent)
+        self._unindex(agent, task.map_id)
+
+    def _unindex(self, agent: str, map_id: str) -> None:
+        on = self._on_map.get(map_id)
+        if on is not None:
+            _remove(on, agent)
+            if not on:
+                del self._on_map[map_id]
+
+    def _look_again(self, agent: str, when: int) -> None:
+        self._idle_due[agent] = when
+        heapq.heappush(self._idle, (when, agent))
+
+    def _free_idle(self, now: int, out: list[Output]) -> None:
+        """Free the slots of agents whose task has ended and that have been silent for
+        ``agent_idle_ns`` by ``now`` (event time).  Every agent with a task has one entry in a
+        heap ordered by when to look at it again (ties by agent id), so an event costs a heap
+        look-up, not a scan of the fleet."""
+        idle = self.config.agent_idle_ns
+        heap = self._idle
+        while heap and heap[0][0] <= now:
+            when, agent = heapq.heappop(heap)
+            if self._idle_due.get(agent) != when:
+                continue  # (an entry replaced by a later one)
+            del self._idle_due[agent]
+            t = self.tasks.get(agent)
+            if t is None:
+                continue
+            if not t.state.terminal:
+                self._look_again(agent, max(t.last_ns + idle, now + idle))
+                continue
+            free_at = max(t.last_ns, t.ended_ns) + idle
+            if free_at > now:
+                self._look_again(agent, free_at)
+                continue
+            self._forget_agent(agent)
+            out.append(
+                Logged(
+                    "agent_freed",
+                    f"{agent!r}: slot freed, task {t.task_id} {t.state.value} and no request for {idle} ns",
+                )
+            )
+
+    def _release(self, task: AgentTask) -> None:
+        """``task`` no longer follows its plan: drop the plan's memory (idempotent)."""
+        rec = task.plan
+        if rec is not None and rec.held is not None:
+            rec.held = None
+            rec.memo = {}
+            if rec.key is not None:
+                self.cache.unuse(rec.key)
 
     # ------------------------------------------------------------------ events
 
@@ -281,16 +421,18 @@ class Engine:
                     Logged("map_unchanged", f"map {ev.map!r} reloaded unchanged ({graph.digest[:12]})")
                 )
                 return
-            users = sorted(a for a, t in self.tasks.items() if t.map_id == ev.map and not t.state.terminal)
+            on = list(self._on_map.get(ev.map, ()))  # (sorted)
+            users = [a for a in on if not self.tasks[a].state.terminal]
             if users:
                 raise MapInUse(f"map {ev.map!r} cannot be replaced: agents {users} have tasks on it")
-            for a in sorted(a for a, t in self.tasks.items() if t.map_id == ev.map):
-                del self.tasks[a]  # finished tasks on the old map are forgotten with it
+            for a in on:
+                self._forget_agent(a)  # finished tasks on the old map are forgotten with it
         version = 0 if old is None else old.knowledge.version + 1
         knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
         self.maps[ev.map] = MapEntry(
             ev.map, graph, knowledge, {s.id: s.index for s in graph.switches}, trap_free(graph)
         )
+        self._schedule_expiry(self.maps[ev.map])
         out.append(
             Logged(
                 "map_loaded",
@@ -300,8 +442,11 @@ class Engine:
         )
 
     def _inbound(self, ev: Inbound, out: list[Output]) -> None:
-        if ev.agent not in self.tasks:  # (names of known agents were checked already)
+        known = self.tasks.get(ev.agent)
+        if known is None:  # (names of known agents were checked already)
             check_name(ev.agent, "agent id")
+        else:
+            known.last_ns = ev.time_ns  # (not idle: agent_idle_ns counts from here)
         req = ev.request
         if isinstance(req, NextAction):
             self._next(ev, req, out)
@@ -329,7 +474,13 @@ class Engine:
             raise InvalidRequest(f"budget {budget} exceeds this service's maximum {self.config.max_budget}")
         prev = self.tasks.get(ev.agent)
         if prev is None and len(self.tasks) >= self.config.max_agents:
-            raise TooManyAgents(f"this service already serves {len(self.tasks)} agents (its maximum)")
+            raise LimitExceeded(
+                "max_agents",
+                len(self.tasks) + 1,
+                self.config.max_agents,
+                "agents with a task; an ended task's slot is freed after agent_idle_ns without a"
+                " request, or at once by a cancel with release",
+            )
         obs = self._observations(m, req.observations, start)
         if req.share:
             self._check_conflicts(m, m.knowledge.knowledge, obs, ev.agent, start, ev.time_ns)
@@ -350,9 +501,19 @@ class Engine:
             pos=start,
             allowed={start},
             objective=self.config.objective if req.objective is None else req.objective,
+            last_ns=ev.time_ns,
         )
         self._next_task += 1
-        self.tasks[ev.agent] = task
+        if prev is None:
+            self._add_agent(task)
+        else:
+            self.tasks[ev.agent] = task
+            if prev.map_id != task.map_id:
+                self._unindex(ev.agent, prev.map_id)
+                bisect.insort(self._on_map.setdefault(task.map_id, []), ev.agent)
+            self._counts[prev.state] -= 1
+            self._counts[task.state] += 1
+            self._release(prev)  # (ended above, or before)
         task.own = with_obs(task.own, obs)
         self._learn(
             m, obs, ev.agent, start, ev.time_ns, ev.agent, out, _ttls(m, req.observations), direct=True
@@ -368,6 +529,8 @@ class Engine:
             )
         if ev.rid is not None:
             out.append(SendReply(ev.rid, ev.agent, TaskCancelled(ev.agent, task.task_id, task.state.value)))
+        if req.release:  # the agent is done with the service: its slot is free at once
+            self._forget_agent(ev.agent)
 
     def _next(self, ev: Inbound, req: NextAction, out: list[Output]) -> None:
         task = self._task(ev.agent)
@@ -443,9 +606,20 @@ class Engine:
         self._learn(m, obs, ev.agent, at, seen, None, out, ttl, ev.time_ns)
 
     def _plan_finished(self, ev: PlanFinished, outcome: JobResult | None, out: list[Output]) -> None:
-        job = self.jobs.pop(ev.job, None)
-        if job is None:
+        if ev.job not in self.jobs:
             raise InternalError(f"plan_finished for job {ev.job}, which is not running")
+        if ev.cancelled:
+            if not self.wanted(ev.job):
+                self._cancelled(self.jobs.pop(ev.job), out)
+                return
+            # A bug of the caller: only unwanted jobs may be stopped.  The job is run here
+            # instead, so the task still gets its result (a Cancelled is never the outcome of a
+            # task that wants it), and replay, which sees the same event, does the same.
+            out.append(
+                Logged("internal", f"job {ev.job} was reported cancelled but is still wanted: recomputed")
+            )
+            outcome = None
+        job = self.jobs.pop(ev.job)
         if outcome is not None and not outcome_fits(job, outcome):  # a bug of the caller
             out.append(Logged("internal", f"the outcome given for job {ev.job} is not its own: recomputed"))
             outcome = None
@@ -460,12 +634,10 @@ class Engine:
             return
         if isinstance(outcome, Decision):
             raise InternalError(f"plan job {ev.job} produced a decision")
-        memo = self.cache.put(
-            cache_key(
-                job.task, planner=job.planner, seed=job.seed, budget=job.budget, objective=job.objective
-            ),
-            outcome,
+        key = cache_key(
+            job.task, planner=job.planner, seed=job.seed, budget=job.budget, objective=job.objective
         )
+        memo = self.cache.put(key, outcome)
         if task is None or not current:
             g = job.task.graph
             s = summarize(
@@ -484,12 +656,21 @@ class Engine:
             job=job.job,
             result=outcome,
             memo=memo,
+            key=key,
             planned=job.task,
             version=job.knowledge_version,
             reason=job.reason,
             cached=False,
             out=out,
         )
+
+    def _cancelled(self, job: PlanJob, out: list[Output]) -> None:
+        """A job its runner stopped (not wanted any more): nothing run, nothing cached."""
+        why = "cancelled: its result was no longer wanted (the task moved on)"
+        g = job.task.graph
+        origin = g.vertex_ids[job.task.start if job.config is None else job.config.pos]
+        s = summarize(0, job.planner, Cancelled(why), origin, job.knowledge_version, job.budget)
+        out.append(PlanDone(job.agent, job.task_id, s, False, job.job, note=why))
 
     # ------------------------------------------------------------------ planning
 
@@ -506,6 +687,7 @@ class Engine:
                 job=None,
                 result=hit[0],
                 memo=hit[1],
+                key=key,
                 planned=t,
                 version=m.knowledge.version,
                 reason=reason,
@@ -559,6 +741,7 @@ class Engine:
         job: int | None,
         result: JobResult,
         memo: Memo,
+        key: CacheKey,
         planned: Task,
         version: int,
         reason: JobReason,
@@ -586,7 +769,8 @@ class Engine:
         out.append(PlanDone(task.agent, task.task_id, summary, True, job, cached))
         pending, task.pending = task.pending, []
         if not isinstance(result, Plan):
-            task.state = step(task.state, Trigger.PLAN_FAILED)
+            self._step(task, Trigger.PLAN_FAILED)
+            self._ended.append(task)
             task.failure = summary
             if reason == "update" and task.route is not None and not pending:
                 action = self._terminal(task, task.pos)
@@ -610,10 +794,12 @@ class Engine:
                         out,
                     )
             return
-        task.plan = PlanRec(summary.plan, result, origin, accounted, summary, memo)
+        self._release(task)  # (the plan it followed, if any, is replaced)
+        task.plan = PlanRec(summary.plan, result, origin, accounted, summary, memo, key)
+        self.cache.use(key, result)
         self._basis[task.agent] = planned.knowledge
         task.point = origin
-        task.state = step(task.state, Trigger.PLAN_READY)
+        self._step(task, Trigger.PLAN_READY)
         if (
             reason == "update"
             and task.route is not None
@@ -705,7 +891,7 @@ class Engine:
                 task.decisions += 1
                 self._reply(task, rid, self._action(task, task.route, 0), out)
                 return
-        task.state = step(task.state, Trigger.INVALIDATE)
+        self._step(task, Trigger.INVALIDATE)
         task.replans += 1
         task.pending.append(Pending(rid, "next", at))
         self._start_job(task, at, "next", out)
@@ -827,11 +1013,13 @@ class Engine:
         task.route = route
         task.point = d.path[-1]
         task.decisions += 1
+        if d.kind in ("arrived", "unreachable"):
+            self._ended.append(task)
         if d.kind == "arrived":
-            task.state = step(task.state, Trigger.ARRIVE)
+            self._step(task, Trigger.ARRIVE)
             task.allowed = {task.goal}
         elif d.kind == "unreachable":
-            task.state = step(task.state, Trigger.PROVE_UNREACHABLE)
+            self._step(task, Trigger.PROVE_UNREACHABLE)
             task.allowed = {d.path[0]}
             if self.config.semantics >= 2:
                 task.unreachable_reason = self._why_unreachable(task)
@@ -877,7 +1065,8 @@ class Engine:
             out.append(SendReply(rid, task.agent, ErrorReply(exc.code, exc.message, task.agent)))
 
     def _end(self, task: AgentTask, why: str, out: list[Output]) -> None:
-        task.state = step(task.state, Trigger.CANCEL)
+        self._step(task, Trigger.CANCEL)
+        self._ended.append(task)
         task.job = None
         pending, task.pending = task.pending, []
         for p in pending:
@@ -912,6 +1101,7 @@ class Engine:
             if kn.known & mask == mask and kn.on & mask == on:
                 return  # duplicates only
         merge = kn.merge(obs, source, at, t, now_ns=now, ttl_ns=ttl, direct=direct)
+        self._schedule_expiry(m)
         g = m.graph
         for c in merge.conflicts:
             sw = g.switches[c.switch].id
@@ -964,14 +1154,38 @@ class Engine:
         out.append(SendKnowledge(KnowledgeUpdate(m.map_id, kn.version, kn.states(updated), gone)))
         self._replan_affected(m, exclude, out)
 
+    def _schedule_expiry(self, m: MapEntry) -> None:
+        """Keep ``m``'s next expiry in the heap (after anything that may change it)."""
+        t = m.knowledge.next_expiry()
+        if t is None:
+            self._expiry_at.pop(m.map_id, None)
+        elif self._expiry_at.get(m.map_id) != t:
+            self._expiry_at[m.map_id] = t
+            heapq.heappush(self._expiry, (t, m.map_id))
+
     def _expire(self, now: int, out: list[Output]) -> None:
-        """Forget the statuses whose lifetime ended by ``now`` (module doc)."""
-        due = [i for i, m in self.maps.items() if (t := m.knowledge.next_expiry()) is not None and t <= now]
-        if not due:  # (every event passes here)
+        """Forget the statuses whose lifetime ended by ``now`` (module doc).  The maps' next
+        expiries are in a heap keyed on time (ties by map id), so an event with nothing due
+        costs one comparison, whatever the number of maps; due maps are handled in map id order."""
+        heap = self._expiry
+        if not heap or heap[0][0] > now:  # (every event passes here)
             return
+        due = []
+        while heap and heap[0][0] <= now:
+            t, map_id = heapq.heappop(heap)
+            if self._expiry_at.get(map_id) == t:  # (else replaced by a later entry)
+                del self._expiry_at[map_id]
+                due.append(map_id)
         for map_id in sorted(due):
-            m = self.maps[map_id]
+            m = self.maps.get(map_id)
+            if m is None:
+                continue
+            nxt = m.knowledge.next_expiry()
+            if nxt is None or nxt > now:  # (cannot happen: every change reschedules; kept exact)
+                self._schedule_expiry(m)
+                continue
             gone = m.knowledge.expire(now)
+            self._schedule_expiry(m)
             ids = tuple(m.graph.switches[s].id for s in gone)
             out.append(SendKnowledge(KnowledgeUpdate(map_id, m.knowledge.version, (), ids)))
             self._replan_affected(m, None, out)
@@ -980,12 +1194,12 @@ class Engine:
         """Replan every active agent on ``m`` that plans with the fleet's knowledge and whose
         plan no longer holds; the others are not disturbed."""
         k = m.knowledge.knowledge
-        for name in sorted(self.tasks):
+        for name in self._on_map.get(m.map_id, []).copy():  # (the agents on m, sorted)
             t2 = self.tasks[name]
-            if name == exclude or t2.map_id != m.map_id or not t2.share or t2.state is not TaskState.ACTIVE:
+            if name == exclude or not t2.share or t2.state is not TaskState.ACTIVE:
                 continue
             if not self._holds(t2, k):
-                t2.state = step(t2.state, Trigger.INVALIDATE)
+                self._step(t2, Trigger.INVALIDATE)
                 t2.replans += 1
                 self._start_job(t2, t2.pos, "update", out)
 
@@ -1042,7 +1256,7 @@ class Engine:
     def _map(self, map_id: str) -> MapEntry:
         m = self.maps.get(map_id)
         if m is None:
-            raise UnknownMap(map_id, sorted(self.maps))
+            raise UnknownMap(map_id, heapq.nsmallest(UnknownMap.SHOWN, self.maps), len(self.maps))
         return m
 
     def _task(self, agent: str) -> AgentTask:
@@ -1074,6 +1288,13 @@ class Engine:
     def _new_decision(self) -> int:
         self._next_decision += 1
         return self._next_decision - 1
+
+
+def _remove(names: list[str], name: str) -> None:
+    """Remove ``name`` from the sorted list ``names`` (if there)."""
+    i = bisect.bisect_left(names, name)
+    if i < len(names) and names[i] == name:
+        del names[i]
 
 
 def _moved_on(pending: list[Pending]) -> list[bool]:
