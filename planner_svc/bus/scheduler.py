@@ -1,0 +1,222 @@
+"""Which planning job runs next: bounded queues and fair order (issue 15).  Pure: no zenoh, no
+threads, no clock; the service calls it under its engine lock and tells it how long jobs took.
+
+Theory of operation
+-------------------
+Every :class:`~planner_svc.messages.StartPlan` the engine emits becomes a :class:`Ticket`
+(:meth:`Scheduler.push`).  A worker asks :meth:`Scheduler.pop` for the next one and reports
+:meth:`Scheduler.finish` with the job's cost (seconds of work, measured by the caller).
+
+**Order.**  Two classes: *urgent* jobs (someone waits for them: a fresh ``assign``, a ``next``
+whose plan no longer holds, a decision to ``answer``) before *background* ones (``update`` and
+``refresh`` replans after knowledge changed).  Within a class, start-time fair queueing over
+maps, then over the agents of the chosen map: each map and each agent carries the work it
+has used (its *tag*); the map with the smallest tag among those with queued jobs goes first,
+and within it the agent with the smallest tag, and within an agent its jobs in arrival order.
+A key that was idle is raised to the *virtual time* (the tag of the last key served) when it
+queues again, so a newcomer neither waits behind others' backlog nor, for having been idle,
+gets the pool to itself.  So one agent's (or one map's) heavy plans cannot starve another's
+fresh assign: it waits at most for a running job to end, never for the backlog.  Ties break on
+the key's name and the ticket's arrival number (no hashing decides anything).
+
+**Bounds** (:meth:`Scheduler.admit`, called by the service *before* it applies a request):
+``max_queued_jobs`` jobs waiting in total (a fresh assign is refused beyond it) and
+``max_jobs_per_agent`` jobs queued or running per agent (cancelled ones still count until their
+worker returns: an agent cannot pile up work faster than cancellation takes it away).  Both
+refusals are :class:`~planner_svc.errors.LimitExceeded`.  Superseded jobs are not queued behind
+the new one: :meth:`Scheduler.reap` removes every queued job the engine no longer wants and
+names the running ones to stop.
+
+Memory: a ticket per queued or running job, and a tag per map and agent with work queued or
+running, or used recently (idle keys at or behind the virtual time are forgotten, and at most
+:data:`IDLE_TAGS` idle keys are kept).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from planner_svc.errors import InternalError, LimitExceeded
+
+URGENT_REASONS = frozenset({"assign", "next", "answer"})
+"""Job reasons that somebody waits for (the rest, ``update`` and ``refresh``, are background)."""
+IDLE_TAGS = 4096
+"""At most this many idle maps and agents keep their tags (the oldest are forgotten first)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Ticket:
+    """A job waiting or running: its engine id, agent, map, class and arrival number."""
+
+    job: int
+    agent: str
+    map: str
+    urgent: bool
+    seq: int
+
+
+class _Tags:
+    """Work used per key (start-time fair queueing tags) with the virtual time."""
+
+    def __init__(self) -> None:
+        self.used: dict[str, float] = {}
+        self.busy: dict[str, int] = {}  # key -> tickets queued or running
+        self.vtime = 0.0
+
+    def join(self, key: str) -> None:
+        if self.busy.get(key, 0) == 0:
+            self.used[key] = max(self.used.get(key, 0.0), self.vtime)
+        self.busy[key] = self.busy.get(key, 0) + 1
+
+    def served(self, key: str) -> None:
+        self.vtime = max(self.vtime, self.used.get(key, 0.0))
+
+    def leave(self, key: str, cost: float) -> None:
+        self.used[key] = self.used.get(key, self.vtime) + cost
+        n = self.busy.get(key, 0) - 1
+        if n > 0:
+            self.busy[key] = n
+            return
+        self.busy.pop(key, None)
+        if self.used[key] <= self.vtime:
+            del self.used[key]  # it would be raised to the virtual time anyway
+        elif len(self.used) - len(self.busy) > IDLE_TAGS:
+            self._forget()
+
+    def _forget(self) -> None:
+        idle = sorted((u, k) for k, u in self.used.items() if k not in self.busy)
+        for _, k in idle[: len(idle) - IDLE_TAGS]:
+            del self.used[k]
+
+    def tag(self, key: str) -> float:
+        return self.used.get(key, self.vtime)
+
+
+class Scheduler:
+    """Bounded, fair job queue (module doc).  ``max_queued_jobs`` and ``max_jobs_per_agent``
+    are the bounds of the README's table of limits (``serve --max-queued-jobs``,
+    ``--max-jobs-per-agent``)."""
+
+    def __init__(self, max_queued_jobs: int = 256, max_jobs_per_agent: int = 4) -> None:
+        if max_queued_jobs < 1 or max_jobs_per_agent < 1:
+            raise InternalError("the scheduler's bounds must be at least 1")
+        self.max_queued_jobs = max_queued_jobs
+        self.max_jobs_per_agent = max_jobs_per_agent
+        self._queues: dict[bool, dict[str, dict[str, deque[Ticket]]]] = {True: {}, False: {}}
+        self._queued: dict[int, Ticket] = {}
+        self._running: dict[int, Ticket] = {}
+        self._per_agent: dict[str, int] = {}  # queued + running
+        self._maps = _Tags()
+        self._agents = _Tags()
+        self._seq = 0
+        self.refused = 0
+
+    # ------------------------------------------------------------------ bounds
+
+    def admit(self, agent: str, fresh: bool) -> None:
+        """Raise :class:`LimitExceeded` if a request of ``agent`` may not start more work now:
+        ``fresh`` (a new task: it will need a job) while ``max_queued_jobs`` jobs wait, or
+        while the agent has ``max_jobs_per_agent`` jobs queued or running."""
+        mine = self._per_agent.get(agent, 0)
+        if mine >= self.max_jobs_per_agent:
+            self.refused += 1
+            raise LimitExceeded(
+                "max_jobs_per_agent", mine + 1, self.max_jobs_per_agent, f"planning jobs of agent {agent!r}"
+            )
+        if fresh and len(self._queued) >= self.max_queued_jobs:
+            self.refused += 1
+            raise LimitExceeded("max_queued_jobs", len(self._queued) + 1, self.max_queued_jobs, "jobs waiting")
+
+    # ------------------------------------------------------------------ queue
+
+    def push(self, job: int, agent: str, map_id: str, reason: str) -> Ticket:
+        """Queue job ``job`` (its reason decides its class); returns its ticket."""
+        if job in self._queued or job in self._running:
+            raise InternalError(f"job {job} is queued already")
+        self._seq += 1
+        t = Ticket(job, agent, map_id, reason in URGENT_REASONS, self._seq)
+        self._queues[t.urgent].setdefault(map_id, {}).setdefault(agent, deque()).append(t)
+        self._queued[job] = t
+        self._per_agent[agent] = self._per_agent.get(agent, 0) + 1
+        self._maps.join(map_id)
+        self._agents.join(agent)
+        return t
+
+    def pop(self) -> Ticket | None:
+        """The next job to run (module doc), now counted as running; ``None``: nothing waits."""
+        for urgent in (True, False):
+            maps = self._queues[urgent]
+            if not maps:
+                continue
+            m = min(maps, key=lambda k: (self._maps.tag(k), k))
+            agents = maps[m]
+            a = min(agents, key=lambda k: (self._agents.tag(k), k))
+            t = agents[a].popleft()
+            if not agents[a]:
+                del agents[a]
+                if not agents:
+                    del maps[m]
+            del self._queued[t.job]
+            self._running[t.job] = t
+            self._maps.served(m)
+            self._agents.served(a)
+            return t
+        return None
+
+    def finish(self, job: int, cost: float) -> None:
+        """Job ``job`` (running) has returned after ``cost`` seconds of work."""
+        t = self._running.pop(job, None)
+        if t is None:
+            raise InternalError(f"job {job} is not running")
+        self._release(t, max(cost, 0.0))
+
+    def reap(self, wanted: Callable[[int], bool]) -> tuple[list[int], list[int]]:
+        """Remove every queued job for which ``wanted(job)`` is false; returns ``(removed,
+        running)``: the removed queued jobs and the running jobs that are not wanted (the
+        caller stops those; they stay counted until :meth:`finish`), each in job order."""
+        removed = sorted(j for j in self._queued if not wanted(j))
+        for j in removed:
+            t = self._queued.pop(j)
+            agents = self._queues[t.urgent][t.map]
+            q = agents[t.agent]
+            q.remove(t)
+            if not q:
+                del agents[t.agent]
+                if not agents:
+                    del self._queues[t.urgent][t.map]
+            self._release(t, 0.0)
+        running = sorted(j for j in self._running if not wanted(j))
+        return removed, running
+
+    def drain(self) -> list[int]:
+        """Remove every queued job (the service is stopping); returns them in job order."""
+        return self.reap(lambda _j: False)[0]
+
+    def _release(self, t: Ticket, cost: float) -> None:
+        n = self._per_agent[t.agent] - 1
+        if n:
+            self._per_agent[t.agent] = n
+        else:
+            del self._per_agent[t.agent]
+        self._maps.leave(t.map, cost)
+        self._agents.leave(t.agent, cost)
+
+    # ------------------------------------------------------------------ what the status shows
+
+    @property
+    def queued(self) -> int:
+        return len(self._queued)
+
+    @property
+    def running(self) -> list[int]:
+        return sorted(self._running)
+
+    def jobs_of(self, agent: str) -> int:
+        """Jobs of ``agent`` queued or running."""
+        return self._per_agent.get(agent, 0)
+
+    def tags(self) -> int:
+        """Tags held (maps and agents): bounded (module doc)."""
+        return len(self._maps.used) + len(self._agents.used)
