@@ -373,7 +373,10 @@ class ServiceStatus(_Answer, frozen=True, tag="status"):
     """Answer to a get on the status key: health plus the engine's :class:`FleetStatus`.
 
     Replicas (:mod:`planner_svc.bus.service`) also say their ``role``, the ``leader`` they
-    follow (or are), the leader's ``term`` and the last event ``log_seq`` they applied."""
+    follow (or are), the leader's ``term`` and the last event ``log_seq`` they applied.
+    Scheduling (issue 15): planning jobs ``queued_jobs`` and ``running_jobs`` (cancelled ones
+    included until they return), requests ``refused`` by a service bound (``limit_exceeded``)
+    and liveliness tokens ``live_ignored`` over ``max_live_agents``."""
 
     service: str
     software: str
@@ -387,6 +390,10 @@ class ServiceStatus(_Answer, frozen=True, tag="status"):
     leader: str | None = None
     term: int = 0
     log_seq: int = 0
+    queued_jobs: int = 0
+    running_jobs: int = 0
+    refused: int = 0
+    live_ignored: int = 0
 
 
 class MapDocument(_Answer, frozen=True, tag="map"):

@@ -57,7 +57,7 @@ from planner_svc import __version__, _jit
 from planner_svc.bus.client import PlannerClient, map_document, status, wait_for_service
 from planner_svc.bus.config import close_session, describe, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
-from planner_svc.bus.service import PlannerService
+from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.cliutil import Parser, UsageError, output_dir, run
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
@@ -231,6 +231,7 @@ def serve_parser() -> argparse.ArgumentParser:
         help="run as one replica of a replicated service (active/standby; give each a --service-id)",
     )
     ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
+    _limit_args(ap)
     _record_args(ap, env_default=True)
     ap.add_argument(
         "--resume",
@@ -238,6 +239,66 @@ def serve_parser() -> argparse.ArgumentParser:
         help="continue the run recorded in the --record directory: rebuild the state by replaying it",
     )
     return ap
+
+
+def _limit_args(ap: argparse.ArgumentParser) -> None:
+    """The service's bounds (README, "Limits"; :class:`ServiceLimits`)."""
+    d = ServiceLimits()
+    g = ap.add_argument_group("limits (README: Limits)")
+    g.add_argument(
+        "--max-queued-jobs",
+        type=int,
+        default=d.max_queued_jobs,
+        help=f"planning jobs waiting; a fresh assign beyond is refused (default {d.max_queued_jobs})",
+    )
+    g.add_argument(
+        "--max-jobs-per-agent",
+        type=int,
+        default=d.max_jobs_per_agent,
+        help=f"one agent's jobs queued or running (default {d.max_jobs_per_agent})",
+    )
+    g.add_argument(
+        "--max-payload-bytes",
+        type=int,
+        default=d.max_payload_bytes,
+        help=f"largest request or report payload, checked before decoding (default {d.max_payload_bytes})",
+    )
+    g.add_argument(
+        "--max-live-agents",
+        type=int,
+        default=d.max_live_agents,
+        help=f"agents' liveliness tokens tracked (default {d.max_live_agents})",
+    )
+    g.add_argument(
+        "--max-queued-voi",
+        type=int,
+        default=d.max_queued_voi,
+        help=f"value-of-information requests waiting (default {d.max_queued_voi})",
+    )
+    g.add_argument(
+        "--status-share",
+        type=float,
+        default=d.status_share,
+        help=f"largest share of the engine's time spent on status requests (default {d.status_share})",
+    )
+    g.add_argument(
+        "--stop-timeout",
+        type=float,
+        default=d.stop_timeout,
+        help=f"seconds a stop waits for running jobs after cancelling them (default {d.stop_timeout})",
+    )
+
+
+def _limits(args: argparse.Namespace) -> ServiceLimits:
+    return ServiceLimits(
+        max_queued_jobs=args.max_queued_jobs,
+        max_jobs_per_agent=args.max_jobs_per_agent,
+        max_payload_bytes=args.max_payload_bytes,
+        max_live_agents=args.max_live_agents,
+        max_queued_voi=args.max_queued_voi,
+        status_share=args.status_share,
+        stop_timeout=args.stop_timeout,
+    ).check()
 
 
 def _resume(directory: str | None, args: argparse.Namespace, config: EngineConfig) -> ResumePoint | None:
@@ -303,6 +364,7 @@ def _serve(argv: list[str]) -> int:
 
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
+    limits = _limits(args)
     maps = load_maps(args.map, not args.no_examples, args)
     cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
     engine = Engine(EngineConfig(args.planner, args.budget, args.max_budget, objective=args.objective))
@@ -331,6 +393,7 @@ def _serve(argv: list[str]) -> int:
             workers=args.workers,
             service_id=args.service_id,
             replicate=args.replicate,
+            limits=limits,
         )
         try:
             if point is None:

@@ -11,12 +11,15 @@ Every :class:`~planner_svc.messages.StartPlan` the engine emits becomes a :class
 whose plan no longer holds, a decision to ``answer``) before *background* ones (``update`` and
 ``refresh`` replans after knowledge changed).  Within a class, start-time fair queueing over
 maps, then over the agents of the chosen map: each map and each agent carries the work it
-has used (its *tag*); the map with the smallest tag among those with queued jobs goes first,
-and within it the agent with the smallest tag, and within an agent its jobs in arrival order.
+has used (its *tag*, charged when a job ends); the map with the smallest tag among those with
+queued jobs goes first (on a tie, the one with fewer jobs running), and within it the agent
+chosen the same way, and within an agent its jobs in arrival order.
 A key that was idle is raised to the *virtual time* (the tag of the last key served) when it
 queues again, so a newcomer neither waits behind others' backlog nor, for having been idle,
-gets the pool to itself.  So one agent's (or one map's) heavy plans cannot starve another's
-fresh assign: it waits at most for a running job to end, never for the backlog.  Ties break on
+gets the pool to itself.  So one agent's heavy plans cannot starve another agent's fresh
+assign, nor one map's those of another map: it waits at most for a running job to end, never
+for the backlog.  (Many distinct agents on *one* map, each with one job, are served in turn:
+nothing tells their jobs apart before they run.)  Ties break on
 the key's name and the ticket's arrival number (no hashing decides anything).
 
 **Bounds** (:meth:`Scheduler.admit`, called by the service *before* it applies a request):
@@ -63,6 +66,7 @@ class _Tags:
     def __init__(self) -> None:
         self.used: dict[str, float] = {}
         self.busy: dict[str, int] = {}  # key -> tickets queued or running
+        self.running: dict[str, int] = {}  # key -> tickets running
         self.vtime = 0.0
 
     def join(self, key: str) -> None:
@@ -72,8 +76,15 @@ class _Tags:
 
     def served(self, key: str) -> None:
         self.vtime = max(self.vtime, self.used.get(key, 0.0))
+        self.running[key] = self.running.get(key, 0) + 1
 
-    def leave(self, key: str, cost: float) -> None:
+    def leave(self, key: str, cost: float, ran: bool) -> None:
+        if ran:
+            r = self.running[key] - 1
+            if r:
+                self.running[key] = r
+            else:
+                del self.running[key]
         self.used[key] = self.used.get(key, self.vtime) + cost
         n = self.busy.get(key, 0) - 1
         if n > 0:
@@ -90,8 +101,10 @@ class _Tags:
         for _, k in idle[: len(idle) - IDLE_TAGS]:
             del self.used[k]
 
-    def tag(self, key: str) -> float:
-        return self.used.get(key, self.vtime)
+    def order(self, key: str) -> tuple[float, int, str]:
+        """Who goes first: the least work used, then the fewest jobs running (a running job's
+        cost is charged when it ends), then the name."""
+        return self.used.get(key, self.vtime), self.running.get(key, 0), key
 
 
 class Scheduler:
@@ -127,7 +140,9 @@ class Scheduler:
             )
         if fresh and len(self._queued) >= self.max_queued_jobs:
             self.refused += 1
-            raise LimitExceeded("max_queued_jobs", len(self._queued) + 1, self.max_queued_jobs, "jobs waiting")
+            raise LimitExceeded(
+                "max_queued_jobs", len(self._queued) + 1, self.max_queued_jobs, "jobs waiting"
+            )
 
     # ------------------------------------------------------------------ queue
 
@@ -150,9 +165,9 @@ class Scheduler:
             maps = self._queues[urgent]
             if not maps:
                 continue
-            m = min(maps, key=lambda k: (self._maps.tag(k), k))
+            m = min(maps, key=self._maps.order)
             agents = maps[m]
-            a = min(agents, key=lambda k: (self._agents.tag(k), k))
+            a = min(agents, key=self._agents.order)
             t = agents[a].popleft()
             if not agents[a]:
                 del agents[a]
@@ -170,7 +185,7 @@ class Scheduler:
         t = self._running.pop(job, None)
         if t is None:
             raise InternalError(f"job {job} is not running")
-        self._release(t, max(cost, 0.0))
+        self._release(t, max(cost, 0.0), True)
 
     def reap(self, wanted: Callable[[int], bool]) -> tuple[list[int], list[int]]:
         """Remove every queued job for which ``wanted(job)`` is false; returns ``(removed,
@@ -186,7 +201,7 @@ class Scheduler:
                 del agents[t.agent]
                 if not agents:
                     del self._queues[t.urgent][t.map]
-            self._release(t, 0.0)
+            self._release(t, 0.0, False)
         running = sorted(j for j in self._running if not wanted(j))
         return removed, running
 
@@ -194,14 +209,14 @@ class Scheduler:
         """Remove every queued job (the service is stopping); returns them in job order."""
         return self.reap(lambda _j: False)[0]
 
-    def _release(self, t: Ticket, cost: float) -> None:
+    def _release(self, t: Ticket, cost: float, ran: bool) -> None:
         n = self._per_agent[t.agent] - 1
         if n:
             self._per_agent[t.agent] = n
         else:
             del self._per_agent[t.agent]
-        self._maps.leave(t.map, cost)
-        self._agents.leave(t.agent, cost)
+        self._maps.leave(t.map, cost, ran)
+        self._agents.leave(t.agent, cost, ran)
 
     # ------------------------------------------------------------------ what the status shows
 

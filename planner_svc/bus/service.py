@@ -62,10 +62,11 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any, Literal, cast
 
 import msgspec
@@ -73,8 +74,10 @@ import zenoh
 
 from planner_svc import __version__
 from planner_svc.errors import (
+    Cancelled,
     InternalError,
     InvalidRequest,
+    LimitExceeded,
     PlannerError,
     RefusedEntry,
     ServiceError,
@@ -91,11 +94,13 @@ from planner_svc.messages import (
     REPLICA_DECODER,
     REPORT_DECODER,
     TASK_DECODER,
+    AssignTask,
     ErrorReply,
     Event,
     Inbound,
     Logged,
     MapLoaded,
+    NextAction,
     Notice,
     Output,
     PlanDone,
@@ -115,10 +120,12 @@ from planner_svc.messages import (
 )
 from planner_svc.model.spec import MapSpec
 from planner_svc.names import escape
+from planner_svc.planning.base import CancelFlag
 from planner_svc.record.format import CANONICAL
 
 from .keys import DEFAULT_PREFIX, Keys
 from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
+from .scheduler import Scheduler
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -134,6 +141,50 @@ def _implausible(entry: ReplicaEntry, last: int, replicas: set[str]) -> str | No
     if entry.seq > last + MAX_AHEAD:
         return f"log entry {entry.seq} is more than {MAX_AHEAD} past the last one ({last})"
     return None
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceLimits:
+    """The service's own bounds (the README's table of limits; each a ``serve`` flag).
+
+    - ``max_queued_jobs``: planning jobs waiting for a worker; a fresh assign beyond it is
+      refused (:class:`~planner_svc.bus.scheduler.Scheduler`).
+    - ``max_jobs_per_agent``: one agent's jobs queued or running (cancelled ones count until
+      their worker returns); its assign or next beyond it is refused.
+    - ``max_payload_bytes``: a request or report payload larger than this is refused before
+      it is decoded.
+    - ``max_live_agents``: agents' liveliness tokens tracked (more are ignored and counted).
+    - ``max_queued_voi``: value-of-information requests waiting for their worker.
+    - ``status_share``: the largest share of time that status requests may hold the engine
+      lock: a status that took ``c`` seconds to compute is re-sent as it is to requests that
+      come within ``c / status_share`` seconds of it (a 37 ms status of 10,000 agents at most
+      every 0.37 s with 0.1; a 50 us one stays fresh to within 0.5 ms).
+    - ``stop_timeout``: seconds :meth:`PlannerService.close` waits for running jobs after it
+      asked them to stop; a job still running then is abandoned (it is a daemon thread).
+    """
+
+    max_queued_jobs: int = 256
+    max_jobs_per_agent: int = 4
+    max_payload_bytes: int = 65_536
+    max_live_agents: int = 10_000
+    max_queued_voi: int = 8
+    status_share: float = 0.1
+    stop_timeout: float = 5.0
+
+    def check(self) -> ServiceLimits:
+        """Raise :class:`InvalidRequest` for a bound that cannot work; returns ``self``."""
+        for name in (
+            "max_queued_jobs",
+            "max_jobs_per_agent",
+            "max_payload_bytes",
+            "max_live_agents",
+            "max_queued_voi",
+        ):
+            if getattr(self, name) < 1:
+                raise InvalidRequest(f"{name} must be at least 1")
+        if not (0 < self.status_share <= 1 and 0 <= self.stop_timeout <= 3600):
+            raise InvalidRequest("need 0 < status_share <= 1 and 0 <= stop_timeout <= 3600")
+        return self
 
 
 Recorder = Callable[[Event, list[Output]], None]
@@ -192,6 +243,7 @@ class PlannerService:
         replicate: bool = False,
         replica_timeout: float = 2.0,
         join_timeout: float = 10.0,
+        limits: ServiceLimits | None = None,
     ) -> None:
         self.session = session
         self.engine = engine or Engine()
@@ -205,7 +257,10 @@ class PlannerService:
         self.replicate = replicate
         self.replica_timeout = replica_timeout
         self.join_timeout = join_timeout
+        self.limits = (limits or ServiceLimits()).check()
         self.malformed = 0
+        self.refused = 0  # requests refused by a service bound (LimitExceeded) before the engine
+        self.live_ignored = 0  # liveliness tokens over max_live_agents
         self.role: Role = "single"
         self.term = 0
         self.leader: str | None = None
@@ -214,8 +269,17 @@ class PlannerService:
         self._deciding = threading.Lock()  # decide jobs, one at a time (PlanJob.needs_exclusive)
         self._queries: dict[int, tuple[zenoh.Query, str]] = {}
         self._rid = itertools.count(1)
-        self._pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="planner-job")
-        self._voi_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner-voi")
+        # planning jobs (module doc, "Scheduling and cancellation"): all under self._lock
+        self._sched = Scheduler(self.limits.max_queued_jobs, self.limits.max_jobs_per_agent)
+        self._work = threading.Condition(self._lock)
+        self._queued_jobs: dict[int, PlanJob] = {}
+        self._flags: dict[int, CancelFlag] = {}  # running jobs' cancels
+        self._cancelled: set[int] = set()  # running jobs whose cancelled PlanFinished was applied
+        self._working = False
+        self._workers: list[threading.Thread] = []
+        self._voi: queue.Queue[Callable[[], None] | None] = queue.Queue(self.limits.max_queued_voi)
+        self._voi_worker: threading.Thread | None = None
+        self._status_cache: tuple[float, ServiceStatus, bytes] | None = None
         self._state = "new"
         self._entities: list[Any] = []
         self._agent_entities: list[Any] = []
@@ -264,6 +328,7 @@ class PlannerService:
         except zenoh.ZError as exc:
             raise Unavailable(f"cannot declare the service's key expressions: {exc}") from None
         self._state = "serving"
+        self._start_workers()
         if not self.replicate:
             self._serve_agents()
             return self
@@ -271,6 +336,18 @@ class PlannerService:
         self._applier.start()
         self._join()
         return self
+
+    def _start_workers(self) -> None:
+        """The planning workers and the value-of-information worker: daemon threads, so that
+        a job that ignores its cancel cannot keep the process alive after :meth:`close`."""
+        with self._lock:
+            self._working = True
+        for i in range(self.workers):
+            w = threading.Thread(target=self._work_loop, name=f"planner-job-{i}", daemon=True)
+            w.start()
+            self._workers.append(w)
+        self._voi_worker = threading.Thread(target=self._voi_loop, name="planner-voi", daemon=True)
+        self._voi_worker.start()
 
     def _serve_agents(self) -> None:
         """Declare the agents' queryables, unless :meth:`close` has begun."""
@@ -313,9 +390,27 @@ class PlannerService:
         with self._inbox.cv:
             self._inbox.cv.notify_all()
         if self._applier is not None:
-            self._applier.join(timeout=30)
-        self._pool.shutdown(wait=True, cancel_futures=True)
-        self._voi_pool.shutdown(wait=True, cancel_futures=True)
+            self._applier.join(timeout=self.limits.stop_timeout)
+        with self._lock:  # queued jobs never start; running ones are asked to stop
+            self._working = False
+            for j in self._sched.drain():
+                self._queued_jobs.pop(j, None)
+            for flag in self._flags.values():
+                flag.set()
+            self._work.notify_all()
+        end = time.monotonic() + self.limits.stop_timeout
+        with contextlib.suppress(queue.Full):
+            self._voi.put_nowait(None)
+        for w in (*self._workers, self._voi_worker):
+            if w is not None:
+                w.join(max(0.0, end - time.monotonic()))
+        alive = [w.name for w in (*self._workers, self._voi_worker) if w is not None and w.is_alive()]
+        if alive:
+            log.warning(
+                "still running %s s after the stop: %s (abandoned)",
+                self.limits.stop_timeout,
+                ", ".join(alive),
+            )
         with self._lock:
             stopping = error_reply(Unavailable("the planner service is stopping"))
             for rid in sorted(self._queries):
@@ -353,8 +448,9 @@ class PlannerService:
         self, event: Event, outcome: JobResult | None = None, query: tuple[zenoh.Query, str] | None = None
     ) -> list[Output]:
         """Apply ``event`` under the engine lock, replicate it (leader), dispatch its outputs,
-        start its jobs.  A follower refuses (its engine follows the leader's log)."""
-        jobs: list[PlanJob] = []
+        queue its jobs and stop the jobs it made unwanted.  A follower refuses (its engine
+        follows the leader's log).  A request (``query`` given) over a scheduling bound is
+        answered ``limit_exceeded`` and never reaches the engine (module doc)."""
         with self._lock:
             if query is not None and self._state != "serving":  # close() has answered the others
                 self._send(query[0], query[1], error_reply(Unavailable("the planner service is stopping")))
@@ -363,37 +459,82 @@ class PlannerService:
                 if query is not None:
                     self._send(query[0], query[1], error_reply(Unavailable("this replica is not the leader")))
                 return []
-            if query is not None and isinstance(event, Inbound) and event.rid is not None:
-                self._queries[event.rid] = query
-            outs = self.engine.apply(event, outcome)
-            if self.role == "leader":
-                self._replicate(event)
-            wire = None
-            rec = self.recorder
-            if rec is not None and getattr(rec, "takes_answers", False):  # (encoded once, for both)
-                wire = [CANONICAL.encode(o.answer) if type(o) is SendReply else None for o in outs]
-                cast(Any, rec)(event, outs, wire)
-            elif rec is not None:
-                rec(event, outs)
-            for i, o in enumerate(outs):  # answers first: a reply never waits for publications
-                if isinstance(o, SendReply):
-                    self._dispatch(o, jobs, None if wire is None else wire[i])
-            for o in outs:
-                if not isinstance(o, SendReply):
-                    self._dispatch(o, jobs)
-        if jobs:
-            self._start_jobs(jobs)
+            if query is not None and isinstance(event, Inbound):
+                try:
+                    self._admit(event)
+                except LimitExceeded as exc:
+                    self.refused += 1
+                    log.warning("refused a request of %s: %s", escape(event.agent), exc.message)
+                    self._send(query[0], query[1], error_reply(exc, event.agent))
+                    return []
+                if event.rid is not None:
+                    self._queries[event.rid] = query
+            outs = self._apply(event, outcome)
+            self._reap()
         return outs
 
-    def _start_jobs(self, jobs: list[PlanJob]) -> None:
-        for job in jobs:
-            if self._state != "serving":
-                continue  # stopping: its waiting requests are answered by close()
-            with contextlib.suppress(RuntimeError):  # the pool shut down meanwhile
-                self._pool.submit(self._run, job)
+    def _admit(self, event: Inbound) -> None:
+        """Raise :class:`LimitExceeded` if ``event`` may not start more planning now (lock held)."""
+        req = event.request
+        if isinstance(req, AssignTask):
+            self._sched.admit(event.agent, fresh=True)
+        elif isinstance(req, NextAction):
+            self._sched.admit(event.agent, fresh=False)
 
-    def _dispatch(self, o: Output, jobs: list[PlanJob], data: bytes | None = None) -> None:
-        """Act on one output (``data``: a reply's answer, encoded already)."""
+    def _apply(self, event: Event, outcome: JobResult | None = None) -> list[Output]:
+        """Apply, replicate, record and dispatch one event (lock held)."""
+        outs = self.engine.apply(event, outcome)
+        if self.role == "leader":
+            self._replicate(event)
+        wire = None
+        rec = self.recorder
+        if rec is not None and getattr(rec, "takes_answers", False):  # (encoded once, for both)
+            wire = [CANONICAL.encode(o.answer) if type(o) is SendReply else None for o in outs]
+            cast(Any, rec)(event, outs, wire)
+        elif rec is not None:
+            rec(event, outs)
+        for i, o in enumerate(outs):  # answers first: a reply never waits for publications
+            if isinstance(o, SendReply):
+                self._dispatch(o, None if wire is None else wire[i])
+        for o in outs:
+            if not isinstance(o, SendReply):
+                self._dispatch(o)
+        return outs
+
+    def _reap(self) -> None:
+        """Stop every job the engine no longer wants (lock held): a queued one never starts, a
+        running one has its flag set; for each, ``PlanFinished(cancelled=True)`` is applied
+        (an event: recorded and replicated, so a replay knows it never ran)."""
+        while True:
+            removed, running = self._sched.reap(self.engine.wanted)
+            running = [j for j in running if j not in self._cancelled]
+            if not removed and not running:
+                return
+            for j in removed:
+                self._queued_jobs.pop(j, None)
+            for j in running:
+                self._flags[j].set()
+                self._cancelled.add(j)
+            for j in sorted((*removed, *running)):
+                self._apply(PlanFinished(self.clock(), j, cancelled=True))
+
+    def _start_jobs(self, jobs: list[PlanJob]) -> None:
+        """Queue ``jobs`` (announced earlier: a promotion or a resume runs them again)."""
+        with self._lock:
+            for job in jobs:
+                task = self.engine.tasks.get(job.agent)
+                self._queue(job, "" if task is None else task.map_id)
+            self._reap()
+
+    def _queue(self, job: PlanJob, map_id: str) -> None:
+        if self._state != "serving" or not self._working:
+            return  # stopping: its waiting requests are answered by close()
+        self._sched.push(job.job, job.agent, map_id, job.reason)
+        self._queued_jobs[job.job] = job
+        self._work.notify()
+
+    def _dispatch(self, o: Output, data: bytes | None = None) -> None:
+        """Act on one output (``data``: a reply's answer, encoded already; lock held)."""
         if isinstance(o, SendReply):
             held = self._queries.pop(o.rid, None)
             if held is not None:
@@ -403,22 +544,49 @@ class PlannerService:
         elif isinstance(o, SendKnowledge):
             self._put(self.keys.knowledge(o.update.map), o.update)
         elif isinstance(o, StartPlan):
-            jobs.append(self.engine.job(o.job))
+            self._queue(self.engine.job(o.job), o.map)
         elif isinstance(o, Logged):
             log.info("%s: %s", o.code, o.message)
         elif isinstance(o, PlanDone) and not o.used:
             log.debug("plan %s for %s not used: %s", o.summary.plan, o.agent, o.note)
 
-    def _run(self, job: PlanJob) -> None:
-        try:
-            if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
-                with self._deciding:
-                    result = job.run()
-            else:
-                result = job.run()
-            self.submit(PlanFinished(self.clock(), job.job), result)
-        except Exception:  # a bug: keep the worker and the service alive, and say so
-            log.exception("planning job %s failed", job.job)
+    def _work_loop(self) -> None:
+        """A planning worker: the scheduler's next job, run with its cancel flag; its result
+        is applied unless the job was cancelled meanwhile (or the service is stopping)."""
+        while True:
+            with self._lock:
+                ticket = self._sched.pop() if self._working else None
+                while ticket is None and self._working:
+                    self._work.wait()
+                    ticket = self._sched.pop() if self._working else None
+                if ticket is None:
+                    return
+                job = self._queued_jobs.pop(ticket.job)
+                flag = self._flags[ticket.job] = CancelFlag()
+            t0 = time.monotonic()
+            result = self._run(job, flag)
+            cost = time.monotonic() - t0
+            with self._lock:
+                self._sched.finish(ticket.job, cost)
+                del self._flags[ticket.job]
+                if ticket.job in self._cancelled:
+                    self._cancelled.discard(ticket.job)
+                    continue
+                if self.role not in ("single", "leader") or (
+                    self._state != "serving" and isinstance(result, Cancelled)
+                ):
+                    continue  # stopped by close(): announced, never finished (a resume runs it again)
+                try:
+                    self._apply(PlanFinished(self.clock(), ticket.job), result)
+                    self._reap()
+                except Exception:  # a bug: keep the worker and the service alive, and say so
+                    log.exception("planning job %s failed", ticket.job)
+
+    def _run(self, job: PlanJob, flag: CancelFlag) -> JobResult:
+        if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
+            with self._deciding:
+                return job.run(flag)
+        return job.run(flag)
 
     def _send(self, q: zenoh.Query, key: str, answer: msgspec.Struct, data: bytes | None = None) -> None:
         """Answer ``q`` with ``answer`` (``data``: its JSON, if encoded already) and end it."""
@@ -458,6 +626,7 @@ class PlannerService:
                 raise Unavailable("the planner service is stopping")
             payload = q.payload
             data = None if payload is None else payload.to_bytes()
+            self._check_size(data, f"{op} request")
             try:
                 req = decoder.decode(data) if data else None
             except msgspec.DecodeError:
@@ -467,10 +636,20 @@ class PlannerService:
         except PlannerError as exc:
             if exc.code == "malformed":
                 self.malformed += 1
+            elif isinstance(exc, LimitExceeded):
+                self.refused += 1
             self._send(q, key, error_reply(exc, agent))
             return
         rid = next(self._rid)
         self.submit(Inbound(self.clock(), agent, req, rid), query=(q, reply_key))
+
+    def _check_size(self, data: bytes | None, what: str) -> None:
+        """Refuse a payload over ``max_payload_bytes`` before anything decodes it."""
+        n = 0 if data is None else len(data)
+        if n > self.limits.max_payload_bytes:
+            raise LimitExceeded(
+                "max_payload_bytes", n, self.limits.max_payload_bytes, f"{what} payload bytes"
+            )
 
     def _on_task(self, q: zenoh.Query) -> None:
         self._request(q, "task", TASK_DECODER)
@@ -486,9 +665,14 @@ class PlannerService:
             log.warning("report on %s ignored: %s", escape(key[:200]), exc.message)
             return
         try:
-            req = decode(REPORT_DECODER, sample.payload.to_bytes(), f"report from {agent!r}")
+            data = sample.payload.to_bytes()
+            self._check_size(data, "report")
+            req = decode(REPORT_DECODER, data, f"report from {agent!r}")
         except PlannerError as exc:
-            self.malformed += 1
+            if isinstance(exc, LimitExceeded):
+                self.refused += 1
+            else:
+                self.malformed += 1
             if self.role in ("single", "leader"):
                 self._put(self.keys.updates(agent), Notice(exc.code, exc.message, agent))
             return
@@ -502,9 +686,20 @@ class PlannerService:
         self.submit(Inbound(self.clock(), agent, req))
 
     def _on_status(self, q: zenoh.Query) -> None:
+        """The status; re-sent as computed last if that was less than its cost divided by
+        ``status_share`` ago (a flood of status requests holds the engine lock at most that
+        share of the time)."""
+        now = time.monotonic()
+        cached = self._status_cache
+        if cached is not None and now < cached[0] and self._state == "serving":
+            self._send(q, self.keys.status, cached[1], cached[2])
+            return
         with self._lock:
+            t0 = time.monotonic()
             fleet = self.engine.status()
             role, leader, term = self.role, self.leader, self.term
+            queued, running = self._sched.queued, len(self._sched.running)
+            cost = time.monotonic() - t0
         status = ServiceStatus(
             service=self.service_id,
             software=__version__,
@@ -518,8 +713,14 @@ class PlannerService:
             leader=leader,
             term=term,
             log_seq=self.log.last,
+            queued_jobs=queued,
+            running_jobs=running,
+            refused=self.refused,
+            live_ignored=self.live_ignored,
         )
-        self._send(q, self.keys.status, status)
+        data = encode(status)
+        self._status_cache = (now + cost / self.limits.status_share, status, data)
+        self._send(q, self.keys.status, status, data)
 
     def _on_knowledge(self, q: zenoh.Query) -> None:
         self._lookup(q, lambda m: self.engine.knowledge_snapshot(m), self.keys.knowledge)
@@ -563,10 +764,31 @@ class PlannerService:
                 log.exception("value of information for %s failed", map_id)
                 self._send(q, key, error_reply(InternalError(f"{type(exc).__name__}: {exc}")))
 
-        try:
-            self._voi_pool.submit(compute)
-        except RuntimeError:
+        if self._state != "serving":
             self._send(q, key, error_reply(Unavailable("the planner service is stopping")))
+            return
+        try:
+            self._voi.put_nowait(compute)
+        except queue.Full:
+            self.refused += 1
+            n = self.limits.max_queued_voi
+            self._send(
+                q,
+                key,
+                error_reply(
+                    LimitExceeded("max_queued_voi", n + 1, n, "value-of-information requests waiting")
+                ),
+            )
+
+    def _voi_loop(self) -> None:
+        while self._working:
+            try:
+                compute = self._voi.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if compute is None:
+                return
+            compute()
 
     def _on_live(self, sample: zenoh.Sample) -> None:
         try:
@@ -574,10 +796,12 @@ class PlannerService:
         except PlannerError:
             return
         with self._lock:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._live.add(agent)
-            else:
+            if sample.kind != zenoh.SampleKind.PUT:
                 self._live.discard(agent)
+            elif agent in self._live or len(self._live) < self.limits.max_live_agents:
+                self._live.add(agent)
+            else:  # over the bound: not tracked (a token cannot be refused), counted
+                self.live_ignored += 1
 
     # ------------------------------------------------------------------ replication: leader
 

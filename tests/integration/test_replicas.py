@@ -177,7 +177,7 @@ def test_the_next_leader_resumes_a_pending_job_and_answers_the_waiting_agent(
         ):
             a.assign("office", "lobby", "lab")
             assert a.next_action("lobby", [("yard-gate", False)]).path == ("lobby", "hall_w", "storage")
-            monkeypatch.setattr(r1, "_start_jobs", lambda jobs: None)  # r1 will die before planning
+            monkeypatch.setattr(r1, "_queue", lambda job, map_id: None)  # r1 will die before planning
             scout.report("lab-door", False, at="hall_e", map_id="office")  # a's plan must be redone
             until(lambda: r1.engine.jobs != {} and r2.log.last == r1.log.last)
             assert r2.engine.jobs.keys() == r1.engine.jobs.keys()  # the follower knows it is pending

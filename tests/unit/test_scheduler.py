@@ -46,6 +46,19 @@ def test_round_robin_over_agents_and_maps() -> None:
     assert order.index(23) < order.index(22)  # y's agent does not wait for all of x
 
 
+def test_another_maps_fresh_assign_goes_before_a_busy_maps_queue() -> None:
+    """40 agents with one hard plan each on map "hard", one worker busy: a fresh assign on
+    another map is next, although it came last and nothing has been charged yet."""
+    s = Scheduler(max_queued_jobs=100, max_jobs_per_agent=100)
+    for i in range(40):
+        s.push(i, f"f{i:02d}", "hard", "assign")
+    t = s.pop()
+    assert t is not None and t.job == 0
+    s.push(99, "good", "office", "assign")
+    t2 = s.pop()
+    assert t2 is not None and t2.job == 99
+
+
 def test_urgent_before_background() -> None:
     s = Scheduler()
     s.push(1, "a", "m", "update")
