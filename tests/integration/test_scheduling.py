@@ -1,0 +1,224 @@
+"""The service's scheduling on real zenoh (issue 15): superseded jobs stop and are recorded as
+cancelled (the recording replays exactly), queues stay bounded, over-bound requests get a typed
+refusal, another map's fresh assign does not wait for a busy map's backlog.
+
+The planner here is a stub registered for the test: it computes for ``SECONDS`` (pure Python)
+and polls its cancel flag, as the contract asks of every planner."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any, ClassVar
+
+import msgspec
+import pytest
+import zenoh
+from planner_replay.check import check
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.service import PlannerService, ServiceLimits
+from planner_svc.client import status
+from planner_svc.errors import Cancelled, PlannerError, ServiceError
+from planner_svc.fleet.engine import Engine
+from planner_svc.messages import ANSWER_DECODER, AssignTask, PlanFinished, TaskAssigned, encode
+from planner_svc.planning import registry
+from planner_svc.planning.base import CancelFlag, Task
+from planner_svc.record import Recorder, open_recordings
+
+from .conftest import OFFICE, endpoint, free_port, wait_for_service
+
+
+class _Polling:
+    """Computes for ``SECONDS`` polling ``stop``; then plans exactly.  Counts its runs."""
+
+    SECONDS = 1.0
+    started: ClassVar[list[int]] = []
+    cancelled: ClassVar[list[int]] = []
+
+    def __init__(self, seed: int = 0, **_: Any) -> None:
+        self.name = "polling"
+
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> Any:
+        _Polling.started.append(1)
+        end = time.perf_counter() + self.SECONDS
+        while time.perf_counter() < end:
+            if stop is not None and stop.is_set():
+                _Polling.cancelled.append(1)
+                raise Cancelled("stopped")
+            time.sleep(0.002)
+        return registry.get_planner("exact").plan(task, budget)
+
+
+@pytest.fixture
+def polling(monkeypatch: pytest.MonkeyPatch) -> type[_Polling]:
+    monkeypatch.setitem(registry.PLANNERS, "polling", _Polling)
+    monkeypatch.setattr(_Polling, "started", [])
+    monkeypatch.setattr(_Polling, "cancelled", [])
+    return _Polling
+
+
+def _serve(prefix: str, tmp_path: Path | None, workers: int, limits: ServiceLimits) -> Any:
+    engine = Engine()
+    rec = None if tmp_path is None else Recorder(tmp_path, engine.config, service_id="svc-sched")
+    port = free_port()
+    ss = zenoh.open(make_config(mode="peer", listen=[endpoint(port)]))
+    svc = PlannerService(ss, engine, prefix=prefix, workers=workers, recorder=rec, limits=limits).start()
+    svc.load_map("office", OFFICE.spec)
+    svc.load_map("office2", OFFICE.spec)
+    agents = zenoh.open(make_config(mode="client", connect=[endpoint(port)]))
+    wait_for_service(agents, prefix)
+    return svc, ss, agents, rec
+
+
+def _close(svc: PlannerService, ss: zenoh.Session, agents: zenoh.Session, rec: Recorder | None) -> None:
+    svc.close()
+    if rec is not None:
+        rec.close()
+    close_session(agents)
+    close_session(ss)
+
+
+def _assign_async(agents: zenoh.Session, prefix: str, agent: str, req: AssignTask) -> Any:
+    return agents.get(f"{prefix}/agents/{agent}/task", payload=encode(req), timeout=30)
+
+
+def _answer(replies: Any) -> Any:
+    for r in replies:
+        if r.ok is not None:
+            return ANSWER_DECODER.decode(r.ok.payload.to_bytes())
+        doc = msgspec.json.decode(r.err.payload.to_bytes())
+        return ServiceError(doc.get("code", "?"), doc.get("message", ""))
+    return None
+
+
+def test_thirty_reassigns_run_one_plan_and_the_cancels_replay(
+    prefix: str, tmp_path: Path, polling: type[_Polling]
+) -> None:
+    """One agent re-assigning 30 times (issue 15: 26 jobs queued): superseded queued jobs never
+    start, the running one stops, each is a recorded ``PlanFinished(cancelled)``, the last
+    assign is answered after about one plan, and the recording replays with zero mismatches."""
+    polling.SECONDS = 1.0
+    svc, ss, agents, rec = _serve(prefix, tmp_path, 1, ServiceLimits(max_jobs_per_agent=4))
+    try:
+        t0 = time.perf_counter()
+        pending = [
+            _assign_async(
+                agents, prefix, "r", AssignTask("office", "lobby", "lab", planner="polling", seed=i)
+            )
+            for i in range(30)
+        ]
+        answers = [_answer(p) for p in pending]
+        elapsed = time.perf_counter() - t0
+        st = status(agents, prefix=prefix)
+    finally:
+        _close(svc, ss, agents, rec)
+    last = answers[-1]
+    assert isinstance(last, TaskAssigned) and last.summary.expected_cost == pytest.approx(44.95)
+    others = {a.code for a in answers[:-1] if isinstance(a, PlannerError)}
+    assert others <= {"superseded", "no_active_task", "limit_exceeded"}, others
+    assert all(isinstance(a, PlannerError) for a in answers[:-1])
+    # 30 plans of 1 s would take 30 s: a superseded plan that started stopped within a poll,
+    # and only the last one ran to its end
+    assert len(polling.started) - len(polling.cancelled) == 1
+    assert elapsed < 12, elapsed
+    assert st.queued_jobs == 0 and st.running_jobs == 0
+    (recording,) = open_recordings([tmp_path])
+    events = [e.event for e in recording.entries()]
+    cancels = [e for e in events if isinstance(e, PlanFinished) and e.cancelled]
+    finished = [e for e in events if isinstance(e, PlanFinished) and not e.cancelled]
+    assert len(cancels) >= 1 and len(finished) == 1
+    report = check(recording)
+    assert report.ok, "\n".join(report.lines())
+
+
+def test_queue_bounds_refuse_fresh_assigns_with_a_typed_error(prefix: str, polling: type[_Polling]) -> None:
+    polling.SECONDS = 1.5
+    svc, ss, agents, rec = _serve(prefix, None, 1, ServiceLimits(max_queued_jobs=2))
+    try:
+        pending = [
+            _assign_async(agents, prefix, f"a{i}", AssignTask("office", "lobby", "lab", planner="polling"))
+            for i in range(6)
+        ]
+        answers = [_answer(p) for p in pending]
+        st = status(agents, prefix=prefix)
+    finally:
+        _close(svc, ss, agents, rec)
+    refused = [a for a in answers if isinstance(a, PlannerError)]
+    served = [a for a in answers if isinstance(a, TaskAssigned)]
+    # one runs, two wait, the rest are refused (they came while two waited)
+    assert len(served) + len(refused) == 6 and len(served) >= 3 and len(refused) >= 1
+    assert {a.code for a in refused} == {"limit_exceeded"}
+    assert all("max_queued_jobs" in a.message for a in refused)
+    assert st.refused == len(refused)
+
+
+def test_a_fresh_assign_on_another_map_does_not_wait_for_the_backlog(
+    prefix: str, polling: type[_Polling]
+) -> None:
+    """Six agents hold 1.5 s plans on one map with one worker (a 9 s backlog); an agent's
+    fresh assign on another map waits for the running plan at most, not for the backlog."""
+    polling.SECONDS = 1.5
+    svc, ss, agents, rec = _serve(prefix, None, 1, ServiceLimits())
+    try:
+        heavy = [
+            _assign_async(agents, prefix, f"h{i}", AssignTask("office", "lobby", "lab", planner="polling"))
+            for i in range(6)
+        ]
+        until = time.monotonic() + 5
+        while status(agents, prefix=prefix).running_jobs == 0 and time.monotonic() < until:
+            time.sleep(0.01)
+        t0 = time.perf_counter()
+        good = _answer(
+            _assign_async(agents, prefix, "good", AssignTask("office2", "lobby", "lab", planner="polling"))
+        )
+        waited = time.perf_counter() - t0
+        heavy_answers = [_answer(p) for p in heavy]
+    finally:
+        _close(svc, ss, agents, rec)
+    assert isinstance(good, TaskAssigned)
+    assert all(isinstance(a, TaskAssigned) for a in heavy_answers)
+    # its own plan (1.5 s) plus at most the running one (1.5 s), not 9 s of backlog
+    assert waited < 3 * 1.5 + 1.0, waited
+
+
+def test_payload_over_the_bound_is_refused_before_decoding(prefix: str) -> None:
+    svc, ss, agents, rec = _serve(prefix, None, 1, ServiceLimits(max_payload_bytes=512))
+    try:
+        big = b'{"type":"assign","map":"office","start":"lobby","goal":"lab","pad":"' + b"x" * 1000 + b'"}'
+        ans = _answer(agents.get(f"{prefix}/agents/big/task", payload=big, timeout=10))
+        deep = b"[" * 400 + b"]" * 400
+        ans2 = _answer(agents.get(f"{prefix}/agents/deep/task", payload=deep, timeout=10))
+        st = status(agents, prefix=prefix)
+    finally:
+        _close(svc, ss, agents, rec)
+    assert (
+        isinstance(ans, ServiceError) and ans.code == "limit_exceeded" and "max_payload_bytes" in ans.message
+    )
+    assert f"{len(big)} > 512" in ans.message
+    assert isinstance(ans2, ServiceError) and ans2.code == "limit_exceeded"
+    assert st.refused == 2 and st.malformed == 0
+
+
+def test_close_stops_a_running_job_that_polls_its_flag(prefix: str, polling: type[_Polling]) -> None:
+    polling.SECONDS = 60.0
+    svc, ss, agents, rec = _serve(prefix, None, 1, ServiceLimits(stop_timeout=5.0))
+    got: list[Any] = []
+    req = AssignTask("office", "lobby", "lab", planner="polling")
+    t = threading.Thread(target=lambda: got.append(_answer(_assign_async(agents, prefix, "x", req))))
+    try:
+        t.start()
+        until = time.monotonic() + 5
+        while not polling.started and time.monotonic() < until:
+            time.sleep(0.01)
+        t0 = time.perf_counter()
+        svc.close()
+        closing = time.perf_counter() - t0
+        t.join(10)
+    finally:
+        _close(svc, ss, agents, rec)
+    assert closing < 2.0, closing
+    assert polling.cancelled == [1]
+    (ans,) = got
+    assert isinstance(ans, ServiceError) and ans.code == "unavailable"
