@@ -276,6 +276,7 @@ class PlannerService:
         self._flags: dict[int, CancelFlag] = {}  # running jobs' cancels
         self._cancelled: set[int] = set()  # running jobs whose cancelled PlanFinished was applied
         self._working = False
+        self._abandoned = False
         self._workers: list[threading.Thread] = []
         self._voi: queue.Queue[Callable[[], None] | None] = queue.Queue(self.limits.max_queued_voi)
         self._voi_worker: threading.Thread | None = None
@@ -404,6 +405,8 @@ class PlannerService:
         for w in (*self._workers, self._voi_worker):
             if w is not None:
                 w.join(max(0.0, end - time.monotonic()))
+        with self._lock:
+            self._abandoned = True  # a job that returns from now on is dropped
         alive = [w.name for w in (*self._workers, self._voi_worker) if w is not None and w.is_alive()]
         if alive:
             log.warning(
@@ -572,8 +575,10 @@ class PlannerService:
                 if ticket.job in self._cancelled:
                     self._cancelled.discard(ticket.job)
                     continue
-                if self.role not in ("single", "leader") or (
-                    self._state != "serving" and isinstance(result, Cancelled)
+                if (
+                    self.role not in ("single", "leader")
+                    or self._abandoned
+                    or (self._state != "serving" and isinstance(result, Cancelled))
                 ):
                     continue  # stopped by close(): announced, never finished (a resume runs it again)
                 try:

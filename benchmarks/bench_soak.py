@@ -1,0 +1,424 @@
+"""Soak and flood (issue 15, item 7): good agents and a flooder against ``planner-svc serve``.
+
+The service runs as a subprocess (``planner-svc serve --mode client``) behind a router-mode
+zenoh session of this process, on 127.0.0.1 only (multicast scouting off).  Two phases in one
+invocation, on the same service process:
+
+1. **unloaded** (``--unloaded`` seconds): the good agents alone;
+2. **loaded** (``--seconds``): the good agents and a flooder, which at once
+
+   - holds hard plans (a 12-vertex, 30-switch CTP map that spends the whole budget) for
+     ``--flood-agents`` agents and re-assigns each of them every 0.5 s (superseding),
+   - re-assigns one agent as fast as it is answered,
+   - floods reports (``--reports`` per second, on the hard map: conflicts and replans),
+   - sends oversized payloads (1 MiB) and malformed ones, and floods status requests.
+
+A good agent loops: a *fresh* assign on the office map (a new seed each time, so it is a
+planning job, not a cache hit), then ``--asks`` cached next-actions (a re-ask where it stands:
+answered by the engine from the plan, no job), one every ``--pace`` seconds.
+
+Printed: the service's RSS over each phase (min, median, max), the scheduler's queue lengths
+(``status``: queued and running jobs), the good agents' assign and cached next-action
+latency (p50, p99) in both phases side by side with the ratio, and every error code seen, by
+who saw it.  Only typed refusals are allowed (:data:`ALLOWED`); anything else (``internal``,
+a timeout, ``unavailable``) is reported as a failure and makes the exit status 1.
+
+    nice -n 10 python benchmarks/bench_soak.py                      # 200 agents, 30 minutes
+    python benchmarks/bench_soak.py --agents 20 --seconds 30 --unloaded 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+
+from planner_svc.bus.config import close_session, make_config
+from planner_svc.client import PlannerClient, status, wait_for_service
+from planner_svc.errors import PlannerError
+from planner_svc.messages import AssignTask, SwitchReport, encode
+
+ROOT = Path(__file__).resolve().parents[1]
+PREFIX = "soak/planner"
+ALLOWED = frozenset(
+    {
+        "limit_exceeded",
+        "malformed",
+        "superseded",
+        "no_active_task",
+        "stale_task",
+        "knowledge_conflict",
+        "unknown_switch",
+    }
+)
+"""Error codes a flood may provoke: typed refusals of bad or superseded requests."""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def hard_ctp_map(path: Path, seed: int = 3) -> list[str]:
+    """12 vertices, 30 uncertain edges: the exact planner spends its whole budget on it."""
+    rng = random.Random(seed)
+    edges: set[tuple[int, int]] = set()
+    while len(edges) < 30:
+        a, b = sorted(rng.sample(range(1, 13), 2))
+        edges.add((a, b))
+    lines = [f"p 12 {len(edges)}"]
+    lines += [f"e {a} {b} {rng.uniform(0.3, 0.9):.3f} {rng.randint(2, 50)}" for a, b in sorted(edges)]
+    path.write_text("\n".join(lines) + "\n")
+    return [f"{a}-{b}" for a, b in sorted(edges)]  # (the CTP importer's switch ids)
+
+
+def rss_mib(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return float("nan")
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(q * len(s)))]
+
+
+@dataclass
+class Phase:
+    name: str
+    assign: list[float] = field(default_factory=list)
+    nxt: list[float] = field(default_factory=list)
+    rss: list[float] = field(default_factory=list)
+    queued: list[int] = field(default_factory=list)
+    running: list[int] = field(default_factory=list)
+    good_errors: Counter[str] = field(default_factory=Counter)
+    flood_errors: Counter[str] = field(default_factory=Counter)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+@dataclass
+class SoakResult:
+    unloaded: Phase
+    loaded: Phase
+    answered_after: bool
+    bad_codes: dict[str, int]
+
+    def summary(self) -> dict[str, Any]:
+        u, ld = self.unloaded, self.loaded
+        return {
+            "rss_mib": {"min": min(ld.rss), "median": statistics.median(ld.rss), "max": max(ld.rss)},
+            "queued_max": max(ld.queued, default=0),
+            "running_max": max(ld.running, default=0),
+            "next_p50_ms": [pct(u.nxt, 0.5) * 1e3, pct(ld.nxt, 0.5) * 1e3],
+            "next_p99_ms": [pct(u.nxt, 0.99) * 1e3, pct(ld.nxt, 0.99) * 1e3],
+            "assign_p50_ms": [pct(u.assign, 0.5) * 1e3, pct(ld.assign, 0.5) * 1e3],
+            "assign_p99_ms": [pct(u.assign, 0.99) * 1e3, pct(ld.assign, 0.99) * 1e3],
+            "good_errors": dict(ld.good_errors),
+            "flood_errors": dict(ld.flood_errors),
+            "bad_codes": self.bad_codes,
+            "answered_after": self.answered_after,
+        }
+
+
+def _code(exc: BaseException) -> str:
+    return exc.code if isinstance(exc, PlannerError) else type(exc).__name__
+
+
+def good_agent(
+    session: zenoh.Session, name: str, phase: Phase, stop: threading.Event, asks: int, pace: float
+) -> None:
+    seed = 0
+    with PlannerClient(session, name, prefix=PREFIX, timeout=60) as c:
+        while not stop.is_set():
+            seed += 1
+            try:
+                t0 = time.perf_counter()
+                c.assign("office", "lobby", "lab", seed=seed)
+                dt = time.perf_counter() - t0
+                with phase.lock:
+                    phase.assign.append(dt)
+                c.next_action("lobby", [("yard-gate", True)])
+                for _ in range(asks):
+                    if stop.wait(pace):
+                        return
+                    t0 = time.perf_counter()
+                    c.next_action("lobby")
+                    dt = time.perf_counter() - t0
+                    with phase.lock:
+                        phase.nxt.append(dt)
+            except PlannerError as exc:
+                with phase.lock:
+                    phase.good_errors[_code(exc)] += 1
+                stop.wait(0.1)
+
+
+def _reply_code(replies: Any) -> str | None:
+    for r in replies:
+        if r.ok is not None:
+            return None
+        try:
+            return str(msgspec.json.decode(r.err.payload.to_bytes()).get("code", "?"))
+        except (msgspec.DecodeError, AttributeError):
+            return "timeout"
+    return "no_reply"
+
+
+def flooder(
+    session: zenoh.Session,
+    phase: Phase,
+    stop: threading.Event,
+    agents: int,
+    reports: int,
+    switches: list[str],
+) -> None:
+    """Every flood at once (module doc), each on its own thread; waits for ``stop``."""
+    codes = phase.flood_errors
+
+    def count(code: str | None) -> None:
+        if code is not None:
+            with phase.lock:
+                codes[code] += 1
+
+    def hard_plans() -> None:
+        seed = 0
+        pending: list[Any] = []
+        while not stop.is_set():
+            seed += 1
+            for i in range(agents):
+                req = AssignTask("hard", "1", "12", budget=100_000, seed=seed)
+                pending.append(
+                    session.get(f"{PREFIX}/agents/flood-h{i}/task", payload=encode(req), timeout=120)
+                )
+            while len(pending) > 4 * agents:
+                count(_reply_code(pending.pop(0)))
+            stop.wait(0.5)
+        for p in pending:
+            count(_reply_code(p))
+
+    def reassigner() -> None:
+        seed = 0
+        while not stop.is_set():
+            seed += 1
+            req = AssignTask("hard", "1", "12", budget=100_000, seed=seed)
+            count(_reply_code(session.get(f"{PREFIX}/agents/flood-r/task", payload=encode(req), timeout=120)))
+
+    def report_flood() -> None:
+        pub = session.declare_publisher(f"{PREFIX}/agents/flood-rep/reports")
+        rng = random.Random(7)
+        while not stop.is_set():
+            for _ in range(max(1, reports // 10)):
+                s = rng.choice(switches)
+                pub.put(encode(SwitchReport(s, rng.random() < 0.5, map="hard")))
+            stop.wait(0.1)
+        pub.undeclare()  # type: ignore[no-untyped-call]
+
+    def bad_payloads() -> None:
+        big = b'{"type":"assign","map":"office","start":"lobby","goal":"lab","x":"' + b"x" * (1 << 20) + b'"}'
+        while not stop.is_set():
+            count(_reply_code(session.get(f"{PREFIX}/agents/flood-big/task", payload=big, timeout=30)))
+            count(
+                _reply_code(session.get(f"{PREFIX}/agents/flood-bad/next", payload=b"{not json", timeout=30))
+            )
+            count(
+                _reply_code(
+                    session.get(f"{PREFIX}/agents/flood-deep/task", payload=b"[" * 50_000, timeout=30)
+                )
+            )
+            stop.wait(0.2)
+
+    def status_flood() -> None:
+        while not stop.is_set():
+            try:
+                status(session, prefix=PREFIX, timeout=30)
+            except PlannerError as exc:
+                count(_code(exc))
+            stop.wait(0.02)
+
+    threads = [
+        threading.Thread(target=f, name=f.__name__, daemon=True)
+        for f in (hard_plans, reassigner, report_flood, bad_payloads, status_flood)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+
+
+def sampler(session: zenoh.Session, pid: int, phase: Phase, stop: threading.Event) -> None:
+    while not stop.wait(1.0):
+        phase.rss.append(rss_mib(pid))
+        try:
+            st = status(session, prefix=PREFIX, timeout=30)
+            phase.queued.append(st.queued_jobs)
+            phase.running.append(st.running_jobs)
+        except PlannerError:
+            pass
+
+
+def run_phase(
+    sessions: list[zenoh.Session],
+    pid: int,
+    phase: Phase,
+    seconds: float,
+    args: argparse.Namespace,
+    flood: bool,
+) -> None:
+    stop = threading.Event()
+    threads = [
+        threading.Thread(
+            target=good_agent,
+            args=(sessions[i % len(sessions)], f"good-{i:03d}", phase, stop, args.asks, args.pace),
+            daemon=True,
+        )
+        for i in range(args.agents)
+    ]
+    threads.append(threading.Thread(target=sampler, args=(sessions[0], pid, phase, stop), daemon=True))
+    if flood:
+        threads.append(
+            threading.Thread(
+                target=flooder,
+                args=(sessions[-1], phase, stop, args.flood_agents, args.reports, args.switches),
+                daemon=True,
+            )
+        )
+    for t in threads:
+        t.start()
+    time.sleep(seconds)
+    stop.set()
+    for t in threads:
+        t.join(180)
+
+
+def soak(args: argparse.Namespace) -> SoakResult:
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = zenoh.open(make_config(mode="router", listen=[ep]))
+    work = Path(args.workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    hard = work / "hard.graph"
+    args.switches = hard_ctp_map(hard)
+    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--mode", "client", "--connect", ep]
+    cmd += ["--prefix", PREFIX, "--workers", str(args.workers), "--map", f"hard={hard}", "--no-record"]
+    cmd += list(args.serve_arg)
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sessions: list[zenoh.Session] = []
+    try:
+        sessions = [zenoh.open(make_config(mode="client", connect=[ep])) for _ in range(args.sessions)]
+        wait_for_service(sessions[0], prefix=PREFIX, timeout=300)
+        unloaded, loaded = Phase("unloaded"), Phase("loaded")
+        run_phase(sessions, proc.pid, unloaded, args.unloaded, args, flood=False)
+        run_phase(sessions, proc.pid, loaded, args.seconds, args, flood=True)
+        answered = False
+        with PlannerClient(sessions[0], "after", prefix=PREFIX, timeout=60) as c:
+            try:
+                answered = c.assign("office", "lobby", "lab").summary.status == "solved"
+            except PlannerError:
+                answered = False
+        bad = {
+            k: v
+            for k, v in (loaded.good_errors + loaded.flood_errors + unloaded.good_errors).items()
+            if k not in ALLOWED
+        }
+        return SoakResult(unloaded, loaded, answered, bad)
+    finally:
+        for s in sessions:
+            close_session(s)
+        proc.terminate()
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+        close_session(router)
+
+
+def print_tables(r: SoakResult, args: argparse.Namespace) -> None:
+    u, ld = r.unloaded, r.loaded
+    print(
+        f"soak: {args.agents} good agents, flooder with {args.flood_agents} hard-plan agents,"
+        f" {args.reports} reports/s; unloaded {args.unloaded:g} s, loaded {args.seconds:g} s;"
+        f" service --workers {args.workers}"
+    )
+    print()
+    print("| phase | RSS MiB min | median | max | queued jobs max | running max |")
+    print("|---|---|---|---|---|---|")
+    for p in (u, ld):
+        lo, mid, hi = (min(p.rss), statistics.median(p.rss), max(p.rss)) if p.rss else (0.0, 0.0, 0.0)
+        q, run = max(p.queued, default=0), max(p.running, default=0)
+        print(f"| {p.name} | {lo:.0f} | {mid:.0f} | {hi:.0f} | {q} | {run} |")
+    print()
+    print(
+        "| good agents | unloaded p50 ms | loaded p50 ms | ratio | unloaded p99 ms | loaded p99 ms | ratio |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for label, a, b in (("cached next-action", u.nxt, ld.nxt), ("fresh assign", u.assign, ld.assign)):
+        p50a, p50b, p99a, p99b = pct(a, 0.5), pct(b, 0.5), pct(a, 0.99), pct(b, 0.99)
+        print(
+            f"| {label} | {p50a * 1e3:.2f} | {p50b * 1e3:.2f} | {p50b / p50a:.2f} |"
+            f" {p99a * 1e3:.2f} | {p99b * 1e3:.2f} | {p99b / p99a:.2f} |"
+        )
+    print()
+    n = f"{len(u.nxt)} + {len(ld.nxt)} cached next-actions, {len(u.assign)} + {len(ld.assign)} assigns"
+    print(f"answers (unloaded + loaded): {n}")
+    print()
+    print("| who | error code | count | allowed |")
+    print("|---|---|---|---|")
+    for who, c in (("good agents", ld.good_errors + u.good_errors), ("flooder", ld.flood_errors)):
+        for code, k in sorted(c.items()):
+            print(f"| {who} | {code} | {k} | {'yes' if code in ALLOWED else '**NO**'} |")
+    print()
+    print(
+        f"answered afterwards: {r.answered_after}; codes that are not typed refusals: {r.bad_codes or 'none'}"
+    )
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--agents", type=int, default=200, help="good agents (default 200)")
+    ap.add_argument("--seconds", type=float, default=1800, help="loaded phase (default 1800)")
+    ap.add_argument("--unloaded", type=float, default=60, help="unloaded phase (default 60)")
+    ap.add_argument(
+        "--flood-agents", type=int, default=40, help="the flooder's hard-plan agents (default 40)"
+    )
+    ap.add_argument("--reports", type=int, default=200, help="the flooder's reports per second (default 200)")
+    ap.add_argument("--asks", type=int, default=20, help="cached next-actions per assign (default 20)")
+    ap.add_argument(
+        "--pace", type=float, default=0.5, help="seconds between a good agent's asks (default 0.5)"
+    )
+    ap.add_argument("--workers", type=int, default=2, help="the service's workers (default 2)")
+    ap.add_argument("--sessions", type=int, default=4, help="client sessions the agents share (default 4)")
+    ap.add_argument("--workdir", default="/tmp/planner-soak", help="where the hard map is written")
+    ap.add_argument("--serve-arg", action="append", default=[], help="extra serve argument (repeatable)")
+    ap.add_argument("--json", help="also write the summary as JSON here")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    r = soak(args)
+    print_tables(r, args)
+    if args.json:
+        Path(args.json).write_text(json.dumps(r.summary(), indent=1) + "\n")
+    return 0 if r.answered_after and not r.bad_codes else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
