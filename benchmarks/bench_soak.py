@@ -13,9 +13,10 @@ invocation, on the same service process:
    - floods reports (``--reports`` per second, on the hard map: conflicts and replans),
    - sends oversized payloads (1 MiB) and malformed ones, and floods status requests.
 
-A good agent loops: a *fresh* assign on the office map (a new seed each time, so it is a
-planning job, not a cache hit), then ``--asks`` cached next-actions (a re-ask where it stands:
-answered by the engine from the plan, no job), one every ``--pace`` seconds.
+The flooder runs in its own process (it does not compete with the measuring agents for this
+process's GIL).  A good agent loops: a *fresh* assign on the office map (a new seed each time,
+so it is a planning job, not a cache hit), then ``--asks`` cached next-actions (a re-ask where
+it stands: answered by the engine from the plan, no job), one every ``--pace`` seconds.
 
 Printed: the service's RSS over each phase (min, median, max), the scheduler's queue lengths
 (``status``: queued and running jobs), the good agents' assign and cached next-action
@@ -291,20 +292,40 @@ def run_phase(
         for i in range(args.agents)
     ]
     threads.append(threading.Thread(target=sampler, args=(sessions[0], pid, phase, stop), daemon=True))
-    if flood:
-        threads.append(
-            threading.Thread(
-                target=flooder,
-                args=(sessions[-1], phase, stop, args.flood_agents, args.reports, args.switches),
-                daemon=True,
-            )
-        )
+    child = None
+    if flood:  # its own process: the flood does not compete with the measuring agents' GIL
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--flood-child", args.endpoint]
+        cmd += ["--seconds", str(seconds), "--flood-agents", str(args.flood_agents)]
+        cmd += ["--reports", str(args.reports), "--workdir", args.workdir]
+        child = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     for t in threads:
         t.start()
     time.sleep(seconds)
     stop.set()
     for t in threads:
         t.join(180)
+    if child is not None:
+        out, _ = child.communicate(timeout=300)
+        phase.flood_errors.update(
+            json.loads(out.strip().splitlines()[-1]) if out.strip() else {"no_report": 1}
+        )
+
+
+def flood_child(args: argparse.Namespace) -> int:
+    """``--flood-child ENDPOINT``: flood for ``--seconds``, then print the codes seen as JSON."""
+    session = zenoh.open(make_config(mode="client", connect=[args.flood_child]))
+    phase, stop = Phase("flood"), threading.Event()
+    switches = hard_ctp_map(Path(args.workdir) / "hard-ids.graph")
+    t = threading.Thread(
+        target=flooder, args=(session, phase, stop, args.flood_agents, args.reports, switches), daemon=True
+    )
+    t.start()
+    time.sleep(args.seconds)
+    stop.set()
+    t.join(180)
+    close_session(session)
+    print(json.dumps(dict(phase.flood_errors)), flush=True)
+    return 0
 
 
 def soak(args: argparse.Namespace) -> SoakResult:
@@ -314,7 +335,8 @@ def soak(args: argparse.Namespace) -> SoakResult:
     work = Path(args.workdir)
     work.mkdir(parents=True, exist_ok=True)
     hard = work / "hard.graph"
-    args.switches = hard_ctp_map(hard)
+    hard_ctp_map(hard)
+    args.endpoint = ep
     cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--mode", "client", "--connect", ep]
     cmd += ["--prefix", PREFIX, "--workers", str(args.workers), "--map", f"hard={hard}", "--no-record"]
     cmd += list(args.serve_arg)
@@ -408,11 +430,14 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--workdir", default="/tmp/planner-soak", help="where the hard map is written")
     ap.add_argument("--serve-arg", action="append", default=[], help="extra serve argument (repeatable)")
     ap.add_argument("--json", help="also write the summary as JSON here")
+    ap.add_argument("--flood-child", metavar="ENDPOINT", help=argparse.SUPPRESS)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    if args.flood_child:
+        return flood_child(args)
     r = soak(args)
     print_tables(r, args)
     if args.json:

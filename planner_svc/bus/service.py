@@ -62,6 +62,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
+import os
 import queue
 import threading
 import time
@@ -129,6 +130,10 @@ from .scheduler import Scheduler
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
+WORKER_NICE = 10
+"""Planning workers run at this nice value above the service's (Linux: per thread), so the
+threads that answer agents get a core first when the pool saturates every core: a cached
+next-action does not wait for a time slice behind two compiled plans."""
 MAX_AHEAD = 100_000
 """How far past its last entry a follower accepts a log entry (a larger gap is a forgery)."""
 
@@ -556,6 +561,8 @@ class PlannerService:
     def _work_loop(self) -> None:
         """A planning worker: the scheduler's next job, run with its cancel flag; its result
         is applied unless the job was cancelled meanwhile (or the service is stopping)."""
+        with contextlib.suppress(OSError, AttributeError):  # (not on every platform)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WORKER_NICE)
         while True:
             with self._lock:
                 ticket = self._sched.pop() if self._working else None

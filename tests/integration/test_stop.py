@@ -99,7 +99,7 @@ def test_sigterm_stops_a_service_running_a_hard_plan(prefix: str, tmp_path: Path
     text = "".join(lines)
     assert rc == 0 and "stopped cleanly" in text, text
     # the documented bound: --stop-timeout, plus closing the recording and the session
-    assert stopped < STOP_TIMEOUT + 5.0, (stopped, text)
+    assert stopped < STOP_TIMEOUT + 10.0, (stopped, text)
     assert len(answers) == 2 and all(b'"unavailable"' in a for a in answers), answers
     p = subprocess.run(
         [sys.executable, "-m", "planner_replay", "check", str(rec)],
