@@ -7,15 +7,34 @@ Zenoh runs each declared entity's callbacks on its own thread.  A callback decod
 :class:`~planner_svc.messages.Inbound` event with a request id and the time, and applies it to
 the engine under one lock.  Engine steps are short (dictionary look-ups, a shortest path on
 the key graph); planning is not done there: every :class:`~planner_svc.messages.StartPlan`
-output goes to a worker pool, and the worker applies ``PlanFinished`` with the result.  So a
-slow plan delays only the requests of its own agent (the engine queues them, in order), never
-anyone else's.  Outputs are dispatched while the lock is held (the replies of an event first,
-then its publications, each in the engine's order), and a recorder (``recorder=``) sees events
-and outputs in exactly the engine's order, before anything is dispatched.
+output goes to the scheduler's queue, a worker thread runs it and applies ``PlanFinished``
+with the result.  So a slow plan delays only the requests of its own agent (the engine queues
+them, in order), never anyone else's.  Outputs are dispatched while the lock is held (the
+replies of an event first, then its publications, each in the engine's order), and a recorder
+(``recorder=``) sees events and outputs in exactly the engine's order, before anything is
+dispatched.
 
 A query is held (not dropped) until the engine answers it; on :meth:`PlannerService.close` the
-service stops taking requests, lets running jobs finish (their answers go out), answers every
-request still waiting with ``unavailable``, and joins its workers.  Nothing is left hanging.
+service stops taking requests, drops the queued jobs, sets every running job's cancel flag,
+waits for the workers up to ``stop_timeout`` (a job that finished meanwhile is answered; one
+still running is abandoned: workers are daemon threads), answers every request still waiting
+with ``unavailable``.  Nothing is left hanging, and nothing that runs can delay the stop.
+
+Scheduling and cancellation (issue 15)
+--------------------------------------
+Jobs wait in a :class:`~.scheduler.Scheduler` (bounded, fair: see its module doc) for
+``workers`` threads, which run niced (:data:`WORKER_NICE`).  A request that would exceed a
+scheduling bound (:class:`ServiceLimits`) is answered ``limit_exceeded`` by the service
+*before* the engine sees it: it is no engine event, so it is not recorded and replay stays
+exact (like a ``malformed`` payload); the status counts it (``refused``).  After every event
+the service asks :meth:`Engine.wanted` about each queued and running job: an unwanted queued
+job is removed, an unwanted running job has its :class:`~planner_svc.planning.base.CancelFlag`
+set, and for each the service applies ``PlanFinished(job, cancelled=True)`` at once (an
+event: recorded, replicated, never run by replay); whatever the stopped job returns later is
+dropped.  Payloads over ``max_payload_bytes`` are refused before decoding; liveliness tokens
+beyond ``max_live_agents`` are not tracked; the status is recomputed at most
+``status_share`` of the time; value-of-information requests wait in a queue of
+``max_queued_voi``.
 
 Replicas: who answers whom
 --------------------------
