@@ -222,3 +222,21 @@ def test_close_stops_a_running_job_that_polls_its_flag(prefix: str, polling: typ
     assert polling.cancelled == [1]
     (ans,) = got
     assert isinstance(ans, ServiceError) and ans.code == "unavailable"
+
+
+def test_liveliness_tokens_over_the_bound_are_counted_not_tracked(prefix: str) -> None:
+    svc, ss, agents, rec = _serve(prefix, None, 1, ServiceLimits(max_live_agents=2))
+    tokens = []
+    try:
+        for i in range(5):
+            tokens.append(agents.liveliness().declare_token(f"{prefix}/live/agents/t{i}"))
+        end = time.monotonic() + 10
+        st = status(agents, prefix=prefix)
+        while len(st.live_agents) + st.live_ignored < 5 and time.monotonic() < end:
+            time.sleep(0.05)
+            st = status(agents, prefix=prefix)
+        for t in tokens:
+            t.undeclare()
+    finally:
+        _close(svc, ss, agents, rec)
+    assert len(st.live_agents) == 2 and st.live_ignored == 3, st
