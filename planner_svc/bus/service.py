@@ -301,6 +301,7 @@ class PlannerService:
         self._cancelled: set[int] = set()  # running jobs whose cancelled PlanFinished was applied
         self._working = False
         self._abandoned = False
+        self._follower_flag: CancelFlag | None = None  # the job a follower plans in place
         self._workers: list[threading.Thread] = []
         self._voi: queue.Queue[Callable[[], None] | None] = queue.Queue(self.limits.max_queued_voi)
         self._voi_worker: threading.Thread | None = None
@@ -414,6 +415,10 @@ class PlannerService:
             self._append_entity = None
         with self._inbox.cv:
             self._inbox.cv.notify_all()
+        end = time.monotonic() + self.limits.stop_timeout
+        following = self._follower_flag
+        if following is not None:
+            following.set()
         if self._applier is not None:
             self._applier.join(timeout=self.limits.stop_timeout)
         with self._lock:  # queued jobs never start; running ones are asked to stop
@@ -423,7 +428,6 @@ class PlannerService:
             for flag in self._flags.values():
                 flag.set()
             self._work.notify_all()
-        end = time.monotonic() + self.limits.stop_timeout
         with contextlib.suppress(queue.Full):
             self._voi.put_nowait(None)
         for w in (*self._workers, self._voi_worker):
@@ -934,14 +938,34 @@ class PlannerService:
             time.sleep(0.02)
 
     def _apply_entry(self, e: ReplicaEntry) -> None:
+        outcome = self._follow_job(e.event)
+        if isinstance(outcome, Cancelled):
+            return  # stopping: close() set the flag
         with self._lock:
             if e.seq != self.log.last + 1 or self.role == "leader":
                 return
-            outs = self.engine.apply(e.event)  # planning jobs run here, in place
+            outs = self.engine.apply(e.event, outcome)
             self.log.append(e)
             self._track(e.event, True)
             if self.recorder is not None:
                 self.recorder(e.event, outs)
+
+    def _follow_job(self, event: Event) -> JobResult | None:
+        """A follower plans a finished job of the log in place, but off the engine lock and
+        with a cancel flag (so that close() is not held up by it); ``None``: not a job to run.
+        (Only the applier thread changes a follower's engine, so the job cannot go away.)"""
+        if not isinstance(event, PlanFinished) or event.cancelled:
+            return None
+        job = self.engine.jobs.get(event.job)
+        if job is None:
+            return None
+        flag = self._follower_flag = CancelFlag()
+        if self._stop.is_set():
+            flag.set()
+        try:
+            return self._run(job, flag)
+        finally:
+            self._follower_flag = None
 
     def _fetch(self, replica: str, first: int, upto: int | None = None) -> int:
         """Fetch log entries from ``replica`` from ``first`` on (up to ``upto`` or its end) into
