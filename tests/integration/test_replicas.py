@@ -287,11 +287,12 @@ def test_kill_the_leader_mid_trial_agents_finish_nothing_is_lost_recordings_repl
 
 
 class _SlowInPlace(Engine):
-    """A follower on a big map: applying a PlanFinished without its outcome (planning in place)
-    takes a while, so it lags behind a leader that plans on its workers."""
+    """A follower on a big map: applying a PlanFinished takes a while (the follower plans in
+    place; it computes the outcome just before, off the engine lock), so it lags behind a
+    leader that plans on its workers."""
 
     def apply(self, event: Any, outcome: Any = None) -> Any:
-        if isinstance(event, PlanFinished) and outcome is None:
+        if isinstance(event, PlanFinished):
             time.sleep(0.5)
         return super().apply(event, outcome)
 
