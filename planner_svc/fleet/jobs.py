@@ -16,7 +16,7 @@ import msgspec
 from planner_svc.errors import InternalError, PlannerError
 from planner_svc.messages import PlanSummary
 from planner_svc.model.knowledge import Config
-from planner_svc.planning.base import BudgetExceeded, CancelFlag, Decision, Plan, Task
+from planner_svc.planning.base import BudgetExceeded, CancelFlag, Decision, Plan, Task, decide_with
 from planner_svc.planning.registry import planner_from_spec
 
 JobKind = Literal["plan", "decide"]
@@ -102,11 +102,9 @@ class PlanJob:
             if self.kind == "decide":
                 if self.plan is None or self.config is None:
                     raise InternalError("a decide job needs a plan and a configuration")
-                return self.plan.policy.decide(self.config)
+                return decide_with(self.plan.policy, self.config, stop)
             planner = planner_from_spec(self.planner, seed=self.seed, objective=self.objective)
-            if stop is None:
-                return planner.plan(self.task, self.budget)
-            return planner.plan(self.task, self.budget, stop=stop)  # type: ignore[call-arg]
+            return planner.plan(self.task, self.budget, stop=stop)
         except PlannerError as exc:
             return exc
         except Exception as exc:  # a bug in a planner must not take the service down

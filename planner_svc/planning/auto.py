@@ -4,7 +4,8 @@
 configurations (``plan``'s ``budget`` argument overrides it).  If it finishes, the answer is the
 exact plan (``planner == "exact"``, ``optimal`` True).  Otherwise the fallback planner (UCTO by
 default, the best approximate planner on the CTP benchmarks) plans the task with ``rollouts``
-per decision, and its plan is returned (``planner`` names it, ``optimal`` False).  The answer's
+per decision (clamped by the budget: ``min(rollouts, budget)``, so no option can make a job
+exceed it), and its plan is returned (``planner`` names it, ``optimal`` False).  The answer's
 ``planner`` field therefore always names the planner that produced it, never ``auto``.
 ``states_expanded`` counts the exact attempt's expansions plus the fallback's work.
 
@@ -17,11 +18,11 @@ reachable); the exact planner optimises ``objective`` regardless.
 from __future__ import annotations
 
 from planner_svc.errors import InvalidRequest
-from planner_svc.planning.base import BudgetExceeded, Plan, Planner, PlanOutcome, Task
+from planner_svc.planning.base import BudgetExceeded, CancelFlag, Plan, Planner, PlanOutcome, Task
 from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
 from planner_svc.planning.optimistic import OptimisticPlanner
-from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int
+from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int, work_cap
 from planner_svc.planning.uct import UCTPlanner
 
 FALLBACKS = ("ucto", "oro", "hop", "optimistic")
@@ -65,15 +66,22 @@ class AutoPlanner:
             return HindsightPlanner(self.seed, self.rollouts, self.condition, objective=obj)
         return OptimisticPlanner(self.seed, condition=self.condition, objective=obj)
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """The exact plan within ``budget`` (default ``exact_budget``) expansions, else the
+        fallback's plan with ``min(rollouts, budget)`` work units per decision (the fallback's
+        unit; ``rollouts`` without a budget); ``stop`` goes to both (``Cancelled`` once set)."""
         limit = check_positive_int("budget", budget) if budget is not None else self.exact_budget
-        exact = self.exact.plan(task, limit)
+        exact = self.exact.plan(task, limit, stop=stop)
         if isinstance(exact, Plan):
             return exact
         assert isinstance(exact, BudgetExceeded)
         planner = self._fallback()
-        out = planner.plan(task)
-        assert isinstance(out, Plan)
+        work = work_cap(planner.plan_samples if isinstance(planner, OptimisticPlanner) else self.rollouts, budget)
+        out = planner.plan(task, work, stop=stop)
+        if not isinstance(out, Plan):  # the fallback's own evaluation ran out of work
+            return BudgetExceeded(
+                task, self.name, limit, exact.states_expanded + out.states_expanded, notes=out.notes
+            )
         return Plan(
             out.task,
             out.policy,

@@ -13,7 +13,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from planner_svc.errors import InvalidRequest
+from planner_svc.errors import Cancelled, InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.ugraph import UGraph
 
@@ -62,7 +62,11 @@ class Decision:
 
 
 class Policy(Protocol):
-    """A policy answers every configuration reachable by following it."""
+    """A policy answers every configuration reachable by following it.
+
+    Policies that search at every decision (the sampling planners') also take a keyword
+    ``stop`` (:class:`CancelFlag`) and say so with a class attribute ``cancellable = True``
+    (:func:`decide_with`); the others answer from a cache and need none."""
 
     def decide(self, config: Config) -> Decision:
         """The decision at ``config``; its position's incident switches must be known."""
@@ -140,13 +144,41 @@ class CancelFlag:
         return bool(self.array[0])
 
 
+NO_STOP = np.zeros(1, dtype=np.uint8)
+"""The flag array compiled kernels poll when a call has no :class:`CancelFlag` (never set)."""
+
+
+def stop_array(stop: CancelFlag | None) -> np.ndarray:
+    """What a compiled kernel polls: the flag's array, or :data:`NO_STOP`."""
+    return NO_STOP if stop is None else stop.array
+
+
+def check_stop(stop: CancelFlag | None, where: str = "") -> None:
+    """Raise :class:`~planner_svc.errors.Cancelled` if ``stop`` is set (Python loops call this)."""
+    if stop is not None and stop.array[0]:
+        raise Cancelled(f"planning stopped by a cancel{' (' + where + ')' if where else ''}")
+
+
+def decide_with(policy: Policy, config: Config, stop: CancelFlag | None) -> Decision:
+    """``policy.decide(config)``, passing ``stop`` to a policy that takes one (``cancellable``)."""
+    if stop is not None and getattr(policy, "cancellable", False):
+        return policy.decide(config, stop=stop)  # type: ignore[call-arg]
+    return policy.decide(config)
+
+
 class Planner(Protocol):
+    """Every registered planner.
+
+    ``budget`` counts work units (each planner's docstring names its unit: configurations
+    expanded for the exact planners, sampled worlds simulated for the sampling planners); no
+    option of a planner can make a call do more (see the README's "## Limits").  ``stop``: a
+    cooperative cancel; once it is set the call raises :class:`~planner_svc.errors.Cancelled`
+    soon (the planners poll it in every loop that can run long, compiled kernels included)."""
+
     name: str
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
-        """Plan ``task`` within ``budget`` work units.  (Issue 15 adds ``*, stop: CancelFlag |
-        None = None`` to every planner: raise :class:`~planner_svc.errors.Cancelled` soon after
-        ``stop`` is set.)"""
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """Plan ``task`` within ``budget`` work units; raise ``Cancelled`` once ``stop`` is set."""
         ...
 
 

@@ -59,19 +59,23 @@ import numpy as np
 from numba import types
 from numba.typed import Dict
 
-from planner_svc.errors import InvalidRequest
+from planner_svc.errors import Cancelled, InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning import kernels
 from planner_svc.planning.base import (
+    NO_STOP,
     BudgetExceeded,
+    CancelFlag,
     Decision,
     Plan,
     PlanOutcome,
     Task,
+    check_stop,
     outcome_list,
     require_observed,
     start_outcomes,
+    stop_array,
 )
 from planner_svc.planning.keygraph import INF, KeyGraph
 from planner_svc.planning.safe import Budget as SafeBudget
@@ -158,11 +162,16 @@ class PySolver:
         self.kg = kg
         self.safe = safe
         self.budget = budget
+        self.stop: CancelFlag | None = None
         self.expanded = 0
         self.all_mask = (1 << kg.n_switches) - 1
         self.possible = self.all_mask  # objective A: every unknown switch may be open
         self.memo: dict[tuple[int, int, int], Entry] = {}
         self.logp = [(-math.log(p) if p > 0 else INF) for p in kg.p_open]
+
+    def set_stop(self, stop: CancelFlag | None) -> None:
+        """The cancel flag the following searches poll at every expansion (``None``: none)."""
+        self.stop = stop
 
     def _reliability(self, src: int, usable: int, on: int) -> float:
         kg = self.kg
@@ -235,6 +244,7 @@ class PySolver:
             return e
         if self.budget is not None and self.expanded >= self.budget:
             raise _Budget
+        check_stop(self.stop, "exact search")
         self.expanded += 1
         kg = self.kg
         dist = kg.shortest(pos, on, known)[0]
@@ -337,6 +347,7 @@ class JitSolver:
             mode,
             *self._reverse(kg),
             self.possible,
+            NO_STOP,  # g[19]: the cancel flag the kernel polls (set_stop)
         )
         self.memo = Dict.empty(kernels.KEY_TYPE, kernels.VALUE_TYPE)
         self.pmemo = Dict.empty(kernels.KEY_TYPE, types.float64)
@@ -375,10 +386,17 @@ class JitSolver:
     def budget(self, value: int | None) -> None:
         self.stats[1] = -1 if value is None else value
 
+    def set_stop(self, stop: CancelFlag | None) -> None:
+        """The cancel flag the following searches poll (``None``: none)."""
+        self.g = (*self.g[:19], stop_array(stop))
+
     def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
         r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats, -1.0, self.pmemo)
         if self.stats[2]:
+            why = self.stats[2]
             self.stats[2] = 0
+            if why == kernels.STOPPED:
+                raise Cancelled("planning stopped by a cancel (exact search)")
             raise _Budget
         return (float(r[0]), bool(r[1]), float(r[2]), int(r[3]))
 
@@ -430,14 +448,25 @@ class ExactPolicy:
         self.solver = solver
         self.possible = (1 << kg.n_switches) - 1 if possible is None else possible
 
-    def decide(self, config: Config) -> Decision:
+    cancellable = True
+
+    def decide(self, config: Config, *, stop: CancelFlag | None = None) -> Decision:
+        """The decision at ``config`` (solved on demand if the plan did not reach it; ``stop``
+        cancels that search: ``Cancelled``, and the memo keeps only what was proven)."""
         kg = self.kg
         require_observed(kg.graph, config)
         pos = kg.key_of.get(config.pos)
         if pos is None:
             raise InvalidRequest(f"{kg.graph.vertex_ids[config.pos]!r} is not a decision point of this plan")
         known, on = kg.to_local(config.known), kg.to_local(config.on)
-        v, exact, p, act = self.solver.solve(pos, known, on, INF)
+        if stop is None:
+            v, exact, p, act = self.solver.solve(pos, known, on, INF)
+        else:
+            self.solver.set_stop(stop)
+            try:
+                v, exact, p, act = self.solver.solve(pos, known, on, INF)
+            finally:
+                self.solver.set_stop(None)
         if not exact:
             raise AssertionError("an unbounded search is always exact")
         here = kg.keys[pos]
@@ -487,16 +516,23 @@ class ExactPlanner:
         task: Task,
         budget: int | None = None,
         progress: Callable[[Callable[[], int]], None] | None = None,
+        *,
+        stop: CancelFlag | None = None,
     ) -> PlanOutcome:
-        """``progress``, if given, is called once with a probe of the expansions so far, which the
-        caller may read from another thread while the search runs (the compiled search holds no GIL)."""
+        """Plan within ``budget`` configurations expanded (the work unit; re-expansions count).
+
+        ``progress``, if given, is called once with a probe of the expansions so far, which the
+        caller may read from another thread while the search runs (the compiled search holds no
+        GIL).  ``stop``: polled at every expansion; once set, raises ``Cancelled``."""
+        check_stop(stop, "exact")
         g = task.graph
         safe = trap_free(g)
         used = relevant_switches(g, task.start, task.goal) if safe else None
         kg = KeyGraph(g, task.start, task.goal, switches=used)
         if self.objective == "safe" and not (safe and all(p > 0.0 for p in kg.p_open)):
-            return self._plan_safe(task, kg, budget)
+            return self._plan_safe(task, kg, budget, stop)
         solver = make_solver(kg, budget, safe, jit=self.jit)
+        solver.set_stop(stop)
         if progress is not None:
             progress(lambda: solver.expanded)
         ev = 0.0
@@ -511,12 +547,16 @@ class ExactPlanner:
         except _Budget:
             return BudgetExceeded(task, self.name, budget or 0, solver.expanded)
         solver.budget = None  # the plan is proven; on-demand answers later are not budgeted
+        solver.set_stop(None)  # nor do they belong to this job
         optimal = safe or self.objective == "safe"
         policy = ExactPolicy(kg, solver)
         return Plan(task, policy, ev, ps, self.name, optimal, solver.expanded, self.objective)
 
-    def _plan_safe(self, task: Task, kg: KeyGraph, budget: int | None) -> PlanOutcome:
+    def _plan_safe(
+        self, task: Task, kg: KeyGraph, budget: int | None, stop: CancelFlag | None
+    ) -> PlanOutcome:
         solver = make_solver(kg, budget, safe_objective=True, jit=self.jit)
+        solver.set_stop(stop)
         ev = 0.0
         ps = 0.0
         succ = 0.0
@@ -533,6 +573,7 @@ class ExactPlanner:
         except (_Budget, SafeBudget):
             return BudgetExceeded(task, self.name, budget or 0, solver.expanded)
         solver.budget = None
+        solver.set_stop(None)
         policy = ExactPolicy(kg, solver, solver.possible)
         return Plan(
             task, policy, ev, ps, self.name, True, solver.expanded, "safe", succ / ps if ps > 0 else None

@@ -14,10 +14,12 @@ from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.planning.base import (
     BudgetExceeded,
+    CancelFlag,
     Decision,
     Plan,
     PlanOutcome,
     Task,
+    check_stop,
     outcome_list,
     require_observed,
     start_outcomes,
@@ -51,6 +53,7 @@ class DPSolver:
         self.kg = KeyGraph(task.graph, task.start, task.goal)
         self.all_mask = (1 << task.graph.n_switches) - 1
         self.budget = budget
+        self.stop: CancelFlag | None = None
         self.expanded = 0
         # (pos_key, known, on) -> (value, p_success, action)
         self.memo: dict[tuple[int, int, int], tuple[float, float, int]] = {}
@@ -63,6 +66,7 @@ class DPSolver:
             return hit
         if self.budget is not None and self.expanded >= self.budget:
             raise _Budget
+        check_stop(self.stop, "dp")
         self.expanded += 1
         kg = self.kg
         goal = kg.goal
@@ -134,8 +138,10 @@ class DPPlanner:
 
     name = "dp"
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """Plan within ``budget`` configurations expanded; ``Cancelled`` once ``stop`` is set."""
         solver = DPSolver(task, budget)
+        solver.stop = stop
         ev = 0.0
         ps = 0.0
         try:
@@ -148,4 +154,5 @@ class DPPlanner:
         if not math.isfinite(ev):
             raise AssertionError("objective A is always finite")
         solver.budget = None  # the plan is proven; later on-demand answers are not budgeted
+        solver.stop = None
         return Plan(task, DPPolicy(solver), ev, ps, self.name, True, solver.expanded)

@@ -51,7 +51,7 @@ import numpy as np
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.planning import kernels_rollout as K
-from planner_svc.planning.base import PlanOutcome, Task
+from planner_svc.planning.base import CancelFlag, PlanOutcome, Task, check_stop, stop_array
 from planner_svc.planning.rollout import (
     F64,
     I8,
@@ -86,15 +86,24 @@ class HindsightPolicy(ActionPolicy):
         self.enumerate_up_to = enumerate_up_to
 
     def choose(
-        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+        self,
+        rng: np.random.Generator,
+        pos: int,
+        status: I8,
+        targets: I64,
+        costs: F64,
+        stop: CancelFlag | None = None,
     ) -> tuple[int, float, float]:
         a = self.arrays
-        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to)
+        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to, self.cap)
         q = np.empty(len(targets))
         succ = np.empty(len(targets))
+        self.work_done += len(worlds.rows)
         K.hindsight_q(
-            a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, worlds.rows, worlds.weights, targets, costs, q, succ
-        )
+            a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, worlds.rows, worlds.weights, targets, costs, q, succ,
+            stop_array(stop),
+        )  # fmt: skip
+        check_stop(stop, self.name)
         commit = targets == a.goal
         q[commit] = costs[commit]  # committing is deterministic
         succ[commit] = 1.0
@@ -122,18 +131,26 @@ class RolloutPolicy(ActionPolicy):
         self.fmul, self.rmul = arrays.bias_multipliers(rollout_bias)
 
     def choose(
-        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+        self,
+        rng: np.random.Generator,
+        pos: int,
+        status: I8,
+        targets: I64,
+        costs: F64,
+        stop: CancelFlag | None = None,
     ) -> tuple[int, float, float]:
         a = self.arrays
-        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to)
+        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to, self.cap)
         q = np.empty(len(targets))
         succ = np.empty(len(targets))
         commit = targets == a.goal
+        self.work_done += len(worlds.rows)
         K.rollout_q(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             status, worlds.rows, worlds.weights, targets, costs, commit, self.fmul, self.rmul, q, succ,
-            self.safe,
+            self.safe, stop_array(stop),
         )  # fmt: skip
+        check_stop(stop, self.name)
         best = lex_best(q, succ) if self.safe else argmin_first(q)
         p = self.own_p_success(worlds, float(succ[best])) if self.own_p else worlds.p_reach
         return best, float(q[best]), p
@@ -180,12 +197,20 @@ class HindsightPlanner:
             objective=self.objective,
         )
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """Work unit: one sampled (or enumerated) world simulated for every action of a
+        decision.  ``budget`` worlds per decision (it overrides ``samples``; enumerations stop
+        at ``2 ** k <= budget`` worlds), at most ``PLAN_DECISIONS * budget`` for the plan's
+        own decisions; ``stop`` is polled per world."""
+        check_stop(stop, self.name)
         m = check_positive_int("budget", budget) if budget is not None else self.samples
         pol = self.policy(task, m)
+        pol.cap = budget
         if self.announce == 0:
-            return plan_by_decisions(self.name, task, pol, m, self.condition, self.objective)
-        return plan_by_episodes(self.name, task, pol, m, self.condition, self.objective, self.announce)
+            return plan_by_decisions(self.name, task, pol, m, self.condition, self.objective, stop)
+        return plan_by_episodes(
+            self.name, task, pol, m, self.condition, self.objective, self.announce, budget, stop
+        )
 
 
 class RolloutPlanner(HindsightPlanner):

@@ -34,6 +34,7 @@ MODE_SAFE = 2
 VALUE_TYPE = types.Tuple((types.float64, types.boolean, types.float64, types.int64))
 COMMIT = -1
 STOP = -2
+STOPPED = 2  # stats[2] after a cooperative cancel (1: the budget ran out)
 REL_TOL = 1e-12
 INF = np.inf
 
@@ -281,8 +282,13 @@ def p_star(pos, known, on, g, pmemo, stats):
         pmemo[key] = 1.0
         return 1.0
     key_dist(pos, on, C, ap, aj, aw, asw, dist, done, -1, inc, known)
+    if stats[2]:
+        return 0.0
     if stats[1] >= 0 and stats[0] >= stats[1]:
         stats[2] = 1
+        return 0.0
+    if g[19][0] != 0:  # a cooperative cancel (planning.base.CancelFlag)
+        stats[2] = STOPPED
         return 0.0
     stats[0] += 1
     bits = np.empty(64, dtype=np.int64)
@@ -303,6 +309,8 @@ def p_star(pos, known, on, g, pmemo, stats):
             best = pu
         if best >= 1.0 - P_TOL:
             break
+    if stats[2]:  # stopped inside: ``best`` is not this configuration's value
+        return 0.0
     pmemo[key] = best
     return best
 
@@ -326,7 +334,9 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
     Returns a memo entry; when not exact, its first field is a lower bound >= ``bound``.
     ``hint`` >= 0 is the caller's lower bound for a configuration known not to be terminal
     (it saves recomputing it).  ``stats[0]`` counts expansions; when it reaches ``stats[1]``
-    (if >= 0) the search sets ``stats[2] = 1`` and unwinds.
+    (if >= 0) the search sets ``stats[2] = 1`` and unwinds; when the cancel flag ``g[19][0]``
+    is set (polled at every expansion) it sets ``stats[2] = STOPPED`` and unwinds.  Nothing
+    computed after either is memoised.
     """
     key = (pos, known, on)
     if key in memo:
@@ -337,12 +347,17 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
         e = heuristic(pos, known, on, g, memo)
     if e[1] or e[0] >= bound:
         return e
+    if stats[2]:
+        return e
     if stats[1] >= 0 and stats[0] >= stats[1]:
         stats[2] = 1
         return e
+    if g[19][0] != 0:  # a cooperative cancel (planning.base.CancelFlag)
+        stats[2] = STOPPED
+        return e
     stats[0] += 1
     C, ap, aj, aw, asw, p, _lp, inc, goal, all_mask, _, _, mode = g[:13]
-    CT, rap, raj, raw, rasw, possible = g[13:]
+    CT, rap, raj, raw, rasw, possible = g[13:19]
     p_best = 0.0
     if mode == MODE_SAFE:
         p_best = p_star(pos, known, on, g, pmemo, stats)
@@ -379,6 +394,8 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
                 if _q_upper(u, known, on, g, bits) < p_best - P_TOL:
                     continue
                 if _q_p(u, known, on, g, pmemo, stats, bits) < p_best - P_TOL:
+                    if stats[2]:
+                        return e
                     continue
                 if stats[2]:
                     return e
@@ -450,6 +467,8 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
         r = (best, True, best_ps, best_act)
     else:  # not below the bound: record the best lower bound proven
         r = (max(min(best, pending), e[0]), False, 0.0, 0)
+    if stats[2]:  # stopped inside: nothing here is proven
+        return e
     memo[key] = r
     return r
 

@@ -35,13 +35,15 @@ UNKNOWN = -1
 
 def _jit(fn: F, *, cache: bool = True) -> F:
     """``numba.njit`` with an on-disk cache where one can be written (read-only installs compile;
-    ``cache=False`` never writes one).  Numba's own ``NUMBA_CACHE_DIR`` says where the cache is."""
+    ``cache=False`` never writes one).  Numba's own ``NUMBA_CACHE_DIR`` says where the cache is.
+    Every kernel runs without the GIL (``nogil``), so another thread can set a cancel flag, and
+    the main thread handle a signal, while one runs."""
     if cache:
         try:
-            return cast(F, numba.njit(cache=True)(fn))
+            return cast(F, numba.njit(cache=True, nogil=True)(fn))
         except RuntimeError:  # numba found no writable cache location
             pass
-    return cast(F, numba.njit(fn))
+    return cast(F, numba.njit(nogil=True)(fn))
 
 
 @_jit
@@ -416,14 +418,19 @@ def rollouts_from(
     out: Any,
     reached: Any,
     safe: bool,
-) -> None:
+    stop: Any,
+) -> int:
     """``out[i]``: optimistic-policy cost from ``pos`` in ``worlds[i]``, observing at ``pos`` first;
-    ``reached[i]``: whether that walk reached the goal (``safe``: the safe optimistic policy)."""
+    ``reached[i]``: whether that walk reached the goal (``safe``: the safe optimistic policy).
+    Returns the number of worlds done: fewer than ``len(worlds)`` once ``stop[0]`` is set
+    (polled before every world)."""
     ho = np.empty(n)
     hp = np.empty(n)
     work = np.empty_like(status)
     nobias = (np.empty(0), np.empty(0), np.empty(0))
     for i in range(worlds.shape[0]):
+        if stop[0] != 0:
+            return i
         work[:] = status
         reveal(pos, iptr, isw, work, worlds[i])
         out[i], reached[i] = optimistic_episode(
@@ -447,6 +454,7 @@ def rollouts_from(
             nobias,
             safe,
         )
+    return worlds.shape[0]
 
 
 @_jit
@@ -492,21 +500,26 @@ def hindsight_q(
     costs: Any,
     out: Any,
     succ: Any,
-) -> None:
+    stop: Any,
+) -> int:
     """HOP: ``out[a]`` = weighted mean over worlds of ``costs[a] + SD_world(targets[a], goal)``
     (the distance counts 0 where the goal is unreachable); ``succ[a]`` = the weight of the worlds
-    in which the goal is reachable from ``targets[a]`` (hindsight: nothing is lost after ``a``)."""
+    in which the goal is reachable from ``targets[a]`` (hindsight: nothing is lost after ``a``).
+    Returns the number of worlds done (fewer once ``stop[0]`` is set; polled per world)."""
     d = np.empty(n)
     for a in range(targets.shape[0]):
         out[a] = 0.0
         succ[a] = 0.0
     for i in range(worlds.shape[0]):
+        if stop[0] != 0:
+            return i
         dist_to_goal(n, goal, rptr, rfrom, rw, rsw, worlds[i], False, d)
         for a in range(targets.shape[0]):
             t = d[targets[a]]
             out[a] += weights[i] * (costs[a] + (t if t < INF else 0.0))
             if t < INF:
                 succ[a] += weights[i]
+    return worlds.shape[0]
 
 
 @_jit
@@ -534,12 +547,14 @@ def rollout_q(
     out: Any,
     succ: Any,
     safe: bool,
-) -> None:
+    stop: Any,
+) -> int:
     """ORO: ``out[a]`` = weighted mean over worlds of ``costs[a]`` plus the optimistic policy's cost after
     walking to ``targets[a]`` and observing there (``commit[a]``: the walk ends at the goal);
     ``succ[a]`` = the weight of the worlds in which that walk reaches the goal.
     ``fmul``/``rmul``: the rollout bias of :func:`optimistic_episode` (empty: none); ``safe``: roll
-    out the safe optimistic policy."""
+    out the safe optimistic policy.  Returns the number of worlds done (fewer once ``stop[0]``
+    is set; polled per world)."""
     ho = np.empty(n)
     hp = np.empty(n)
     bias = (fmul, rmul, np.empty(n))
@@ -548,6 +563,8 @@ def rollout_q(
         out[a] = 0.0
         succ[a] = 0.0
     for i in range(worlds.shape[0]):
+        if stop[0] != 0:
+            return i
         for a in range(targets.shape[0]):
             if commit[a]:
                 out[a] += weights[i] * costs[a]
@@ -580,6 +597,7 @@ def rollout_q(
             out[a] += weights[i] * (costs[a] + tail)
             if ok:
                 succ[a] += weights[i]
+    return worlds.shape[0]
 
 
 @_jit

@@ -32,11 +32,13 @@ from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.planning.base import (
     BudgetExceeded,
+    CancelFlag,
     Decision,
     Plan,
     PlanOutcome,
     Policy,
     Task,
+    check_stop,
     outcome_list,
     require_observed,
     start_outcomes,
@@ -73,11 +75,13 @@ class _Solver:
         self.possible = sum(1 << s.index for s in task.graph.switches if s.p_open > 0.0)
         self.budget = budget
         self.expanded = 0
+        self.stop: CancelFlag | None = None
         self._dist: dict[tuple[int, int, int], tuple[list[float], list[float]]] = {}
 
     def tick(self) -> None:
         if self.budget is not None and self.expanded >= self.budget:
             raise _Budget
+        check_stop(self.stop, "objective search")
         self.expanded += 1
 
     def dists(self, pos: int, known: int, on: int) -> tuple[list[float], list[float]]:
@@ -226,8 +230,10 @@ class MinimaxPlanner:
         self.solvable_only = solvable_only
         self.name = "exact-worst-solvable" if solvable_only else "exact-worst"
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """Plan within ``budget`` configurations expanded; ``Cancelled`` once ``stop`` is set."""
         s = MinimaxSolver(task, budget, self.solvable_only)
+        s.stop = stop
         try:
             outs = [k for _, k in start_outcomes(task.graph, task.start, task.knowledge)]
             if self.solvable_only:
@@ -241,6 +247,7 @@ class MinimaxPlanner:
         except _Budget:
             return BudgetExceeded(task, self.name, budget or 0, s.expanded)
         s.budget = None
+        s.stop = None  # later on-demand answers belong to no job
         objective = "worst-solvable" if self.solvable_only else "worst"
         return ObjectivePlan(
             task, MinimaxPolicy(s), ev, ps, self.name, True, s.expanded, objective, value=worst
@@ -295,8 +302,12 @@ class WithinSolver(_Solver):
         if self._fallback is None:
             from planner_svc.planning.exact import ExactPlanner
 
-            out = ExactPlanner("A").plan(Task(self.task.graph, self.task.start, self.task.goal))
-            assert isinstance(out, Plan)
+            rest = None if self.budget is None else max(1, self.budget - self.expanded)
+            task = Task(self.task.graph, self.task.start, self.task.goal)
+            out = ExactPlanner("A").plan(task, rest, stop=self.stop)
+            self.expanded += out.states_expanded  # one budget for both searches
+            if not isinstance(out, Plan):
+                raise _Budget
             self._fallback = out.policy
         return self._fallback
 
@@ -364,8 +375,10 @@ class WithinPlanner:
             raise InvalidRequest(f"limit must be a finite number >= 0, got {limit!r}")
         self.limit = float(limit)
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """Plan within ``budget`` configurations expanded; ``Cancelled`` once ``stop`` is set."""
         s = WithinSolver(task, budget, self.limit)
+        s.stop = stop
         try:
             p = ev = ps = 0.0
             for q, k in start_outcomes(task.graph, task.start, task.knowledge):
@@ -376,6 +389,7 @@ class WithinPlanner:
         except _Budget:
             return BudgetExceeded(task, self.name, budget or 0, s.expanded)
         s.budget = None
+        s.stop = None
         return ObjectivePlan(
             task, WithinPolicy(s), ev, ps, self.name, True, s.expanded, "within", value=p, limit=self.limit
         )

@@ -48,7 +48,16 @@ import numpy.typing as npt
 
 from planner_svc.model.knowledge import Config
 from planner_svc.planning import kernels_rollout as K
-from planner_svc.planning.base import Decision, Plan, PlanOutcome, Task, require_observed
+from planner_svc.planning.base import (
+    CancelFlag,
+    Decision,
+    Plan,
+    PlanOutcome,
+    Task,
+    check_stop,
+    require_observed,
+    stop_array,
+)
 from planner_svc.planning.keygraph import INF
 from planner_svc.planning.rollout import (
     I8,
@@ -61,6 +70,7 @@ from planner_svc.planning.rollout import (
     check_positive_int,
     plan_by_episodes,
     rng_for,
+    work_cap,
 )
 
 SAFE_EPISODES = 256
@@ -81,17 +91,23 @@ class OptimisticPolicy:
         self.condition = condition
         self.safe = safe
         self.memo: dict[Config, Decision] = {}
+        self.work_done = 0  # rollouts simulated by the estimates so far
+        self.cap: int | None = None  # the job's budget: an estimate's rollouts never exceed it
 
-    def decide(self, config: Config) -> Decision:
-        """The decision at ``config`` (memoised, like the search policies')."""
+    cancellable = True
+
+    def decide(self, config: Config, *, stop: CancelFlag | None = None) -> Decision:
+        """The decision at ``config`` (memoised, like the search policies'); ``stop`` is polled
+        by the estimate's rollouts (``Cancelled`` once set)."""
         hit = self.memo.get(config)
         if hit is None:
-            hit = self._decide(config)
+            hit = self._decide(config, stop)
             if len(self.memo) < MEMO_LIMIT:
                 self.memo[config] = hit
         return hit
 
-    def _decide(self, config: Config) -> Decision:
+    def _decide(self, config: Config, stop: CancelFlag | None = None) -> Decision:
+        check_stop(stop, "optimistic")
         a = self.arrays
         require_observed(a.graph, config)
         pos = a.key(config)
@@ -104,7 +120,7 @@ class OptimisticPolicy:
             return Decision("unreachable", (here,), 0.0, 0.0, 0.0)
         if pos == a.goal:
             return Decision("arrived", (here,), 0.0, 0.0, 1.0)
-        expected, p_success = self.estimate(pos, config, st)
+        expected, p_success = self.estimate(pos, config, st, stop)
         K.dist_to_goal(a.n, a.goal, a.rptr, a.rfrom, a.rw, a.rsw, st, False, hp)
         good = hp[pos] <= ho[pos] * (1.0 + K.REL_TOL)
         arcs = np.empty(a.n + a.k + 2, dtype=np.int64)
@@ -123,17 +139,22 @@ class OptimisticPolicy:
         path, cost = a.arcs_to_path(pos, arcs, m)
         return Decision("goal" if good else "explore", path, cost, expected, p_success)
 
-    def estimate(self, pos: int, config: Config, status: I8) -> tuple[float, float]:
-        """Mean optimistic-rollout cost and P(goal reachable) from a controlled configuration."""
+    def estimate(
+        self, pos: int, config: Config, status: I8, stop: CancelFlag | None = None
+    ) -> tuple[float, float]:
+        """Mean optimistic-rollout cost and P(goal reachable) from a controlled configuration,
+        from ``samples`` rollouts (at most the job's budget: :attr:`cap`)."""
         a = self.arrays
         rng = rng_for("optimistic", self.seed, config.pos, config.known, config.on)
-        worlds = a.sample_worlds(rng, status, self.samples, pos, self.condition)
+        worlds = a.sample_worlds(rng, status, work_cap(self.samples, self.cap), pos, self.condition)
         out = np.empty(len(worlds.rows))
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
+        self.work_done += len(worlds.rows)
         K.rollouts_from(
             a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, status, worlds.rows, out, reached, self.safe,
+            a.iptr, a.isw, status, worlds.rows, out, reached, self.safe, stop_array(stop),
         )  # fmt: skip
+        check_stop(stop, "optimistic")
         return float(out.mean()), announced_p(a, worlds, reached)
 
 
@@ -171,15 +192,22 @@ class OptimisticPlanner:
         safe = self.objective == "safe" and not a.trap_free
         return OptimisticPolicy(a, self.seed, self.samples, self.condition, safe)
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
-        """The policy with a Monte-Carlo estimate of its value from the initial configuration."""
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
+        """The policy with a Monte-Carlo estimate of its value from the initial configuration.
+
+        Work unit: one rollout (a sampled world simulated).  ``budget`` rollouts for the plan's
+        estimate (it overrides ``plan_samples``); every decision's estimate does
+        ``min(samples, budget)``; ``stop`` is polled per rollout."""
+        check_stop(stop, "optimistic")
         pol = self.policy(task)
+        pol.cap = budget
         a = pol.arrays
         m = check_positive_int("budget", budget) if budget is not None else self.plan_samples
         if pol.safe:  # the kernel's safe episodes are not exactly the policy: simulate the policy
             episodes = min(m, SAFE_EPISODES)
             obj = self.objective
-            return plan_by_episodes(self.name, task, pol, self.samples, self.condition, obj, episodes)
+            per = work_cap(self.samples, budget)
+            return plan_by_episodes(self.name, task, pol, per, self.condition, obj, episodes, budget, stop)
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
         limit = int(math.log2(m))
@@ -189,8 +217,10 @@ class OptimisticPlanner:
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(
             a.n, a.goal, a.start, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw,
-            a.iptr, a.isw, st, worlds.rows, out, reached, pol.safe,
+            a.iptr, a.isw, st, worlds.rows, out, reached, pol.safe, stop_array(stop),
         )  # fmt: skip
+        check_stop(stop, "optimistic")
+        pol.work_done += len(worlds.rows)
         objective = "B" if worlds.conditioned else self.objective
         w = worlds.weights
         n = len(out)

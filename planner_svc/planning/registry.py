@@ -36,7 +36,16 @@ episodes of the policy itself estimate the plan's expected cost and P(success) (
 exactly, when there are at most ``N``); the plan's ``estimator`` and ``std_error`` say which.
 
 Every planner is deterministic for a given seed and budget.  Unknown names and options raise
-:class:`~planner_svc.errors.InvalidRequest`.
+:class:`~planner_svc.errors.InvalidRequest` (``seed`` too: it is the task's, never an option).
+
+Work: every planner's ``plan(task, budget, *, stop=None)`` counts ``budget`` in its own work
+unit (exact planners: configurations expanded; sampling planners: sampled worlds simulated per
+decision).  Options that multiply work (``samples``, ``plan_samples``, ``rollouts``,
+``enumerate_up_to``, ``announce``, ``auto``'s ``rollouts``) are clamped by the budget, not
+refused: a decision never simulates more than ``budget`` worlds and a sampling planner's plan
+job at most :data:`~planner_svc.planning.rollout.PLAN_DECISIONS` times that.  ``stop``
+(:class:`~planner_svc.planning.base.CancelFlag`) is polled in every long loop, compiled kernels
+included; once set the call raises :class:`~planner_svc.errors.Cancelled`.
 """
 
 from __future__ import annotations
@@ -109,6 +118,10 @@ def get_planner(name: str, *, seed: int = 0, objective: str | None = None, **opt
         factory = PLANNERS[name]
     except KeyError:
         raise InvalidRequest(f"unknown planner {name!r}; choose one of {sorted(PLANNERS)}") from None
+    if "seed" in options:  # the task's seed, given by whoever runs the job: not an option
+        raise InvalidRequest(
+            f"bad options for planner {name!r}: 'seed' is not a planner option (the task's seed is used)"
+        )
     takes_objective = "objective" in inspect.signature(factory).parameters
     if objective is not None and "objective" not in options and takes_objective:
         options["objective"] = objective
@@ -148,5 +161,9 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
 
 
 def planner_from_spec(spec: str, *, seed: int = 0, objective: str | None = None) -> Planner:
+    """The planner of ``spec`` (:func:`parse_spec`); an ``objective`` written in the spec wins
+    over the task's ``objective``."""
     name, options = parse_spec(spec)
+    if "objective" in options:  # the spec names its own: the task's does not apply
+        objective = options.pop("objective")
     return get_planner(name, seed=seed, objective=objective, **options)

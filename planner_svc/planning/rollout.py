@@ -39,7 +39,17 @@ from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning import kernels_rollout as K
-from planner_svc.planning.base import Decision, Plan, Policy, Task
+from planner_svc.planning.base import (
+    BudgetExceeded,
+    CancelFlag,
+    Decision,
+    Plan,
+    PlanOutcome,
+    Policy,
+    Task,
+    check_stop,
+    decide_with,
+)
 from planner_svc.planning.exact import trap_free
 from planner_svc.planning.keygraph import INF, KeyGraph
 
@@ -48,6 +58,11 @@ CONDITIONS = ("none", "solvable")
 OBJECTIVES = ("safe", "A")
 P_TOL = 1e-9  # estimated P(success) within this are equal (lex_best)
 MEMO_LIMIT = 1 << 16  # decisions a search policy remembers
+PLAN_DECISIONS = 64
+"""A sampling planner's plan job does at most this many decisions' worth of work: at most
+``PLAN_DECISIONS * budget`` work units (:func:`plan_by_decisions` asks at most 64 first
+decisions; :func:`plan_by_episodes` stops with :class:`BudgetExceeded` there)."""
+WORLD_CHUNK = 1 << 16  # sampled worlds drawn per round (bounds the float scratch memory)
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -105,6 +120,12 @@ def check_bias(value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 10.0:
         raise InvalidRequest(f"rollout_bias must be a number in [0, 10], got {value!r}")
     return float(value)
+
+
+def work_cap(option: int, budget: int | None) -> int:
+    """The work per decision of an option that sets it (``samples``, ``rollouts``, ...): the
+    option, clamped by the job's ``budget`` (no option can make a decision exceed it)."""
+    return option if budget is None else min(option, budget)
 
 
 def check_positive_int(name: str, value: object) -> int:
@@ -200,7 +221,10 @@ class KeyArrays:
         first: npt.NDArray[np.int8] | None = None
         want = m
         while True:
-            rows = (rng.random((want, self.k)) < self.p).astype(np.int8)
+            rows = np.empty((want, self.k), dtype=np.int8)
+            for lo in range(0, want, WORLD_CHUNK):  # the same stream as one draw, in less memory
+                hi = min(want, lo + WORLD_CHUNK)
+                rows[lo:hi] = rng.random((hi - lo, self.k)) < self.p
             rows[:, known] = status[known]
             reach = np.empty(want, dtype=np.bool_)
             K.reachable_in_worlds(self.n, self.goal, pos, self.fptr, self.fto, self.fsw, rows, reach)
@@ -249,10 +273,20 @@ class KeyArrays:
         return Worlds(rows, weights, p_reach, False)
 
     def worlds_for(
-        self, rng: np.random.Generator, status: I8, m: int, pos: int, condition: str, enumerate_up_to: int
+        self,
+        rng: np.random.Generator,
+        status: I8,
+        m: int,
+        pos: int,
+        condition: str,
+        enumerate_up_to: int,
+        cap: int | None = None,
     ) -> Worlds:
         """Enumerated worlds when few switches are uncertain (see :meth:`enumerate_worlds`), else
-        ``m`` sampled ones."""
+        ``m`` sampled ones.  ``cap``: the decision's work budget; enumeration then stops at
+        ``2 ** k <= cap`` worlds (an enumeration is work too)."""
+        if cap is not None:
+            enumerate_up_to = min(enumerate_up_to, max(0, cap.bit_length() - 1))
         if enumerate_up_to > 0:
             w = self.enumerate_worlds(status, pos, condition, enumerate_up_to)
             if w is not None:
@@ -388,13 +422,18 @@ class ActionPolicy:
         self.own_p = not arrays.trap_free
         self.prune = condition == "solvable" and not arrays.directed
         self.memo: dict[Config, Decision] = {}
+        self.work_done = 0  # sampled worlds simulated so far, over every decision
+        self.cap: int | None = None  # the job's budget: no decision's work exceeds it
 
-    def decide(self, config: Config) -> Decision:
+    cancellable = True
+
+    def decide(self, config: Config, *, stop: CancelFlag | None = None) -> Decision:
         """The decision at ``config`` (memoised: decisions are a function of the configuration;
-        at most :data:`MEMO_LIMIT` are kept)."""
+        at most :data:`MEMO_LIMIT` are kept).  ``stop``: polled by the search's kernels; once
+        set, raises ``Cancelled`` (and nothing is memoised)."""
         hit = self.memo.get(config)
         if hit is None:
-            hit = self._decide(config)
+            hit = self._decide(config, stop)
             if len(self.memo) < MEMO_LIMIT:
                 self.memo[config] = hit
         return hit
@@ -405,9 +444,10 @@ class ActionPolicy:
         the goal: scaled by P(goal reachable) when the worlds are conditioned on it."""
         return succ * worlds.p_reach if worlds.conditioned else succ
 
-    def _decide(self, config: Config) -> Decision:
+    def _decide(self, config: Config, stop: CancelFlag | None = None) -> Decision:
         from planner_svc.planning.base import require_observed
 
+        check_stop(stop, self.name)
         a = self.arrays
         require_observed(a.graph, config)
         pos = a.key(config)
@@ -428,14 +468,21 @@ class ActionPolicy:
                 return Decision("arrived", (here,), 0.0, 0.0, 1.0)
             return a.decision_for(pos, config, a.goal, True, terminal, 1.0)
         rng = rng_for(self.name, self.seed, config.pos, config.known, config.on)
-        best, expected, p_success = self.choose(rng, pos, st, targets[:m], costs[:m])
+        best, expected, p_success = self.choose(rng, pos, st, targets[:m], costs[:m], stop)
         target = int(targets[best])  # only commit targets the goal (exploring it is pruned)
         return a.decision_for(pos, config, target, target == a.goal, expected, p_success)
 
     def choose(
-        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+        self,
+        rng: np.random.Generator,
+        pos: int,
+        status: I8,
+        targets: I64,
+        costs: F64,
+        stop: CancelFlag | None = None,
     ) -> tuple[int, float, float]:
-        """``(action index, estimated remaining cost, estimated P(success))``."""
+        """``(action index, estimated remaining cost, estimated P(success))``; adds the worlds
+        it simulates to :attr:`work_done`; raises ``Cancelled`` once ``stop`` is set."""
         raise NotImplementedError
 
 
@@ -450,7 +497,13 @@ def argmin_first(values: F64) -> int:
 
 
 def plan_by_decisions(
-    name: str, task: Task, policy: Policy, work_per_decision: int, condition: str, objective: str
+    name: str,
+    task: Task,
+    policy: Policy,
+    work_per_decision: int,
+    condition: str,
+    objective: str,
+    stop: CancelFlag | None = None,
 ) -> Plan:
     """A plan whose value estimate averages the policy's first decisions' estimates over the
     start's outcomes (estimator ``NAME first-decision estimate``: what the planner chose by, not
@@ -460,7 +513,6 @@ def plan_by_decisions(
     names ``objective`` (``safe`` or ``A``), or ``B`` with ``condition="solvable"``."""
     from planner_svc.planning.base import start_outcomes
 
-    decide = policy.decide
     outcomes = start_outcomes(task.graph, task.start, task.knowledge)
     weighted: list[tuple[float, Config]] = []
     if len(outcomes) <= 64:
@@ -478,7 +530,7 @@ def plan_by_decisions(
     ps = 0.0
     ev_solvable = 0.0
     for q, cfg in weighted:
-        d = decide(cfg)
+        d = decide_with(policy, cfg, stop)
         ev += q * d.expected_cost
         ps += q * d.p_success
         ev_solvable += q * d.p_success * d.expected_cost
@@ -499,7 +551,9 @@ def plan_by_episodes(
     condition: str,
     objective: str,
     episodes: int,
-) -> Plan:
+    budget: int | None = None,
+    stop: CancelFlag | None = None,
+) -> PlanOutcome:
     """A plan whose announced value is an estimate of ``policy``'s own value: the policy is
     simulated from the initial configuration (observing at the start and at every decision's
     end, as an agent would) in every world when at most ``log2(episodes)`` unknown switches are
@@ -509,7 +563,13 @@ def plan_by_episodes(
     the goal is reachable, the cost is objective B's (the plan names ``B``) and P(success) is
     the rate in those worlds times P(goal reachable).  Decisions are memoised by the policy, so
     an evaluation that follows reuses them.  ``states_expanded`` is ``work_per_decision`` times
-    the number of distinct decisions made."""
+    the number of distinct decisions made.
+
+    ``budget`` (the job's): ``episodes`` is clamped to it, and once the decisions have simulated
+    more than :data:`PLAN_DECISIONS` ``* budget`` worlds the evaluation stops with
+    :class:`BudgetExceeded`.  ``stop``: polled at every decision (and by the kernels)."""
+    if budget is not None:
+        episodes = min(episodes, budget)
     a: KeyArrays = policy.arrays
     graph = task.graph
     k0, o0 = task.knowledge.known, task.knowledge.on
@@ -523,8 +583,15 @@ def plan_by_episodes(
     before = len(policy.memo)
     costs = np.empty(len(worlds.rows))
     reached = np.empty(len(worlds.rows))
-    for i, row in enumerate(worlds.rows):
-        costs[i], reached[i] = _episode(graph, task, policy, _mask_of(row))
+    start_work = policy.work_done
+    work_limit = None if budget is None else start_work + PLAN_DECISIONS * budget
+    try:
+        for i, row in enumerate(worlds.rows):
+            costs[i], reached[i] = _episode(graph, task, policy, _mask_of(row), stop, work_limit)
+    except _OutOfWork:
+        spent = policy.work_done - start_work
+        note = f"the evaluation of {episodes} episodes needs more than {PLAN_DECISIONS} x budget worlds"
+        return BudgetExceeded(task, name, budget or 0, spent, notes=[note])
     w = worlds.weights
     mean = float(np.dot(w, costs))
     rate = float(np.dot(w, reached))
@@ -554,6 +621,7 @@ class MemoPolicy(Protocol):
     arrays: KeyArrays
     seed: int
     memo: dict[Config, Decision]
+    work_done: int
 
     def decide(self, config: Config) -> Decision: ...
 
@@ -565,14 +633,28 @@ def agresti_coull_se(rate: float, n: int) -> float:
     return math.sqrt(adj * (1.0 - adj) / (n + 4.0))
 
 
-def _episode(graph: UGraph, task: Task, policy: Policy, world_on: int) -> tuple[float, bool]:
-    """``(cost, reached the goal)`` of ``policy`` from ``task``'s start in the world ``world_on``."""
+class _OutOfWork(Exception):
+    """An evaluation's decisions reached the plan job's work limit."""
+
+
+def _episode(
+    graph: UGraph,
+    task: Task,
+    policy: MemoPolicy,
+    world_on: int,
+    stop: CancelFlag | None = None,
+    work_limit: int | None = None,
+) -> tuple[float, bool]:
+    """``(cost, reached the goal)`` of ``policy`` from ``task``'s start in the world ``world_on``;
+    raises :class:`_OutOfWork` once ``policy.work_done`` exceeds ``work_limit``."""
     known = task.knowledge.known | graph.incident[task.start]
     on = task.knowledge.on | (world_on & graph.incident[task.start] & ~task.knowledge.known)
     pos = task.start
     cost = 0.0
     for _ in range(graph.n_vertices * (graph.n_switches + 1) + 1):
-        d = policy.decide(Config(pos, known, on))
+        if work_limit is not None and policy.work_done > work_limit:
+            raise _OutOfWork
+        d = decide_with(policy, Config(pos, known, on), stop)
         cost += d.cost
         pos = d.path[-1]
         if d.kind != "explore":

@@ -61,6 +61,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+from planner_svc.planning.base import CancelFlag, check_stop
 from planner_svc.planning.keygraph import INF, KeyGraph
 
 COMMIT = -1
@@ -103,12 +104,18 @@ class SafeSolver:
         self.logp = [(-math.log(p) if p > 0 else INF) for p in kg.p_open]
         self.pmemo: dict[tuple[int, int, int], tuple[float, bool]] = {}
         self.memo: dict[tuple[int, int, int], Entry] = {}
+        self.stop: CancelFlag | None = None
+
+    def set_stop(self, stop: CancelFlag | None) -> None:
+        """The cancel flag the following searches poll at every expansion (``None``: none)."""
+        self.stop = stop
 
     # -- helpers ---------------------------------------------------------------------------
 
     def _tick(self) -> None:
         if self.budget is not None and self.expanded >= self.budget:
             raise Budget
+        check_stop(self.stop, "safe search")
         self.expanded += 1
 
     def optimistic(self, known: int, on: int) -> int:

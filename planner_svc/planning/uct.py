@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from planner_svc.planning import kernels_rollout as K
-from planner_svc.planning.base import Plan, PlanOutcome, Task
+from planner_svc.planning.base import CancelFlag, Plan, PlanOutcome, Task, check_stop, stop_array
 from planner_svc.planning.rollout import (
     F64,
     I8,
@@ -78,6 +78,7 @@ from planner_svc.planning.rollout import (
     failure_penalty,
     plan_by_episodes,
     rng_for,
+    work_cap,
 )
 
 
@@ -107,6 +108,7 @@ def uct_search(
     root_reach: Any,
     penalty: float,
     safe: bool,
+    stop: Any,
 ) -> tuple[Any, ...]:
     """Run ``len(worlds)`` UCT iterations from ``(root_pos, root_status)`` (observing there first).
 
@@ -129,7 +131,8 @@ def uct_search(
     ``act_sq`` are the sums of the returns (and their squares) of the iterations through each
     action; ``node_v`` is the node's value estimate (exact at terminals, up to the
     world-dependent miss of a bad one); ``root_head`` starts the linked list (through
-    ``child_next``) of the root's outcome children."""
+    ``child_next``) of the root's outcome children.  ``stop[0]`` (a cancel flag) is polled
+    before every iteration; once set, the search returns what it has (the caller discards it)."""
     iters = worlds.shape[0]
     cap_nodes = iters + 2
     cap_acts = cap_nodes * (n + 1) + 1
@@ -178,6 +181,8 @@ def uct_search(
     hp = np.empty(n)
     bias = (fmul, rmul, np.empty(n))
     for it in range(iters):
+        if stop[0] != 0:  # a cooperative cancel: the caller sees the flag and discards all this
+            break
         world = worlds[it]
         status[:] = root_status
         act = 0
@@ -417,20 +422,24 @@ class UCTPolicy(ActionPolicy):
         self.fmul, self.rmul = arrays.bias_multipliers(rollout_bias)
 
     def search(
-        self, rng: np.random.Generator, pos: int, status: I8
+        self, rng: np.random.Generator, pos: int, status: I8, stop: CancelFlag | None = None
     ) -> tuple[tuple[Any, ...], float, Callable[[float, float], tuple[float, float]]]:
         """Run the tree search; returns its arrays, P(goal reachable) and a function that splits a
-        value and its failure part into ``(objective-A cost, P(success))``."""
+        value and its failure part into ``(objective-A cost, P(success))``.  ``stop`` is polled
+        before every iteration; once set, raises ``Cancelled``."""
         a = self.arrays
-        worlds = a.sample_worlds(rng, status, self.rollouts, pos, self.condition)
+        rollouts = work_cap(self.rollouts, self.cap)
+        worlds = a.sample_worlds(rng, status, rollouts, pos, self.condition)
+        self.work_done += len(worlds.rows)
         reach = np.zeros(len(worlds.rows), dtype=np.bool_)
         if self.own_p:  # failures can happen (not trap-free): count them
             K.reachable_in_worlds(a.n, a.goal, pos, a.fptr, a.fto, a.fsw, worlds.rows, reach)
         out = uct_search(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             pos, status, worlds.rows, self.c_explore, self.prune, self.bellman, self.widen,
-            self.fmul, self.rmul, reach, self.penalty, self.safe,
+            self.fmul, self.rmul, reach, self.penalty, self.safe, stop_array(stop),
         )  # fmt: skip
+        check_stop(stop, self.name)
         p_reach = worlds.p_reach
         in_sample = float(reach.mean()) if len(reach) else 0.0
         penalty = self.penalty
@@ -448,11 +457,17 @@ class UCTPolicy(ActionPolicy):
         return out, p_reach, split
 
     def choose(
-        self, rng: np.random.Generator, pos: int, status: I8, targets: I64, costs: F64
+        self,
+        rng: np.random.Generator,
+        pos: int,
+        status: I8,
+        targets: I64,
+        costs: F64,
+        stop: CancelFlag | None = None,
     ) -> tuple[int, float, float]:
         if len(targets) == 1 and targets[0] == self.arrays.goal:
             return 0, float(costs[0]), 1.0
-        out, _, split = self.search(rng, pos, status)
+        out, _, split = self.search(rng, pos, status, stop)
         node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head, act_m = out[:13]
         act_sum, act_sq = out[14], out[15]
         root = int(child_node[head])  # a controlled root has a single outcome
@@ -552,19 +567,27 @@ class UCTPlanner:
             self.guard if self.rollout_bias == 0.0 else 0.0,
         )
 
-    def plan(self, task: Task, budget: int | None = None) -> PlanOutcome:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
         """The policy, with one search's estimate from the uncontrolled start (``announce=0``, the
         default; estimator ``ucto tree``: the tree's mean, not the policy's value), or with
         ``announce=N`` an estimate of its own value (:func:`plan_by_episodes` over ``N`` worlds;
-        about 50 times the work on an AAAI-20 instance with 16 episodes)."""
+        about 50 times the work on an AAAI-20 instance with 16 episodes).
+
+        Work unit: one iteration (one sampled world, one rollout).  ``budget`` iterations per
+        search (it overrides ``rollouts``), at most ``PLAN_DECISIONS * budget`` for ``announce``;
+        ``stop`` is polled before every iteration."""
+        check_stop(stop, self.name)
         m = check_positive_int("budget", budget) if budget is not None else self.rollouts
         pol = self.policy(task, m)
+        pol.cap = budget
         if self.announce > 0:
-            return plan_by_episodes(self.name, task, pol, m, self.condition, self.objective, self.announce)
+            return plan_by_episodes(
+                self.name, task, pol, m, self.condition, self.objective, self.announce, budget, stop
+            )
         a = pol.arrays
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("ucto-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
-        out, _, split = pol.search(rng, a.start, st)
+        out, _, split = pol.search(rng, a.start, st, stop)
         # the root's value: its outcome children's values, weighted by how often they occurred
         node_v = out[4]
         node_reach = out[2]

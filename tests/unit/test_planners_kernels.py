@@ -83,6 +83,7 @@ def test_optimistic_rollout_is_the_optimistic_policy(seed: int, objective: str) 
         out,
         reached,
         plan.policy.safe,  # type: ignore[attr-defined]
+        np.zeros(1, dtype=np.uint8),  # no cancel
     )
     for r, c, ok in zip(ev.worlds, out, reached, strict=True):
         assert c == pytest.approx(r.cost, rel=1e-9, abs=1e-12), f"world {r.on:#x}: {case.dump()}"
