@@ -17,7 +17,7 @@ from planner_svc.fleet.sim import World, walk, worlds
 from planner_svc.messages import Action, AssignTask, ErrorReply, NextAction, Notice, PlanUpdate, SwitchObs
 from planner_svc.model import load_map
 from planner_svc.planning import registry
-from planner_svc.planning.base import Task
+from planner_svc.planning.base import CancelFlag, Task
 from tests.paths import EXAMPLES
 
 from .conftest import OFFICE, running_service
@@ -137,7 +137,7 @@ class _Slow:
     def __init__(self, seed: int = 0) -> None:
         self.name = "slow"
 
-    def plan(self, task: Task, budget: int | None = None) -> Any:
+    def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> Any:
         end = time.perf_counter() + self.SECONDS
         x = 0
         while time.perf_counter() < end:
