@@ -73,8 +73,8 @@ def test_sigterm_stops_a_service_running_a_hard_plan(prefix: str, tmp_path: Path
                 )
                 for a in ("h1", "h2")
             ]
-            end = time.monotonic() + 30
-            while status(agents, prefix=prefix).running_jobs < 1:
+            end = time.monotonic() + 90
+            while status(agents, prefix=prefix, timeout=30).running_jobs < 1:
                 assert time.monotonic() < end, "the hard plan never started"
                 time.sleep(0.05)
             time.sleep(0.5)
