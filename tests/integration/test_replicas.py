@@ -177,7 +177,7 @@ def test_the_next_leader_resumes_a_pending_job_and_answers_the_waiting_agent(
         ):
             a.assign("office", "lobby", "lab")
             assert a.next_action("lobby", [("yard-gate", False)]).path == ("lobby", "hall_w", "storage")
-            monkeypatch.setattr(r1, "_start_jobs", lambda jobs: None)  # r1 will die before planning
+            monkeypatch.setattr(r1, "_queue", lambda job, map_id: None)  # r1 will die before planning
             scout.report("lab-door", False, at="hall_e", map_id="office")  # a's plan must be redone
             until(lambda: r1.engine.jobs != {} and r2.log.last == r1.log.last)
             assert r2.engine.jobs.keys() == r1.engine.jobs.keys()  # the follower knows it is pending
@@ -287,11 +287,12 @@ def test_kill_the_leader_mid_trial_agents_finish_nothing_is_lost_recordings_repl
 
 
 class _SlowInPlace(Engine):
-    """A follower on a big map: applying a PlanFinished without its outcome (planning in place)
-    takes a while, so it lags behind a leader that plans on its workers."""
+    """A follower on a big map: applying a PlanFinished takes a while (the follower plans in
+    place; it computes the outcome just before, off the engine lock), so it lags behind a
+    leader that plans on its workers."""
 
     def apply(self, event: Any, outcome: Any = None) -> Any:
-        if isinstance(event, PlanFinished) and outcome is None:
+        if isinstance(event, PlanFinished):
             time.sleep(0.5)
         return super().apply(event, outcome)
 
