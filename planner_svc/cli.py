@@ -81,6 +81,13 @@ OBJECTIVE_TEXT = {
 }
 
 
+QUICK_EXPANSIONS = 500
+"""``plan`` first tries the exact planner's Python twin (:func:`~planner_svc.planning.exact.python_twin`)
+with at most this many expansions (about 0.2 s): a small map is planned before numba could even be
+imported (about 0.6 s of CPU).  Only if that is not enough are the kernels loaded and the task
+planned again, compiled: the answer is the same either way (the twin's contract)."""
+
+
 def plan_report(
     graph: UGraph,
     start: str,
@@ -91,23 +98,64 @@ def plan_report(
     seed: int = 0,
     objective: str = "safe",
     progress: Callable[[Callable[[], int]], None] | None = None,
+    *,
+    quick: bool = True,
 ) -> dict[str, Any]:
     """Plan and return the report printed by ``plan`` (the ``--json`` object).
 
     ``seconds`` is the planning time alone: kernels are compiled (:mod:`planner_svc._jit`)
     before the clock starts.  ``progress``, if given, receives a probe of the work done so far
-    (expansions) that may be read from another thread while the planner runs."""
-    from planner_svc import _jit
-    from planner_svc.planning.base import BudgetExceeded, Task
-    from planner_svc.planning.plantree import plan_tree
-    from planner_svc.planning.registry import planner_from_spec
+    (expansions) that may be read from another thread while the planner runs.  ``quick``: try
+    the Python twin first (:data:`QUICK_EXPANSIONS`); ``seconds`` then counts both attempts."""
+    from planner_svc.planning.base import Task
 
     task = Task.by_ids(graph, start, goal)
-    p = planner_from_spec(planner, seed=seed, objective=objective)
-    _jit.ensure_compiled(_jit.groups_for(planner), planner=planner)
+    outcome, seconds = None, 0.0
+    if quick:
+        outcome, seconds = _quick_outcome(task, planner, budget, seed, objective, progress)
+    if outcome is None:
+        from planner_svc import _jit
+        from planner_svc.planning.registry import planner_from_spec
+
+        p = planner_from_spec(planner, seed=seed, objective=objective)
+        _jit.ensure_compiled(_jit.groups_for(planner), planner=planner)
+        t0 = time.perf_counter()
+        outcome = p.plan(task, budget) if progress is None else _plan_observed(p, task, budget, progress)
+        seconds += time.perf_counter() - t0
+    return _report(graph, start, goal, outcome, seconds, max_nodes)
+
+
+def _quick_outcome(
+    task: Any,
+    planner: str,
+    budget: int | None,
+    seed: int,
+    objective: str,
+    progress: Callable[[Callable[[], int]], None] | None,
+) -> tuple[Any, float]:
+    """The Python twin's outcome within :data:`QUICK_EXPANSIONS`, or None (and the seconds spent)."""
+    from planner_svc.planning.base import BudgetExceeded
+    from planner_svc.planning.exact import python_twin
+    from planner_svc.planning.registry import planner_from_spec
+
+    twin = python_twin(planner_from_spec(planner, seed=seed, objective=objective), task)
+    if twin is None:
+        return None, 0.0
+    limit = QUICK_EXPANSIONS if budget is None else min(budget, QUICK_EXPANSIONS)
     t0 = time.perf_counter()
-    outcome = p.plan(task, budget) if progress is None else _plan_observed(p, task, budget, progress)
+    out = twin.plan(task, limit) if progress is None else twin.plan(task, limit, progress=progress)
     seconds = time.perf_counter() - t0
+    if isinstance(out, BudgetExceeded) and limit < (budget or limit + 1):
+        return None, seconds  # not enough for the twin: the compiled search plans it
+    return out, seconds
+
+
+def _report(
+    graph: UGraph, start: str, goal: str, outcome: Any, seconds: float, max_nodes: int
+) -> dict[str, Any]:
+    from planner_svc.planning.base import BudgetExceeded
+    from planner_svc.planning.plantree import plan_tree
+
     base: dict[str, Any] = {
         "map": graph.spec.name,
         "map_sha256": graph.digest,
@@ -176,7 +224,6 @@ def _print_report(r: dict[str, Any]) -> None:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from planner_svc import _jit
     from planner_svc.planning.registry import parse_spec
     from planner_svc.progress import WorkMeter
 
@@ -196,19 +243,32 @@ def cmd_plan(args: argparse.Namespace) -> int:
     graph.vertex(start, "start")  # an unknown vertex is refused before anything compiles
     graph.vertex(goal, "goal")
     budget = None if args.budget == 0 else args.budget
-    _jit.ensure_compiled(_jit.groups_for(args.planner), planner=args.planner)  # before the meter
+    from planner_svc.planning.base import Task
+
+    task = Task.by_ids(graph, start, goal)
     with WorkMeter("plan", "expansions", total=budget) as meter:
-        report = plan_report(
-            graph,
-            start,
-            goal,
-            args.planner,
-            budget,
-            args.max_nodes,
-            args.seed,
-            args.objective,
-            progress=meter.watch if meter.enabled else None,
-        )
+        watch = meter.watch if meter.enabled else None
+        quick, spent = _quick_outcome(task, args.planner, budget, args.seed, args.objective, watch)
+    if quick is not None:
+        report = _report(graph, start, goal, quick, spent, args.max_nodes)
+    else:
+        from planner_svc import _jit
+
+        _jit.ensure_compiled(_jit.groups_for(args.planner), planner=args.planner)  # before the meter
+        with WorkMeter("plan", "expansions", total=budget) as meter:
+            report = plan_report(
+                graph,
+                start,
+                goal,
+                args.planner,
+                budget,
+                args.max_nodes,
+                args.seed,
+                args.objective,
+                progress=meter.watch if meter.enabled else None,
+                quick=False,
+            )
+        report["seconds"] = round(report["seconds"] + spent, 6)
     if args.json:
         print(json.dumps(report, indent=2))
     else:

@@ -13,13 +13,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from planner_svc.cliutil import Parser, output_file, run
 from planner_svc.errors import InvalidRequest, Problem
-from planner_svc.model.export import TARGETS, to_geojson, to_rmf
 from planner_svc.model.importopts import import_options_help, parse_assignments
 from planner_svc.model.mapfile import FORMATS, import_options_for, load_map
+
+# yaml and the exporters are imported by ``export`` alone: ``plan`` starts without them.
 
 
 def add_import_arguments(p: argparse.ArgumentParser) -> None:
@@ -71,6 +70,10 @@ def export_main(argv: list[str] | None = None) -> int:
 
 
 def _export(argv: list[str]) -> int:
+    import yaml
+
+    from planner_svc.model.export import TARGETS, to_geojson, to_rmf
+
     ap = Parser(prog="planner-svc export", description="Write a map in a robot stack's format.")
     ap.add_argument("map", help="any map file planner-svc reads")
     ap.add_argument("--format", choices=FORMATS, help="format of MAP (default: from suffix and content)")

@@ -9,13 +9,14 @@ planning core is pure: no clock, no threads, no I/O; budgets are counted in work
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
-
-import numpy as np
+from typing import TYPE_CHECKING, Literal, Protocol
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.ugraph import UGraph
+
+if TYPE_CHECKING:
+    import numpy as np
 
 NO_KNOWLEDGE = Knowledge()
 
@@ -131,7 +132,9 @@ class CancelFlag:
     __slots__ = ("array",)
 
     def __init__(self) -> None:
-        self.array = np.zeros(1, dtype=np.uint8)
+        import numpy as np  # (here, not at import: a plan on the Python search needs no numpy)
+
+        self.array: np.ndarray = np.zeros(1, dtype=np.uint8)
 
     def set(self) -> None:
         self.array[0] = 1

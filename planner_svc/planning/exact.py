@@ -53,16 +53,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-
-import networkx as nx
-import numpy as np
-from numba import types
-from numba.typed import Dict
+from typing import TYPE_CHECKING
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.ugraph import UGraph
-from planner_svc.planning import kernels
 from planner_svc.planning.base import (
     BudgetExceeded,
     Decision,
@@ -77,9 +72,15 @@ from planner_svc.planning.keygraph import INF, KeyGraph
 from planner_svc.planning.safe import Budget as SafeBudget
 from planner_svc.planning.safe import SafeSolver, if_success
 
-COMMIT = kernels.COMMIT
-STOP = kernels.STOP
-REL_TOL = kernels.REL_TOL
+if TYPE_CHECKING:
+    import numpy as np
+
+# numpy, numba and the kernels (planning.kernels) are imported only by the compiled solver (and
+# networkx never): a plan of a small map on the Python search (planner_svc.cli) starts without
+# them.  These constants equal the kernels' (tests/unit/test_startup.py checks).
+COMMIT = -1
+STOP = -2
+REL_TOL = 1e-12
 MAX_JIT_SWITCHES = 62
 Entry = tuple[float, bool, float, int]
 
@@ -97,16 +98,51 @@ def trap_free(graph: UGraph) -> bool:
     one_way += [(s.u, s.v) for s in graph.switches if s.directed]
     if not one_way:
         return True
-    g = nx.DiGraph()
-    g.add_nodes_from(range(graph.n_vertices))
-    for v, out in enumerate(graph.certain_out):
-        for w, _ in out:
-            g.add_edge(v, w)
-    comp: dict[int, int] = {}
-    for i, members in enumerate(nx.strongly_connected_components(g)):
-        for v in members:
-            comp[v] = i
+    comp = _strong_components(graph.n_vertices, [[w for w, _ in out] for out in graph.certain_out])
     return all(comp[u] == comp[v] for u, v in one_way)
+
+
+def _strong_components(n: int, succ: list[list[int]]) -> list[int]:
+    """A component number per vertex: equal exactly for mutually reachable vertices (Kosaraju's
+    two depth-first passes, iterative; plain Python, checked against networkx's
+    ``strongly_connected_components`` in tests/unit/test_startup.py)."""
+    order: list[int] = []
+    seen = [False] * n
+    for root in range(n):
+        if seen[root]:
+            continue
+        seen[root] = True
+        stack = [(root, 0)]
+        while stack:
+            v, i = stack[-1]
+            if i < len(succ[v]):
+                stack[-1] = (v, i + 1)
+                w = succ[v][i]
+                if not seen[w]:
+                    seen[w] = True
+                    stack.append((w, 0))
+            else:
+                stack.pop()
+                order.append(v)
+    pred: list[list[int]] = [[] for _ in range(n)]
+    for v in range(n):
+        for w in succ[v]:
+            pred[w].append(v)
+    comp = [-1] * n
+    label = 0
+    for root in reversed(order):
+        if comp[root] >= 0:
+            continue
+        comp[root] = label
+        todo = [root]
+        while todo:
+            v = todo.pop()
+            for w in pred[v]:
+                if comp[w] < 0:
+                    comp[w] = label
+                    todo.append(w)
+        label += 1
+    return comp
 
 
 def relevant_switches(graph: UGraph, start: int, goal: int) -> list[int]:
@@ -114,27 +150,87 @@ def relevant_switches(graph: UGraph, start: int, goal: int) -> list[int]:
 
     In the undirected optimistic graph plus a virtual start-goal edge, the edges on simple
     start-goal paths are exactly those in the virtual edge's biconnected component.  Directed
-    connections are treated as undirected here, which can only keep more switches.
+    connections are treated as undirected here, which can only keep more switches.  (Plain
+    Python, no networkx: tests/unit/test_startup.py checks it against networkx's
+    ``biconnected_component_edges`` on random maps.)
     """
     if start == goal:
         return []
-    g = nx.Graph()
-    g.add_nodes_from(range(graph.n_vertices))
+    n = graph.n_vertices
+    nbrs: list[set[int]] = [set() for _ in range(n)]
     for v, out in enumerate(graph.certain_out):
         for w, _ in out:
-            g.add_edge(v, w)
+            if v != w:
+                nbrs[v].add(w)
+                nbrs[w].add(v)
     for s in graph.switches:
-        g.add_edge(s.u, s.v)
-    if not nx.has_path(g, start, goal):
+        if s.u != s.v:
+            nbrs[s.u].add(s.v)
+            nbrs[s.v].add(s.u)
+    if not _connected(nbrs, start, goal):
         return []
-    g.add_edge(start, goal)
-    block: set[tuple[int, int]] = set()
-    for comp in nx.biconnected_component_edges(g):
-        edges = {(min(a, b), max(a, b)) for a, b in comp}
-        if (min(start, goal), max(start, goal)) in edges:
-            block = edges
-            break
+    nbrs[start].add(goal)
+    nbrs[goal].add(start)
+    block = _block_of(nbrs, start, goal)
     return [s.index for s in graph.switches if (min(s.u, s.v), max(s.u, s.v)) in block]
+
+
+def _connected(nbrs: list[set[int]], a: int, b: int) -> bool:
+    seen = {a}
+    todo = [a]
+    while todo:
+        v = todo.pop()
+        if v == b:
+            return True
+        for w in nbrs[v]:
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    return False
+
+
+def _block_of(nbrs: list[set[int]], root: int, other: int) -> set[tuple[int, int]]:
+    """The edges ``(min, max)`` of the biconnected component that holds the edge root-other:
+    Hopcroft and Tarjan's depth-first search with an edge stack, iterative, from ``root``."""
+    adj = [sorted(x) for x in nbrs]
+    disc = [-1] * len(adj)
+    low = [0] * len(adj)
+    disc[root] = low[root] = 0
+    clock = 1
+    edges: list[tuple[int, int]] = []
+    stack: list[tuple[int, int, int]] = [(root, -1, 0)]  # (vertex, parent, next neighbour index)
+    want = (min(root, other), max(root, other))
+    while stack:
+        v, parent, i = stack[-1]
+        if i < len(adj[v]):
+            stack[-1] = (v, parent, i + 1)
+            w = adj[v][i]
+            if w == parent:
+                continue
+            if disc[w] < 0:
+                disc[w] = low[w] = clock
+                clock += 1
+                edges.append((v, w))
+                stack.append((w, v, 0))
+            elif disc[w] < disc[v]:  # a back edge
+                low[v] = min(low[v], disc[w])
+                edges.append((v, w))
+            continue
+        stack.pop()
+        if not stack:
+            break
+        u = stack[-1][0]
+        low[u] = min(low[u], low[v])
+        if low[v] >= disc[u]:  # u separates v's subtree: its edges so far form one block
+            block: set[tuple[int, int]] = set()
+            while True:
+                a, b = edges.pop()
+                block.add((min(a, b), max(a, b)))
+                if (a, b) == (u, v):
+                    break
+            if want in block:
+                return block
+    return set()  # pragma: no cover - the edge root-other is in some block
 
 
 class _Budget(Exception):
@@ -300,6 +396,12 @@ class JitSolver:
     def __init__(
         self, kg: KeyGraph, budget: int | None, safe: bool = True, *, safe_objective: bool = False
     ) -> None:
+        import numpy as np
+        from numba import types
+        from numba.typed import Dict
+
+        from planner_svc.planning import kernels
+
         self.kg = kg
         k = kg.n_switches
         if safe_objective:
@@ -345,6 +447,8 @@ class JitSolver:
     @staticmethod
     def _reverse(kg: KeyGraph) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The key graph with every connection reversed (distances *to* a key)."""
+        import numpy as np
+
         ap = [0]
         aj: list[int] = []
         aw: list[float] = []
@@ -376,6 +480,8 @@ class JitSolver:
         self.stats[1] = -1 if value is None else value
 
     def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
+        from planner_svc.planning import kernels
+
         r = kernels.solve(pos, known, on, bound, self.g, self.memo, self.stats, -1.0, self.pmemo)
         if self.stats[2]:
             self.stats[2] = 0
@@ -456,6 +562,32 @@ class ExactPolicy:
         return Decision("goal" if act == COMMIT else "explore", tuple(path), dist[target], v, p)
 
 
+def _runs_safe_search(objective: str, trap_free_map: bool, p_open: tuple[float, ...]) -> bool:
+    """Whether the safe objective's own search runs (else objective A's, whose optimum it equals)."""
+    return objective == "safe" and not (trap_free_map and all(p > 0.0 for p in p_open))
+
+
+def python_twin(planner: object, task: Task) -> ExactPlanner | None:
+    """An exact planner that plans ``task`` in plain Python exactly as ``planner`` would with
+    the compiled kernels, or None if there is no such twin.
+
+    The twin exists when ``planner`` is an :class:`ExactPlanner` and runs objective A's search
+    on ``task`` (objective A, or the safe objective where the map is trap-free and every
+    relevant door can be open): :class:`PySolver` is that search step for step, so the same
+    values, decisions and expansion counts, bit for bit (tests/unit/test_startup.py checks on
+    random maps).  Elsewhere the safe objective's Python search (:class:`SafeSolver`) reaches the
+    same values by a different route (other expansion counts, so other budget outcomes): no
+    twin.  A command line that plans one small map uses the twin to start without numba."""
+    if not isinstance(planner, ExactPlanner) or planner.jit is False:
+        return None
+    g = task.graph
+    safe = trap_free(g)
+    used = relevant_switches(g, task.start, task.goal) if safe else range(g.n_switches)
+    if _runs_safe_search(planner.objective, safe, tuple(g.switches[i].p_open for i in used)):
+        return None
+    return ExactPlanner(planner.objective, jit=False)
+
+
 OBJECTIVES = ("safe", "A")
 """The exact planner's objectives: ``safe`` (the default: the highest P(success), then the
 lowest expected cost; :mod:`.safe`) and ``A`` (the paper's: the lowest expected cost until the
@@ -494,7 +626,7 @@ class ExactPlanner:
         safe = trap_free(g)
         used = relevant_switches(g, task.start, task.goal) if safe else None
         kg = KeyGraph(g, task.start, task.goal, switches=used)
-        if self.objective == "safe" and not (safe and all(p > 0.0 for p in kg.p_open)):
+        if _runs_safe_search(self.objective, safe, kg.p_open):
             return self._plan_safe(task, kg, budget)
         solver = make_solver(kg, budget, safe, jit=self.jit)
         if progress is not None:
@@ -539,4 +671,4 @@ class ExactPlanner:
         )
 
 
-__all__ = ["ExactPlanner", "ExactPolicy", "Knowledge", "outcome_list", "relevant_switches"]
+__all__ = ["ExactPlanner", "ExactPolicy", "Knowledge", "outcome_list", "python_twin", "relevant_switches"]

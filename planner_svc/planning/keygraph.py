@@ -19,15 +19,49 @@ convert.  By default every switch is used and local and global masks coincide.
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Iterable, Sequence
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from planner_svc.model.ugraph import UGraph
-from planner_svc.planning.kernels import map_dijkstra
+
+if TYPE_CHECKING:
+    import numpy as np
 
 INF = math.inf
+
+PY_DIJKSTRA_MAX_VERTICES = 200
+"""Maps up to this size run the map-wide Dijkstra in Python (:func:`map_dijkstra_py`), larger
+ones the compiled :func:`~planner_svc.planning.kernels.map_dijkstra`: the same algorithm with
+the same float operations in the same order, so the same distances and predecessors bit for
+bit (tests/unit/test_startup.py), and a small map's plan needs neither numpy nor numba."""
+
+
+def map_dijkstra_py(
+    ptr: Sequence[int], to: Sequence[int], w: Sequence[float], src: int, blocked: Sequence[bool]
+) -> tuple[list[float], list[int]]:
+    """:func:`planner_svc.planning.kernels.map_dijkstra` in Python: ``(dist, pred)`` from ``src``
+    over the CSR graph; vertices with ``blocked[v]`` (other than ``src``) are reached, not passed."""
+    n = len(ptr) - 1
+    dist = [INF] * n
+    pred = [-1] * n
+    dist[src] = 0.0
+    heap = [(0.0, src)]
+    while heap:
+        d, v = heapq.heappop(heap)
+        if d > dist[v]:
+            continue
+        if blocked[v] and v != src:
+            continue
+        for e in range(ptr[v], ptr[v + 1]):
+            x = to[e]
+            nd = d + w[e]
+            if nd < dist[x]:
+                dist[x] = nd
+                pred[x] = v
+                heapq.heappush(heap, (nd, x))
+    return dist, pred
 
 
 class KeyGraph:
@@ -64,22 +98,20 @@ class KeyGraph:
         n = len(self.keys)
         self.n = n
         ptr, to, wt = graph.certain_csr()
-        a_ptr = np.asarray(ptr, dtype=np.int64)
-        a_to = np.asarray(to, dtype=np.int64)
-        a_w = np.asarray(wt, dtype=np.float64)
-        dist = np.empty(graph.n_vertices)
-        pred = np.empty(graph.n_vertices, dtype=np.int64)
-        keys = np.asarray(self.keys, dtype=np.int64)
-        blocked = np.zeros(graph.n_vertices, dtype=np.bool_)
-        blocked[keys] = True
-        self._preds: list[np.ndarray] = []
-        certain = np.empty((n, n))
-        for i, v in enumerate(self.keys):
-            map_dijkstra(a_ptr, a_to, a_w, v, dist, pred, blocked)
-            certain[i] = dist[keys]
-            self._preds.append(pred.copy())
-        self.certain_matrix = certain
-        self.certain: list[list[float]] = certain.tolist()
+        self._preds: list[Sequence[int] | np.ndarray] = []
+        self._matrix: np.ndarray | None = None
+        if graph.n_vertices <= PY_DIJKSTRA_MAX_VERTICES:
+            blocked_py = [False] * graph.n_vertices
+            for v in self.keys:
+                blocked_py[v] = True
+            rows: list[list[float]] = []
+            for v in self.keys:
+                d, p = map_dijkstra_py(ptr, to, wt, v, blocked_py)
+                rows.append([d[k] for k in self.keys])
+                self._preds.append(p)
+            self.certain: list[list[float]] = rows
+        else:
+            self.certain = self._compiled_rows(ptr, to, wt)
         adj: list[list[tuple[int, float, int]]] = [[] for _ in range(n)]
         for local, s in enumerate(infos):
             a, b = self.key_of[s.u], self.key_of[s.v]
@@ -92,9 +124,41 @@ class KeyGraph:
             for j, w, s_ in adj[i]:
                 radj[j].append((i, w, s_))
         self.switch_radj = tuple(tuple(x) for x in radj)
-        self.certain_rev = certain.T.tolist()
+        self.certain_rev = [list(col) for col in zip(*self.certain, strict=True)] if n else []
         self.incident = tuple(self.to_local(graph.incident[v]) for v in self.keys)
         self.p_open = tuple(s.p_open for s in infos)
+
+    def _compiled_rows(self, ptr: list[int], to: list[int], wt: list[float]) -> list[list[float]]:
+        import numpy as np
+
+        from planner_svc.planning.kernels import map_dijkstra
+
+        graph = self.graph
+        a_ptr = np.asarray(ptr, dtype=np.int64)
+        a_to = np.asarray(to, dtype=np.int64)
+        a_w = np.asarray(wt, dtype=np.float64)
+        dist = np.empty(graph.n_vertices)
+        pred = np.empty(graph.n_vertices, dtype=np.int64)
+        keys = np.asarray(self.keys, dtype=np.int64)
+        blocked = np.zeros(graph.n_vertices, dtype=np.bool_)
+        blocked[keys] = True
+        certain = np.empty((self.n, self.n))
+        for i, v in enumerate(self.keys):
+            map_dijkstra(a_ptr, a_to, a_w, v, dist, pred, blocked)
+            certain[i] = dist[keys]
+            self._preds.append(pred.copy())
+        self._matrix = certain
+        rows: list[list[float]] = certain.tolist()
+        return rows
+
+    @property
+    def certain_matrix(self) -> np.ndarray:
+        """``certain`` as an ``n x n`` float64 array (for the compiled solvers)."""
+        if self._matrix is None:
+            import numpy as np
+
+            self._matrix = np.asarray(self.certain, dtype=np.float64).reshape(self.n, self.n)
+        return self._matrix
 
     @property
     def n_switches(self) -> int:

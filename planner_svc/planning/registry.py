@@ -43,15 +43,34 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
+from importlib import import_module
 from typing import Any
 
 from planner_svc.errors import InvalidRequest
-from planner_svc.planning.auto import AutoPlanner
 from planner_svc.planning.base import Planner
-from planner_svc.planning.exact import ExactPlanner
-from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
-from planner_svc.planning.optimistic import OptimisticPlanner
-from planner_svc.planning.uct import UCTPlanner
+
+
+class _Lazy:
+    """A planner class imported on first use (its module imports numpy and numba, which a plan
+    on the exact planner's Python search never needs); ``inspect.signature`` sees the class's."""
+
+    def __init__(self, module: str, name: str) -> None:
+        self.module = module
+        self.name = name
+
+    def target(self) -> Callable[..., Planner]:
+        factory: Callable[..., Planner] = getattr(import_module(self.module), self.name)
+        return factory
+
+    @property
+    def __signature__(self) -> inspect.Signature:
+        return inspect.signature(self.target())
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Planner:
+        return self.target()(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"{self.module}.{self.name}"
 
 
 def _exact(seed: int = 0, objective: str = "safe", limit: float | None = None) -> Planner:
@@ -61,6 +80,8 @@ def _exact(seed: int = 0, objective: str = "safe", limit: float | None = None) -
     ``worst`` / ``worst-solvable`` (minimax), ``within`` (``limit``)."""
     del seed  # the exact planners draw nothing
     if objective in ("safe", "A", "expected"):
+        from planner_svc.planning.exact import ExactPlanner
+
         if limit is not None:
             raise InvalidRequest("limit applies only to objective 'within'")
         return ExactPlanner("A" if objective == "expected" else objective)
@@ -77,6 +98,8 @@ def _auto(
     condition: str = "none",
     objective: str = "safe",
 ) -> Planner:
+    from planner_svc.planning.auto import AutoPlanner
+
     return AutoPlanner(
         seed,
         exact_budget,
@@ -90,10 +113,10 @@ def _auto(
 
 PLANNERS: dict[str, Callable[..., Planner]] = {
     "exact": _exact,
-    "optimistic": OptimisticPlanner,
-    "hop": HindsightPlanner,
-    "oro": RolloutPlanner,
-    "ucto": UCTPlanner,
+    "optimistic": _Lazy("planner_svc.planning.optimistic", "OptimisticPlanner"),
+    "hop": _Lazy("planner_svc.planning.hindsight", "HindsightPlanner"),
+    "oro": _Lazy("planner_svc.planning.hindsight", "RolloutPlanner"),
+    "ucto": _Lazy("planner_svc.planning.uct", "UCTPlanner"),
     "auto": _auto,
 }
 

@@ -13,7 +13,19 @@ import pytest
 from planner_svc import _jit
 
 ROOT = Path(__file__).resolve().parents[2]
-FIGURE2 = ROOT / "planner_svc" / "examples" / "figure2.json"
+# Figure 2 with a one-way dead end at A: the safe objective then runs its own search, which has
+# no Python twin, so ``plan`` needs the kernels even for this 5-vertex map (on Figure 2 itself
+# it plans in Python without loading numba: tests/unit/test_startup.py).
+ONE_WAY = {
+    "vertices": [{"id": v} for v in ("A", "B", "C", "D", "T")],
+    "edges": [
+        {"from": "A", "to": "B", "weight": 9},
+        {"from": "A", "to": "C", "weight": 2},
+        {"from": "D", "to": "B", "weight": 1},
+        {"from": "A", "to": "T", "weight": 1, "directed": True},
+    ],
+    "switches": [{"id": "C-D", "from": "C", "to": "D", "p_open": 0.8, "weight": 3}],
+}
 
 
 def test_user_cache_dir_follows_the_platform_rules(tmp_path: Path) -> None:
@@ -53,7 +65,9 @@ def test_first_plan_compiles_into_the_user_cache_says_so_once_and_times_planning
     tmp_path: Path,
 ) -> None:
     before = _nbi_in_package()
-    cmd = [sys.executable, "-m", "planner_svc", "plan", str(FIGURE2), "--from", "A", "--to", "B", "--json"]
+    one_way = tmp_path / "one_way.json"
+    one_way.write_text(json.dumps(ONE_WAY))
+    cmd = [sys.executable, "-m", "planner_svc", "plan", str(one_way), "--from", "A", "--to", "B", "--json"]
     first = subprocess.run(
         cmd, capture_output=True, text=True, env=_fresh_env(tmp_path), timeout=600, check=True
     )
@@ -64,6 +78,6 @@ def test_first_plan_compiles_into_the_user_cache_says_so_once_and_times_planning
     )
     assert second.stderr == ""  # compiled once: nothing more to say
     for run in (first, second):
-        assert json.loads(run.stdout)["seconds"] < 0.5  # a 4-vertex plan: compiling was not counted
+        assert json.loads(run.stdout)["seconds"] < 0.5  # a 5-vertex plan: compiling was not counted
     assert list((tmp_path / "numba").rglob("*.nbi")), "numba cached nothing in the user cache"
     assert _nbi_in_package() == before, "numba wrote into the package folder"
