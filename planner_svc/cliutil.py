@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, NoReturn
 
-from planner_svc.errors import InternalError, InvalidRequest, PlannerError
+from planner_svc.errors import InternalError, InvalidRequest, MissingExtra, PlannerError
 
 EXIT_OK = 0
 EXIT_INPUT = 2
@@ -39,12 +39,6 @@ class UsageError(InvalidRequest):
     """A command line that does not parse (unknown option, bad value, missing argument)."""
 
     code = "usage"
-
-
-class MissingExtra(PlannerError):
-    """An optional dependency that this command needs is not installed."""
-
-    code = "missing_extra"  # as planner_svc.viz.MissingExtra
 
 
 class HelpFormatter(argparse.HelpFormatter):

@@ -28,6 +28,7 @@
      +-- StaleTerm                    "stale_term": a replication entry from a deposed leader
      +-- RefusedEntry                 "refused_entry": a replication entry no real leader sent
      +-- RequestTimeout               "timeout": no answer within the caller's timeout
+     +-- MissingExtra                 "missing_extra": an optional dependency is not installed
      +-- InternalError                "internal": a bug in planner-svc
      +-- ServiceError                 an error reply the client received (any code)
 
@@ -252,6 +253,13 @@ class RequestTimeout(PlannerError):
     """No answer within the caller's timeout."""
 
     code = "timeout"
+
+
+class MissingExtra(PlannerError):
+    """An optional dependency that a command needs (an extra of the package, e.g. ``plot`` for
+    matplotlib) is not installed: raised before any work starts, with the ``pip install`` line."""
+
+    code = "missing_extra"
 
 
 class InternalError(PlannerError):

@@ -40,7 +40,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import msgspec
-import yaml
 
 from planner_svc.errors import MapError, Problem
 from planner_svc.model.spec import MAP_FORMAT, Edge, MapSpec, Switch, Vertex
@@ -104,40 +103,70 @@ def _json_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a JSON number")
 
 
-try:
-    from yaml import CSafeLoader as _SafeBase  # libyaml's parser: much faster on big maps
-except ImportError:  # pragma: no cover - PyYAML built without libyaml
-    from yaml import SafeLoader as _SafeBase  # type: ignore[assignment]
+_YAML_LOADER: list[type[Any]] = []
 
 
-class _YamlLoader(_SafeBase):
-    """A safe YAML loader whose mappings record duplicate keys (merge keys ``<<`` excepted)."""
+def _yaml_loader() -> type[Any]:
+    """A safe YAML loader whose mappings record duplicate keys (merge keys ``<<`` excepted);
+    built on first use, so that JSON maps load without importing yaml."""
+    if _YAML_LOADER:
+        return _YAML_LOADER[0]
+    import yaml
 
-    dups: Dups
+    try:
+        from yaml import CSafeLoader as _SafeBase  # libyaml's parser: much faster on big maps
+    except ImportError:  # pragma: no cover - PyYAML built without libyaml
+        from yaml import SafeLoader as _SafeBase  # type: ignore[assignment]
+
+    class _YamlLoader(_SafeBase):
+        dups: Dups
+
+    def _yaml_map(loader: _YamlLoader, node: yaml.MappingNode) -> Any:
+        obj: dict[Any, Any] = {}
+        yield obj
+        own = {id(k) for k, _ in node.value if k.tag != "tag:yaml.org,2002:merge"}
+        loader.flatten_mapping(node)
+        seen_own: set[Any] = set()
+        for key_node, value_node in node.value:
+            key = loader.construct_object(key_node, deep=False)
+            try:
+                hash(key)
+            except TypeError:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping",
+                    node.start_mark,
+                    "found unhashable key",
+                    key_node.start_mark,
+                ) from None
+            if id(key_node) in own:
+                if key in seen_own:
+                    loader.dups.setdefault(id(obj), []).append((key, key_node.start_mark.line + 1))
+                seen_own.add(key)
+            obj[key] = loader.construct_object(value_node, deep=False)
+
+    _YamlLoader.add_constructor("tag:yaml.org,2002:map", _yaml_map)
+    _YAML_LOADER.append(_YamlLoader)
+    return _YamlLoader
 
 
-def _yaml_map(loader: _YamlLoader, node: yaml.MappingNode) -> Any:
-    obj: dict[Any, Any] = {}
-    yield obj
-    own = {id(k) for k, _ in node.value if k.tag != "tag:yaml.org,2002:merge"}
-    loader.flatten_mapping(node)
-    seen_own: set[Any] = set()
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=False)
+def _decode_yaml(text: str, dups: Dups, source: str) -> Any:
+    import yaml
+
+    try:
+        loader = _yaml_loader()(text)  # a SafeLoader: plain data only
+        loader.dups = dups
         try:
-            hash(key)
-        except TypeError:
-            raise yaml.constructor.ConstructorError(
-                "while constructing a mapping", node.start_mark, "found unhashable key", key_node.start_mark
-            ) from None
-        if id(key_node) in own:
-            if key in seen_own:
-                loader.dups.setdefault(id(obj), []).append((key, key_node.start_mark.line + 1))
-            seen_own.add(key)
-        obj[key] = loader.construct_object(value_node, deep=False)
-
-
-_YamlLoader.add_constructor("tag:yaml.org,2002:map", _yaml_map)
+            return loader.get_single_data()
+        finally:
+            loader.dispose()
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        msg = "; ".join(str(m) for m in (exc.context, exc.problem) if m)
+        raise MapError([Problem("$", f"not valid YAML: {msg}{where}")], source) from None
+    except (yaml.YAMLError, ValueError, RecursionError) as exc:
+        msg = " ".join(str(exc).split())
+        raise MapError([Problem("$", f"not valid YAML: {msg}")], source) from None
 
 
 def _duplicate_problems(doc: Any, path: str, dups: Dups, out: list[Problem]) -> None:
@@ -175,24 +204,14 @@ def decode_document(data: bytes, suffix: str, source: str) -> Any:
             obj[k] = v
         return obj
 
-    try:
-        if is_yaml:
-            loader = _YamlLoader(text)  # a SafeLoader: plain data only
-            loader.dups = dups
-            try:
-                doc = loader.get_single_data()
-            finally:
-                loader.dispose()
-        else:
+    if is_yaml:
+        doc = _decode_yaml(text, dups, source)
+    else:
+        try:
             doc = json.loads(text, object_pairs_hook=json_object, parse_constant=_json_constant)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-        msg = "; ".join(str(m) for m in (exc.context, exc.problem) if m)
-        raise MapError([Problem("$", f"not valid {what}: {msg}{where}")], source) from None
-    except (yaml.YAMLError, ValueError, RecursionError) as exc:
-        msg = " ".join(str(exc).split())
-        raise MapError([Problem("$", f"not valid {what}: {msg}")], source) from None
+        except (ValueError, RecursionError) as exc:
+            msg = " ".join(str(exc).split())
+            raise MapError([Problem("$", f"not valid {what}: {msg}")], source) from None
     if dups:
         found: list[Problem] = []
         _duplicate_problems(doc, "$", dups, found)

@@ -110,7 +110,7 @@ def plot_trial(
 ) -> Path:
     """Write the trial's PNG to ``path`` (module doc); returns the path.  ``levels`` maps vertex
     ids to level names (default: inferred, :func:`planner_svc.viz.layout.infer_levels`).  Raises
-    :class:`~planner_svc.viz.MissingExtra` if matplotlib is not installed."""
+    :class:`~planner_svc.errors.MissingExtra` if matplotlib is not installed."""
     from planner_svc.viz import require_matplotlib, save
 
     require_matplotlib("the trial plot (or use --no-plot)")

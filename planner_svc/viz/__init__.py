@@ -15,15 +15,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from planner_svc.errors import InputError, InvalidRequest
+from planner_svc.errors import InvalidRequest, MissingExtra
 
 IMAGE_SUFFIXES = (".png", ".svg")
-
-
-class MissingExtra(InputError):
-    """An optional dependency (an extra of the package) is not installed."""
-
-    code = "missing_extra"
 
 
 def require_matplotlib(what: str = "drawing") -> None:

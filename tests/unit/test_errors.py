@@ -111,3 +111,14 @@ def test_no_error_reply_is_built_from_a_literal_code() -> None:
     """Replies are built from error instances (:func:`error_reply`), so a code that no class
     declares cannot be sent (as ``"stale_term"`` once was)."""
     assert _error_reply_codes() == []
+
+
+def test_one_missing_extra_class_for_every_optional_dependency() -> None:
+    """``draw`` (viz) and the commands that call ``cliutil.require`` raise the same declared class."""
+    from planner_svc import cliutil, viz
+    from planner_svc.errors import MissingExtra
+
+    assert ERRORS["missing_extra"] is MissingExtra
+    assert cliutil.MissingExtra is MissingExtra and viz.MissingExtra is MissingExtra
+    with pytest.raises(MissingExtra, match=r"pip install 'planner-svc\[nosuch\]'"):
+        cliutil.require("planner_svc_no_such_module", "nosuch", "this check")

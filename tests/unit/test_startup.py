@@ -218,7 +218,8 @@ def _plan_cli(args: list[str]) -> tuple[dict[str, object], dict[str, object]]:
         "import json, sys\n"
         "from planner_svc import cli\n"
         "rc = cli.main(sys.argv[1:])\n"
-        "heavy = sorted(m for m in ('numba', 'numpy', 'networkx', 'zenoh', 'mcap') if m in sys.modules)\n"
+        "heavy = ('numba', 'numpy', 'networkx', 'yaml', 'zenoh', 'mcap')\n"
+        "heavy = sorted(m for m in heavy if m in sys.modules)\n"
         "print(json.dumps({'rc': rc, 'heavy': heavy}), file=sys.stderr)\n"
     )
     res = subprocess.run(
