@@ -31,11 +31,12 @@ if TYPE_CHECKING:
 
 INF = math.inf
 
-PY_DIJKSTRA_MAX_VERTICES = 200
-"""Maps up to this size run the map-wide Dijkstra in Python (:func:`map_dijkstra_py`), larger
-ones the compiled :func:`~planner_svc.planning.kernels.map_dijkstra`: the same algorithm with
-the same float operations in the same order, so the same distances and predecessors bit for
-bit (tests/unit/test_startup.py), and a small map's plan needs neither numpy nor numba."""
+PY_DIJKSTRA_MAX_WORK = 4000
+"""Up to this many map vertices times key vertices (a few milliseconds) the map-wide Dijkstras
+run in Python (:func:`map_dijkstra_py`), beyond it the compiled
+:func:`~planner_svc.planning.kernels.map_dijkstra`: the same algorithm with the same float
+operations in the same order, so the same distances and predecessors bit for bit
+(tests/unit/test_startup.py), and a small map's plan needs neither numpy nor numba."""
 
 
 def map_dijkstra_py(
@@ -100,7 +101,7 @@ class KeyGraph:
         ptr, to, wt = graph.certain_csr()
         self._preds: list[Sequence[int] | np.ndarray] = []
         self._matrix: np.ndarray | None = None
-        if graph.n_vertices <= PY_DIJKSTRA_MAX_VERTICES:
+        if graph.n_vertices * n <= PY_DIJKSTRA_MAX_WORK:
             blocked_py = [False] * graph.n_vertices
             for v in self.keys:
                 blocked_py[v] = True

@@ -89,6 +89,22 @@ def test_the_python_dijkstra_on_larger_maps(seed: int) -> None:
             _dijkstra_both(g, src, blocked)
 
 
+def test_a_key_graph_is_the_same_built_either_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    from planner_svc.planning import keygraph
+
+    for seed in range(40):
+        case = random_case(seed, one_way=0.3)
+        py = keygraph.KeyGraph(case.graph, case.start, case.goal)
+        with monkeypatch.context() as m:
+            m.setattr(keygraph, "PY_DIJKSTRA_MAX_WORK", -1)
+            jit = keygraph.KeyGraph(case.graph, case.start, case.goal)
+        assert isinstance(jit._preds[0], np.ndarray) and isinstance(py._preds[0], list)
+        assert py.certain == jit.certain and py.certain_rev == jit.certain_rev, case.dump()
+        assert [list(p) for p in py._preds] == [p.tolist() for p in jit._preds]  # type: ignore[union-attr]
+        assert np.array_equal(py.certain_matrix, jit.certain_matrix)
+        assert py.certain_matrix.dtype == jit.certain_matrix.dtype == np.float64
+
+
 # --- trap-freedom and relevant switches, against networkx ----------------------------------
 
 
