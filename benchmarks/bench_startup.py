@@ -122,8 +122,10 @@ def main() -> int:
     med = {k: statistics.median(v) for k, v in cpu.items()}
     wmed = {k: statistics.median(v) for k, v in wall.items()}
     base = med[("now", "python -c pass")]
+    bytecode = "off" if os.environ.get("PYTHONDONTWRITEBYTECODE") else "on"
     print(
-        f"CPU time per fresh process, median of {args.repeat} (round robin); python {sys.version.split()[0]}"
+        f"CPU time per fresh process, median of {args.repeat} (round robin); python {sys.version.split()[0]};"
+        f" bytecode cache writing {bytecode}; load average {os.getloadavg()[0]:.1f} at the end"
     )
     print()
     if args.baseline is None:

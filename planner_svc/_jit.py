@@ -167,6 +167,26 @@ def is_compiled(group: str, environ: MutableMapping[str, str] | None = None) -> 
 def compile_kernels(group: str, examples: tuple[str, ...] = ("figure2", "office")) -> None:
     """Compile (or load) every kernel of ``group``, by planning on the bundled examples."""
     _plan_examples(GROUPS[group][1], examples)
+    _map_dijkstra()
+
+
+def _map_dijkstra() -> None:
+    """Call the compiled map-wide Dijkstra once, with the argument types the key graph passes:
+    the examples are small enough to run it in Python (``keygraph.PY_DIJKSTRA_MAX_WORK``), and
+    a large map's first plan must not compile it inside its planning time."""
+    import numpy as np
+
+    from planner_svc.planning.kernels import map_dijkstra
+
+    map_dijkstra(
+        np.array([0, 1, 1], dtype=np.int64),
+        np.array([1], dtype=np.int64),
+        np.array([1.0], dtype=np.float64),
+        0,
+        np.empty(2),
+        np.empty(2, dtype=np.int64),
+        np.zeros(2, dtype=np.bool_),
+    )
 
 
 def _plan_examples(specs: tuple[str, ...], examples: tuple[str, ...]) -> None:
@@ -194,6 +214,7 @@ def prime(groups: tuple[str, ...], planner: str | None = None) -> None:
         name = "exact" if name == "auto" else name
         small = [s for _, specs in GROUPS.values() for s in specs if s.partition(":")[0] == name]
         _plan_examples((small[0] if small else name,), ("figure2",))
+        _map_dijkstra()
         return
     for g in groups:
         compile_kernels(g, examples=("figure2",))

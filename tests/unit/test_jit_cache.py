@@ -79,5 +79,8 @@ def test_first_plan_compiles_into_the_user_cache_says_so_once_and_times_planning
     assert second.stderr == ""  # compiled once: nothing more to say
     for run in (first, second):
         assert json.loads(run.stdout)["seconds"] < 0.5  # a 5-vertex plan: compiling was not counted
-    assert list((tmp_path / "numba").rglob("*.nbi")), "numba cached nothing in the user cache"
+    cached = [p.name for p in (tmp_path / "numba").rglob("*.nbi")]
+    assert cached, "numba cached nothing in the user cache"
+    # the bundled examples plan their map-wide Dijkstras in Python; the compiled one is cached too
+    assert any("map_dijkstra" in name for name in cached), cached
     assert _nbi_in_package() == before, "numba wrote into the package folder"
