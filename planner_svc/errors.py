@@ -29,6 +29,7 @@
      +-- RefusedEntry                 "refused_entry": a replication entry no real leader sent
      +-- RequestTimeout               "timeout": no answer within the caller's timeout
      +-- Unauthenticated              "unauthenticated": answers not signed by the trusted service
+     +-- MissingExtra                 "missing_extra": an optional dependency is not installed
      +-- InternalError                "internal": a bug in planner-svc
      +-- ServiceError                 an error reply the client received (any code)
 
@@ -270,6 +271,13 @@ class Unauthenticated(PlannerError):
     the service does not sign: ``serve --sign-key``); nothing was accepted."""
 
     code = "unauthenticated"
+
+
+class MissingExtra(PlannerError):
+    """An optional dependency that a command needs (an extra of the package, e.g. ``plot`` for
+    matplotlib) is not installed: raised before any work starts, with the ``pip install`` line."""
+
+    code = "missing_extra"
 
 
 class InternalError(PlannerError):
