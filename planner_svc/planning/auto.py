@@ -76,7 +76,8 @@ class AutoPlanner:
             return exact
         assert isinstance(exact, BudgetExceeded)
         planner = self._fallback()
-        work = work_cap(planner.plan_samples if isinstance(planner, OptimisticPlanner) else self.rollouts, budget)
+        per = planner.plan_samples if isinstance(planner, OptimisticPlanner) else self.rollouts
+        work = work_cap(per, budget)
         out = planner.plan(task, work, stop=stop)
         if not isinstance(out, Plan):  # the fallback's own evaluation ran out of work
             return BudgetExceeded(

@@ -95,7 +95,8 @@ class HindsightPolicy(ActionPolicy):
         stop: CancelFlag | None = None,
     ) -> tuple[int, float, float]:
         a = self.arrays
-        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to, self.cap)
+        e = self.enumerate_up_to
+        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, e, self.cap, stop)
         q = np.empty(len(targets))
         succ = np.empty(len(targets))
         self.work_done += len(worlds.rows)
@@ -140,7 +141,8 @@ class RolloutPolicy(ActionPolicy):
         stop: CancelFlag | None = None,
     ) -> tuple[int, float, float]:
         a = self.arrays
-        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, self.enumerate_up_to, self.cap)
+        e = self.enumerate_up_to
+        worlds = a.worlds_for(rng, status, self.samples, pos, self.condition, e, self.cap, stop)
         q = np.empty(len(targets))
         succ = np.empty(len(targets))
         commit = targets == a.goal

@@ -146,7 +146,8 @@ class OptimisticPolicy:
         from ``samples`` rollouts (at most the job's budget: :attr:`cap`)."""
         a = self.arrays
         rng = rng_for("optimistic", self.seed, config.pos, config.known, config.on)
-        worlds = a.sample_worlds(rng, status, work_cap(self.samples, self.cap), pos, self.condition)
+        m = work_cap(self.samples, self.cap)
+        worlds = a.sample_worlds(rng, status, m, pos, self.condition, stop)
         out = np.empty(len(worlds.rows))
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
         self.work_done += len(worlds.rows)
@@ -212,7 +213,7 @@ class OptimisticPlanner:
         rng = rng_for("optimistic-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
         limit = int(math.log2(m))
         enumerated = a.enumerate_worlds(st, a.start, self.condition, limit) if limit > 0 else None
-        worlds = enumerated or a.sample_worlds(rng, st, m, a.start, self.condition)
+        worlds = enumerated or a.sample_worlds(rng, st, m, a.start, self.condition, stop)
         out = np.empty(len(worlds.rows))
         reached = np.empty(len(worlds.rows), dtype=np.bool_)
         K.rollouts_from(

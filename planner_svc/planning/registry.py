@@ -118,10 +118,6 @@ def get_planner(name: str, *, seed: int = 0, objective: str | None = None, **opt
         factory = PLANNERS[name]
     except KeyError:
         raise InvalidRequest(f"unknown planner {name!r}; choose one of {sorted(PLANNERS)}") from None
-    if "seed" in options:  # the task's seed, given by whoever runs the job: not an option
-        raise InvalidRequest(
-            f"bad options for planner {name!r}: 'seed' is not a planner option (the task's seed is used)"
-        )
     takes_objective = "objective" in inspect.signature(factory).parameters
     if objective is not None and "objective" not in options and takes_objective:
         options["objective"] = objective
@@ -164,6 +160,10 @@ def planner_from_spec(spec: str, *, seed: int = 0, objective: str | None = None)
     """The planner of ``spec`` (:func:`parse_spec`); an ``objective`` written in the spec wins
     over the task's ``objective``."""
     name, options = parse_spec(spec)
+    if "seed" in options:  # the task's seed, given by whoever runs the job: not an option
+        raise InvalidRequest(
+            f"bad options for planner {name!r}: 'seed' is not a planner option (the task's seed is used)"
+        )
     if "objective" in options:  # the spec names its own: the task's does not apply
         objective = options.pop("objective")
     return get_planner(name, seed=seed, objective=objective, **options)

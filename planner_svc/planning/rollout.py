@@ -210,7 +210,15 @@ class KeyArrays:
             )
         return pos
 
-    def sample_worlds(self, rng: np.random.Generator, status: I8, m: int, pos: int, condition: str) -> Worlds:
+    def sample_worlds(
+        self,
+        rng: np.random.Generator,
+        status: I8,
+        m: int,
+        pos: int,
+        condition: str,
+        stop: CancelFlag | None = None,
+    ) -> Worlds:
         """``m`` worlds consistent with ``status``; with ``condition == "solvable"``, only worlds in
         which the goal is reachable from key ``pos`` (rejection sampling, at most ``50 m`` draws;
         if none is found the unconditioned sample is used and ``conditioned`` is False)."""
@@ -223,6 +231,7 @@ class KeyArrays:
         while True:
             rows = np.empty((want, self.k), dtype=np.int8)
             for lo in range(0, want, WORLD_CHUNK):  # the same stream as one draw, in less memory
+                check_stop(stop, "sampling worlds")
                 hi = min(want, lo + WORLD_CHUNK)
                 rows[lo:hi] = rng.random((hi - lo, self.k)) < self.p
             rows[:, known] = status[known]
@@ -281,6 +290,7 @@ class KeyArrays:
         condition: str,
         enumerate_up_to: int,
         cap: int | None = None,
+        stop: CancelFlag | None = None,
     ) -> Worlds:
         """Enumerated worlds when few switches are uncertain (see :meth:`enumerate_worlds`), else
         ``m`` sampled ones.  ``cap``: the decision's work budget; enumeration then stops at
@@ -291,7 +301,7 @@ class KeyArrays:
             w = self.enumerate_worlds(status, pos, condition, enumerate_up_to)
             if w is not None:
                 return w
-        return self.sample_worlds(rng, status, m, pos, condition)
+        return self.sample_worlds(rng, status, m, pos, condition, stop)
 
     # ---- paths --------------------------------------------------------------------------------
 

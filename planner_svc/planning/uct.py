@@ -429,7 +429,7 @@ class UCTPolicy(ActionPolicy):
         before every iteration; once set, raises ``Cancelled``."""
         a = self.arrays
         rollouts = work_cap(self.rollouts, self.cap)
-        worlds = a.sample_worlds(rng, status, rollouts, pos, self.condition)
+        worlds = a.sample_worlds(rng, status, rollouts, pos, self.condition, stop)
         self.work_done += len(worlds.rows)
         reach = np.zeros(len(worlds.rows), dtype=np.bool_)
         if self.own_p:  # failures can happen (not trap-free): count them
