@@ -137,7 +137,7 @@ class _Slow:
     def __init__(self, seed: int = 0) -> None:
         self.name = "slow"
 
-    def plan(self, task: Task, budget: int | None = None) -> Any:
+    def plan(self, task: Task, budget: int | None = None, *, stop: Any = None) -> Any:
         end = time.perf_counter() + self.SECONDS
         x = 0
         while time.perf_counter() < end:

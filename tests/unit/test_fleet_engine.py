@@ -377,7 +377,7 @@ def test_planner_errors_are_typed(monkeypatch: pytest.MonkeyPatch) -> None:
         def __init__(self, seed: int = 0) -> None:
             pass
 
-        def plan(self, task: object, budget: int | None = None) -> object:
+        def plan(self, task: object, budget: int | None = None, *, stop: object = None) -> object:
             raise ZeroDivisionError("oops")
 
     monkeypatch.setitem(registry.PLANNERS, "broken", Broken)
