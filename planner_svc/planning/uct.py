@@ -83,6 +83,27 @@ from planner_svc.planning.rollout import (
 
 
 @K._jit
+def _grow_i8(a: Any, cap: int) -> Any:
+    b = np.zeros(cap, dtype=np.int64)
+    b[: a.shape[0]] = a
+    return b
+
+
+@K._jit
+def _grow_f8(a: Any, cap: int) -> Any:
+    b = np.zeros(cap, dtype=np.float64)
+    b[: a.shape[0]] = a
+    return b
+
+
+@K._jit
+def _grow_b(a: Any, cap: int) -> Any:
+    b = np.zeros(cap, dtype=np.bool_)
+    b[: a.shape[0]] = a
+    return b
+
+
+@K._jit
 def uct_search(
     n: int,
     goal: int,
@@ -135,7 +156,9 @@ def uct_search(
     before every iteration; once set, the search returns what it has (the caller discards it)."""
     iters = worlds.shape[0]
     cap_nodes = iters + 2
-    cap_acts = cap_nodes * (n + 1) + 1
+    # action slots grow on demand (a node has at most n + 1 actions, most far fewer): memory
+    # follows the tree actually built, not iterations x keys
+    cap_acts = min(cap_nodes, 1024) * (n + 1) + 1
     node_act0 = np.empty(cap_nodes, dtype=np.int64)
     node_nact = np.empty(cap_nodes, dtype=np.int64)
     node_visits = np.empty(cap_nodes, dtype=np.int64)
@@ -199,6 +222,18 @@ def uct_search(
             while c >= 0 and child_code[c] != code:
                 c = child_next[c]
             if c < 0:  # a configuration seen for the first time: create it, then roll out
+                if n_acts + n + 1 > cap_acts:
+                    cap_acts = max(2 * cap_acts, n_acts + n + 1)
+                    act_target = _grow_i8(act_target, cap_acts)
+                    act_cost = _grow_f8(act_cost, cap_acts)
+                    act_n = _grow_i8(act_n, cap_acts)
+                    act_sum = _grow_f8(act_sum, cap_acts)
+                    act_sq = _grow_f8(act_sq, cap_acts)
+                    act_q = _grow_f8(act_q, cap_acts)
+                    act_msum = _grow_f8(act_msum, cap_acts)
+                    act_qm = _grow_f8(act_qm, cap_acts)
+                    act_head = _grow_i8(act_head, cap_acts)
+                    act_commit = _grow_b(act_commit, cap_acts)
                 node = n_nodes
                 n_nodes += 1
                 m, tv = K.actions_at(
