@@ -18,8 +18,9 @@ the README's table of limits).  The checks are ordered so that the cheap one com
   document is decoded, before the importers build their elements;
 - ``max_payload_bytes``: a request an agent sends (assign, next, report).
 
-The defaults fit a 24 GB machine: a map at the vertex bound takes a few GB to load and plan on
-(see the README's memory per vertex).  Pure: no I/O, no state.
+The defaults fit a 24 GB machine: a map at the vertex bound takes about 2 GB to load as JSON
+and 13-14 GB as a Nav2 GeoJSON graph or an Open-RMF YAML (the README's memory per vertex).
+Pure: no I/O, no state.
 """
 
 from __future__ import annotations
@@ -37,9 +38,9 @@ class MapLimits:
 
     max_map_bytes: int = 2 << 30
     """Bytes of a map file (2 GiB: a Nav2 GeoJSON graph of 1e6 vertices is about 1 GB)."""
-    max_map_vertices: int = 2_000_000
+    max_map_vertices: int = 1_000_000
     """Vertices of a map, checked before they are built."""
-    max_map_connections: int = 8_000_000
+    max_map_connections: int = 4_000_000
     """Edges plus switches (plus Nav2 edges, Open-RMF lanes) of a map."""
     max_yaml_aliases: int = 10_000
     """Nodes that the aliases of a YAML document add when expanded (0: no alias at all)."""

@@ -203,7 +203,7 @@ def test_a_ctp_header_of_ten_million_vertices_is_refused_before_allocation(tmp_p
     with pytest.raises(LimitExceeded) as info:
         load_map(f)
     assert (info.value.limit, info.value.value) == ("max_map_vertices", 10_000_000)
-    assert_refused(cli("validate", f), "limit_exceeded", "max_map_vertices", "10000000 > 2000000")
+    assert_refused(cli("validate", f), "limit_exceeded", "max_map_vertices", "10000000 > 1000000")
     with pytest.raises(LimitExceeded) as info:
         loads_map("p 3 99\n", "ctp", limits=MapLimits(max_map_connections=10))
     assert info.value.limit == "max_map_connections"
