@@ -139,6 +139,7 @@ from planner_svc.messages import (
     error_reply,
     status_query,
 )
+from planner_svc.model.limits import DEFAULT_LIMITS
 from planner_svc.model.spec import MapSpec
 from planner_svc.names import escape
 from planner_svc.planning.base import CancelFlag
@@ -191,7 +192,7 @@ class ServiceLimits:
 
     max_queued_jobs: int = 256
     max_jobs_per_agent: int = 4
-    max_payload_bytes: int = 65_536
+    max_payload_bytes: int = DEFAULT_LIMITS.max_payload_bytes
     max_live_agents: int = 10_000
     max_queued_voi: int = 8
     status_share: float = 0.1
@@ -284,6 +285,7 @@ class PlannerService:
         self.replica_timeout = replica_timeout
         self.join_timeout = join_timeout
         self.limits = (limits or ServiceLimits()).check()
+        self._decode_limits = DEFAULT_LIMITS.updated(max_payload_bytes=self.limits.max_payload_bytes)
         self.malformed = 0
         self.refused = 0  # requests refused by a service bound (LimitExceeded) before the engine
         self.live_ignored = 0  # liveliness tokens over max_live_agents
@@ -669,11 +671,15 @@ class PlannerService:
             data = None if payload is None else payload.to_bytes()
             self._check_size(data, f"{op} request")
             try:
-                req = decode(decoder, data, f"{op} request from {agent!r}") if data else None
+                req = (
+                    decode(decoder, data, f"{op} request from {agent!r}", self._decode_limits)
+                    if data
+                    else None
+                )
             except msgspec.DecodeError:
                 req = None
             if req is None:  # the slow path says what is wrong
-                req = decode(decoder, data, f"{op} request from {agent!r}")
+                req = decode(decoder, data, f"{op} request from {agent!r}", self._decode_limits)
         except PlannerError as exc:
             if exc.code == "malformed":
                 self.malformed += 1
@@ -708,7 +714,7 @@ class PlannerService:
         try:
             data = sample.payload.to_bytes()
             self._check_size(data, "report")
-            req = decode(REPORT_DECODER, data, f"report from {agent!r}")
+            req = decode(REPORT_DECODER, data, f"report from {agent!r}", self._decode_limits)
         except PlannerError as exc:
             if isinstance(exc, LimitExceeded):
                 self.refused += 1

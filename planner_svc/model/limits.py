@@ -46,8 +46,8 @@ class MapLimits:
     """Nodes that the aliases of a YAML document add when expanded (0: no alias at all)."""
     max_json_depth: int = 64
     """Nesting depth of arrays and objects in JSON or YAML (a map needs 6)."""
-    max_payload_bytes: int = 1 << 20
-    """Bytes of one request from an agent (1 MiB)."""
+    max_payload_bytes: int = 65_536
+    """Bytes of one request from an agent (64 KiB; the service's ``--max-payload-bytes``)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):

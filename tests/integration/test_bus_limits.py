@@ -13,7 +13,7 @@ from .conftest import running_service
 
 
 def test_deep_and_large_requests_get_limit_exceeded_and_the_service_keeps_serving(prefix: str) -> None:
-    deep = b"[" * 100_000 + b"]" * 100_000
+    deep = b"[" * 20_000 + b"]" * 20_000  # (under max_payload_bytes: the depth bound answers)
     with running_service(prefix) as r:
         s = r.agents
 
@@ -24,6 +24,9 @@ def test_deep_and_large_requests_get_limit_exceeded_and_the_service_keeps_servin
 
         e = raw(f"{prefix}/agents/r1/task", b'{"map":' + deep + b',"type":"assign"}')
         assert e.code == "limit_exceeded" and "max_json_depth" in e.message, e
+        deeper = b"[" * 100_000 + b"]" * 100_000  # the reproducer: over both bounds
+        e = raw(f"{prefix}/agents/r1/task", b'{"map":' + deeper + b',"type":"assign"}')
+        assert e.code == "limit_exceeded" and "max_payload_bytes" in e.message, e
         big = b'{"type":"next","at":"' + b"a" * DEFAULT_LIMITS.max_payload_bytes + b'"}'
         e = raw(f"{prefix}/agents/r1/next", big)
         assert e.code == "limit_exceeded" and "max_payload_bytes" in e.message, e
