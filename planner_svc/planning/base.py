@@ -147,13 +147,22 @@ class CancelFlag:
         return bool(self.array[0])
 
 
-NO_STOP = np.zeros(1, dtype=np.uint8)
-"""The flag array compiled kernels poll when a call has no :class:`CancelFlag` (never set)."""
+_NO_STOP: list[np.ndarray] = []
+
+
+def no_stop() -> np.ndarray:
+    """The flag array compiled kernels poll when a call has no :class:`CancelFlag` (never set;
+    made on first use: a plan on the Python search needs no numpy)."""
+    if not _NO_STOP:
+        import numpy as np
+
+        _NO_STOP.append(np.zeros(1, dtype=np.uint8))
+    return _NO_STOP[0]
 
 
 def stop_array(stop: CancelFlag | None) -> np.ndarray:
-    """What a compiled kernel polls: the flag's array, or :data:`NO_STOP`."""
-    return NO_STOP if stop is None else stop.array
+    """What a compiled kernel polls: the flag's array, or :func:`no_stop`."""
+    return no_stop() if stop is None else stop.array
 
 
 def check_stop(stop: CancelFlag | None, where: str = "") -> None:

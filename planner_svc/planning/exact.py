@@ -59,7 +59,6 @@ from planner_svc.errors import Cancelled, InvalidRequest
 from planner_svc.model.knowledge import Config, Knowledge
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import (
-    NO_STOP,
     BudgetExceeded,
     CancelFlag,
     Decision,
@@ -67,6 +66,7 @@ from planner_svc.planning.base import (
     PlanOutcome,
     Task,
     check_stop,
+    no_stop,
     outcome_list,
     require_observed,
     start_outcomes,
@@ -449,7 +449,7 @@ class JitSolver:
             mode,
             *self._reverse(kg),
             self.possible,
-            NO_STOP,  # g[19]: the cancel flag the kernel polls (set_stop)
+            no_stop(),  # g[19]: the cancel flag the kernel polls (set_stop)
         )
         self.memo = Dict.empty(kernels.KEY_TYPE, kernels.VALUE_TYPE)
         self.pmemo = Dict.empty(kernels.KEY_TYPE, types.float64)
