@@ -138,7 +138,7 @@ def _get(
     data = b"" if err is None else err.payload.to_bytes()
     try:
         e = msgspec.json.decode(data, type=ErrorReply)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):  # (a forged reply nested deep: not a traceback)
         text = data.decode("utf-8", "replace")
         if "timeout" in text.lower():
             raise RequestTimeout(f"{what}: no answer within {timeout} s") from None

@@ -342,6 +342,8 @@ def _decode_event(rec: Message, stream: McapRecords, where: str, newer: bool, ve
         r = EVENT_RECORD_DECODER.decode(rec.data)
     except msgspec.DecodeError as exc:
         raise _decode_error(exc, f"{where}: {stream.where()}", "event", newer) from None
+    except RecursionError:  # (msgspec recurses: a crafted record nested deep is damage, not a crash)
+        raise RecordingError(f"{where}: {stream.where()}: an event nested too deeply (corrupt)") from None
     if r.event.time_ns < 0 or r.outputs < 0 or r.seq < 1:
         raise RecordingError(
             f"{where}: {stream.where()}: event {r.seq} has time {r.event.time_ns} and {r.outputs} outputs"
@@ -357,6 +359,8 @@ def _decode_output(data: bytes, stream: McapRecords, where: str, newer: bool) ->
         OUTPUT_DECODER.decode(out.output)
     except msgspec.DecodeError as exc:
         raise _decode_error(exc, f"{where}: {stream.where()}", "output", newer) from None
+    except RecursionError:
+        raise RecordingError(f"{where}: {stream.where()}: an output nested too deeply (corrupt)") from None
     return out
 
 

@@ -292,3 +292,16 @@ def test_our_streaming_reader_reads_unchunked_files(tmp_path: Path) -> None:
         if isinstance(m, Message)
     ]
     assert ours == _official(path)
+
+
+def test_a_record_nested_too_deeply_is_damage_not_a_crash() -> None:
+    """msgspec recurses into an output's raw JSON: 100k levels were a RecursionError (issue 15)."""
+    from planner_svc.record import reader
+
+    class _Stream:
+        def where(self) -> str:
+            return "chunk 1"
+
+    deep = b'{"output":' + b"[" * 100_000 + b"]" * 100_000 + b"}"
+    with pytest.raises(RecordingError, match="nested too deeply"):
+        reader._decode_output(deep, _Stream(), "x.mcap", False)  # type: ignore[arg-type]
