@@ -81,8 +81,9 @@ def test_a_payload_nested_100k_deep_is_refused_before_msgspec_recurses(
     if recurses:  # what the bare decoder does (the reproducer): no reply, a traceback
         with pytest.raises(RecursionError):
             decoder.decode(payload)
+    roomy = DEFAULT_LIMITS.updated(max_payload_bytes=1 << 20)  # (the depth bound, not the size, here)
     with pytest.raises(LimitExceeded) as info:
-        m.decode(decoder, payload, "request")
+        m.decode(decoder, payload, "request", roomy)
     outer = payload[: payload.index(b"[")].count(b"{")  # the objects around the nested arrays
     assert info.value.limit == "max_json_depth" and info.value.value == DEEP + outer
     assert info.value.code == "limit_exceeded" and "max_json_depth" in info.value.message
