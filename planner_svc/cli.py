@@ -242,7 +242,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         )
     graph.vertex(start, "start")  # an unknown vertex is refused before anything compiles
     graph.vertex(goal, "goal")
-    budget = None if args.budget == 0 else args.budget
+    if args.budget is None:  # (the default depends on what the planner counts)
+        from planner_svc.planning.registry import counts_worlds
+
+        budget = None if counts_worlds(args.planner) else DEFAULT_PLAN_BUDGET
+    else:
+        budget = None if args.budget == 0 else args.budget
     from planner_svc.planning.base import Task
 
     task = Task.by_ids(graph, start, goal)
@@ -345,9 +350,11 @@ def plan_parser() -> Parser:
     p.add_argument(
         "--budget",
         type=_budget,
-        default=DEFAULT_PLAN_BUDGET,
+        default=None,
         metavar="N",
-        help="work budget in configurations expanded; 0: no limit",
+        help=f"work budget: configurations expanded (exact, auto; default {DEFAULT_PLAN_BUDGET:,}) or"
+        " sampled worlds per decision (optimistic, hop, oro, ucto; default: the planner's own"
+        " samples or rollouts); 0: no limit",
     )
     p.add_argument(
         "--max-nodes", type=positive_int, default=40, metavar="N", help="decision nodes of the plan to print"

@@ -130,6 +130,17 @@ PLANNERS: dict[str, Callable[..., Planner]] = {
 }
 
 
+SAMPLING = ("optimistic", "hop", "oro", "ucto")
+"""The planners whose work unit is a sampled world per decision (the others expand
+configurations): a budget means a different amount of work for them (module doc)."""
+
+
+def counts_worlds(spec: str) -> bool:
+    """Whether the planner of ``spec`` (``name`` or ``name:options``) counts its budget in
+    sampled worlds per decision rather than configurations expanded."""
+    return spec.partition(":")[0].strip() in SAMPLING
+
+
 def get_planner(name: str, *, seed: int = 0, objective: str | None = None, **options: Any) -> Planner:
     """A fresh planner called ``name`` with ``options``; raises :class:`InvalidRequest` for an
     unknown name, an unknown option or a bad option value.

@@ -119,3 +119,20 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_a_directory_instead_of_a_file(tmp_path: Path) -> None:
     r = cli("validate", tmp_path)
     assert r.returncode != 0 and "Traceback" not in r.stderr and r.stderr.startswith("error [")
+
+
+def test_plan_default_budget_is_the_sampling_planners_own() -> None:
+    """Without ``--budget`` a sampling planner works to its own ``samples`` per decision (before:
+    the exact planners' 2,000,000 configurations were read as 2,000,000 worlds: hop did 32
+    million rollouts, 49 s, on test00_8); ``--budget`` still sets it."""
+    import json
+
+    from planner_svc.planning.registry import counts_worlds
+    from planner_svc.planning.rollout import PLAN_DECISIONS
+
+    ctp8 = ROOT / "planner_svc" / "examples" / "test00_8.graph"
+    own = json.loads(cli("plan", ctp8, "--planner", "hop:samples=64", "--json").stdout)
+    given = json.loads(cli("plan", ctp8, "--planner", "hop:samples=64", "--budget", "32", "--json").stdout)
+    assert 0 < own["states_expanded"] <= 64 * PLAN_DECISIONS, own
+    assert 0 < given["states_expanded"] <= 32 * PLAN_DECISIONS, given
+    assert counts_worlds("ucto:rollouts=10") and not counts_worlds("exact") and not counts_worlds("auto")
