@@ -242,3 +242,14 @@ def test_a_liar_at_the_door_is_struck_when_two_witnesses_contradict_it() -> None
     assert states[1][2] == {} and states[2][2] == {"liar": 1}
     states = _run(True, (("liar", True), ("h1", True), ("liar", True), ("h2", True), ("h1", True)))
     assert states[-1][2].get("liar", 0) >= 1 and states[-1][1] == 1
+
+
+def test_claims_per_switch_are_bounded_and_the_oldest_go_first() -> None:
+    """``CLAIMS_KEPT``: 40 sources reporting one door keep the latest 32 claims, not 40."""
+    from planner_svc.fleet.knowledge import CLAIMS_KEPT
+
+    k = SharedKnowledge(OFFICE, "witness")
+    sources = [f"s{i:02d}" for i in range(CLAIMS_KEPT + 8)]
+    for t, src in enumerate(sources):
+        k.merge([(LAB_DOOR, True)], src, -1, t)
+    assert list(k.claims[LAB_DOOR]) == sources[-CLAIMS_KEPT:]
