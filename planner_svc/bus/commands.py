@@ -35,7 +35,6 @@ Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
 from __future__ import annotations
 
 import argparse
-import itertools
 import logging
 import math
 import os
@@ -346,9 +345,7 @@ def _continue(svc: PlannerService, rec: Recorder | None, point: ResumePoint) -> 
             maps=point.maps,
             scene=point.scene,
         )
-    # request ids go on after the recorded ones (a pending request's id is never reused)
-    svc._rid = itertools.count(point.max_rid + 1)  # (private: no public setter yet)
-    svc._max_rid = point.max_rid
+    svc.continue_after(point.max_rid)  # request ids go on after the recorded ones
 
 
 def load_maps(

@@ -23,6 +23,9 @@ LOG_PAGE = 500
 """Entries per reply on a replica's log key (a late replica asks page by page)."""
 REPORT_BUFFER = 10_000
 """Reports a follower remembers until the leader's log shows them (oldest dropped first)."""
+INBOX_LIMIT = 10_000
+"""How far past its last applied entry a follower holds entries (so at most this many wait):
+an entry further ahead is refused, and fetched later, when the follower gets there."""
 
 
 class EventLog:
@@ -52,18 +55,43 @@ class EventLog:
 
 
 class Inbox:
-    """Entries a follower holds but has not applied yet, by seq (duplicates ignored)."""
+    """Entries a follower holds but has not applied yet, by seq (duplicates ignored): only
+    those within ``limit`` of the last applied one (so at most ``limit`` entries wait)."""
 
-    def __init__(self) -> None:
+    def __init__(self, limit: int = INBOX_LIMIT) -> None:
         self.cv = threading.Condition()
+        self.limit = limit
         self._waiting: dict[int, ReplicaEntry] = {}
+        self._offered = 0  # the highest seq refused for being too far ahead
 
-    def put(self, entries: Iterable[ReplicaEntry], applied: int) -> None:
+    def put(self, entries: Iterable[ReplicaEntry], applied: int) -> int:
+        """Hold ``entries`` (in seq order) up to the first one more than ``limit`` past
+        ``applied``; returns how many were taken (one applied or held already counts)."""
+        n = 0
         with self.cv:
             for e in entries:
+                if e.seq > applied + self.limit:
+                    self._offered = max(self._offered, e.seq)
+                    break
                 if e.seq > applied:
                     self._waiting.setdefault(e.seq, e)
+                n += 1
             self.cv.notify_all()
+        return n
+
+    def fits(self, seq: int, applied: int) -> bool:
+        """Whether an entry numbered ``seq`` is within the inbox's reach (see :meth:`put`);
+        if not, remembers it (:meth:`gap` then asks for what lies before it)."""
+        if seq <= applied + self.limit:
+            return True
+        with self.cv:
+            self._offered = max(self._offered, seq)
+            self.cv.notify_all()
+        return False
+
+    def __len__(self) -> int:
+        with self.cv:
+            return len(self._waiting)
 
     def peek(self, applied: int) -> ReplicaEntry | None:
         """The entry that follows ``applied``, left in place until it is applied (so that what
@@ -74,8 +102,11 @@ class Inbox:
         return self._waiting.get(applied + 1)
 
     def gap(self, applied: int) -> int | None:
-        """The first missing seq if later entries are waiting (caller holds ``cv``), else ``None``."""
+        """The first missing seq if later entries are waiting or were refused as too far
+        ahead (caller holds ``cv``), else ``None``."""
         if self._waiting and min(self._waiting) > applied + 1:
+            return applied + 1
+        if not self._waiting and self._offered > applied:
             return applied + 1
         return None
 

@@ -87,7 +87,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, cast
+from typing import Any, cast
 
 import msgspec
 import zenoh
@@ -99,9 +99,7 @@ from planner_svc.errors import (
     InvalidRequest,
     LimitExceeded,
     PlannerError,
-    RefusedEntry,
     ServiceError,
-    StaleTerm,
     Unavailable,
 )
 from planner_svc.fleet.engine import Engine
@@ -110,8 +108,6 @@ from planner_svc.fleet.voi import fleet_voi
 from planner_svc.messages import (
     NEXT_DECODER,
     PROTOCOL,
-    REPLICA_ANSWER_DECODER,
-    REPLICA_DECODER,
     REPORT_DECODER,
     TASK_DECODER,
     AssignTask,
@@ -125,15 +121,11 @@ from planner_svc.messages import (
     Output,
     PlanDone,
     PlanFinished,
-    ReplicaEntry,
-    ReplicaInfo,
-    ReplicaLog,
     SendKnowledge,
     SendReply,
     SendUpdate,
     ServiceStatus,
     StartPlan,
-    SwitchReport,
     decode,
     encode,
     error_reply,
@@ -144,11 +136,16 @@ from planner_svc.model.spec import MapSpec
 from planner_svc.names import escape
 from planner_svc.planning.base import CancelFlag
 from planner_svc.record.format import CANONICAL
+from planner_svc.record.sink import EventSink, PlainRecorder, as_sink
 
 from .keys import DEFAULT_PREFIX, Keys
-from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
+from .replica import EventLog
+from .replication import MAX_AHEAD, ReplicaKeys, Replication, undeclare
+from .roles import Lifecycle, LifecycleTrigger, Role, step_lifecycle
 from .scheduler import Scheduler
 from .signing import ReplySigner
+
+__all__ = ["MAX_AHEAD", "PlannerService", "Recorder", "ReplicaKeys", "Role", "ServiceLimits"]
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
@@ -156,18 +153,6 @@ WORKER_NICE = 10
 """Planning workers run at this nice value above the service's (Linux: per thread), so the
 threads that answer agents get a core first when the pool saturates every core: a cached
 next-action does not wait for a time slice behind two compiled plans."""
-MAX_AHEAD = 100_000
-"""How far past its last entry a follower accepts a log entry (a larger gap is a forgery)."""
-
-
-def _implausible(entry: ReplicaEntry, last: int, replicas: set[str]) -> str | None:
-    """Why a follower refuses ``entry`` whatever its term: sent for a leader that is no live
-    replica, or numbered out of range.  ``None``: plausible."""
-    if entry.leader not in replicas:
-        return f"log entry {entry.seq} names leader {escape(entry.leader)!r}, which is no live replica"
-    if entry.seq > last + MAX_AHEAD:
-        return f"log entry {entry.seq} is more than {MAX_AHEAD} past the last one ({last})"
-    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -214,37 +199,11 @@ class ServiceLimits:
         return self
 
 
-Recorder = Callable[[Event, list[Output]], None]
-"""What records events: ``recorder(event, outputs)`` after every event.  A recorder whose
-``takes_answers`` attribute is true (:class:`planner_svc.record.Recorder`) is called with a
-third argument instead: beside each output, the JSON of a reply's answer, which the service
-then sends as it is (each answer encoded once)."""
-Role = Literal["single", "leader", "follower", "joining"]
-
-
-class ReplicaKeys:
-    """The key expressions of replication and value of information under ``keys.prefix``
-    (``@`` chunks: never matched by agents' wildcards)."""
-
-    def __init__(self, keys: Keys) -> None:
-        self.keys = keys
-        p = keys.prefix
-        self.all_append = f"{p}/@replica/append/*"
-        self.all_state = f"{p}/@replica/state/*"
-        self.all_voi = f"{p}/voi/*"
-
-    def append(self, replica: str) -> str:
-        return f"{self.keys.prefix}/@replica/append/{replica}"
-
-    def state(self, replica: str) -> str:
-        return f"{self.keys.prefix}/@replica/state/{replica}"
-
-    def log(self, replica: str) -> str:
-        return f"{self.keys.prefix}/@replica/log/{replica}"
-
-    def voi(self, map_id: str) -> str:
-        self.keys.map(map_id)  # checks the name
-        return f"{self.keys.prefix}/voi/{map_id}"
+Recorder = EventSink | PlainRecorder
+"""What records events (:mod:`planner_svc.record.sink`): an :class:`EventSink` such as
+:class:`planner_svc.record.Recorder`, called ``sink(event, outputs, answers)`` after every event
+(with ``takes_answers``, beside each output the JSON of a reply's answer, which the service
+then sends as it is: each answer encoded once), or any plain ``recorder(event, outputs)``."""
 
 
 class PlannerService:
@@ -275,24 +234,17 @@ class PlannerService:
         self.session = session
         self.engine = engine or Engine()
         self.keys = Keys(prefix)
-        self.rkeys = ReplicaKeys(self.keys)
         self.service_id = service_id or f"svc-{session.zid()}"
         self.keys.live_service(self.service_id)  # checks the name
         self.workers = workers
         self.clock = clock
-        self.recorder = recorder
+        self._sink = as_sink(recorder)
         self.replicate = replicate
-        self.replica_timeout = replica_timeout
-        self.join_timeout = join_timeout
         self.limits = (limits or ServiceLimits()).check()
         self._decode_limits = DEFAULT_LIMITS.updated(max_payload_bytes=self.limits.max_payload_bytes)
         self.malformed = 0
         self.refused = 0  # requests refused by a service bound (LimitExceeded) before the engine
         self.live_ignored = 0  # liveliness tokens over max_live_agents
-        self.role: Role = "single"
-        self.term = 0
-        self.leader: str | None = None
-        self.failovers = 0
         self._lock = threading.Lock()
         self._deciding = threading.Lock()  # decide jobs, one at a time (PlanJob.needs_exclusive)
         self._queries: dict[int, tuple[zenoh.Query, str]] = {}
@@ -305,36 +257,71 @@ class PlannerService:
         self._cancelled: set[int] = set()  # running jobs whose cancelled PlanFinished was applied
         self._working = False
         self._abandoned = False
-        self._follower_flag: CancelFlag | None = None  # the job a follower plans in place
         self._workers: list[threading.Thread] = []
         self._voi: queue.Queue[Callable[[], None] | None] = queue.Queue(self.limits.max_queued_voi)
         self._voi_worker: threading.Thread | None = None
         self._status_cache: tuple[tuple[int, int | None], float, ServiceStatus, bytes] | None = None
-        self._state = "new"
+        self._state = Lifecycle.NEW
         self._entities: list[Any] = []
         self._agent_entities: list[Any] = []
-        self._append_entity: Any = None
         self._token: zenoh.LivelinessToken | None = None
         self._live: set[str] = set()
         self._routes: dict[str, tuple[str, str]] = {}  # query key -> (agent, reply key)
-        # replication
-        self.log = EventLog()
-        self._inbox = Inbox()
-        self._reports = ReportBuffer()
-        self._replicas: set[str] = set()
-        self._max_rid = 0
-        self._deferred_maps: list[tuple[str, MapSpec]] = []
-        self._applier: threading.Thread | None = None
         self._stop = threading.Event()
-        self._electing = threading.Lock()
-        self._electing_state = threading.Lock()  # role and term changes vs. incoming entries
         self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
-        self.signer: ReplySigner | None = None  # signs replies and publications (bus/signing.py)
+        self.signer: ReplySigner | None = None  # signs replies, publications, replica traffic
+        self.replication = Replication(self, replica_timeout=replica_timeout, join_timeout=join_timeout)
+        self.rkeys = self.replication.rkeys
+
+    # ------------------------------------------------------------------ the replica's view
+
+    @property
+    def role(self) -> Role:
+        return self.replication.role
+
+    @property
+    def term(self) -> int:
+        return self.replication.term
+
+    @property
+    def leader(self) -> str | None:
+        return self.replication.leader
+
+    @property
+    def failovers(self) -> int:
+        return self.replication.failovers
+
+    @property
+    def log(self) -> EventLog:
+        return self.replication.log
+
+    @property
+    def recorder(self) -> EventSink | None:
+        """What records the events (set it before :meth:`start`; a plain
+        ``recorder(event, outputs)`` is wrapped: :func:`~planner_svc.record.sink.as_sink`)."""
+        return self._sink
+
+    @recorder.setter
+    def recorder(self, recorder: Recorder | None) -> None:
+        self._sink = as_sink(recorder)
+
+    def _continue_rids(self, last: int) -> None:
+        """Number the next requests after ``last`` (a new leader, a resume; lock held or not started)."""
+        self._rid = itertools.count(last + 1)
+
+    def continue_after(self, max_rid: int) -> None:
+        """Before :meth:`start`: go on from a recording whose largest request id is ``max_rid``
+        (a pending request's id is never reused)."""
+        self._continue_rids(max_rid)
+        self.replication.max_rid = max_rid
 
     # ------------------------------------------------------------------ lifecycle
 
+    def _step(self, trigger: LifecycleTrigger) -> None:
+        self._state = step_lifecycle(self._state, trigger)
+
     def start(self) -> PlannerService:
-        if self._state != "new":
+        if self._state is not Lifecycle.NEW:
             raise InternalError(f"cannot start a service that is {self._state}")
         k = self.keys
         s = self.session
@@ -348,24 +335,16 @@ class PlannerService:
                 s.liveliness().declare_subscriber(k.live_agents, self._on_live, history=True),
             ]
             if self.replicate:
-                self.role = "joining"
-                self._entities += [
-                    s.declare_queryable(self.rkeys.state(self.service_id), self._on_state),
-                    s.declare_queryable(self.rkeys.log(self.service_id), self._on_log),
-                    s.liveliness().declare_subscriber(k.live_services, self._on_replica, history=True),
-                ]
-                self._append_entity = s.declare_queryable(self.rkeys.append(self.service_id), self._on_append)
+                self._entities += self.replication.declare()
             self._token = s.liveliness().declare_token(k.live_service(self.service_id))
         except zenoh.ZError as exc:
             raise Unavailable(f"cannot declare the service's key expressions: {exc}") from None
-        self._state = "serving"
+        self._step(LifecycleTrigger.START)
         self._start_workers()
         if not self.replicate:
             self._serve_agents()
             return self
-        self._applier = threading.Thread(target=self._apply_loop, name="planner-replica", daemon=True)
-        self._applier.start()
-        self._join()
+        self.replication.start()
         return self
 
     def _start_workers(self) -> None:
@@ -383,7 +362,7 @@ class PlannerService:
     def _serve_agents(self) -> None:
         """Declare the agents' queryables, unless :meth:`close` has begun."""
         with self._declaring:
-            if self._state == "serving":
+            if self._state is Lifecycle.SERVING:
                 self._declare_agents()
 
     def _declare_agents(self) -> None:
@@ -400,32 +379,25 @@ class PlannerService:
             raise Unavailable(f"cannot declare the agent key expressions: {exc}") from None
 
     def __enter__(self) -> PlannerService:
-        return self.start() if self._state == "new" else self
+        return self.start() if self._state is Lifecycle.NEW else self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
     def close(self) -> None:
         """Stop serving (module doc): idempotent, joins the workers, answers what is waiting."""
-        if self._state in ("stopping", "stopped"):
+        if self._state.closing:
             return
-        self._state = "stopping"
+        self._step(LifecycleTrigger.CLOSE)
         self._stop.set()
         with self._declaring:  # (after this, _serve_agents declares nothing)
-            for e in (*self._agent_entities, *self._entities, self._append_entity):
-                if e is not None:
-                    _undeclare(e)
+            for e in (*self._agent_entities, *self._entities):
+                undeclare(e)
             self._agent_entities = []
             self._entities = []
-            self._append_entity = None
-        with self._inbox.cv:
-            self._inbox.cv.notify_all()
+            self.replication.undeclare()
         end = time.monotonic() + self.limits.stop_timeout
-        following = self._follower_flag
-        if following is not None:
-            following.set()
-        if self._applier is not None:
-            self._applier.join(timeout=self.limits.stop_timeout)
+        self.replication.stop(self.limits.stop_timeout)
         with self._lock:  # queued jobs never start; running ones are asked to stop
             self._working = False
             for j in self._sched.drain():
@@ -454,12 +426,12 @@ class PlannerService:
                 self._send(q, key, stopping)
             self._queries.clear()
         if self._token is not None:
-            _undeclare(self._token)
+            undeclare(self._token)
             self._token = None
-        self._state = "stopped"
+        self._step(LifecycleTrigger.STOPPED)
 
     @property
-    def state(self) -> str:
+    def state(self) -> Lifecycle:
         return self._state
 
     def load_map(self, map_id: str, spec: MapSpec) -> str:
@@ -467,11 +439,9 @@ class PlannerService:
         message; raises :class:`PlannerError` if the engine refused it.  Call it before
         :meth:`start` to have the maps loaded before the first query is answered.  A follower keeps the
         map and loads it if it becomes leader (it has the leader's maps from the log)."""
-        if self.role in ("follower", "joining"):
-            with self._lock:
-                if self.role in ("follower", "joining"):
-                    self._deferred_maps.append((map_id, spec))
-                    return f"map {map_id!r} deferred: this replica follows {self.leader!r}"
+        deferred = self.replication.defer_map(map_id, spec)
+        if deferred is not None:
+            return deferred
         outs = self.submit(MapLoaded(self.clock(), map_id, spec))
         for o in outs:
             if isinstance(o, Logged) and o.code not in ("map_loaded", "map_unchanged"):
@@ -488,12 +458,12 @@ class PlannerService:
         follows the leader's log).  A request (``query`` given) over a scheduling bound is
         answered ``limit_exceeded`` and never reaches the engine (module doc)."""
         with self._lock:
-            if query is not None and self._state != "serving":  # close() has answered the others
-                self._send(query[0], query[1], error_reply(Unavailable("the planner service is stopping")))
+            if query is not None and self._state is not Lifecycle.SERVING:  # close() answered the others
+                self._refuse(query[0], query[1], Unavailable("the planner service is stopping"))
                 return []
-            if self.role not in ("single", "leader"):
+            if not self.role.answers_agents:
                 if query is not None:
-                    self._send(query[0], query[1], error_reply(Unavailable("this replica is not the leader")))
+                    self._refuse(query[0], query[1], Unavailable("this replica is not the leader"))
                 return []
             if query is not None and isinstance(event, Inbound):
                 try:
@@ -501,7 +471,7 @@ class PlannerService:
                 except LimitExceeded as exc:
                     self.refused += 1
                     log.warning("refused a request of %s: %s", escape(event.agent), exc.message)
-                    self._send(query[0], query[1], error_reply(exc, event.agent))
+                    self._refuse(query[0], query[1], exc, event.agent)
                     return []
                 if event.rid is not None:
                     self._queries[event.rid] = query
@@ -520,15 +490,14 @@ class PlannerService:
     def _apply(self, event: Event, outcome: JobResult | None = None) -> list[Output]:
         """Apply, replicate, record and dispatch one event (lock held)."""
         outs = self.engine.apply(event, outcome)
-        if self.role == "leader":
-            self._replicate(event)
+        if self.role is Role.LEADER:
+            self.replication.replicate(event)
         wire = None
-        rec = self.recorder
-        if rec is not None and getattr(rec, "takes_answers", False):  # (encoded once, for both)
-            wire = [CANONICAL.encode(o.answer) if type(o) is SendReply else None for o in outs]
-            cast(Any, rec)(event, outs, wire)
-        elif rec is not None:
-            rec(event, outs)
+        sink = self._sink
+        if sink is not None:
+            if sink.takes_answers:  # (encoded once, for both)
+                wire = [CANONICAL.encode(o.answer) if type(o) is SendReply else None for o in outs]
+            sink(event, outs, wire)
         for i, o in enumerate(outs):  # answers first: a reply never waits for publications
             if isinstance(o, SendReply):
                 self._dispatch(o, None if wire is None else wire[i])
@@ -563,7 +532,7 @@ class PlannerService:
             self._reap()
 
     def _queue(self, job: PlanJob, map_id: str) -> None:
-        if self._state != "serving" or not self._working:
+        if self._state is not Lifecycle.SERVING or not self._working:
             return  # stopping: its waiting requests are answered by close()
         self._sched.push(job.job, job.agent, map_id, job.reason)
         self._queued_jobs[job.job] = job
@@ -611,9 +580,9 @@ class PlannerService:
                     self._cancelled.discard(ticket.job)
                     continue
                 if (
-                    self.role not in ("single", "leader")
+                    not self.role.answers_agents
                     or self._abandoned
-                    or (self._state != "serving" and isinstance(result, Cancelled))
+                    or (self._state is not Lifecycle.SERVING and isinstance(result, Cancelled))
                 ):
                     continue  # stopped by close(): announced, never finished (a resume runs it again)
                 try:
@@ -643,6 +612,11 @@ class PlannerService:
         finally:
             cast(Any, q).drop()  # (untyped in the zenoh stubs)
 
+    def _refuse(self, q: zenoh.Query, key: str, exc: PlannerError, agent: str | None = None) -> None:
+        """Answer ``q`` with the error reply of ``exc`` (a declared code: :func:`error_reply`)
+        and end it: every error the service sends goes through here."""
+        self._send(q, key, error_reply(exc, agent))
+
     def _put(self, key: str, msg: msgspec.Struct) -> None:
         try:
             data = encode(msg)
@@ -665,7 +639,7 @@ class PlannerService:
                     self._routes.clear()
                 self._routes[key] = route
             agent, reply_key = route
-            if self._state != "serving":
+            if self._state is not Lifecycle.SERVING:
                 raise Unavailable("the planner service is stopping")
             payload = q.payload
             data = None if payload is None else payload.to_bytes()
@@ -685,7 +659,7 @@ class PlannerService:
                 self.malformed += 1
             elif isinstance(exc, LimitExceeded):
                 self.refused += 1
-            self._send(q, key, error_reply(exc, agent))
+            self._refuse(q, key, exc, agent)
             return
         rid = next(self._rid)
         self.submit(Inbound(self.clock(), agent, req, rid), query=(q, reply_key))
@@ -720,16 +694,13 @@ class PlannerService:
                 self.refused += 1
             else:
                 self.malformed += 1
-            if self.role in ("single", "leader"):
+            if self.role.answers_agents:
                 self._put(self.keys.updates(agent), Notice(exc.code, exc.message, agent))
             return
-        if self._state != "serving":
+        if self._state is not Lifecycle.SERVING:
             return
-        if self.role in ("follower", "joining"):
-            with self._lock:
-                if self.role in ("follower", "joining"):
-                    self._reports.received(agent, req)
-                    return
+        if self.replication.buffer_report(agent, req):
+            return
         self.submit(Inbound(self.clock(), agent, req))
 
     def _on_status(self, q: zenoh.Query) -> None:
@@ -740,11 +711,11 @@ class PlannerService:
         try:
             page = status_query(str(q.parameters))
         except PlannerError as exc:
-            self._send(q, self.keys.status, error_reply(exc))
+            self._refuse(q, self.keys.status, exc)
             return
         now = time.monotonic()
         cached = self._status_cache
-        if cached is not None and cached[0] == page and now < cached[1] and self._state == "serving":
+        if cached is not None and cached[0] == page and now < cached[1] and self._state is Lifecycle.SERVING:
             self._send(q, self.keys.status, cached[2], cached[3])
             return
         try:
@@ -755,18 +726,18 @@ class PlannerService:
                 queued, running = self._sched.queued, len(self._sched.running)
                 cost = time.monotonic() - t0
         except PlannerError as exc:
-            self._send(q, self.keys.status, error_reply(exc))
+            self._refuse(q, self.keys.status, exc)
             return
         status = ServiceStatus(
             service=self.service_id,
             software=__version__,
             protocol=PROTOCOL,
-            state="serving" if self._state == "serving" else "stopping",
+            state="serving" if self._state is Lifecycle.SERVING else "stopping",
             fleet=fleet,
             live_agents=tuple(sorted(self._live)),
             malformed=self.malformed,
             workers=self.workers,
-            role=role if self.replicate else None,
+            role=role.wire if self.replicate else None,
             leader=leader,
             term=term,
             log_seq=self.log.last,
@@ -795,7 +766,7 @@ class PlannerService:
                 answer = get(map_id)
             self._send(q, key_of(map_id), answer)
         except PlannerError as exc:
-            self._send(q, key, error_reply(exc))
+            self._refuse(q, key, exc)
 
     def _on_voi(self, q: zenoh.Query) -> None:
         key = str(q.key_expr)
@@ -808,7 +779,7 @@ class PlannerService:
                 knowledge, version = kn.knowledge, kn.version
                 budget = self.engine.config.default_budget
         except PlannerError as exc:
-            self._send(q, key, error_reply(exc))
+            self._refuse(q, key, exc)
             return
 
         def compute() -> None:
@@ -816,26 +787,21 @@ class PlannerService:
                 report = fleet_voi(graph, knowledge, tasks, map_id=map_id, version=version, budget=budget)
                 self._send(q, self.rkeys.voi(map_id), report)
             except PlannerError as exc:
-                self._send(q, key, error_reply(exc))
+                self._refuse(q, key, exc)
             except Exception as exc:  # a bug: answer it, keep serving
                 log.exception("value of information for %s failed", map_id)
-                self._send(q, key, error_reply(InternalError(f"{type(exc).__name__}: {exc}")))
+                self._refuse(q, key, InternalError(f"{type(exc).__name__}: {exc}"))
 
-        if self._state != "serving":
-            self._send(q, key, error_reply(Unavailable("the planner service is stopping")))
+        if self._state is not Lifecycle.SERVING:
+            self._refuse(q, key, Unavailable("the planner service is stopping"))
             return
         try:
             self._voi.put_nowait(compute)
         except queue.Full:
             self.refused += 1
             n = self.limits.max_queued_voi
-            self._send(
-                q,
-                key,
-                error_reply(
-                    LimitExceeded("max_queued_voi", n + 1, n, "value-of-information requests waiting")
-                ),
-            )
+            exceeded = LimitExceeded("max_queued_voi", n + 1, n, "value-of-information requests waiting")
+            self._refuse(q, key, exceeded)
 
     def _voi_loop(self) -> None:
         while self._working:
@@ -859,319 +825,3 @@ class PlannerService:
                 self._live.add(agent)
             else:  # over the bound: not tracked (a token cannot be refused), counted
                 self.live_ignored += 1
-
-    # ------------------------------------------------------------------ replication: leader
-
-    def _replicate(self, event: Event) -> None:
-        """Append ``event`` to the log and wait for the followers' acknowledgements (lock held)."""
-        entry = ReplicaEntry(self.log.last + 1, self.term, self.service_id, event)
-        self.log.append(entry)
-        self._track(event, False)
-        try:  # (no follower: zero replies at once)
-            replies = self.session.get(
-                self.rkeys.all_append,
-                payload=encode(entry),
-                encoding=JSON,
-                target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE,
-                timeout=self.replica_timeout,
-            )
-            for r in replies:
-                if r.ok is None:
-                    log.warning("a follower refused log entry %s: %s", entry.seq, _err_text(r))
-        except zenoh.ZError as exc:
-            log.warning("could not replicate log entry %s: %s", entry.seq, exc)
-
-    def _track(self, event: Event, follower: bool) -> None:
-        if isinstance(event, Inbound):
-            if event.rid is not None and event.rid > self._max_rid:
-                self._max_rid = event.rid
-            if follower and isinstance(event.request, SwitchReport) and event.rid is None:
-                self._reports.logged(event.agent, event.request)
-
-    def _held(self) -> int:
-        """The last seq this replica holds without a gap (applied, or waiting in the inbox)."""
-        last = self.log.last
-        return last + len(self._inbox.following(last))
-
-    def _on_state(self, q: zenoh.Query) -> None:
-        # no engine lock: a follower may be planning in place, and the leader waits for nobody
-        info = ReplicaInfo(self.service_id, self.role, self.term, self._held(), self.leader, self._max_rid)
-        self._send(q, self.rkeys.state(self.service_id), info)
-
-    def _on_log(self, q: zenoh.Query) -> None:
-        try:
-            first = int(q.parameters.get("from", "1") or "1")
-        except ValueError:
-            self._send(q, str(q.key_expr), error_reply(InvalidRequest("from= must be an integer")))
-            return
-        entries = self.log.page(first, LOG_PAGE)
-        last = self.log.last
-        if len(entries) < LOG_PAGE:  # entries held but not applied yet count too (a promotion needs them)
-            more = [e for e in self._inbox.following(last) if e.seq >= first]
-            entries = (*entries, *more[: LOG_PAGE - len(entries)])
-        held = entries[-1].seq if entries else last
-        self._send(q, self.rkeys.log(self.service_id), ReplicaLog(self.service_id, max(last, held), entries))
-
-    # ------------------------------------------------------------------ replication: follower
-
-    def _on_append(self, q: zenoh.Query) -> None:
-        key = self.rkeys.append(self.service_id)
-        try:
-            payload = q.payload
-            entry = decode(REPLICA_DECODER, None if payload is None else payload.to_bytes(), "log entry")
-        except PlannerError as exc:
-            self._send(q, key, error_reply(exc))
-            return
-        with self._electing_state:  # not the engine lock: the leader waits for this answer
-            if self.role == "leader" or entry.term < self.term:
-                self._send(q, key, error_reply(StaleTerm(f"term {entry.term} < {self.term} ({self.role})")))
-                return
-            refused = _implausible(entry, self.log.last, self._replicas | {self.leader or ""})
-            if refused is not None:  # checked before anything changes (issue 16)
-                self._send(q, key, error_reply(RefusedEntry(refused)))
-                return
-            if entry.term > self.term:
-                self.term, self.leader = entry.term, entry.leader
-        self._inbox.put([entry], self.log.last)
-        self._send(q, key, ReplicaInfo(self.service_id, self.role, self.term, entry.seq, self.leader))
-
-    def _apply_loop(self) -> None:
-        """The follower's applier: entries in seq order; fetches a gap from a peer."""
-        gap_since: float | None = None
-        while not self._stop.is_set() and self.role != "leader":
-            with self._inbox.cv:
-                e = self._inbox.peek(self.log.last)
-                if e is None:
-                    gap = self._inbox.gap(self.log.last)
-                    if gap is None:
-                        gap_since = None
-                        self._inbox.cv.wait(0.2)
-                        continue
-            if e is not None:
-                self._apply_entry(e)
-                continue
-            now = time.monotonic()
-            if gap_since is None:
-                gap_since = now
-            elif now - gap_since > 0.5 and self.leader is not None:
-                self._fetch(self.leader, self.log.last + 1, self._inbox.highest())
-                gap_since = None
-            time.sleep(0.02)
-
-    def _apply_entry(self, e: ReplicaEntry) -> None:
-        outcome = self._follow_job(e.event)
-        if isinstance(outcome, Cancelled):
-            return  # stopping: close() set the flag
-        with self._lock:
-            if e.seq != self.log.last + 1 or self.role == "leader":
-                return
-            outs = self.engine.apply(e.event, outcome)
-            self.log.append(e)
-            self._track(e.event, True)
-            if self.recorder is not None:
-                self.recorder(e.event, outs)
-
-    def _follow_job(self, event: Event) -> JobResult | None:
-        """A follower plans a finished job of the log in place, but off the engine lock and
-        with a cancel flag (so that close() is not held up by it); ``None``: not a job to run.
-        (Only the applier thread changes a follower's engine, so the job cannot go away.)"""
-        if not isinstance(event, PlanFinished) or event.cancelled:
-            return None
-        job = self.engine.jobs.get(event.job)
-        if job is None:
-            return None
-        flag = self._follower_flag = CancelFlag()
-        if self._stop.is_set():
-            flag.set()
-        try:
-            return self._run(job, flag)
-        finally:
-            self._follower_flag = None
-
-    def _fetch(self, replica: str, first: int, upto: int | None = None) -> int:
-        """Fetch log entries from ``replica`` from ``first`` on (up to ``upto`` or its end) into
-        the inbox; returns the last seq received (``first - 1`` if none)."""
-        got = first - 1
-        while not self._stop.is_set():
-            try:
-                replies = list(
-                    self.session.get(
-                        f"{self.rkeys.log(replica)}?from={got + 1}", timeout=self.replica_timeout
-                    )
-                )
-            except zenoh.ZError as exc:
-                log.warning("cannot fetch the log of %s: %s", replica, exc)
-                return got
-            ok = next((r.ok for r in replies if r.ok is not None), None)
-            if ok is None:
-                return got
-            try:
-                page = decode(REPLICA_ANSWER_DECODER, ok.payload.to_bytes(), f"log of {replica}")
-            except PlannerError as exc:
-                log.warning("%s", exc.message)
-                return got
-            if not isinstance(page, ReplicaLog) or not page.entries:
-                return got
-            self._inbox.put(page.entries, self.log.last)
-            got = page.entries[-1].seq
-            if (upto is not None and got >= upto) or got >= page.last:
-                return got
-        return got
-
-    def _catch_up(self) -> None:
-        """Before leading, apply every entry this replica holds (it acknowledged them: the old
-        leader may have answered agents with them).  Applying is local work, planning in place
-        included, so there is no time limit; it stops only at a gap no live peer could fill."""
-        while not self._stop.is_set():
-            target = self._inbox.highest()
-            if self.log.last >= target:
-                return
-            if not self._inbox.following(self.log.last):
-                log.warning(
-                    "replica %s leads from seq %s: entries after a gap (up to %s) are lost",
-                    self.service_id,
-                    self.log.last,
-                    target,
-                )
-                return
-            time.sleep(0.005)
-
-    def _wait_applied(self, seq: int, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while self.log.last < seq:
-            if time.monotonic() > end or self._stop.is_set():
-                return False
-            time.sleep(0.005)
-        return True
-
-    def _states(self) -> list[ReplicaInfo]:
-        """Every other live replica's :class:`ReplicaInfo`."""
-        out = []
-        try:
-            replies = self.session.get(
-                self.rkeys.all_state,
-                target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE,
-                timeout=self.replica_timeout,
-            )
-            for r in replies:
-                if r.ok is None:
-                    continue
-                with contextlib.suppress(PlannerError):
-                    info = decode(REPLICA_ANSWER_DECODER, r.ok.payload.to_bytes(), "replica state")
-                    if isinstance(info, ReplicaInfo) and info.replica != self.service_id:
-                        out.append(info)
-        except zenoh.ZError as exc:
-            log.warning("cannot ask the replicas' states: %s", exc)
-        return sorted(out, key=lambda i: i.replica)
-
-    def _join(self) -> None:
-        """Find the leader and catch up with its log, or become the leader (module doc)."""
-        end = time.monotonic() + self.join_timeout
-        while time.monotonic() < end and not self._stop.is_set():
-            states = self._states()
-            leaders = [s for s in states if s.role == "leader"]
-            if leaders:
-                lead = max(leaders, key=lambda s: (s.term, s.seq))
-                with self._electing_state:
-                    self.term = max(self.term, lead.term)
-                    self.leader = lead.replica
-                got = self._fetch(lead.replica, self.log.last + 1)
-                if self._wait_applied(got, self.join_timeout):
-                    with self._lock:
-                        if self.role == "joining":
-                            self.role = "follower"
-                    log.info("replica %s follows %s from seq %s", self.service_id, lead.replica, got)
-                    return
-                continue
-            others = {s.replica for s in states} | (self._replicas - {self.service_id})
-            if elect(others | {self.service_id}) == self.service_id:
-                time.sleep(0.05)  # a replica that started at the same moment may be declaring
-                if not any(s.role == "leader" for s in self._states()):
-                    self._promote(None)
-                    return
-            time.sleep(0.1)
-        raise Unavailable(f"replica {self.service_id} found no leader and was not elected")
-
-    def _on_replica(self, sample: zenoh.Sample) -> None:
-        try:
-            replica = self.keys.chunk(str(sample.key_expr), 2)
-        except PlannerError:
-            return
-        if sample.kind == zenoh.SampleKind.PUT:
-            self._replicas.add(replica)
-            return
-        self._replicas.discard(replica)
-        if replica == self.leader and self.role == "follower" and self._state == "serving":
-            threading.Thread(target=self._elect, args=(replica,), name="planner-elect", daemon=True).start()
-
-    def _elect(self, dead: str) -> None:
-        with self._electing:
-            if self.role != "follower" or self.leader != dead:
-                return
-            winner = elect(self._replicas | {self.service_id}, {dead})
-            log.info("leader %s is gone; %s is elected", dead, winner)
-            if winner == self.service_id:
-                self._promote(dead)
-            else:
-                with self._electing_state:
-                    self.leader = winner  # its first entry (a new term) confirms it
-
-    def _promote(self, dead: str | None) -> None:
-        """Become the leader: catch up with the most advanced peer, take a new term, serve."""
-        for s in self._states():
-            if s.seq > self.log.last and s.replica != dead:
-                self._fetch(s.replica, self.log.last + 1, s.seq)
-        self._catch_up()
-        with self._declaring:  # close() either comes first (nothing is led) or undeclares after
-            with self._lock, self._electing_state:
-                if self._state != "serving":  # closed while this election ran: lead nothing
-                    return
-                self.role = "leader"
-                self.term += 1
-                self.leader = self.service_id
-                self.failovers += dead is not None
-                self._rid = itertools.count(self._max_rid + 1)
-                pending = [self.engine.job(j) for j in sorted(self.engine.jobs)]
-                maps = [
-                    (m, spec)
-                    for m, spec in self._deferred_maps
-                    if m not in self.engine.maps or self.engine.maps[m].graph.spec != spec
-                ]  # (the others came with the log)
-                self._deferred_maps = []
-                reports = self._reports.drain()
-            if self._append_entity is not None:
-                _undeclare(self._append_entity)
-                self._append_entity = None
-            self._declare_agents()
-        if self._state != "serving":
-            return  # closed meanwhile: the jobs, maps and reports are not worth starting
-        log.info(
-            "replica %s leads (term %s) from seq %s: %s jobs resumed, %s reports applied",
-            self.service_id,
-            self.term,
-            self.log.last,
-            len(pending),
-            len(reports),
-        )
-        self._start_jobs(pending)
-        for map_id, spec in maps:
-            try:
-                self.load_map(map_id, spec)
-            except PlannerError as exc:
-                log.warning("deferred map %s: %s", map_id, exc.message)
-        for agent, req in reports:
-            self.submit(Inbound(self.clock(), agent, req))
-
-
-def _err_text(r: zenoh.Reply) -> str:
-    err = r.err
-    return "" if err is None else bytes(err.payload.to_bytes()).decode("utf-8", "replace")
-
-
-def _undeclare(entity: Any) -> None:
-    try:
-        entity.undeclare()
-    except zenoh.ZError as exc:  # the session may be closing already
-        log.debug("undeclare: %s", exc)

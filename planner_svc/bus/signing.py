@@ -96,10 +96,20 @@ class ReplySigner:
         if not isinstance(key, Ed25519PrivateKey):
             raise InvalidRequest("the signing key is not an Ed25519 key (use the one security init writes)")
         self._key = key
+        self._verifier: ReplyVerifier | None = None
 
     @classmethod
     def from_file(cls, path: str | Path) -> ReplySigner:
         return cls(_read(path, "signing key"))
+
+    def verifier(self) -> ReplyVerifier:
+        """The verifier of this key's signatures (replicas, which share the key, check each
+        other's replication traffic with it: :mod:`planner_svc.bus.replication`)."""
+        if self._verifier is None:
+            ser = _serialization()
+            pem = self._key.public_key().public_bytes(ser.Encoding.PEM, ser.PublicFormat.SubjectPublicKeyInfo)
+            self._verifier = ReplyVerifier(pem)
+        return self._verifier
 
     def reply(self, key: str, nonce: bytes | None, payload: bytes) -> bytes:
         """The attachment of a reply on ``key`` to a query whose attachment was ``nonce``."""

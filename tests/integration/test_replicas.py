@@ -216,7 +216,7 @@ def test_a_report_the_dead_leader_never_applied_is_applied_by_the_next(
         monkeypatch.setattr(r1, "submit", lossy)
         with PlannerClient(c.agents, "scout", prefix=prefix, timeout=10) as s:
             s.report("fire-door", False, at="yard", map_id="office")
-            until(lambda: len(r2._reports) == 1)
+            until(lambda: len(r2.replication.reports) == 1)
         close_session(r1.session)
         until(lambda: r2.role == "leader")
         until(lambda: r2.engine.knowledge_snapshot("office").version == 1)
@@ -376,7 +376,7 @@ def test_a_replica_closed_while_it_is_being_elected_does_not_serve_agents(
         r1.load_map("office", OFFICE.spec)
         r2 = c.replica("r2")
         entered, go = threading.Event(), threading.Event()
-        owner: Any = r2 if held == "_catch_up" else r2._reports
+        owner: Any = r2.replication if held == "_catch_up" else r2.replication.reports
         real = getattr(owner, held)
 
         def hold(*args: Any) -> Any:
