@@ -39,7 +39,6 @@ import logging
 import math
 import os
 import random
-import signal
 import socket
 import sys
 import threading
@@ -48,7 +47,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from types import FrameType
 
 import zenoh
 
@@ -58,6 +56,7 @@ from planner_svc.bus.config import close_session, describe, make_config, open_se
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.bus.signing import ReplySigner, ReplyVerifier
+from planner_svc.bus.wiring import Serving, serve_until, stop_on_signals
 from planner_svc.cliutil import Parser, UsageError, output_dir, run
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
@@ -370,11 +369,6 @@ def _serve(argv: list[str]) -> int:
     )
     for h in logging.getLogger().handlers:  # no raw control or bidi characters in the log
         h.setFormatter(EscapingFormatter("%(levelname)s %(message)s"))
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
     limits = _limits(args)
@@ -401,23 +395,11 @@ def _serve(argv: list[str]) -> int:
         for note in point.notes:
             print(f"  note: {note}", flush=True)
     _jit.ensure_compiled(_jit.groups_for(args.planner))  # before the first request, not during it
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
+    stop = threading.Event()
+    stop_on_signals(stop)
     sys.setswitchinterval(0.001)  # answer quickly even while a pure-Python plan runs
-    session = open_session(cfg)
-    rec = None
-    try:
-        svc = PlannerService(
-            session,
-            engine,
-            prefix=args.prefix,
-            workers=args.workers,
-            service_id=args.service_id,
-            replicate=args.replicate,
-            limits=limits,
-        )
-        svc.signer = signer
+
+    def recorder(svc: PlannerService) -> Recorder | None:
         try:
             if point is None:
                 rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
@@ -433,31 +415,38 @@ def _serve(argv: list[str]) -> int:
                 _continue(svc, rec, point)
         except OSError as exc:
             raise OSError(f"cannot record into {recording}: {exc}") from None
-        svc.recorder = rec  # (before start: no event has been applied yet)
         if rec is not None:
             print(rec.describe(), flush=True)
-        try:
-            if not args.replicate:
-                for map_id, spec in maps:  # before start: the first answer already knows every map
-                    print(svc.load_map(map_id, spec), flush=True)
-            svc.start()
-            if point is not None and point.pending_jobs:  # announced, never finished: run them again
-                svc._start_jobs([engine.job(j) for j in point.pending_jobs])
-            if args.replicate:  # after joining: a follower keeps them for when it leads
-                for map_id, spec in maps:
-                    print(svc.load_map(map_id, spec), flush=True)
-            role = f", replica ({svc.role})" if args.replicate else ""
-            print(
-                f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id}{role},"
-                f" {describe(cfg)}",
-                flush=True,
-            )
-            while not stop.wait(0.2):
-                pass
-            print("planner-svc stopping", flush=True)
-        finally:
-            svc.close()
-            _close_recorder(rec)
+        return rec
+
+    def resume_jobs(svc: PlannerService) -> None:
+        if point is not None and point.pending_jobs:  # announced, never finished: run them again
+            svc._start_jobs([engine.job(j) for j in point.pending_jobs])
+
+    def serving_line(svc: PlannerService) -> None:
+        role = f", replica ({svc.role})" if args.replicate else ""
+        print(
+            f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id}{role},"
+            f" {describe(cfg)}",
+            flush=True,
+        )
+
+    serving = Serving(
+        engine, args.prefix, args.workers, args.service_id, args.replicate, limits, signer, maps
+    )
+    session = open_session(cfg)
+    try:
+        serve_until(
+            session,
+            serving,
+            stop,
+            recorder=recorder,
+            close_recorder=_close_recorder,
+            after_start=resume_jobs,
+            on_serving=serving_line,
+            on_stopping=lambda svc: print("planner-svc stopping", flush=True),
+            say=lambda message: print(message, flush=True),
+        )
     finally:
         close_session(session)
     print("planner-svc stopped cleanly", flush=True)

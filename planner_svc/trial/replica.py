@@ -11,13 +11,11 @@ SIGTERM or SIGINT (exit 0).  Errors: ``error [code]: message`` on stderr, exit 2
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
-from types import FrameType
 
 from planner_svc.bus.config import close_session, make_config, open_session
-from planner_svc.bus.service import PlannerService
+from planner_svc.bus.wiring import Serving, serve_until, stop_on_signals
 from planner_svc.cliutil import Parser, run
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
@@ -47,15 +45,9 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str]) -> int:
     args = parser().parse_args(argv)
     stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(stop)
     recorder = None
     config = EngineConfig(conflict_policy=args.policy)
-    engine = Engine(config)
     maps = []
     for text in args.map:
         map_id, _, path = text.partition("=")
@@ -64,30 +56,21 @@ def _main(argv: list[str]) -> int:
         from planner_svc.record.writer import Recorder
 
         recorder = Recorder(args.record, config, seeds={"trial": args.seed}, service_id=args.id)
+    serving = Serving(Engine(config), args.prefix, args.workers, args.id, replicate=True, maps=maps)
     session = open_session(make_config(mode="client", connect=args.connect))
     try:
-        svc = PlannerService(
+        serve_until(
             session,
-            engine,
-            prefix=args.prefix,
-            workers=args.workers,
-            service_id=args.id,
-            recorder=recorder,
-            replicate=True,
+            serving,
+            stop,
+            recorder=lambda svc: recorder,
+            on_serving=lambda svc: print(f"ready {svc.role}", flush=True),
+            poll=0.1,
         )
-        try:
-            svc.start()
-            for map_id, spec in maps:
-                svc.load_map(map_id, spec)
-            print(f"ready {svc.role}", flush=True)
-            while not stop.wait(0.1):
-                pass
-        finally:
-            svc.close()
     finally:
         close_session(session)
         if recorder is not None:
-            recorder.close()
+            recorder.close()  # (idempotent: serve_until closed it, unless the service never started)
     return 0
 
 
