@@ -5,8 +5,8 @@ deterministic: ids and versions are counters, planning is a pure function of the
 *leader* numbers every event it applies (``seq`` from 1, continued by the next leader) and
 sends it to every follower, which acknowledges it as soon as it holds it; only then does the
 leader let the event's answers go out.  So an answer an agent has seen is always held by every
-follower that acknowledged it.  The protocol and the roles are described in
-:mod:`planner_svc.bus.service`; this module holds the bookkeeping, with no zenoh in it.
+follower that acknowledged it.  The protocol is described in :mod:`planner_svc.bus.replication`,
+the roles in :mod:`planner_svc.bus.roles`; this module holds the bookkeeping, with no zenoh in it.
 
 Thread-safe: every method takes the object's own lock.
 """

@@ -1,11 +1,45 @@
 """Replication over zenoh: leader append, follower apply, join, election, promotion.
 
-The protocol (who answers whom, what a replica holds) is described in the module doc of
-:mod:`planner_svc.bus.service`; the zenoh-free bookkeeping (the log, the inbox, the report
-buffer, the election rule) is :mod:`planner_svc.bus.replica`; the replica's role changes only
-through :func:`~planner_svc.bus.roles.step_role`.  :class:`Replication` is the part of one
-:class:`~planner_svc.bus.service.PlannerService` that speaks it; the service keeps the
-single-node adapter and calls in here (:class:`ReplicaHost` is what this part uses of it).
+The zenoh-free bookkeeping (the log, the inbox, the report buffer, the election rule) is
+:mod:`planner_svc.bus.replica`; the replica's role changes only through
+:func:`~planner_svc.bus.roles.step_role`.  :class:`Replication` is the part of one
+:class:`~planner_svc.bus.service.PlannerService` that speaks the protocol; the service keeps
+the single-node adapter and calls in here (:class:`ReplicaHost` is what this part uses of it).
+
+Replicas: who answers whom
+--------------------------
+With ``replicate=True`` several services on one zenoh network (same prefix, distinct
+``service_id``) form one logical service, **active/standby**:
+
+- exactly one replica, the **leader**, declares the agent keys (``task``, ``next``) and
+  applies reports: *every agent request is answered by the leader*.  Zenoh's default query
+  target sends every query to one matching queryable; with only the leader declaring them
+  there is no ambiguity.  Status, knowledge, map and value-of-information gets are read-only
+  and are answered by whichever replica zenoh picks (every replica holds the same state);
+- the leader numbers every event it applies and sends it to every follower as a get on
+  ``P/@replica/append/*`` (target all); a follower acknowledges as soon as it holds the entry,
+  and the leader dispatches the event's answers only after the acknowledgements (at most
+  ``replica_timeout`` seconds per event for a follower that does not answer).  Followers
+  apply the entries in order to their own engine (planning in place) and record them like the
+  leader: every replica's recording replays on its own;
+- a replica that starts late asks the live replicas for their state
+  (``P/@replica/state/*``), fetches the leader's log page by page (``P/@replica/log/{id}``)
+  and applies it: it then has the current knowledge, tasks, plans and counters, exactly;
+- when the leader's liveliness token (``P/live/service/{id}``) disappears (closed, killed,
+  cut off: milliseconds for a closed or killed process), the live replica with the smallest
+  id is elected; it first fetches any entries another follower holds and it does not, then
+  takes a new term, declares the agent keys, runs the planning jobs that were pending, and
+  applies the reports the old leader never logged.  A request in flight at the moment of the
+  failure gets no answer (``unavailable``) and is asked again by the agent; asking
+  ``next`` again at the same vertex is idempotent.  A plan update the old leader had not sent
+  yet may be lost; the agent's next request gets the current plan.
+- the first replica to start, with no other live replica, becomes leader (term 1).  Replicas
+  started at the same moment elect the smallest id among those that see each other.  There
+  is no quorum: replicas that cannot reach each other (a network partition) would each elect
+  a leader; run replicas on one network (one zenoh router or mesh).
+
+The log is kept in memory whole (a late replica replays all of it; events are small, about
+200 bytes, so a million events is ~200 MB); compaction by snapshot is future work.
 
 Threads
 -------
@@ -29,9 +63,12 @@ traffic too (the replicas of one service share the key):
   every answer that does not verify.
 
 Whatever the key, an entry is refused (``refused_entry``) if it names a leader that is no live
-replica, if its seq is more than :data:`MAX_AHEAD` past the follower's log, or if the follower's
-inbox already holds :data:`~planner_svc.bus.replica.INBOX_LIMIT` entries it has not applied;
-nothing changes before these checks pass.
+replica, if its seq is more than :data:`MAX_AHEAD` past the follower's log (a forgery), or more
+than :data:`~planner_svc.bus.replica.INBOX_LIMIT` past the last entry applied (the inbox holds
+no more: such an entry is fetched from the leader once the follower gets there); nothing
+changes before these checks pass.  Without a key, a forgery that passes them is taken (the
+real leader's name, the next seq, a higher term): the router's access list (``security init``)
+is then the only guard, as on every other key.
 """
 
 from __future__ import annotations
@@ -494,7 +531,7 @@ class Replication:
         return sorted(out, key=lambda i: i.replica)
 
     def _join(self) -> None:
-        """Find the leader and catch up with its log, or become the leader (service module doc)."""
+        """Find the leader and catch up with its log, or become the leader (module doc)."""
         h = self.host
         end = time.monotonic() + self.join_timeout
         while time.monotonic() < end and not h._stop.is_set():

@@ -36,40 +36,12 @@ beyond ``max_live_agents`` are not tracked; the status is recomputed at most
 ``status_share`` of the time; value-of-information requests wait in a queue of
 ``max_queued_voi``.
 
-Replicas: who answers whom
---------------------------
-With ``replicate=True`` several services on one zenoh network (same prefix, distinct
-``service_id``) form one logical service, **active/standby**:
-
-- exactly one replica, the **leader**, declares the agent keys (``task``, ``next``) and
-  applies reports: *every agent request is answered by the leader*.  Zenoh's default query
-  target sends every query to one matching queryable; with only the leader declaring them
-  there is no ambiguity.  Status, knowledge, map and value-of-information gets are read-only
-  and are answered by whichever replica zenoh picks (every replica holds the same state);
-- the leader numbers every event it applies and sends it to every follower as a get on
-  ``P/@replica/append/*`` (target all); a follower acknowledges as soon as it holds the entry,
-  and the leader dispatches the event's answers only after the acknowledgements (at most
-  ``replica_timeout`` seconds per event for a follower that does not answer).  Followers
-  apply the entries in order to their own engine (planning in place) and record them like the
-  leader: every replica's recording replays on its own;
-- a replica that starts late asks the live replicas for their state
-  (``P/@replica/state/*``), fetches the leader's log page by page (``P/@replica/log/{id}``)
-  and applies it: it then has the current knowledge, tasks, plans and counters, exactly;
-- when the leader's liveliness token (``P/live/service/{id}``) disappears (closed, killed,
-  cut off: milliseconds for a closed or killed process), the live replica with the smallest
-  id is elected; it first fetches any entries another follower holds and it does not, then
-  takes a new term, declares the agent keys, runs the planning jobs that were pending, and
-  applies the reports the old leader never logged.  A request in flight at the moment of the
-  failure gets no answer (``unavailable``) and is asked again by the agent; asking
-  ``next`` again at the same vertex is idempotent.  A plan update the old leader had not sent
-  yet may be lost; the agent's next request gets the current plan.
-- the first replica to start, with no other live replica, becomes leader (term 1).  Replicas
-  started at the same moment elect the smallest id among those that see each other.  There
-  is no quorum: replicas that cannot reach each other (a network partition) would each elect
-  a leader; run replicas on one network (one zenoh router or mesh).
-
-The log is kept in memory whole (a late replica replays all of it; events are small, about
-200 bytes, so a million events is ~200 MB); compaction by snapshot is future work.
+Replicas
+--------
+With ``replicate=True`` the service is one replica of an active/standby cluster: the protocol
+(leader append, follower apply, join, election, promotion, signed replica traffic) is
+:mod:`.replication`, the role and lifecycle tables :mod:`.roles`, and the read-only gets every
+replica answers :mod:`.reads`.
 
 Value of information: a get on ``P/voi/{map}`` answers a
 :class:`~planner_svc.messages.VoiReport` for the current knowledge and the agents with live
@@ -92,7 +64,6 @@ from typing import Any, cast
 import msgspec
 import zenoh
 
-from planner_svc import __version__
 from planner_svc.errors import (
     Cancelled,
     InternalError,
@@ -104,10 +75,8 @@ from planner_svc.errors import (
 )
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import JobResult, PlanJob
-from planner_svc.fleet.voi import fleet_voi
 from planner_svc.messages import (
     NEXT_DECODER,
-    PROTOCOL,
     REPORT_DECODER,
     TASK_DECODER,
     AssignTask,
@@ -124,12 +93,10 @@ from planner_svc.messages import (
     SendKnowledge,
     SendReply,
     SendUpdate,
-    ServiceStatus,
     StartPlan,
     decode,
     encode,
     error_reply,
-    status_query,
 )
 from planner_svc.model.limits import DEFAULT_LIMITS
 from planner_svc.model.spec import MapSpec
@@ -139,6 +106,7 @@ from planner_svc.record.format import CANONICAL
 from planner_svc.record.sink import EventSink, PlainRecorder, as_sink
 
 from .keys import DEFAULT_PREFIX, Keys
+from .reads import Reads
 from .replica import EventLog
 from .replication import MAX_AHEAD, ReplicaKeys, Replication, undeclare
 from .roles import Lifecycle, LifecycleTrigger, Role, step_lifecycle
@@ -244,7 +212,6 @@ class PlannerService:
         self._decode_limits = DEFAULT_LIMITS.updated(max_payload_bytes=self.limits.max_payload_bytes)
         self.malformed = 0
         self.refused = 0  # requests refused by a service bound (LimitExceeded) before the engine
-        self.live_ignored = 0  # liveliness tokens over max_live_agents
         self._lock = threading.Lock()
         self._deciding = threading.Lock()  # decide jobs, one at a time (PlanJob.needs_exclusive)
         self._queries: dict[int, tuple[zenoh.Query, str]] = {}
@@ -260,18 +227,17 @@ class PlannerService:
         self._workers: list[threading.Thread] = []
         self._voi: queue.Queue[Callable[[], None] | None] = queue.Queue(self.limits.max_queued_voi)
         self._voi_worker: threading.Thread | None = None
-        self._status_cache: tuple[tuple[int, int | None], float, ServiceStatus, bytes] | None = None
         self._state = Lifecycle.NEW
         self._entities: list[Any] = []
         self._agent_entities: list[Any] = []
         self._token: zenoh.LivelinessToken | None = None
-        self._live: set[str] = set()
         self._routes: dict[str, tuple[str, str]] = {}  # query key -> (agent, reply key)
         self._stop = threading.Event()
         self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
         self.signer: ReplySigner | None = None  # signs replies, publications, replica traffic
         self.replication = Replication(self, replica_timeout=replica_timeout, join_timeout=join_timeout)
         self.rkeys = self.replication.rkeys
+        self.reads = Reads(self)
 
     # ------------------------------------------------------------------ the replica's view
 
@@ -328,11 +294,7 @@ class PlannerService:
         try:
             self._entities = [
                 s.declare_subscriber(k.all_agents("reports"), self._on_report),
-                s.declare_queryable(k.status, self._on_status),
-                s.declare_queryable(k.all_knowledge, self._on_knowledge),
-                s.declare_queryable(k.all_maps, self._on_map),
-                s.declare_queryable(self.rkeys.all_voi, self._on_voi),
-                s.liveliness().declare_subscriber(k.live_agents, self._on_live, history=True),
+                *self.reads.declare(s),
             ]
             if self.replicate:
                 self._entities += self.replication.declare()
@@ -703,106 +665,6 @@ class PlannerService:
             return
         self.submit(Inbound(self.clock(), agent, req))
 
-    def _on_status(self, q: zenoh.Query) -> None:
-        """The status, one page of agents (``?offset=N;limit=M``, at most ``max_status_agents``);
-        re-sent as computed last for the same page if that was less than its cost divided by
-        ``status_share`` ago (a flood of status requests holds the engine lock at most that
-        share of the time)."""
-        try:
-            page = status_query(str(q.parameters))
-        except PlannerError as exc:
-            self._refuse(q, self.keys.status, exc)
-            return
-        now = time.monotonic()
-        cached = self._status_cache
-        if cached is not None and cached[0] == page and now < cached[1] and self._state is Lifecycle.SERVING:
-            self._send(q, self.keys.status, cached[2], cached[3])
-            return
-        try:
-            with self._lock:
-                t0 = time.monotonic()
-                fleet = self.engine.status(*page)
-                role, leader, term = self.role, self.leader, self.term
-                queued, running = self._sched.queued, len(self._sched.running)
-                cost = time.monotonic() - t0
-        except PlannerError as exc:
-            self._refuse(q, self.keys.status, exc)
-            return
-        status = ServiceStatus(
-            service=self.service_id,
-            software=__version__,
-            protocol=PROTOCOL,
-            state="serving" if self._state is Lifecycle.SERVING else "stopping",
-            fleet=fleet,
-            live_agents=tuple(sorted(self._live)),
-            malformed=self.malformed,
-            workers=self.workers,
-            role=role.wire if self.replicate else None,
-            leader=leader,
-            term=term,
-            log_seq=self.log.last,
-            queued_jobs=queued,
-            running_jobs=running,
-            refused=self.refused,
-            live_ignored=self.live_ignored,
-        )
-        data = encode(status)
-        self._status_cache = (page, now + cost / self.limits.status_share, status, data)
-        self._send(q, self.keys.status, status, data)
-
-    def _on_knowledge(self, q: zenoh.Query) -> None:
-        self._lookup(q, lambda m: self.engine.knowledge_snapshot(m), self.keys.knowledge)
-
-    def _on_map(self, q: zenoh.Query) -> None:
-        self._lookup(q, lambda m: self.engine.map_document(m), self.keys.map)
-
-    def _lookup(
-        self, q: zenoh.Query, get: Callable[[str], msgspec.Struct], key_of: Callable[[str], str]
-    ) -> None:
-        key = str(q.key_expr)
-        try:
-            map_id = self.keys.chunk(key, 1)
-            with self._lock:
-                answer = get(map_id)
-            self._send(q, key_of(map_id), answer)
-        except PlannerError as exc:
-            self._refuse(q, key, exc)
-
-    def _on_voi(self, q: zenoh.Query) -> None:
-        key = str(q.key_expr)
-        try:
-            map_id = self.keys.chunk(key, 1)
-            with self._lock:
-                graph = self.engine.graph(map_id)
-                tasks = self.engine.fleet_tasks(map_id)
-                kn = self.engine.maps[map_id].knowledge
-                knowledge, version = kn.knowledge, kn.version
-                budget = self.engine.config.default_budget
-        except PlannerError as exc:
-            self._refuse(q, key, exc)
-            return
-
-        def compute() -> None:
-            try:
-                report = fleet_voi(graph, knowledge, tasks, map_id=map_id, version=version, budget=budget)
-                self._send(q, self.rkeys.voi(map_id), report)
-            except PlannerError as exc:
-                self._refuse(q, key, exc)
-            except Exception as exc:  # a bug: answer it, keep serving
-                log.exception("value of information for %s failed", map_id)
-                self._refuse(q, key, InternalError(f"{type(exc).__name__}: {exc}"))
-
-        if self._state is not Lifecycle.SERVING:
-            self._refuse(q, key, Unavailable("the planner service is stopping"))
-            return
-        try:
-            self._voi.put_nowait(compute)
-        except queue.Full:
-            self.refused += 1
-            n = self.limits.max_queued_voi
-            exceeded = LimitExceeded("max_queued_voi", n + 1, n, "value-of-information requests waiting")
-            self._refuse(q, key, exceeded)
-
     def _voi_loop(self) -> None:
         while self._working:
             try:
@@ -812,16 +674,3 @@ class PlannerService:
             if compute is None:
                 return
             compute()
-
-    def _on_live(self, sample: zenoh.Sample) -> None:
-        try:
-            agent = self.keys.chunk(str(sample.key_expr), 2)
-        except PlannerError:
-            return
-        with self._lock:
-            if sample.kind != zenoh.SampleKind.PUT:
-                self._live.discard(agent)
-            elif agent in self._live or len(self._live) < self.limits.max_live_agents:
-                self._live.add(agent)
-            else:  # over the bound: not tracked (a token cannot be refused), counted
-                self.live_ignored += 1
