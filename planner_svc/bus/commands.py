@@ -27,7 +27,10 @@ and the others pay almost nothing; 0: every 1024 events),
 the engine is rebuilt by replaying the recording (refused, exit 2, if it is damaged, too new,
 written by a live process, or recorded with another engine configuration than the flags give),
 recording continues the same run in a new segment, and planning jobs that never finished are
-started again.  With no recording in ``DIR`` yet it starts a new run (a first start).
+started again.  With no recording in ``DIR`` yet it starts a new run (a first start).  With
+``--replicate`` each replica resumes from its own recording, which is its replicated log: it
+serves that log to the others again, the elected leader first fetches what another holds beyond
+its own, and restarts the unfinished jobs (:mod:`planner_svc.bus.replication`).
 
 Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
 """
@@ -316,15 +319,14 @@ def _limits(args: argparse.Namespace) -> ServiceLimits:
 
 def _resume(directory: str | None, args: argparse.Namespace, config: EngineConfig) -> ResumePoint | None:
     """The state recorded in ``directory`` (``None``: nothing recorded yet); raises
-    :class:`PlannerError` (``--resume`` without a recording directory, with ``--replicate``,
-    or with another configuration than the recorded one; a recording that cannot be resumed)."""
+    :class:`PlannerError` (``--resume`` without a recording directory, or with another
+    configuration than the recorded one; a recording that cannot be resumed).  With
+    ``--replicate`` the point keeps every event: a replica's recording is its log."""
     if directory is None:
         raise InvalidRequest("--resume needs a recording: --record DIR (or $PLANNER_SVC_RECORD)")
-    if args.replicate:
-        raise InvalidRequest("--resume is for an unreplicated service (a replica catches up from the leader)")
     if not has_recording(directory):
         return None
-    point = resume(directory)
+    point = resume(directory, keep_events=args.replicate)  # (a replica serves its log again)
     if point.run.config_json != canonical_config(config).decode():
         raise InvalidRequest(
             f"--resume: {directory} was recorded with the engine configuration {point.run.config_json};"
@@ -345,6 +347,7 @@ def _continue(svc: PlannerService, rec: Recorder | None, point: ResumePoint) -> 
             scene=point.scene,
         )
     svc.continue_after(point.max_rid)  # request ids go on after the recorded ones
+    svc.replication.restore(point.log)  # (a replica's recording is its log: empty unless --replicate)
 
 
 def load_maps(
@@ -420,7 +423,7 @@ def _serve(argv: list[str]) -> int:
         return rec
 
     def resume_jobs(svc: PlannerService) -> None:
-        if point is not None and point.pending_jobs:  # announced, never finished: run them again
+        if point is not None and point.pending_jobs and not args.replicate:  # (a leader runs them)
             svc._start_jobs([engine.job(j) for j in point.pending_jobs])
 
     def serving_line(svc: PlannerService) -> None:

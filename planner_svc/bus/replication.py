@@ -41,6 +41,13 @@ With ``replicate=True`` several services on one zenoh network (same prefix, dist
 The log is kept in memory whole (a late replica replays all of it; events are small, about
 200 bytes, so a million events is ~200 MB); compaction by snapshot is future work.
 
+A replica's recording holds exactly its log's events, in order (the leader records what it
+appends, a follower what it applies).  ``serve --replicate --record DIR --resume`` therefore
+rebuilds the engine from the recording (:mod:`planner_svc.record.resume`) and the log from its
+events (:meth:`Replication.restore`, term 0) before joining: replicas started together elect
+one that first fetches whatever another holds beyond its own log; a resumed replica that finds a
+leader with a shorter log refuses to follow it (``unavailable``: following would diverge).
+
 Threads
 -------
 ``_on_append``, ``_on_state`` and ``_on_log`` run on zenoh's threads and never take the engine
@@ -76,7 +83,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import msgspec
@@ -239,6 +246,15 @@ class Replication:
         ]
         self._append_entity = s.declare_queryable(self.rkeys.append(h.service_id), self._on_append)
         return entities
+
+    def restore(self, events: Sequence[Event]) -> None:
+        """Before :meth:`start`: this replica's log is ``events``, the recording it resumes from
+        (``serve --resume --replicate``; its engine holds their state already).  The entries get
+        term 0: the first leader after the restart takes term 1."""
+        sid = self.host.service_id
+        for seq, event in enumerate(events, 1):
+            self.log.append(ReplicaEntry(seq, 0, sid, event))
+            self.track(event, False)
 
     def start(self) -> None:
         """Start the applier and join (find the leader and catch up, or be elected)."""
@@ -539,6 +555,12 @@ class Replication:
             leaders = [s for s in states if Role(s.role) is Role.LEADER]
             if leaders:
                 lead = max(leaders, key=lambda s: (s.term, s.seq))
+                if lead.seq < self.log.last:  # (a resumed replica: following would diverge)
+                    raise Unavailable(
+                        f"replica {h.service_id} holds {self.log.last} log entries, the leader"
+                        f" {lead.replica} only {lead.seq}: start the replica with the longest log"
+                        " first (or all at once: the elected one fetches what the others hold)"
+                    )
                 with self._electing_state:
                     self.term = max(self.term, lead.term)
                     self.leader = lead.replica

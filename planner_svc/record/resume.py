@@ -41,7 +41,7 @@ from pathlib import Path
 
 from planner_svc.errors import PlannerError
 from planner_svc.fleet.engine import Engine
-from planner_svc.messages import Inbound
+from planner_svc.messages import Event, Inbound
 from planner_svc.record.errors import RecordingBusy, RecordingError
 from planner_svc.record.format import CANONICAL, FILE_SUFFIX
 from planner_svc.record.lock import is_locked
@@ -70,6 +70,9 @@ class ResumePoint:
     notes: tuple[str, ...] = field(default=())
     scene: SceneBuilder | None = None
     """The scene state after the last event (:mod:`.scene`): the recorder goes on from it."""
+    log: tuple[Event, ...] = ()
+    """Every event replayed, in order (only with ``resume(..., keep_events=True)``): a replica's
+    recording is its replicated log, which a resumed replica serves to the others again."""
 
     def describe(self) -> str:
         jobs = len(self.pending_jobs)
@@ -87,8 +90,11 @@ def has_recording(directory: str | Path) -> bool:
     return d.is_dir() and any(p.suffix == FILE_SUFFIX and p.is_file() for p in d.iterdir())
 
 
-def resume(directory: str | Path, *, progress: Callable[[int], None] | None = None) -> ResumePoint:
-    """Rebuild the state recorded in ``directory`` (module doc).  Raises
+def resume(
+    directory: str | Path, *, progress: Callable[[int], None] | None = None, keep_events: bool = False
+) -> ResumePoint:
+    """Rebuild the state recorded in ``directory`` (module doc); ``keep_events``: also return
+    every event (:attr:`ResumePoint.log`).  Raises
     :class:`~.errors.RecordingError` (or a subclass: too new, incomplete, busy) for a recording
     that cannot be resumed, ``OSError`` for I/O."""
     d = Path(directory)
@@ -107,7 +113,8 @@ def resume(directory: str | Path, *, progress: Callable[[int], None] | None = No
             " stop it before resuming from it"
         )
     scene = SceneBuilder()
-    engine, events, outputs, last_time, max_rid, last_start = _replay(rec, progress, scene)
+    kept: list[Event] | None = [] if keep_events else None
+    engine, events, outputs, last_time, max_rid, last_start = _replay(rec, progress, scene, kept)
     recovered = None
     if last.problem is not None or not last.finished or not last.chunked:
         recovered = recover(last.path, scene=last_start)
@@ -126,13 +133,15 @@ def resume(directory: str | Path, *, progress: Callable[[int], None] | None = No
         recovered=recovered,
         scene=scene,
         notes=(*rec.notes, *(f"{p}: removed (a killed rewrite's temporary)" for p in removed)),
+        log=() if kept is None else tuple(kept),
     )
 
 
 def _replay(
-    rec: Recording, progress: Callable[[int], None] | None, scene: SceneBuilder
+    rec: Recording, progress: Callable[[int], None] | None, scene: SceneBuilder, kept: list[Event] | None
 ) -> tuple[Engine, int, int, int, int, SceneBuilder | None]:
-    """Replay into a fresh engine (and ``scene``); the scene state at the last segment's start."""
+    """Replay into a fresh engine (and ``scene``; each event into ``kept`` too); the scene
+    state at the last segment's start."""
     try:
         engine = Engine(rec.run.config)
     except PlannerError as exc:
@@ -155,6 +164,8 @@ def _replay(
                 " check shows how): this software cannot rebuild the state the agents saw"
             )
         scene.apply(e.event, outs)
+        if kept is not None:
+            kept.append(e.event)
         events = e.seq
         outputs += len(got)
         last_time = e.log_time

@@ -133,7 +133,6 @@ def test_serve_resume_refuses_before_it_opens_a_session(
     assert "needs a recording" in refused("--record", str(tmp_path), "--no-record", "--resume")
     d = fleet_run()
     record(d, tmp_path / "rec")
-    assert "unreplicated" in refused("--record", str(tmp_path / "rec"), "--resume", "--replicate")
     err = refused("--record", str(tmp_path / "rec"), "--resume", "--budget", "7")
     assert err.startswith("error [invalid_request]") and "same options" in err
     (tmp_path / "two").mkdir()
