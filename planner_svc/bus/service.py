@@ -233,6 +233,7 @@ class PlannerService:
         self._token: zenoh.LivelinessToken | None = None
         self._routes: dict[str, tuple[str, str]] = {}  # query key -> (agent, reply key)
         self._stop = threading.Event()
+        self._closing = threading.Lock()
         self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
         self.signer: ReplySigner | None = None  # signs replies, publications, replica traffic
         self.replication = Replication(self, replica_timeout=replica_timeout, join_timeout=join_timeout)
@@ -348,9 +349,10 @@ class PlannerService:
 
     def close(self) -> None:
         """Stop serving (module doc): idempotent, joins the workers, answers what is waiting."""
-        if self._state.closing:
-            return
-        self._step(LifecycleTrigger.CLOSE)
+        with self._closing:  # (two threads closing at once: one closes, the other returns)
+            if self._state.closing:
+                return
+            self._step(LifecycleTrigger.CLOSE)
         self._stop.set()
         with self._declaring:  # (after this, _serve_agents declares nothing)
             for e in (*self._agent_entities, *self._entities):
