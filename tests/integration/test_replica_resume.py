@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from planner_svc.bus.config import close_session, make_config
@@ -107,3 +108,30 @@ def test_a_stopped_replica_cluster_resumes_from_its_recordings(prefix: str, tmp_
         close_session(agents)
         close_session(router)
     assert all(p.returncode == 0 for p in procs)
+
+
+def test_a_resumed_replica_refuses_to_follow_a_leader_with_a_shorter_log(prefix: str) -> None:
+    """Following it would diverge (its entries 1..n are not the leader's): a typed refusal."""
+    from planner_svc.bus.service import PlannerService
+    from planner_svc.errors import Unavailable
+    from planner_svc.fleet.engine import Engine
+    from planner_svc.messages import MapLoaded
+
+    ep = endpoint(free_port())
+    router = zenoh.open(make_config(mode="router", listen=[ep]))
+    sessions = [zenoh.open(make_config(mode="client", connect=[ep])) for _ in range(2)]
+    r1 = PlannerService(sessions[0], Engine(), prefix=prefix, service_id="r1", replicate=True)
+    r2 = PlannerService(sessions[1], Engine(), prefix=prefix, service_id="r2", replicate=True, join_timeout=5)
+    try:
+        r1.start()
+        r1.load_map("office", OFFICE.spec)  # the leader holds 1 entry
+        r2.replication.restore([MapLoaded(i, f"m{i}", OFFICE.spec) for i in range(3)])  # r2 holds 3
+        with pytest.raises(Unavailable, match="holds 3 log entries, the leader r1 only 1"):
+            r2.start()
+        assert r2.role == "joining" and r1.log.last == 1
+    finally:
+        r2.close()
+        r1.close()
+        for s in sessions:
+            close_session(s)
+        close_session(router)
