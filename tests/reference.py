@@ -4,7 +4,8 @@ Nothing here imports ``planner_svc.planning``: the map is rebuilt from its ``Map
 the compiled adjacency of :class:`~planner_svc.model.UGraph`), distances come from a Dijkstra
 written here, and the semantics are those of ``shared/notes/semantics.md`` restated below.
 
-- Switch ``i`` is ``spec.switches[i]`` and bit ``1 << i`` of every knowledge mask.
+- Switch ``i`` is ``spec.switches[i]`` and bit ``1 << i`` of every knowledge mask; its
+  ``lanes`` are more connections with the same status, observed at each of their ends too.
 - Standing at a vertex reveals every switch with an end there (both ends, directed ones too);
   this includes the start.
 - Good terminal: ``SD_opt == SD_pess`` and finite: cost ``SD_pess``.  Bad terminal: the goal is
@@ -84,12 +85,13 @@ class Net:
             if not e.directed:
                 add(b, a, e.weight, -1)
         for i, s in enumerate(spec.switches):
-            a, b = index[s.source], index[s.target]
-            add(a, b, s.weight, i)
-            if not s.directed:
-                add(b, a, s.weight, i)
-            self.observe[a] |= 1 << i
-            self.observe[b] |= 1 << i
+            for c in s.connections():  # every connection of the switch: one status for all of them
+                a, b = index[c.source], index[c.target]
+                add(a, b, c.weight, i)
+                if not c.directed:
+                    add(b, a, c.weight, i)
+                self.observe[a] |= 1 << i
+                self.observe[b] |= 1 << i
 
     @staticmethod
     def usable(arc: Arc, open_mask: int) -> bool:

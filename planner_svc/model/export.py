@@ -9,7 +9,8 @@ original tool loads and that the importers here read back to the same map (teste
   edge per direction it can be used in, with ``cost`` = its weight and ``overridable: false``
   (so Nav2 routes with exactly these costs), ``metadata.p_open`` for a switch, and
   ``metadata.status`` ``open``/``closed`` for a switch whose status is given (learnt).  A door
-  keeps an ``open_door`` operation.  Vertices need positions.
+  keeps an ``open_door`` operation; a switch of several lanes is one door (``door_id`` the same
+  on every lane, which the importer joins back into one switch).  Vertices need positions.
 - :func:`to_geojson` with ``nav2=False`` (``--to geojson``): the same layout with the vertex ids
   as they are (strings where they are not integers), for GIS tools and Foxglove's GeoJSON panel.
 - :func:`to_rmf` (``--to rmf``): a nav graph.  Levels from each vertex's ``level`` (``L1`` if
@@ -28,14 +29,29 @@ from typing import Any
 
 from planner_svc.errors import InvalidRequest, MapError, Problem
 from planner_svc.model.importopts import ImportOptions
-from planner_svc.model.spec import Edge, MapSpec, Switch
+from planner_svc.model.spec import Edge, Lane, MapSpec, Switch
 
 TARGETS = ("nav2", "rmf", "geojson")
 
 
-def _connections(spec: MapSpec) -> list[tuple[str, Edge | Switch]]:
-    out: list[tuple[str, Edge | Switch]] = [(f"$.edges[{i}]", e) for i, e in enumerate(spec.edges)]
-    return out + [(f"$.switches[{i}]", s) for i, s in enumerate(spec.switches)]
+def _connections(spec: MapSpec) -> list[tuple[str, Edge | Switch | Lane, Switch | None]]:
+    """Every connection with its path and the switch that governs it (None: certain), a
+    switch's ``lanes`` right after it."""
+    out: list[tuple[str, Edge | Switch | Lane, Switch | None]] = [
+        (f"$.edges[{i}]", e, None) for i, e in enumerate(spec.edges)
+    ]
+    for i, s in enumerate(spec.switches):
+        out.append((f"$.switches[{i}]", s, s))
+        out += [(f"$.switches[{i}].lanes[{j}]", c, s) for j, c in enumerate(s.lanes)]
+    return out
+
+
+def _door(s: Switch) -> str | None:
+    """The door a switch's lanes name: its ``origin.door``, else (a switch of several lanes,
+    which the importers join by door) its id."""
+    if s.origin is not None and s.origin.door is not None:
+        return s.origin.door
+    return s.id if s.lanes else None
 
 
 def _positions(spec: MapSpec) -> tuple[dict[str, tuple[float, float]], list[Problem]]:
@@ -91,7 +107,7 @@ def to_geojson(
             }
         )
     next_id = 0
-    for _, c in _connections(spec):
+    for _, c, sw in _connections(spec):
         dirs = [(c.source, c.target)] + ([] if c.directed else [(c.target, c.source)])
         for a, b in dirs:
             md: dict[str, Any] = {}
@@ -103,12 +119,12 @@ def to_geojson(
                 "overridable": False,
             }
             next_id += 1
-            if isinstance(c, Switch):
-                md["p_open"] = c.p_open
-                md["planner_connection"] = c.id
-                if c.id in statuses:
-                    md["status"] = "open" if statuses[c.id] else "closed"
-                door = c.origin.door if c.origin is not None and c.origin.door is not None else None
+            if sw is not None:
+                md["p_open"] = sw.p_open
+                md["planner_connection"] = sw.id
+                if sw.id in statuses:
+                    md["status"] = "open" if statuses[sw.id] else "closed"
+                door = _door(sw)
                 if door is not None:
                     props["operations"] = {
                         "open_door": {
@@ -117,7 +133,7 @@ def to_geojson(
                             "metadata": {"door_id": door},
                         }
                     }
-            elif c.id is not None:
+            elif isinstance(c, Edge) and c.id is not None:
                 md["planner_connection"] = c.id
             if md:
                 props["metadata"] = md
@@ -154,18 +170,15 @@ def to_rmf(
     doors: dict[str, dict[str, Any]] = {}
     lift_of: dict[str, str] = {}
     conns = _connections(spec)
-    for path, c in conns:  # lifts first: a lane's events depend on them
+    for path, c, sw in conns:  # lifts first: a lane's events depend on them
         if level_of[c.source] != level_of[c.target]:
+            cid = c.id if isinstance(c, Edge | Switch) else None
             name = (
                 c.origin.lift
                 if c.origin is not None and c.origin.lift
-                else (c.id or f"lift_{c.source}_{c.target}")
+                else (cid or f"lift_{c.source}_{c.target}")
             )
-            if (
-                isinstance(c, Switch)
-                or c.directed
-                or not math.isclose(c.weight, opts.lift_move_s, rel_tol=1e-12)
-            ):
+            if sw is not None or c.directed or not math.isclose(c.weight, opts.lift_move_s, rel_tol=1e-12):
                 problems.append(
                     Problem(
                         path,
@@ -182,11 +195,11 @@ def to_rmf(
                 levels[level_of[vid]]["vertices"][index[vid]][2]["lift"] = name
             x, y = pos.get(c.source, (0.0, 0.0))
             lifts[name] = {"position": [x, y, 0.0], "dims": [1.0, 1.0]}
-    for path, c in conns:
+    for path, c, sw in conns:
         if level_of[c.source] == level_of[c.target]:
             door = None
-            if isinstance(c, Switch):
-                door = c.origin.door if c.origin is not None and c.origin.door else c.id
+            if sw is not None:
+                door = _door(sw) or sw.id
             for a, b in [(c.source, c.target)] + ([] if c.directed else [(c.target, c.source)]):
                 if a not in pos or b not in pos:
                     continue
@@ -231,12 +244,12 @@ def to_rmf(
                         continue
                     if not math.isclose(speed, opts.vehicle_speed, rel_tol=1e-12):
                         lane_opts["speed_limit"] = speed
-                if isinstance(c, Switch):
+                if sw is not None:
                     assert door is not None
                     lane_opts["door_name"] = door
-                    lane_opts["p_open"] = c.p_open
-                    if c.id in statuses:
-                        lane_opts["status"] = "open" if statuses[c.id] else "closed"
+                    lane_opts["p_open"] = sw.p_open
+                    if sw.id in statuses:
+                        lane_opts["status"] = "open" if statuses[sw.id] else "closed"
                     (xa, ya), (xb, yb) = pos[a], pos[b]
                     mx, my, d = (xa + xb) / 2, (ya + yb) / 2, max(length, 1e-9)
                     nx, ny = -(yb - ya) / d * 0.5, (xb - xa) / d * 0.5

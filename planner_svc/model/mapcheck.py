@@ -19,7 +19,9 @@ Validation reports *every* problem it finds, each with a JSON path such as
   direction into account (a directed edge ``a -> b`` and a directed switch ``b -> a`` are two
   different connections; an undirected one covers both directions).
 
-Parallel edges and parallel switches (two doors between the same rooms) are allowed.
+Parallel edges and parallel switches (two doors between the same rooms) are allowed.  A switch's
+``lanes`` (more connections it governs) are checked as connections of their own, at
+``$.switches[i].lanes[j]``.
 
 Every message names the element it is about (``edge 'a'-'b'``, ``switch 'door-1'``), so a
 problem can be found without counting list positions.  The rules that a JSON Schema can express
@@ -45,7 +47,7 @@ import msgspec
 
 from planner_svc.errors import LimitExceeded, MapError, Problem
 from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, check_json
-from planner_svc.model.spec import MAP_FORMAT, Edge, MapSpec, Switch, Vertex
+from planner_svc.model.spec import MAP_FORMAT, Edge, Lane, MapSpec, Switch, Vertex
 from planner_svc.names import bad_label
 
 if TYPE_CHECKING:
@@ -397,7 +399,15 @@ def _struct(obj: Any, typ: type[Any], what: str, path: str, problems: list[Probl
                 problems.append(Problem(key_path(path, encode_name), f"{label}: missing required field"))
                 ok = False
             continue
-        good, value = _convert_field(obj[encode_name], tp, key_path(path, encode_name), label, problems)
+        if typ is Switch and name == "lanes" and isinstance(obj[encode_name], list):
+            # (each lane converted like an element, so that its range problems are left to validate)
+            lanes = [
+                _struct(item, Lane, f"{label} lane {j}", f"{key_path(path, encode_name)}[{j}]", problems)
+                for j, item in enumerate(obj[encode_name])
+            ]
+            good, value = all(ln is not None for ln in lanes), lanes
+        else:
+            good, value = _convert_field(obj[encode_name], tp, key_path(path, encode_name), label, problems)
         ok = ok and good
         values[name] = value
     return typ(**values) if ok else None
@@ -422,6 +432,13 @@ def check_counts(vertices: int, connections: int, source: str, limits: MapLimits
 
 def _list_len(value: Any) -> int:
     return len(value) if isinstance(value, list) else 0
+
+
+def _lanes_len(switches: Any) -> int:
+    """The lanes of the raw switches (each lane is one more connection)."""
+    if not isinstance(switches, list):
+        return 0
+    return sum(_list_len(s.get("lanes")) for s in switches if isinstance(s, dict))
 
 
 def weight_problem(weights: Sequence[float], n_switches: int) -> Problem | None:
@@ -459,7 +476,7 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
         raise MapError([Problem("$", f"a map must be an object, got {kind(raw)}")], source)
     check_counts(
         _list_len(raw.get("vertices")),
-        _list_len(raw.get("edges")) + _list_len(raw.get("switches")),
+        _list_len(raw.get("edges")) + _list_len(raw.get("switches")) + _lanes_len(raw.get("switches")),
         source,
         limits,
     )
@@ -541,7 +558,7 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
                     Problem(f"$.vertices[{i}].{axis}", f"vertex {v.id!r}: coordinate {c!r} is not finite")
                 )
 
-    def check_connection(c: Edge | Switch, path: str, label: str) -> None:
+    def check_connection(c: Edge | Switch | Lane, path: str, label: str) -> None:
         for field, name in (("source", "from"), ("target", "to")):
             vid = getattr(c, field)
             if vid == "":
@@ -560,6 +577,11 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
     switch_pairs = {(s.source, s.target) for _, s in switches} | {
         (s.target, s.source) for _, s in switches if not s.directed
     }
+    for _, s in switches:
+        for c in s.lanes:
+            switch_pairs.add((c.source, c.target))
+            if not c.directed:
+                switch_pairs.add((c.target, c.source))
     edge_pairs: dict[tuple[str, str], int] = {}
     for i, e in edges:
         if (
@@ -580,21 +602,28 @@ def validate(raw: Any, source: str = "map", limits: MapLimits = DEFAULT_LIMITS) 
         check_connection(s, path, label)
         if not (0.0 <= s.p_open <= 1.0):
             problems.append(Problem(f"{path}.p_open", f"{label}: p_open must be in [0, 1], got {s.p_open!r}"))
-        pairs = [(s.source, s.target)] if s.directed else [(s.source, s.target), (s.target, s.source)]
-        for pair in pairs:
-            if pair in edge_pairs and s.source != s.target:
-                problems.append(
-                    Problem(
-                        path,
-                        f"{label} from {pair[0]!r} to {pair[1]!r} is also an edge"
-                        f" ($.edges[{edge_pairs[pair]}]): a connection is either certain or uncertain",
+        for j, c in enumerate(s.connections()):
+            where = path if j == 0 else f"{path}.lanes[{j - 1}]"
+            if j > 0:
+                check_connection(c, where, f"{label} lane {j - 1}")
+            pairs = [(c.source, c.target)] if c.directed else [(c.source, c.target), (c.target, c.source)]
+            for pair in pairs:
+                if pair in edge_pairs and c.source != c.target:
+                    problems.append(
+                        Problem(
+                            where,
+                            f"{label} from {pair[0]!r} to {pair[1]!r} is also an edge"
+                            f" ($.edges[{edge_pairs[pair]}]): a connection is either certain or uncertain",
+                        )
                     )
-                )
-                break
+                    break
 
     if not problems:
         too_big = weight_problem(
-            [c.weight for _, c in edges] + [c.weight for _, c in switches], len(switches)
+            [c.weight for _, c in edges]
+            + [c.weight for _, c in switches]
+            + [c.weight for _, s in switches for c in s.lanes],
+            len(switches),
         )
         if too_big is not None:
             problems.append(too_big)
@@ -702,20 +731,46 @@ def pair_arcs(arcs: Sequence[Arc]) -> list[tuple[Arc, Arc | None]]:
 def connections_document(
     pairs: Sequence[tuple[Arc, Arc | None]],
     warnings: list[Problem] | None = None,
+    problems: list[Problem] | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, str]]:
     """Map-file ``edges`` and ``switches`` for joined arcs, and the origin of each element.
 
     A connection id that an earlier connection already has gets ``#2``, ``#3``, ... (with a
     warning): a file may repeat an id (Nav2 loads such files), a map may not.
+
+    Uncertain connections of one ``group`` (one door on several lane pairs) become *one* switch,
+    the first one's, with the others as its ``lanes``: one door, one status.  Their priors must
+    agree; a disagreement is a problem (added to ``problems``; the first prior is kept).
     """
     edges: list[dict[str, Any]] = []
     switches: list[dict[str, Any]] = []
     origins: dict[str, str] = {}
     taken: dict[str, str] = {}
+    group_of: dict[str, tuple[dict[str, Any], Arc]] = {}
     for a, b in pairs:
         item: dict[str, Any] = {"from": a.source, "to": a.target, "weight": a.weight}
         if b is None:
             item["directed"] = True
+        first = group_of.get(a.group) if a.p_open is not None and a.group is not None else None
+        if first is not None:  # one more lane of an earlier switch
+            owner, arc0 = first
+            if a.p_open != arc0.p_open and problems is not None:
+                problems.append(
+                    Problem(
+                        a.origin,
+                        f"door {a.group!r} has p_open {a.p_open} here and {arc0.p_open} at {arc0.origin}:"
+                        " one door has one prior",
+                    )
+                )
+            lane_origin: dict[str, Any] = {}
+            if a.refs:
+                lane_origin["ids"] = list(a.refs)
+            if b is not None and b.refs:
+                lane_origin["back"] = list(b.refs)
+            if lane_origin:
+                item["origin"] = lane_origin
+            owner.setdefault("lanes", []).append(item)
+            continue
         if a.id is not None:
             cid, k = a.id, 1
             while cid in taken:
@@ -748,4 +803,6 @@ def connections_document(
             item["p_open"] = a.p_open
             origins[f"$.switches[{len(switches)}]"] = a.origin
             switches.append(item)
+            if a.group is not None:
+                group_of[a.group] = (item, a)
     return edges, switches, origins

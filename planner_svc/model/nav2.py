@@ -31,6 +31,9 @@ here is the cost Nav2 gives it with its default scorers (``DistanceScorer`` and
   same cost and ``p_open`` (or both certain) become one undirected connection; the map's
   ``origin.ids`` / ``origin.back`` keep both file edge ids.  Two door edges that are each
   other's reverse but differ in cost or prior are an error: a switch has one status, cost, prior.
+- **One door on several edges**: door edges that name the same ``open_door`` ``door_id`` are
+  one switch (its first connection, the others its ``lanes``): one door, one status.  Their
+  priors must agree.
 
 :func:`parse_geojson` returns a validated :class:`~planner_svc.model.spec.MapSpec` and reports
 every problem of the file at once, at its path (``$.features[12].properties.startid``).
@@ -368,9 +371,9 @@ def parse_geojson(
                 )
             else:
                 unpaired.setdefault((arc.source, arc.target), arc)
+    edges, switches, origins = connections_document(pairs, warn, problems)
     if problems:
         raise MapError(problems, source)
-    edges, switches, origins = connections_document(pairs, warn)
     origins.update(vorigins)
     raw: dict[str, Any] = {"vertices": vertices, "edges": edges, "switches": switches}
     if isinstance(doc.get("name"), str):

@@ -33,9 +33,9 @@ The convention:
 - **Doors** are switches: a lane with a ``door_name`` is open with the lane's own ``p_open``
   option if it has one, else the sidecar's ``p_open`` for the door, else ``door_p_open``.  A door
   on one lane pair is one switch with the door's name as id.  A door on several lane pairs (valid
-  in RMF) becomes one switch per pair (``NAME``, ``NAME#2``, ...; a warning says so), each with
-  ``origin.door`` = the door, so a door-state event reports all of them at once; the planner
-  treats their statuses as independent (it cannot yet tie two connections to one status).
+  in RMF) is one switch too: its first lane pair is the switch's own connection, the others are
+  its ``lanes`` (one door, one status: open for all its lanes or closed for all, learnt at an
+  end of any of them).  The lanes of one door must agree on ``p_open``.
 - **Lifts**: the waypoints with the same ``lift`` option, in file order, are joined by
   undirected certain edges of weight ``lift_move_s`` (the fleet adapter's ``LiftMove`` lanes).
 - Not imported: ``is_charger``, ``is_holding_point``, ``is_parking_spot``, ``mutex`` groups,
@@ -150,7 +150,6 @@ def parse_nav_graph(
     to ``warnings`` what is accepted but changed.
     """
     opts = options or ImportOptions()
-    warn: list[Problem] = warnings if warnings is not None else []
     problems: list[Problem] = []
     if not isinstance(doc, dict):
         raise MapError([Problem("$", f"an Open-RMF nav graph must be an object, got {kind(doc)}")], source)
@@ -327,26 +326,13 @@ def parse_nav_graph(
         arcs.append(Arc(va["id"], vb["id"], seconds, path, p_open, name, name, (str(this_lane),), name))
 
     pairs = pair_arcs(arcs)
-    door_conns: dict[str, list[Arc]] = {}
-    for arc, _ in pairs:
-        if arc.door is not None:
-            door_conns.setdefault(arc.door, []).append(arc)
-    for door, conns in door_conns.items():
-        if len(conns) > 1:
-            warn.append(
-                Problem(
-                    conns[1].origin,
-                    f"door {door!r} is on {len(conns)} connections (first at {conns[0].origin}): they become"
-                    f" switches {door!r}, {door + '#2'!r}, ...; a door-state event reports them all, but the"
-                    " planner treats their statuses as independent",
-                )
-            )
+    # (a door on several lane pairs is one switch with several lanes: connections_document)
+    edges, switches, corigins = connections_document(pairs, problems=problems)
     if not vertices and not problems:
         problems.append(Problem("$.levels", "the nav graph has no vertices"))
     if problems:
         raise MapError(problems, source)
 
-    edges, switches, corigins = connections_document(pairs)
     origins.update(corigins)
     if lifts and opts.lift_move_s <= 0:
         raise MapError([Problem("$.lifts", "import option lift_move_s must be > 0 for lifts")], source)

@@ -45,7 +45,7 @@ from typing import Literal, NamedTuple
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Knowledge
-from planner_svc.model.spec import Edge, Switch, Vertex
+from planner_svc.model.spec import Edge, Lane, Switch, Vertex
 from planner_svc.model.ugraph import UGraph
 
 
@@ -90,11 +90,11 @@ def _hops(graph: UGraph) -> _Hops:
     if h is not None:
         return h
     cand: dict[tuple[int, int], list[tuple[float, int, int, int, tuple[str, ...]]]] = {}
-    conns: list[Edge | Switch] = [*graph.spec.edges, *graph.spec.switches]
-    n_edges = len(graph.spec.edges)
+    conns: list[tuple[int, Edge | Switch | Lane]] = [(-1, e) for e in graph.spec.edges]
+    conns += [(i, c) for i, s in enumerate(graph.spec.switches) for c in s.connections()]
     has_ids = False
-    for k, c in enumerate(conns):
-        kind, sw = (0, -1) if k < n_edges else (1, k - n_edges)
+    for k, (sw, c) in enumerate(conns):
+        kind = 0 if sw < 0 else 1
         a, b = graph.index[c.source], graph.index[c.target]
         o = c.origin
         has_ids = has_ids or bool(o and (o.ids or o.back))
@@ -103,7 +103,8 @@ def _hops(graph: UGraph) -> _Hops:
             cand.setdefault((b, a), []).append((c.weight, kind, k, sw, tuple(o.back) if o else ()))
     pairs = {ab: tuple((x[3], x[4]) for x in sorted(v, key=lambda x: x[:3])) for ab, v in cand.items()}
     switch_ids = tuple(
-        tuple(dict.fromkeys([*s.origin.ids, *s.origin.back])) if s.origin else () for s in graph.spec.switches
+        tuple(dict.fromkeys(r for c in s.connections() if c.origin for r in (*c.origin.ids, *c.origin.back)))
+        for s in graph.spec.switches
     )
     h = _Hops(pairs, switch_ids, has_ids)
     if len(_HOPS) >= _CACHE:
@@ -221,11 +222,12 @@ def switch_reports(graph: UGraph, event: Event) -> list[tuple[str, bool]]:
         if e.origin:
             certain.update(e.origin.ids + e.origin.back)
     for s in graph.spec.switches:
-        if s.origin:
-            for r in s.origin.ids + s.origin.back:
-                by_ref.setdefault(r, []).append(s.id)
-            if s.origin.door:
-                by_door.setdefault(s.origin.door, []).append(s.id)
+        for c in s.connections():  # a report on any lane of a switch is a report on the switch
+            if c.origin:
+                for r in c.origin.ids + c.origin.back:
+                    by_ref.setdefault(r, []).append(s.id)
+        if s.origin and s.origin.door:
+            by_door.setdefault(s.origin.door, []).append(s.id)
     out: dict[str, bool] = {}
 
     def refs(ids: Sequence[str], status: bool, what: Literal["edge", "lane"]) -> None:

@@ -75,10 +75,25 @@ class Edge(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_default
     origin: Origin | None = None
 
 
+class Lane(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
+    """One more connection governed by a switch (:attr:`Switch.lanes`): open exactly when the
+    switch is open, at its own cost ``weight``."""
+
+    source: Id = msgspec.field(name="from")
+    target: Id = msgspec.field(name="to")
+    weight: Weight = 1.0
+    directed: bool = False
+    origin: Origin | None = None
+
+
 class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):
     """An uncertain connection (a door, a bridge): open with probability ``p_open``.
 
     Its status is learnt by standing at either end of it, and never changes once learnt.
+
+    ``lanes`` are further connections that the same switch governs (one Open-RMF door crossed
+    by several lane pairs): all open or all closed together, with one status learnt by standing
+    at an end of any of them.  The switch's own ``from``/``to`` is its first connection.
     """
 
     id: Id
@@ -89,6 +104,12 @@ class Switch(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defau
     directed: bool = False
     name: str | None = None
     origin: Origin | None = None
+    lanes: list[Lane] = []
+
+    def connections(self) -> tuple[Switch | Lane, ...]:
+        """Every connection the switch governs, its own first: ``(self, *lanes)`` (each has
+        ``source``, ``target``, ``weight``, ``directed`` and ``origin``)."""
+        return (self, *self.lanes)
 
 
 class MapSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True, omit_defaults=True):

@@ -16,7 +16,11 @@ from planner_svc.model.spec import MAP_ENCODER, MapSpec
 
 @dataclass(frozen=True, slots=True)
 class SwitchInfo:
-    """Switch number ``index`` between vertex indices ``u`` and ``v`` (``u -> v`` if directed)."""
+    """Switch number ``index`` between vertex indices ``u`` and ``v`` (``u -> v`` if directed).
+
+    ``lanes`` lists every connection the switch governs as ``(u, v, weight, directed)``, its own
+    first (``lanes[0]`` is ``(u, v, weight, directed)``); a switch of one connection has one.
+    """
 
     index: int
     id: str
@@ -25,15 +29,22 @@ class SwitchInfo:
     weight: float
     p_open: float
     directed: bool
+    lanes: tuple[tuple[int, int, float, bool], ...] = ()
+
+    @property
+    def ends(self) -> tuple[int, ...]:
+        """The vertices where the switch is observed: every end of every lane, in lane order."""
+        return tuple(dict.fromkeys(x for u, v, _, _ in self.lanes for x in (u, v)))
 
 
 class UGraph:
     """An immutable, integer-indexed U-graph.
 
     ``certain_out[v]`` lists ``(w, weight)`` for every certain connection usable from ``v``;
-    ``switch_out[v]`` lists ``(w, weight, switch_index)`` for every switch usable from ``v`` when
-    open; ``incident[v]`` is the bit mask of the switches observed by standing at ``v`` (both
-    ends, for directed switches too).
+    ``switch_out[v]`` lists ``(w, weight, switch_index)`` for every switch connection usable from
+    ``v`` when open (a switch of several lanes appears once per lane); ``incident[v]`` is the bit
+    mask of the switches observed by standing at ``v`` (both ends of every lane, for directed
+    switches too).
     """
 
     __slots__ = (
@@ -64,12 +75,17 @@ class UGraph:
         infos: list[SwitchInfo] = []
         for i, s in enumerate(spec.switches):
             a, b = self.index[s.source], self.index[s.target]
-            infos.append(SwitchInfo(i, s.id, a, b, s.weight, s.p_open, s.directed))
-            sw_out[a].append((b, s.weight, i))
-            if not s.directed:
-                sw_out[b].append((a, s.weight, i))
-            incident[a] |= 1 << i
-            incident[b] |= 1 << i
+            lanes: tuple[tuple[int, int, float, bool], ...] = ((a, b, s.weight, s.directed),)
+            if s.lanes:
+                idx = self.index
+                lanes += tuple((idx[c.source], idx[c.target], c.weight, c.directed) for c in s.lanes)
+            infos.append(SwitchInfo(i, s.id, a, b, s.weight, s.p_open, s.directed, lanes))
+            for la, lb, w, directed in lanes:
+                sw_out[la].append((lb, w, i))
+                if not directed:
+                    sw_out[lb].append((la, w, i))
+                incident[la] |= 1 << i
+                incident[lb] |= 1 << i
         self.certain_out = tuple(tuple(x) for x in certain)
         self.switch_out = tuple(tuple(x) for x in sw_out)
         self.switches = tuple(infos)

@@ -99,7 +99,7 @@ def trap_free(graph: UGraph) -> bool:
     """
     idx = graph.index
     one_way = [(idx[e.source], idx[e.target]) for e in graph.spec.edges if e.directed]
-    one_way += [(s.u, s.v) for s in graph.switches if s.directed]
+    one_way += [(u, v) for s in graph.switches for u, v, _, directed in s.lanes if directed]
     if not one_way:
         return True
     comp = _strong_components(graph.n_vertices, [[w for w, _ in out] for out in graph.certain_out])
@@ -168,15 +168,16 @@ def relevant_switches(graph: UGraph, start: int, goal: int) -> list[int]:
                 nbrs[v].add(w)
                 nbrs[w].add(v)
     for s in graph.switches:
-        if s.u != s.v:
-            nbrs[s.u].add(s.v)
-            nbrs[s.v].add(s.u)
+        for u, v, _, _ in s.lanes:
+            if u != v:
+                nbrs[u].add(v)
+                nbrs[v].add(u)
     if not _connected(nbrs, start, goal):
         return []
     nbrs[start].add(goal)
     nbrs[goal].add(start)
     block = _block_of(nbrs, start, goal)
-    return [s.index for s in graph.switches if (min(s.u, s.v), max(s.u, s.v)) in block]
+    return [s.index for s in graph.switches if any((min(u, v), max(u, v)) in block for u, v, _, _ in s.lanes)]
 
 
 def _connected(nbrs: list[set[int]], a: int, b: int) -> bool:

@@ -90,8 +90,7 @@ class KeyGraph:
         infos = [graph.switches[i] for i in self.switches]
         wanted = {start, goal, *extra}
         for s in infos:
-            wanted.add(s.u)
-            wanted.add(s.v)
+            wanted.update(s.ends)
         self.keys: tuple[int, ...] = tuple(sorted(wanted))
         self.key_of: dict[int, int] = {v: i for i, v in enumerate(self.keys)}
         self.start = self.key_of[start]
@@ -115,10 +114,11 @@ class KeyGraph:
             self.certain = self._compiled_rows(ptr, to, wt)
         adj: list[list[tuple[int, float, int]]] = [[] for _ in range(n)]
         for local, s in enumerate(infos):
-            a, b = self.key_of[s.u], self.key_of[s.v]
-            adj[a].append((b, s.weight, local))
-            if not s.directed:
-                adj[b].append((a, s.weight, local))
+            for u, v, w, directed in s.lanes:  # (a switch of several lanes: one arc per lane)
+                a, b = self.key_of[u], self.key_of[v]
+                adj[a].append((b, w, local))
+                if not directed:
+                    adj[b].append((a, w, local))
         self.switch_adj = tuple(tuple(x) for x in adj)
         radj: list[list[tuple[int, float, int]]] = [[] for _ in range(n)]
         for i in range(n):

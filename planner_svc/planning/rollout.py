@@ -103,7 +103,9 @@ def failure_penalty(graph: UGraph) -> float:
     map path costing at most ``W``; each round but the last observes a new switch, so an episode
     costs at most ``(k + 2) * W``.  One failure therefore outweighs any episode's cost."""
     spec = graph.spec
-    total = math.fsum(e.weight for e in spec.edges) + math.fsum(s.weight for s in spec.switches)
+    total = math.fsum(e.weight for e in spec.edges) + math.fsum(
+        c.weight for s in spec.switches for c in s.connections()
+    )
     return (graph.n_switches + 2) * total + 1.0
 
 

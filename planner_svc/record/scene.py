@@ -347,11 +347,12 @@ class SceneBuilder:
         for s in m.spec.switches:
             state = m.known.get(s.id)
             key = "unknown" if state is None else ("open" if state else "closed")
-            a, b = m.xyz[s.source], m.xyz[s.target]
-            lines.append(_line(0, [_pt(a), _pt(b)], 0.15, COLORS[key]))
-            mid_pt = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2 + 0.3)
             label = f"{s.id} p={s.p_open:.2f}" if state is None else f"{s.id} {key}"
-            texts.append(_text(mid_pt, 0.35, label, COLORS[key]))
+            for c in s.connections():  # one door on several lanes: drawn (and named) on each
+                a, b = m.xyz[c.source], m.xyz[c.target]
+                lines.append(_line(0, [_pt(a), _pt(b)], 0.15, COLORS[key]))
+                mid_pt = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2 + 0.3)
+                texts.append(_text(mid_pt, 0.35, label, COLORS[key]))
         known = sum(1 for s in m.spec.switches if s.id in m.known)
         meta = [("map", mid), ("known", str(known)), ("switches", str(len(m.spec.switches)))]
         return _entity(f"map/{mid}/switches", stamp, meta, lines=lines, texts=texts)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner_svc.model.spec import Edge, Switch
+from planner_svc.model.spec import Edge, Lane, Switch
 from planner_svc.model.ugraph import UGraph
 
 Point = tuple[float, float]
@@ -54,9 +54,9 @@ class Layout:
     from_map: bool  # the map's own coordinates (else the stress layout)
 
 
-def connections(graph: UGraph) -> list[Edge | Switch]:
-    """Every connection of the map: its edges, then its switches, in file order."""
-    return [*graph.spec.edges, *graph.spec.switches]
+def connections(graph: UGraph) -> list[Edge | Switch | Lane]:
+    """Every connection of the map: its edges, then its switches (each with its lanes), in file order."""
+    return [*graph.spec.edges, *(c for s in graph.spec.switches for c in s.connections())]
 
 
 def levels_from_file(path: str | Path) -> dict[str, str] | None:
@@ -101,7 +101,8 @@ def infer_levels(graph: UGraph) -> dict[str, str] | None:
         if not (e.id or "").startswith(LIFT_PREFIX):
             parent[find(e.source)] = find(e.target)
     for s in graph.spec.switches:
-        parent[find(s.source)] = find(s.target)
+        for c in s.connections():
+            parent[find(c.source)] = find(c.target)
     roots: list[str] = []
     for v in ids:  # parts numbered in map order
         if find(v) not in roots:

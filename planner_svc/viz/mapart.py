@@ -148,16 +148,17 @@ def draw_connections(
                 color="0.35", ha="center", va="center", bbox=LABEL_BOX, zorder=6,
             )  # fmt: skip
     for s in graph.spec.switches:
-        pts = _shape(geo, s.source, s.target, lay)
         color, label = switch_style(s)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], color=color, lw=2.6, ls=(0, (4, 2)), zorder=2)
-        if s.directed:
-            _arrow_on(ax, pts, color, 1.8, 2.5)
-        if label:
-            ax.annotate(
-                label, _mid(pts), fontsize=fontsize, color=color,
-                ha="center", va="center", bbox={**LABEL_BOX, "ec": color, "lw": 0.6}, zorder=7,
-            )  # fmt: skip
+        for c in s.connections():  # a switch of several lanes: each drawn and labelled alike
+            pts = _shape(geo, c.source, c.target, lay)
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], color=color, lw=2.6, ls=(0, (4, 2)), zorder=2)
+            if c.directed:
+                _arrow_on(ax, pts, color, 1.8, 2.5)
+            if label:
+                ax.annotate(
+                    label, _mid(pts), fontsize=fontsize, color=color,
+                    ha="center", va="center", bbox={**LABEL_BOX, "ec": color, "lw": 0.6}, zorder=7,
+                )  # fmt: skip
 
 
 def draw_vertices(ax: Any, lay: Layout, fontsize: float = 7.0, labels: bool = True) -> None:

@@ -131,8 +131,13 @@ def test_rmf_legs_carry_levels_and_lane_indices() -> None:
 
 def test_robot_events_become_switch_reports() -> None:
     g = UGraph(rmf.load(UP / "rmf" / "hotel_1.yaml"))
-    assert switch_reports(g, DoorState("L1_door5", 2)) == [("L1_door5", True), ("L1_door5#2", True)]
-    assert switch_reports(g, DoorState("L1_door5", 3)) == [("L1_door5", False), ("L1_door5#2", False)]
+    assert switch_reports(g, DoorState("L1_door5", 2)) == [("L1_door5", True)]  # one door, one switch
+    assert switch_reports(g, DoorState("L1_door5", 3)) == [("L1_door5", False)]
+    five = g.spec.switches[g.switch_index("L1_door5")]
+    for c in five.connections():  # a report on any lane of the door is a report on the door
+        assert c.origin is not None
+        for lane in (*c.origin.ids, *c.origin.back):
+            assert switch_reports(g, LaneRequest(close_lanes=(int(lane),))) == [("L1_door5", False)]
     assert switch_reports(g, DoorState("L1_door5", 0)) == []  # closed: it opens on request
     s = g.spec.switches[0]
     assert s.origin is not None

@@ -334,18 +334,36 @@ def test_rmf_sidecar_prior_beats_the_default_and_loses_to_the_lane() -> None:
     assert [(s.id, s.p_open) for s in spec.switches] == [("lab_door", 0.6)]
 
 
-def test_rmf_door_on_two_connections_is_two_switches_with_a_warning() -> None:
+def test_rmf_door_lanes_that_disagree_on_p_open_are_a_problem() -> None:
     doc = rmf_doc()
     doc["levels"]["L1"]["lanes"][5][2]["p_open"] = 0.5  # the reverse lane now disagrees
+    assert rmf_problems(doc) == [
+        (
+            "$.levels.L1.lanes[5]",
+            "door 'lab_door' has p_open 0.5 here and 0.9 at $.levels.L1.lanes[4]: one door has one prior",
+        )
+    ]
+
+
+def test_rmf_door_on_two_lane_pairs_is_one_switch() -> None:
+    """One door crossed by the lanes C<->D and D<->A (valid in RMF) is ONE switch: the first pair
+    is its own connection, the second one of its ``lanes``; the lane indices (4, 5 and the two
+    appended lanes, 8 and 9) stay with the connection that walks them."""
+    doc = rmf_doc()
+    doc["levels"]["L1"]["lanes"] += [[3, 0, {"door_name": "lab_door"}], [0, 3, {"door_name": "lab_door"}]]
     warnings: list[Problem] = []
     spec = rmf.parse_nav_graph(doc, options=NO_EVENTS, warnings=warnings)
-    assert [(s.id, s.source, s.target, s.directed) for s in spec.switches] == [
-        ("lab_door", "C", "D", True),
-        ("lab_door#2", "D", "C", True),
-    ]
-    assert all(s.origin is not None and s.origin.door == "lab_door" for s in spec.switches)
-    assert len(warnings) == 1 and warnings[0].path == "$.levels.L1.lanes[5]"
-    assert "door 'lab_door' is on 2 connections" in warnings[0].message
+    assert warnings == []
+    (s,) = spec.switches
+    assert (s.id, s.source, s.target, s.directed, s.p_open) == ("lab_door", "C", "D", False, 0.9)
+    assert s.origin is not None and (s.origin.ids, s.origin.back, s.origin.door) == (["4"], ["5"], "lab_door")
+    (lane,) = s.lanes
+    assert (lane.source, lane.target, lane.directed) == ("D", "A", False)
+    assert lane.origin is not None and (lane.origin.ids, lane.origin.back) == (["8"], ["9"])
+    assert lane.weight == pytest.approx(math.dist((3.0, 6.0), (0.0, 0.0)) / ImportOptions().vehicle_speed)
+    g = UGraph(spec)
+    (info,) = g.switches
+    assert [g.vertex_ids[v] for v in info.ends] == ["C", "D", "A"]  # observed at every end
 
 
 @pytest.mark.parametrize(

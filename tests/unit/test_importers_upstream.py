@@ -144,7 +144,7 @@ def test_rmf_generated_nav_graphs_import_with_fleet_adapter_times(path: Path) ->
     levels = {v.id: v.level for v in spec.vertices}
     assert all(lv is not None for lv in levels.values())
     got: dict[tuple[str, str], float] = {}
-    for c in [*spec.edges, *spec.switches]:
+    for c in [*spec.edges, *(c for s in spec.switches for c in s.connections())]:  # (every lane)
         if c.origin is not None and c.origin.lift is not None:
             assert levels[c.source] != levels[c.target] and c.weight == 1.0
             continue
@@ -172,11 +172,26 @@ def test_rmf_clinic_lifts_join_the_two_levels() -> None:
         assert (a.level, b.level) == ("L1", "L2") and (a.x, a.y) == (b.x, b.y)
 
 
-def test_rmf_hotel_door_on_two_lane_pairs_imports() -> None:
+def test_rmf_hotel_door_on_two_lane_pairs_is_one_switch() -> None:
+    """Door ``L1_door5`` is crossed by two lane pairs in the generated file: ONE switch, whose
+    connections are exactly the door's lanes (read here from the YAML itself, as vertex pairs)."""
+    doc = yaml.safe_load((UP / "rmf" / "hotel_1.yaml").read_text())
+    door_lanes = set()
+    for level, lv in doc["levels"].items():
+        verts = lv.get("vertices") or []
+        name = [(v[2] if len(v) > 2 else {}).get("name") or f"{level}:{k}" for k, v in enumerate(verts)]
+        for ln in lv.get("lanes") or []:
+            if (ln[2] or {}).get("door_name") == "L1_door5":
+                door_lanes.add((name[ln[0]], name[ln[1]]))
+    assert len(door_lanes) == 4
     w: list[Problem] = []
     spec = rmf.load(UP / "rmf" / "hotel_1.yaml", warnings=w)
-    five = [s for s in spec.switches if s.origin and s.origin.door == "L1_door5"]
-    assert [s.id for s in five] == ["L1_door5", "L1_door5#2"] and len(w) == 1
+    (five,) = [s for s in spec.switches if s.origin and s.origin.door == "L1_door5"]
+    assert five.id == "L1_door5" and len(five.lanes) == 1 and w == []
+    walked = {(a, b) for c in five.connections() for a, b in [(c.source, c.target), (c.target, c.source)]}
+    assert walked == door_lanes and not any(c.directed for c in five.connections())
+    refs = [r for c in five.connections() if c.origin for r in (*c.origin.ids, *c.origin.back)]
+    assert len(set(refs)) == 4  # the four lane indices a LaneRequest names
 
 
 def test_neighbouring_formats_say_what_they_are(tmp_path: Path) -> None:
