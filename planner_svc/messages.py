@@ -194,6 +194,15 @@ class TaskAssigned(_Answer, frozen=True, tag="assigned"):
     map_version: str | None = None
 
 
+class VertexPose(msgspec.Struct, frozen=True, omit_defaults=True):
+    """Where a vertex is in the source file: ``x``, ``y`` and its ``level`` (Open-RMF) or frame
+    (Nav2) when the map gives one."""
+
+    x: float
+    y: float
+    level: str | None = None
+
+
 class Action(_Answer, frozen=True, tag="action"):
     """The answer to :class:`NextAction` (also carried by :class:`PlanUpdate`).
 
@@ -209,6 +218,12 @@ class Action(_Answer, frozen=True, tag="action"):
     every switch not yet observed (in the knowledge the agent plans with).  A robot's route
     planner given ``path[0]`` -> ``path[-1]`` with both sets blocked keeps to the leg
     (README "Plans a robot can execute").  Empty (and left out of the JSON) otherwise.
+
+    ``poses``: for a ``move`` on a map whose vertices all have ``x`` and ``y``, the pose of
+    every vertex of ``path``, in order (``poses[i]`` is where ``path[i]`` is), so that a route
+    request (Nav2 ``ComputeAndTrackRoute`` with ``use_poses``, an Open-RMF waypoint list) can be
+    formed from the move alone.  Empty (and left out of the JSON) otherwise, and in runs
+    replayed from recordings made before the field existed (``EngineConfig.action_poses``).
     """
 
     agent: str
@@ -233,6 +248,7 @@ class Action(_Answer, frozen=True, tag="action"):
     edge_ids: tuple[str, ...] = ()
     closed_edge_ids: tuple[str, ...] = ()
     unknown_edge_ids: tuple[str, ...] = ()
+    poses: tuple[VertexPose, ...] = ()
 
 
 class TaskCancelled(_Answer, frozen=True, tag="cancelled"):

@@ -2,16 +2,40 @@
 
 from __future__ import annotations
 
+import contextlib
+
 from planner_svc.errors import InternalError
 from planner_svc.fleet.records import AgentTask, MapEntry, Route
 from planner_svc.fleet.states import TaskState
-from planner_svc.messages import Action, PlanSummary, TaskAssigned
+from planner_svc.messages import Action, PlanSummary, TaskAssigned, VertexPose
 from planner_svc.model.robots import blocked_edge_ids, path_edge_ids
+from planner_svc.model.ugraph import UGraph
+
+_POSES: dict[str, tuple[VertexPose, ...] | None] = {}
+_POSES_KEPT = 32  # maps whose pose tables are kept (a small memo keyed by the map's digest)
 
 
-def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
-    """The answer for route ``r`` from its ``i``-th vertex.  (Built positionally, in
-    :class:`Action`'s field order: a tenth of the time of 18 keywords, on every answer.)"""
+def vertex_poses(g: UGraph) -> tuple[VertexPose, ...] | None:
+    """Every vertex's :class:`VertexPose`, in map order, or None if some vertex has no ``x``/``y``."""
+    if g.digest in _POSES:
+        return _POSES[g.digest]
+    vs = g.spec.vertices
+    got = (
+        tuple(VertexPose(float(v.x), float(v.y), v.level) for v in vs if v.x is not None and v.y is not None)
+        if all(v.x is not None and v.y is not None for v in vs)
+        else None
+    )
+    if len(_POSES) >= _POSES_KEPT:
+        with contextlib.suppress(KeyError, StopIteration, RuntimeError):  # (another thread evicted)
+            _POSES.pop(next(iter(_POSES)))
+    _POSES[g.digest] = got
+    return got
+
+
+def action(task: AgentTask, m: MapEntry, r: Route, i: int, poses: bool = False) -> Action:
+    """The answer for route ``r`` from its ``i``-th vertex; with ``poses`` a move carries its
+    vertices' poses where the map has them.  (Built positionally, in :class:`Action`'s field
+    order: a tenth of the time of 18 keywords, on every answer.)"""
     g = m.graph
     plan = task.plan
     path = tuple(map(g.vertex_ids.__getitem__, r.path[i:]))
@@ -26,6 +50,9 @@ def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
         edges = path_edge_ids(g, r.path[i:], k)
         if edges:
             closed, unknown = blocked_edge_ids(g, k)
+    where: tuple[VertexPose, ...] = ()
+    if moving and poses and (table := vertex_poses(g)) is not None:
+        where = tuple(map(table.__getitem__, r.path[i:]))
     return Action(
         task.agent,
         task.task_id,
@@ -49,6 +76,7 @@ def action(task: AgentTask, m: MapEntry, r: Route, i: int) -> Action:
         edges,
         closed,
         unknown,
+        where,
     )
 
 

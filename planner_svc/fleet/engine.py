@@ -1046,7 +1046,7 @@ class Engine:
     # ------------------------------------------------------------------ answers
 
     def _action(self, task: AgentTask, r: Route, i: int) -> Action:
-        return answers.action(task, self.maps[task.map_id], r, i)
+        return answers.action(task, self.maps[task.map_id], r, i, self.config.action_poses)
 
     def _terminal(self, task: AgentTask, at: int) -> Action:
         return answers.terminal_action(task, self.maps[task.map_id], at, self._new_decision())

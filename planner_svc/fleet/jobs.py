@@ -60,6 +60,8 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
       ``unreachable`` answer says why (``reason``).  1: the rules before ``objective`` existed
       (objective A, no reasons): recordings written then have no ``objective`` or
       ``semantics`` field and replay as 1 (:func:`planner_svc.record.format.config_from_json`).
+    - ``action_poses``: every ``move`` carries its vertices' poses (``Action.poses``) on maps
+      that have them; recordings made before the field existed replay without them.
     """
 
     default_planner: str = "exact"
@@ -74,6 +76,7 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     inline_decisions: tuple[str, ...] = ("exact",)
     objective: Literal["safe", "A"] = "safe"
     semantics: Literal[1, 2] = 2
+    action_poses: bool = True
 
 
 @dataclass(frozen=True, slots=True)

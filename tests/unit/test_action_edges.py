@@ -99,3 +99,72 @@ def test_maps_without_file_ids_send_what_old_clients_know() -> None:
     assert isinstance(a, Action) and a.kind == "move"
     wire = msgspec.json.decode(msgspec.json.encode(a))
     assert not {"edge_ids", "closed_edge_ids", "unknown_edge_ids"} & set(wire)
+
+
+# ---------------------------------------------------------------------------------------------
+# poses: a move says where each vertex of its path is (issue 18, item 2)
+
+RMF = Path(__file__).resolve().parents[1] / "data" / "upstream" / "rmf"
+
+
+def rmf_poses(path: Path) -> dict[str, tuple[float, float, str]]:
+    """Vertex id -> (x, y, level), straight from the nav-graph YAML (names, else ``LEVEL:INDEX``)."""
+    import yaml
+
+    out = {}
+    for level, lv in yaml.safe_load(path.read_text())["levels"].items():
+        for k, item in enumerate(lv.get("vertices") or []):
+            name = (item[2] if len(item) > 2 else {}).get("name") or f"{level}:{k}"
+            out[name] = (float(item[0]), float(item[1]), level)
+    return out
+
+
+def test_a_move_carries_the_poses_of_its_vertices_on_an_rmf_graph() -> None:
+    path = RMF / "office_0.yaml"
+    want = rmf_poses(path)
+    a = drive(path, "pantry", "supplies")
+    assert len(a.poses) == len(a.path) >= 2
+    for vid, pose in zip(a.path, a.poses, strict=True):
+        x, y, level = want[vid]
+        assert pose.level == level
+        assert abs(pose.x - x) <= 0.1 and abs(pose.y - y) <= 0.1  # (a lift's waypoints: their mean)
+
+
+def test_a_move_carries_the_poses_of_its_nodes_on_a_nav2_graph() -> None:
+    path = NAV2 / "sample_graph.geojson"
+    nodes = {
+        str(f["properties"]["id"]): (f["geometry"]["coordinates"], f["properties"].get("frame"))
+        for f in json.loads(path.read_text())["features"]
+        if f["geometry"]["type"] == "Point"
+    }
+    a = drive(path, "2", "6")
+    assert [(p.x, p.y) for p in a.poses] == [tuple(nodes[v][0]) for v in a.path]
+    wire = msgspec.json.decode(msgspec.json.encode(a))
+    assert [list(p.values())[:2] for p in wire["poses"]] == [nodes[v][0] for v in a.path]
+
+
+def test_replays_of_older_recordings_answer_without_poses() -> None:
+    from planner_svc.fleet.jobs import EngineConfig
+    from planner_svc.record.format import config_from_json
+
+    old = '{"conflict_policy": "first", "objective": "safe", "semantics": 2}'
+    assert config_from_json(old, None, "old").action_poses is False
+    assert config_from_json('{"action_poses": true, "semantics": 2}', None, "new").action_poses is True
+    for poses in (False, True):
+        d = SyncDriver(config=EngineConfig(action_poses=poses))
+        d.load("m", NAV2 / "sample_graph.geojson")
+        assert isinstance(d.request("r", AssignTask("m", "2", "6")), TaskAssigned)
+        a = d.request("r", NextAction("2", ()))
+        assert isinstance(a, Action) and a.kind == "move"
+        assert ("poses" in msgspec.json.decode(msgspec.json.encode(a))) is poses
+
+
+def test_a_map_without_positions_sends_no_poses() -> None:
+    d = SyncDriver()
+    d.load("f", EXAMPLES / "figure2.json")
+    g = load_map(EXAMPLES / "figure2.json")
+    assert any(v.x is None for v in g.spec.vertices)
+    assert isinstance(d.request("r", AssignTask("f", "A", "B")), TaskAssigned)
+    seen = tuple(SwitchObs(s.id, True) for s in g.switches if "A" in (g.vertex_ids[s.u], g.vertex_ids[s.v]))
+    a = d.request("r", NextAction("A", seen))
+    assert isinstance(a, Action) and a.kind == "move" and a.poses == ()
