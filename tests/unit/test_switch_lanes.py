@@ -362,3 +362,36 @@ def test_random_lane_maps_round_trip_through_geojson(seed: int) -> None:
     back = nav2.parse_geojson(json.loads(json.dumps(to_geojson(spec, nav2=False))))
     assert _structure(back) == _structure(spec)
     assert msgspec.json.encode(back.vertices) == msgspec.json.encode(spec.vertices)
+
+
+def test_the_scene_draws_a_door_on_every_lane_and_colours_them_together() -> None:
+    from planner_svc.messages import KnowledgeUpdate, Logged, MapLoaded, SendKnowledge, SwitchState
+    from planner_svc.record.scene import COLORS, SceneBuilder
+
+    spec = validate(
+        {
+            "vertices": [
+                {"id": "a", "x": 0, "y": 0},
+                {"id": "b", "x": 4, "y": 0},
+                {"id": "c", "x": 0, "y": 4},
+            ],
+            "switches": [{"id": "door", "from": "a", "to": "b", "lanes": [{"from": "a", "to": "c"}]}],
+        }
+    )
+    b = SceneBuilder()
+    b.apply(MapLoaded(0, "m", spec), [Logged("map_loaded", "m")])
+
+    def switch_lines() -> list[dict[str, Any]]:
+        (ent,) = json.loads(b.render(["map/m/switches"], 0))["entities"]
+        return list(ent["lines"])
+
+    lines = switch_lines()
+    ends = sorted(tuple((p["x"], p["y"]) for p in ln["points"]) for ln in lines)
+    assert ends == [((0.0, 0.0), (0.0, 4.0)), ((0.0, 0.0), (4.0, 0.0))]
+    unknown = {json.dumps(ln["color"], sort_keys=True) for ln in lines}
+    assert len(unknown) == 1
+    update = KnowledgeUpdate("m", 1, changed=(SwitchState("door", False, "a", 1, 0),))
+    b.apply(MapLoaded(1, "x", spec), [SendKnowledge(update)])
+    closed = [ln["color"] for ln in switch_lines()]
+    r, g, bl, a = COLORS["closed"]
+    assert closed == [{"r": r, "g": g, "b": bl, "a": a}] * 2
