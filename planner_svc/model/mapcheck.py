@@ -662,7 +662,7 @@ def remap_problems(err: MapError, origins: dict[str, str], source: str) -> MapEr
     ``origins`` maps element paths of the generated map (``$.edges[3]``) to where the element
     came from (``$.features[12]``); a problem inside an element is reported at its origin.
     """
-    element = re.compile(r"\$\.(vertices|edges|switches)\[\d+\]")
+    element = re.compile(r"\$\.(vertices|edges|switches)\[\d+\](?:\.lanes\[\d+\])?")
 
     def translate(m: re.Match[str]) -> str:
         return origins.get(m.group(0), m.group(0))
@@ -746,14 +746,14 @@ def connections_document(
     switches: list[dict[str, Any]] = []
     origins: dict[str, str] = {}
     taken: dict[str, str] = {}
-    group_of: dict[str, tuple[dict[str, Any], Arc]] = {}
+    group_of: dict[str, tuple[dict[str, Any], Arc, str]] = {}
     for a, b in pairs:
         item: dict[str, Any] = {"from": a.source, "to": a.target, "weight": a.weight}
         if b is None:
             item["directed"] = True
         first = group_of.get(a.group) if a.p_open is not None and a.group is not None else None
         if first is not None:  # one more lane of an earlier switch
-            owner, arc0 = first
+            owner, arc0, owner_path = first
             if a.p_open != arc0.p_open and problems is not None:
                 problems.append(
                     Problem(
@@ -770,6 +770,7 @@ def connections_document(
             if lane_origin:
                 item["origin"] = lane_origin
             owner.setdefault("lanes", []).append(item)
+            origins[f"{owner_path}.lanes[{len(owner['lanes']) - 1}]"] = a.origin
             continue
         if a.id is not None:
             cid, k = a.id, 1
@@ -801,8 +802,9 @@ def connections_document(
             edges.append(item)
         else:
             item["p_open"] = a.p_open
-            origins[f"$.switches[{len(switches)}]"] = a.origin
+            here = f"$.switches[{len(switches)}]"
+            origins[here] = a.origin
             switches.append(item)
             if a.group is not None:
-                group_of[a.group] = (item, a)
+                group_of[a.group] = (item, a, here)
     return edges, switches, origins

@@ -395,3 +395,18 @@ def test_the_scene_draws_a_door_on_every_lane_and_colours_them_together() -> Non
     closed = [ln["color"] for ln in switch_lines()]
     r, g, bl, a = COLORS["closed"]
     assert closed == [{"r": r, "g": g, "b": bl, "a": a}] * 2
+
+
+def test_an_imported_lanes_problem_is_reported_where_the_lane_came_from() -> None:
+    from planner_svc.model.mapcheck import Arc, connections_document, remap_problems
+
+    arcs = [
+        (Arc("a", "b", 1.0, "$.lanes[0]", 0.5, "d", "door"), None),
+        (Arc("b", "zz", 1.0, "$.lanes[7]", 0.5, None, "door"), None),
+    ]
+    edges, switches, origins = connections_document(arcs)
+    assert len(switches) == 1 and len(switches[0]["lanes"]) == 1
+    with pytest.raises(MapError) as info:
+        validate({"vertices": [{"id": "a"}, {"id": "b"}], "edges": edges, "switches": switches})
+    (p,) = remap_problems(info.value, origins, "f").problems
+    assert (p.path, p.message) == ("$.lanes[7]", "switch 'd' lane 0: unknown vertex 'zz'")
