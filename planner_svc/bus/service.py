@@ -9,8 +9,9 @@ the engine under one lock.  Engine steps are short (dictionary look-ups, a short
 the key graph); planning is not done there: every :class:`~planner_svc.messages.StartPlan`
 output goes to the scheduler's queue, a worker thread runs it and applies ``PlanFinished``
 with the result.  So a slow plan delays only the requests of its own agent (the engine queues
-them, in order), never anyone else's.  Outputs are dispatched while the lock is held (the
-replies of an event first, then its publications, each in the engine's order), and a recorder
+them, in order), never anyone else's.  Outputs are queued while the lock is held and sent after
+it is released (:mod:`.outbox`: the replies of an event first, then its publications, events
+in the engine's order, whichever thread sends them), and a recorder
 (``recorder=``) sees events and outputs in exactly the engine's order, before anything is
 dispatched.
 
@@ -146,6 +147,7 @@ from planner_svc.planning.base import CancelFlag
 from planner_svc.record.format import CANONICAL
 
 from .keys import DEFAULT_PREFIX, Keys
+from .outbox import Outbox
 from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 from .scheduler import Scheduler
 from .signing import ReplySigner
@@ -296,6 +298,7 @@ class PlannerService:
         self._lock = threading.Lock()
         self._deciding = threading.Lock()  # decide jobs, one at a time (PlanJob.needs_exclusive)
         self._queries: dict[int, tuple[zenoh.Query, str]] = {}
+        self._outbox = Outbox()  # replies and publications, sent off the lock in order (outbox.py)
         self._rid = itertools.count(1)
         # planning jobs (module doc, "Scheduling and cancellation"): all under self._lock
         self._sched = Scheduler(self.limits.max_queued_jobs, self.limits.max_jobs_per_agent)
@@ -447,6 +450,7 @@ class PlannerService:
                 self.limits.stop_timeout,
                 ", ".join(alive),
             )
+        self._outbox.flush(wait=True)  # what the engine answered goes first
         with self._lock:
             stopping = error_reply(Unavailable("the planner service is stopping"))
             for rid in sorted(self._queries):
@@ -484,9 +488,18 @@ class PlannerService:
         self, event: Event, outcome: JobResult | None = None, query: tuple[zenoh.Query, str] | None = None
     ) -> list[Output]:
         """Apply ``event`` under the engine lock, replicate it (leader), dispatch its outputs,
-        queue its jobs and stop the jobs it made unwanted.  A follower refuses (its engine
-        follows the leader's log).  A request (``query`` given) over a scheduling bound is
-        answered ``limit_exceeded`` and never reaches the engine (module doc)."""
+        queue its jobs and stop the jobs it made unwanted; then, off the lock, send its replies
+        and publications (:mod:`.outbox`).  A follower refuses (its engine follows the leader's
+        log).  A request (``query`` given) over a scheduling bound is answered
+        ``limit_exceeded`` and never reaches the engine (module doc)."""
+        try:
+            return self._submit(event, outcome, query)
+        finally:
+            self._outbox.flush()
+
+    def _submit(
+        self, event: Event, outcome: JobResult | None, query: tuple[zenoh.Query, str] | None
+    ) -> list[Output]:
         with self._lock:
             if query is not None and self._state != "serving":  # close() has answered the others
                 self._send(query[0], query[1], error_reply(Unavailable("the planner service is stopping")))
@@ -561,6 +574,7 @@ class PlannerService:
                 task = self.engine.tasks.get(job.agent)
                 self._queue(job, "" if task is None else task.map_id)
             self._reap()
+        self._outbox.flush()
 
     def _queue(self, job: PlanJob, map_id: str) -> None:
         if self._state != "serving" or not self._working:
@@ -574,11 +588,11 @@ class PlannerService:
         if isinstance(o, SendReply):
             held = self._queries.pop(o.rid, None)
             if held is not None:
-                self._send(held[0], held[1], o.answer, data)
+                self._outbox.add(self._send, held[0], held[1], o.answer, data)
         elif isinstance(o, SendUpdate):
-            self._put(self.keys.updates(o.agent), o.update)
+            self._outbox.add(self._put, self.keys.updates(o.agent), o.update)
         elif isinstance(o, SendKnowledge):
-            self._put(self.keys.knowledge(o.update.map), o.update)
+            self._outbox.add(self._put, self.keys.knowledge(o.update.map), o.update)
         elif isinstance(o, StartPlan):
             self._queue(self.engine.job(o.job), o.map)
         elif isinstance(o, Logged):
@@ -621,6 +635,7 @@ class PlannerService:
                     self._reap()
                 except Exception:  # a bug: keep the worker and the service alive, and say so
                     log.exception("planning job %s failed", ticket.job)
+            self._outbox.flush()
 
     def _run(self, job: PlanJob, flag: CancelFlag) -> JobResult:
         if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
