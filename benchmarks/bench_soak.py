@@ -26,13 +26,22 @@ a timeout, ``unavailable``) is reported as a failure and makes the exit status 1
 
     nice -n 10 python benchmarks/bench_soak.py                      # 200 agents, 30 minutes
     python benchmarks/bench_soak.py --agents 20 --seconds 30 --unloaded 10
+
+Before and after, side by side in one run (issue 15, item 3): ``--compare ROOT`` runs the same
+soak first against a service from the source tree ``ROOT`` (for example ``git archive`` of an
+older commit unpacked in ``/tmp``: ``PYTHONPATH=ROOT``), then against this tree's, and prints
+both and a table of the two's latencies and ratios.  ``--probe FILE`` runs the service under
+``benchmarks/probe_service.py``, which writes where a request's time goes inside the service
+(engine lock wait and hold, CPU, run-queue wait, per callback) for each phase to ``FILE``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
+import signal
 import socket
 import statistics
 import subprocess
@@ -328,7 +337,8 @@ def flood_child(args: argparse.Namespace) -> int:
     return 0
 
 
-def soak(args: argparse.Namespace) -> SoakResult:
+def soak(args: argparse.Namespace, root: Path = ROOT, probe: str | None = None) -> SoakResult:
+    """One soak (module doc) against a service run from the source tree ``root``."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     router = zenoh.open(make_config(mode="router", listen=[ep]))
@@ -337,16 +347,28 @@ def soak(args: argparse.Namespace) -> SoakResult:
     hard = work / "hard.graph"
     hard_ctp_map(hard)
     args.endpoint = ep
-    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--mode", "client", "--connect", ep]
-    cmd += ["--prefix", PREFIX, "--workers", str(args.workers), "--map", f"hard={hard}", "--no-record"]
+    entry = (
+        ["-m", "planner_svc.bus.commands"]
+        if probe is None
+        else [str(ROOT / "benchmarks" / "probe_service.py")]
+    )
+    cmd = [sys.executable, *entry, "serve", "--mode", "client", "--connect", ep]
+    cmd += ["--prefix", PREFIX, "--map", f"hard={hard}", "--no-record"]
+    cmd += [] if args.workers is None else ["--workers", str(args.workers)]
     cmd += list(args.serve_arg)
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    env = dict(os.environ, PYTHONPATH=str(root))
+    if probe is not None:
+        env["PLANNER_PROBE_OUT"] = probe
+    proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     sessions: list[zenoh.Session] = []
     try:
         sessions = [zenoh.open(make_config(mode="client", connect=[ep])) for _ in range(args.sessions)]
         wait_for_service(sessions[0], prefix=PREFIX, timeout=300)
         unloaded, loaded = Phase("unloaded"), Phase("loaded")
         run_phase(sessions, proc.pid, unloaded, args.unloaded, args, flood=False)
+        if probe is not None:  # the probe writes the unloaded phase's figures and starts afresh
+            os.kill(proc.pid, signal.SIGUSR1)
+            time.sleep(0.5)
         run_phase(sessions, proc.pid, loaded, args.seconds, args, flood=True)
         answered = False
         with PlannerClient(sessions[0], "after", prefix=PREFIX, timeout=60) as c:
@@ -372,12 +394,13 @@ def soak(args: argparse.Namespace) -> SoakResult:
         close_session(router)
 
 
-def print_tables(r: SoakResult, args: argparse.Namespace) -> None:
+def print_tables(r: SoakResult, args: argparse.Namespace, label: str = "") -> None:
     u, ld = r.unloaded, r.loaded
+    workers = "default" if args.workers is None else args.workers
     print(
-        f"soak: {args.agents} good agents, flooder with {args.flood_agents} hard-plan agents,"
+        f"soak{label}: {args.agents} good agents, flooder with {args.flood_agents} hard-plan agents,"
         f" {args.reports} reports/s; unloaded {args.unloaded:g} s, loaded {args.seconds:g} s;"
-        f" service --workers {args.workers}"
+        f" service --workers {workers}"
     )
     print()
     print("| phase | RSS MiB min | median | max | queued jobs max | running max |")
@@ -412,6 +435,19 @@ def print_tables(r: SoakResult, args: argparse.Namespace) -> None:
     )
 
 
+def print_comparison(before: SoakResult, after: SoakResult, root: Path) -> None:
+    """The two soaks of ``--compare`` side by side: each one's loaded/unloaded ratio."""
+    print(f"before: the service from {root}; after: from {ROOT} (same run, same machine)")
+    print()
+    print("| good agents | | unloaded ms | loaded ms | loaded / unloaded |")
+    print("|---|---|---|---|---|")
+    for label, attr in (("cached next-action", "nxt"), ("fresh assign", "assign")):
+        for q, name in ((0.5, "p50"), (0.99, "p99")):
+            for who, r in (("before", before), ("after", after)):
+                a, b = pct(getattr(r.unloaded, attr), q), pct(getattr(r.loaded, attr), q)
+                print(f"| {label} {name} | {who} | {a * 1e3:.2f} | {b * 1e3:.2f} | {b / a:.2f} |")
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--agents", type=int, default=200, help="good agents (default 200)")
@@ -425,11 +461,17 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--pace", type=float, default=0.5, help="seconds between a good agent's asks (default 0.5)"
     )
-    ap.add_argument("--workers", type=int, default=2, help="the service's workers (default 2)")
+    ap.add_argument("--workers", type=int, help="the service's --workers (default: the service's default)")
     ap.add_argument("--sessions", type=int, default=4, help="client sessions the agents share (default 4)")
     ap.add_argument("--workdir", default="/tmp/planner-soak", help="where the hard map is written")
     ap.add_argument("--serve-arg", action="append", default=[], help="extra serve argument (repeatable)")
     ap.add_argument("--json", help="also write the summary as JSON here")
+    ap.add_argument(
+        "--compare", metavar="ROOT", type=Path, help="first soak a service from the source tree ROOT (before)"
+    )
+    ap.add_argument(
+        "--probe", metavar="FILE", help="time the service's callbacks (probe_service.py) into FILE"
+    )
     ap.add_argument("--flood-child", metavar="ENDPOINT", help=argparse.SUPPRESS)
     return ap
 
@@ -438,11 +480,24 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.flood_child:
         return flood_child(args)
-    r = soak(args)
-    print_tables(r, args)
+    before = None
+    if args.compare is not None:
+        probe = None if args.probe is None else f"{args.probe}.before"
+        before = soak(args, args.compare.resolve(), probe)
+        print_tables(before, args, f" (before: {args.compare})")
+        print()
+    r = soak(args, ROOT, args.probe)
+    print_tables(r, args, "" if before is None else " (after: this tree)")
+    if before is not None:
+        print()
+        print_comparison(before, r, args.compare)
     if args.json:
-        Path(args.json).write_text(json.dumps(r.summary(), indent=1) + "\n")
-    return 0 if r.answered_after and not r.bad_codes else 1
+        summary = r.summary() if before is None else {"before": before.summary(), "after": r.summary()}
+        Path(args.json).write_text(json.dumps(summary, indent=1) + "\n")
+    ok = r.answered_after and not r.bad_codes
+    if before is not None:
+        ok = ok and before.answered_after and not before.bad_codes
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ def test_a_short_soak_with_a_flooder_stays_bounded(tmp_path: Path) -> None:
     bench.print_tables(r, args)
     u, ld = r.unloaded, r.loaded
     assert ld.rss and max(ld.rss) < RSS_BOUND_MIB, ld.rss
-    assert max(ld.queued, default=0) <= 256 and max(ld.running, default=0) <= args.workers
+    assert max(ld.queued, default=0) <= 256 and max(ld.running, default=0) <= 2  # (default workers: at most 2)
     assert len(u.nxt) >= 100 and len(ld.nxt) >= 100 and len(ld.assign) >= 20
     assert bench.pct(ld.nxt, 0.5) <= P50_FACTOR * max(bench.pct(u.nxt, 0.5), 0.002)
     assert bench.pct(ld.nxt, 0.99) <= P99_FACTOR * max(bench.pct(u.nxt, 0.99), 0.005)
