@@ -59,6 +59,7 @@ from planner_svc.bus.config import close_session, describe, make_config, open_se
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.bus.signing import ReplySigner, ReplyVerifier
+from planner_svc.bus.workers import default_workers, serving_process
 from planner_svc.cliutil import Parser, UsageError, output_dir, run
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
@@ -212,7 +213,12 @@ def serve_parser() -> argparse.ArgumentParser:
     ap.add_argument("--map", action="append", default=[], metavar="[ID=]PATH", help="load a map (repeatable)")
     add_import_arguments(ap)
     ap.add_argument("--no-examples", action="store_true", help="do not load the bundled example maps")
-    ap.add_argument("--workers", type=int, default=2, help="planning worker threads (default 2)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=default_workers(),
+        help=f"planning worker threads (default: the cores but one, here {default_workers()})",
+    )
     ap.add_argument("--planner", default="exact", help="default planner spec for tasks that name none")
     ap.add_argument("--budget", type=int, default=EngineConfig().default_budget, help="default work budget")
     ap.add_argument(
@@ -380,6 +386,7 @@ def _serve(argv: list[str]) -> int:
 
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
+    serving_process()  # (bus/workers.py: the GIL's switch interval)
     limits = _limits(args)
     maps = load_maps(args.map, not args.no_examples, args)
     cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)

@@ -24,7 +24,7 @@ with ``unavailable``.  Nothing is left hanging, and nothing that runs can delay 
 Scheduling and cancellation (issue 15)
 --------------------------------------
 Jobs wait in a :class:`~.scheduler.Scheduler` (bounded, fair: see its module doc) for
-``workers`` threads, which run niced (:data:`WORKER_NICE`).  A request that would exceed a
+``workers`` threads, which run niced (:data:`.workers.WORKER_NICE`).  A request that would exceed a
 scheduling bound (:class:`ServiceLimits`) is answered ``limit_exceeded`` by the service
 *before* the engine sees it: it is no engine event, so it is not recorded and replay stays
 exact (like a ``malformed`` payload); the status counts it (``refused``).  After every event
@@ -82,7 +82,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
-import os
 import queue
 import threading
 import time
@@ -151,13 +150,10 @@ from .outbox import Outbox
 from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 from .scheduler import Scheduler
 from .signing import ReplySigner
+from .workers import lower_priority
 
 log = logging.getLogger("planner_svc.bus.service")
 JSON = zenoh.Encoding.APPLICATION_JSON
-WORKER_NICE = 10
-"""Planning workers run at this nice value above the service's (Linux: per thread), so the
-threads that answer agents get a core first when the pool saturates every core: a cached
-next-action does not wait for a time slice behind two compiled plans."""
 MAX_AHEAD = 100_000
 """How far past its last entry a follower accepts a log entry (a larger gap is a forgery)."""
 
@@ -603,8 +599,7 @@ class PlannerService:
     def _work_loop(self) -> None:
         """A planning worker: the scheduler's next job, run with its cancel flag; its result
         is applied unless the job was cancelled meanwhile (or the service is stopping)."""
-        with contextlib.suppress(OSError, AttributeError):  # (not on every platform)
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WORKER_NICE)
+        lower_priority()  # (workers.py)
         while True:
             with self._lock:
                 ticket = self._sched.pop() if self._working else None
