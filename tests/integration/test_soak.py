@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from planner_svc.bus.workers import default_workers
+
 ROOT = Path(__file__).resolve().parents[2]
 RSS_BOUND_MIB = 1500
 """Two workers holding 100,000-expansion exact plans of the hard map (about 150 MiB each),
@@ -42,7 +44,7 @@ def test_a_short_soak_with_a_flooder_stays_bounded(tmp_path: Path) -> None:
     bench.print_tables(r, args)
     u, ld = r.unloaded, r.loaded
     assert ld.rss and max(ld.rss) < RSS_BOUND_MIB, ld.rss
-    assert max(ld.queued, default=0) <= 256 and max(ld.running, default=0) <= 2  # (default workers: at most 2)
+    assert max(ld.queued, default=0) <= 256 and max(ld.running, default=0) <= default_workers()
     assert len(u.nxt) >= 100 and len(ld.nxt) >= 100 and len(ld.assign) >= 20
     assert bench.pct(ld.nxt, 0.5) <= P50_FACTOR * max(bench.pct(u.nxt, 0.5), 0.002)
     assert bench.pct(ld.nxt, 0.99) <= P99_FACTOR * max(bench.pct(u.nxt, 0.99), 0.005)
