@@ -16,6 +16,13 @@ while it encoded and sent its answers.  Three changes answer that in the design:
   Python waits at most that long for it, not CPython's default 5 ms, per acquisition.
 
 Planning workers still run niced (:data:`WORKER_NICE`, per thread on Linux).
+
+Not done (the next step if a cached answer must stay within 2x of unloaded on a saturated
+machine): planning in worker *processes*.  :class:`~planner_svc.fleet.jobs.PlanJob` is pure and
+its map can be shipped once per process by digest, but a plan's policy holds the exact
+solver's compiled memo (up to ~100 MB on hard maps) and answers later decisions from it, so
+the policy would have to stay in its worker process and answer ``decide`` there, with the
+results byte-identical to in-process planning (replay runs jobs in place).
 """
 
 from __future__ import annotations
