@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from planner_svc.bus import commands
-from planner_svc.bus import service as service_module
+from planner_svc.bus import reads as reads_module
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.client import status
@@ -74,7 +74,7 @@ def test_value_of_information_requests_beyond_max_queued_voi_are_refused(
         gate.wait(30)
         return real_voi(*a, **k)
 
-    monkeypatch.setattr(service_module, "fleet_voi", held)
+    monkeypatch.setattr(reads_module, "fleet_voi", held)  # (the read-only gets: bus/reads.py)
     with _serving(prefix, ServiceLimits(max_queued_voi=2)) as (_svc, agents):
         key = f"{prefix}/voi/office"
         first = agents.get(key, timeout=30)
