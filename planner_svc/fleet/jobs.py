@@ -26,6 +26,9 @@ JobReason = Literal["assign", "next", "update", "answer", "refresh"]
 its plan no longer holds), ``update`` (knowledge learnt by others invalidated the plan).
 Decide jobs: ``answer`` (reply to a waiting request), ``refresh`` (compare a new decision with
 the route the agent walks)."""
+Objective = Literal["safe", "A"]
+"""What plans optimise: ``safe`` (the highest P(success), then the lowest expected cost) or
+``A`` (the paper's lowest expected cost)."""
 JobResult = Plan | BudgetExceeded | Decision | PlannerError
 """What a job produces: a plan or a budget outcome (plan jobs), a decision (decide jobs), or
 the typed error a planner raised."""
@@ -72,7 +75,7 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     max_status_agents: int = 1_000
     conflict_policy: str = "witness"
     inline_decisions: tuple[str, ...] = ("exact",)
-    objective: Literal["safe", "A"] = "safe"
+    objective: Objective = "safe"
     semantics: Literal[1, 2] = 2
 
 
@@ -94,7 +97,7 @@ class PlanJob:
     kind: JobKind = "plan"
     plan: Plan | None = None
     config: Config | None = None
-    objective: str = "safe"
+    objective: Objective = "safe"
 
     @property
     def needs_exclusive(self) -> bool:

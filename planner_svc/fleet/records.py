@@ -1,7 +1,7 @@
 """What the engine keeps per map and per agent, and small pure helpers over them.
 
 These records are the engine's private state (the wire forms are in
-:mod:`planner_svc.messages`); they live here so that :mod:`.engine` holds only the logic.
+:mod:`planner_svc.messages`); they live here so that the engine's pieces hold only the logic.
 """
 
 from __future__ import annotations
@@ -13,17 +13,22 @@ from typing import Literal
 import msgspec
 
 from planner_svc.errors import InternalError
+from planner_svc.fleet.jobs import Objective
 from planner_svc.fleet.knowledge import SharedKnowledge
 from planner_svc.fleet.states import TaskState
 from planner_svc.messages import PlanSummary, check_name
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.ugraph import UGraph
-from planner_svc.planning.base import Decision, Plan
+from planner_svc.planning.base import Decision, DecisionKind, Plan
 
 REL_TOL = 1e-9
 MEMO_LIMIT = 256
 """Decisions remembered per plan (configuration -> decision and path costs)."""
 Memo = dict[tuple[int, int, int], tuple[Decision, tuple[float, ...]]]
+UnreachableReason = Literal["unreachable_from_start", "stranded_by_move"]
+"""Why a task's goal became unreachable (engine semantics 2; :mod:`.decisions`)."""
+UpdateReason = Literal["route_changed", "cost_changed", "no_plan"]
+"""Why a :class:`~planner_svc.messages.PlanUpdate` was published."""
 
 
 @dataclass(slots=True)
@@ -67,7 +72,7 @@ class Route(msgspec.Struct, frozen=True):
     made for every answer: a Struct is made in a tenth of the time.)"""
 
     decision: int
-    kind: str  # a Decision kind: explore, goal, arrived, unreachable
+    kind: DecisionKind
     path: tuple[int, ...]
     cum: tuple[float, ...]  # cumulative cost along path
     expected: float
@@ -102,8 +107,8 @@ class AgentTask:
     share: bool
     state: TaskState
     pos: int
-    objective: str = "safe"
-    unreachable_reason: str | None = None  # why the goal became unreachable (engine semantics 2)
+    objective: Objective = "safe"
+    unreachable_reason: UnreachableReason | None = None  # why the goal became unreachable (semantics 2)
     own: Knowledge = field(default_factory=Knowledge)
     plan: PlanRec | None = None
     failure: PlanSummary | None = None
@@ -167,10 +172,13 @@ def hop(g: UGraph, u: int, v: int, k: Knowledge) -> float:
 __all__ = [
     "AgentTask",
     "MapEntry",
+    "Objective",
     "Pending",
     "PendingKind",
     "PlanRec",
     "Route",
+    "UnreachableReason",
+    "UpdateReason",
     "check_name",
     "hop",
     "obs_masks",
