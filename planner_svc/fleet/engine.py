@@ -17,18 +17,12 @@ waiting for a plan (answered in arrival order).  Knowledge is per map
 (:class:`~.knowledge.SharedKnowledge`); an agent plans with the fleet's knowledge unless its
 task says ``share: false`` (then with its own observations only).
 
-This module dispatches events and runs the tasks' lifecycle: it checks every request, then
-hands the work to the pieces, each in its own module and each owning its own bookkeeping:
-
-====================  =============================================================
-:mod:`.context`       the state they share: maps, tasks, running jobs, the plan cache, ids
-:mod:`.outbox`        the outputs of the current event, in order
-:mod:`.roster`        the agents' slots; idle slots freed after ``agent_idle_ns``
-:mod:`.learning`      observations checked and learnt, expiry, replanning; when a plan holds
-:mod:`.decisions`     routes and answers from the plans; plan updates after a replan
-:mod:`.pending`       who waits for what: requests waiting for a job, served in order
-:mod:`.plans`         planning jobs started (or plans from the cache) and their results
-====================  =============================================================
+This module dispatches events, checks requests and runs the tasks' lifecycle; the work is
+done by pieces that each own their bookkeeping: :mod:`.context` (the state they share: maps,
+tasks, running jobs, the plan cache, ids), :mod:`.outbox` (the event's outputs, in order),
+:mod:`.roster` (agents' slots), :mod:`.learning` (observations learnt, expiry, replanning; when a
+plan holds), :mod:`.decisions` (routes and answers), :mod:`.pending` (requests waiting for a
+job), :mod:`.plans` (planning jobs and their results) and :mod:`.views` (status, snapshots).
 
 **An event** runs in this order: free the idle slots due by its time, forget the statuses whose
 lifetime ended by then (times come from events, so replay is exact), handle the event, then
@@ -50,18 +44,16 @@ from planner_svc.fleet import views
 from planner_svc.fleet.context import Context
 from planner_svc.fleet.decisions import Decisions
 from planner_svc.fleet.errors import (
-    InvalidObservation,
     MapInUse,
     NoActiveTask,
     ObservationsMissing,
     PositionInconsistent,
     StaleTask,
     UnknownAgent,
-    UnknownSwitch,
 )
 from planner_svc.fleet.jobs import EngineConfig, JobReason, JobResult, PlanJob
 from planner_svc.fleet.knowledge import SharedKnowledge
-from planner_svc.fleet.learning import Learning, check_conflicts, observations, ttls
+from planner_svc.fleet.learning import Learning, check_conflicts, observations, reported, ttls
 from planner_svc.fleet.pending import PendingQueue
 from planner_svc.fleet.plancache import PlanCache
 from planner_svc.fleet.plans import Plans
@@ -321,16 +313,8 @@ class Engine:
         else:
             self._roster.replace(prev, task)  # (prev ended above, or before)
         task.own = with_obs(task.own, obs)
-        self._learning.learn(
-            m,
-            obs,
-            source=ev.agent,
-            at=start,
-            t=ev.time_ns,
-            exclude=ev.agent,
-            ttl=ttls(m, req.observations),
-            direct=True,
-        )
+        who, ttl = ev.agent, ttls(m, req.observations)
+        self._learning.learn(m, obs, source=who, at=start, t=ev.time_ns, exclude=who, ttl=ttl, direct=True)
         task.pending.append(Pending(ev.rid, "assign", start))
         self._plans.start(task, start, "assign")
 
@@ -401,15 +385,7 @@ class Engine:
             m = self.maps[task.map_id]
         else:
             raise UnknownAgent(ev.agent)
-        g = m.graph
-        s = m.switch_of.get(req.switch)
-        if s is None:
-            raise UnknownSwitch(req.switch, m.map_id)
-        at = -1
-        if req.at is not None:
-            at = g.vertex(req.at, "observation vertex")
-            if not g.incident[at] >> s & 1:
-                raise InvalidObservation(f"switch {req.switch!r} cannot be observed from {req.at!r}")
+        s, at = reported(m, req)
         obs = [(s, req.open)]
         seen = ev.time_ns if req.time_ns is None else req.time_ns
         check_conflicts(m, m.knowledge.knowledge, obs, source=ev.agent, at=at, t=seen)

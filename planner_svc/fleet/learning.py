@@ -42,7 +42,7 @@ from planner_svc.fleet.knowledge import conflicts_with, consistent
 from planner_svc.fleet.records import MapEntry, PlanRec, obs_masks
 from planner_svc.fleet.roster import Roster
 from planner_svc.fleet.states import TaskState, Trigger
-from planner_svc.messages import KnowledgeUpdate, SwitchObs
+from planner_svc.messages import KnowledgeUpdate, SwitchObs, SwitchReport
 from planner_svc.model.knowledge import Knowledge
 
 
@@ -225,6 +225,22 @@ def observations(m: MapEntry, obs: tuple[SwitchObs, ...], at: int) -> list[tuple
             raise InvalidObservation(f"switch {o.switch!r} is reported both open and closed")
         seen[s] = o.open
     return sorted(seen.items())
+
+
+def reported(m: MapEntry, req: SwitchReport) -> tuple[int, int]:
+    """The switch index of report ``req`` and the vertex it was seen from (-1: not said).
+    Raises :class:`~.errors.UnknownSwitch` for a switch the map does not have, and
+    :class:`~.errors.InvalidObservation` for one that does not end at the vertex named."""
+    g = m.graph
+    s = m.switch_of.get(req.switch)
+    if s is None:
+        raise UnknownSwitch(req.switch, m.map_id)
+    at = -1
+    if req.at is not None:
+        at = g.vertex(req.at, "observation vertex")
+        if not g.incident[at] >> s & 1:
+            raise InvalidObservation(f"switch {req.switch!r} cannot be observed from {req.at!r}")
+    return s, at
 
 
 def ttls(m: MapEntry, obs: tuple[SwitchObs, ...]) -> dict[int, int]:
