@@ -123,8 +123,6 @@ class Engine:
         event (computed here when omitted).
         """
         self.events += 1
-        out = self._out
-        out.take()  # (empty, unless the last event raised with raise_internal)
         self._ctx.now = event.time_ns
         try:
             self._roster.free_idle(event.time_ns)
@@ -141,10 +139,11 @@ class Engine:
             self._failed(event, exc)
         except Exception as exc:
             if self.raise_internal:
+                self._out.take()  # (the event's outputs so far go with the exception)
                 raise
             self._failed(event, InternalError(f"{type(exc).__name__}: {exc}"))
         self._settle()
-        return out.take()
+        return self._out.take()
 
     def job(self, job: int) -> PlanJob:
         """The runnable job announced by ``StartPlan(job=job)`` (raises ``KeyError`` once finished)."""

@@ -128,9 +128,10 @@ class PlanJob:
 
 
 def summarize(
-    plan_id: int, planner: str, result: JobResult, origin: str, knowledge_version: int, budget: int
+    result: JobResult, *, plan_id: int, planner: str, origin: str, knowledge_version: int, budget: int
 ) -> PlanSummary:
-    """The wire summary of a job result."""
+    """The wire summary of job result ``result`` as plan ``plan_id`` (``planner``: the spec
+    that failed, for an error; ``origin``: the vertex id planned from)."""
     if isinstance(result, Plan):
         return PlanSummary(
             plan=plan_id,

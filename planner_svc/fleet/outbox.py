@@ -5,9 +5,9 @@ Theory of operation
 Every piece of the engine (:mod:`.decisions`, :mod:`.pending`, :mod:`.plans`,
 :mod:`.learning`, the roster and the event handlers of :mod:`.engine`) says what it has to say
 through one :class:`Outbox`, the engine's, instead of appending to a list handed down through
-its signatures.  ``Engine.apply`` empties the outbox before an event and takes its outputs
-after it (:meth:`Outbox.take`), so between events it is empty, and the outputs of an event are
-exactly the ones its handling produced, in order.
+its signatures.  ``Engine.apply`` takes the outputs after each event (:meth:`Outbox.take`; an
+event that raises, with ``raise_internal``, takes them with it), so between events the outbox
+is empty, and the outputs of an event are exactly the ones its handling produced, in order.
 
 Each method names one kind of output and builds exactly the record the engine always built
 (the same wire types, the same fields), so recordings do not change by a byte.  One rule lives

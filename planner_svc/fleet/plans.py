@@ -135,12 +135,12 @@ class Plans:
         if task is None or not current:
             g = job.task.graph
             s = summarize(
-                ctx.new_plan_id(),
-                job.planner,
                 outcome,
-                g.vertex_ids[job.task.start],
-                job.knowledge_version,
-                job.budget,
+                plan_id=ctx.new_plan_id(),
+                planner=job.planner,
+                origin=g.vertex_ids[job.task.start],
+                knowledge_version=job.knowledge_version,
+                budget=job.budget,
             )
             out.done(PlanDone(job.agent, job.task_id, s, False, job.job, note="the task moved on"))
             return
@@ -162,7 +162,14 @@ class Plans:
         why = "cancelled: its result was no longer wanted (the task moved on)"
         g = job.task.graph
         origin = g.vertex_ids[job.task.start if job.config is None else job.config.pos]
-        s = summarize(0, job.planner, Cancelled(why), origin, job.knowledge_version, job.budget)
+        s = summarize(
+            Cancelled(why),
+            plan_id=0,
+            planner=job.planner,
+            origin=origin,
+            knowledge_version=job.knowledge_version,
+            budget=job.budget,
+        )
         self._ctx.out.done(PlanDone(job.agent, job.task_id, s, False, job.job, note=why))
 
     def _finish(
@@ -187,7 +194,12 @@ class Plans:
         if isinstance(result, Decision):
             raise InternalError("a decision is not a planning outcome")
         summary = summarize(
-            ctx.new_plan_id(), task.planner, result, g.vertex_ids[origin], version, task.budget
+            result,
+            plan_id=ctx.new_plan_id(),
+            planner=task.planner,
+            origin=g.vertex_ids[origin],
+            knowledge_version=version,
+            budget=task.budget,
         )
         accounted = planned.knowledge.known | g.incident[origin]
         now = ctx.knowledge(task)
