@@ -247,7 +247,7 @@ class Decisions:
 
     def action(self, task: AgentTask, r: Route, i: int) -> Action:
         """The answer for route ``r`` from its ``i``-th vertex."""
-        return answers.action(task, self._ctx.maps[task.map_id], r, i)
+        return answers.action(task, self._ctx.maps[task.map_id], r, i, self._ctx.config.action_poses)
 
     def terminal(self, task: AgentTask, at: int) -> Action:
         """The answer at ``at`` in a terminal state (a new decision id)."""
