@@ -20,17 +20,20 @@ Costs along the path plus the leaf value are backed up into every action's mean.
 action is the most visited root action (ties: lower mean, then lower index), or with the
 default Bellman backup the lowest ``Q``.
 
-**Never worse than the base (``guard``; off by default until measured, see below).**  With few
-rollouts the tree's choice is noise, and following it can cost more than the rollout policy
-itself.  So the decision keeps the base policy's action (the optimistic walk's end, which is
-among the root's actions) unless the tree's choice has a mean return lower by more than
-``guard`` standard errors of the difference (Welch, from the returns of the iterations through
-each action: samples of "this action, then the tree").  ``guard=0`` (the default) turns this
-off: measured on two AAAI-20 instances (30 episodes, 250 and 1000 rollouts), guard 2 still beat
-the optimistic policy but gave up about 5 % against the unguarded search, and the large maps
-where small budgets hurt are not measured yet (``benchmarks/evaluate_ctp.py guard50``).  It is
-off with biased rollouts (their base is another policy) and under the safe objective on maps
-with traps (whose base is the safe optimistic policy).
+**Never worse than the base (``guard``).**  With few rollouts the tree's choice is noise, and
+following it can cost more than the rollout policy itself.  So the decision keeps the base
+policy's action (the optimistic walk's end, which is among the root's actions) unless the
+tree's choice ``u`` is better by more than ``guard`` standard errors in a *paired* test on the
+search's own worlds: in each world, "walk to ``u``, then the optimistic policy" against "walk
+to the base's end, then the optimistic policy" (:func:`base_gap`).  Each accepted deviation is
+then a statistically significant one-step improvement over the base policy (the policy
+improvement step ORO takes exactly), and later decisions are guarded the same way.  Pairing
+matters: an earlier version compared the tree's own returns of the two actions (Welch, from
+different worlds), whose world-to-world variance hid most real improvements (at 250 rollouts
+on the AAAI-20 set it gave up a third of UCTO's gain over the optimistic policy).  The test
+runs only when the tree disagrees with the base, and costs up to two optimistic episodes per
+sampled world.  It is off with biased rollouts (their base is another policy) and under the
+safe objective on maps with traps (whose base is the safe optimistic policy).
 
 The root of ``plan``'s tree (``announce=0``) is the uncontrolled initial configuration: its
 children are the start's outcomes, so
@@ -458,9 +461,10 @@ class UCTPolicy(ActionPolicy):
 
     def search(
         self, rng: np.random.Generator, pos: int, status: I8, stop: CancelFlag | None = None
-    ) -> tuple[tuple[Any, ...], float, Callable[[float, float], tuple[float, float]]]:
-        """Run the tree search; returns its arrays, P(goal reachable) and a function that splits a
-        value and its failure part into ``(objective-A cost, P(success))``.  ``stop`` is polled
+    ) -> tuple[tuple[Any, ...], float, Callable[[float, float], tuple[float, float]], Any]:
+        """Run the tree search; returns its arrays, P(goal reachable), a function that splits a
+        value and its failure part into ``(objective-A cost, P(success))``, and the sampled
+        worlds (one row per iteration).  ``stop`` is polled
         before every iteration; once set, raises ``Cancelled``."""
         a = self.arrays
         rollouts = work_cap(self.rollouts, self.cap)
@@ -489,7 +493,7 @@ class UCTPolicy(ActionPolicy):
             p = max(0.0, in_sample - miss) / in_sample * p_reach
             return value - penalty * miss, p
 
-        return out, p_reach, split
+        return out, p_reach, split, worlds.rows
 
     def choose(
         self,
@@ -502,9 +506,8 @@ class UCTPolicy(ActionPolicy):
     ) -> tuple[int, float, float]:
         if len(targets) == 1 and targets[0] == self.arrays.goal:
             return 0, float(costs[0]), 1.0
-        out, _, split = self.search(rng, pos, status, stop)
+        out, _, split, rows = self.search(rng, pos, status, stop)
         node_act0, node_nact, _, _, _, act_target, _, act_n, act_q, child_node, _, head, act_m = out[:13]
-        act_sum, act_sq = out[14], out[15]
         root = int(child_node[head])  # a controlled root has a single outcome
         a0 = int(node_act0[root])
         best = _best_action(a0, int(node_nact[root]), act_n, act_q, self.bellman)
@@ -513,11 +516,29 @@ class UCTPolicy(ActionPolicy):
             tree = [int(t) for t in act_target[a0 : a0 + int(node_nact[root])]]
             if base in tree and tree.index(base) + a0 != best:
                 b = tree.index(base) + a0
-                if not _significantly_better(best, b, act_n, act_sum, act_sq, self.guard):
+                if not self.beats_base(pos, status, rows, int(best), b, out, stop):
                     best = b
         index = [int(t) for t in targets].index(int(act_target[best]))  # the tree sorts actions
         cost, p = split(float(act_q[best]), float(act_m[best]))
         return index, cost, p
+
+    def beats_base(
+        self, pos: int, status: I8, rows: Any, u: int, b: int, out: tuple[Any, ...], stop: CancelFlag | None
+    ) -> bool:
+        """Whether the tree's action ``u`` is better than the base action ``b`` by more than
+        ``guard`` standard errors, both followed by the optimistic policy, paired on the search's
+        own worlds (the same world for both: the differences are far less noisy than the tree's
+        returns, which come from different worlds)."""
+        a = self.arrays
+        act_target, act_cost = out[5], out[6]
+        tu, tb = int(act_target[u]), int(act_target[b])
+        walks = np.array([tu == a.goal, tb == a.goal], dtype=np.bool_)
+        total, squares, m = base_gap(
+            a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
+            status, rows, tu, float(act_cost[u]), tb, float(act_cost[b]), walks, stop_array(stop),
+        )  # fmt: skip
+        check_stop(stop, self.name)
+        return significantly_better(total, squares, m, self.guard)
 
     def base_target(self, pos: int, status: I8) -> int:
         """The key the rollout policy (the optimistic policy, unbiased) would walk to from ``pos``:
@@ -530,16 +551,68 @@ class UCTPolicy(ActionPolicy):
         return int(a.fto[arcs[m - 1]]) if m > 0 else -1
 
 
-def _significantly_better(u: int, b: int, act_n: I64, act_sum: F64, act_sq: F64, z: float) -> bool:
-    """Whether action ``u``'s mean return is lower than action ``b``'s by more than ``z`` standard
-    errors of the difference (Welch; returns of different iterations are independent draws)."""
-    nu, nb = int(act_n[u]), int(act_n[b])
-    if nu < 2 or nb < 2:
-        return nb == 0 and nu >= 2  # nothing is known about the base action: trust the tree
-    mu, mb = float(act_sum[u]) / nu, float(act_sum[b]) / nb
-    vu = max(0.0, float(act_sq[u]) / nu - mu * mu) * nu / (nu - 1)
-    vb = max(0.0, float(act_sq[b]) / nb - mb * mb) * nb / (nb - 1)
-    return mu + z * math.sqrt(vu / nu + vb / nb) < mb
+@K._jit
+def base_gap(
+    n: int,
+    goal: int,
+    fptr: Any,
+    fto: Any,
+    fw: Any,
+    fsw: Any,
+    rptr: Any,
+    rfrom: Any,
+    rw: Any,
+    rsw: Any,
+    iptr: Any,
+    isw: Any,
+    status: Any,
+    worlds: Any,
+    u: int,
+    u_cost: float,
+    b: int,
+    b_cost: float,
+    goal_walks: Any,
+    stop: Any,
+) -> tuple[float, float, int]:
+    """Paired differences, world by world, of "walk to ``u``, then the optimistic policy" minus
+    "walk to ``b``, then the optimistic policy" (a walk ending at the goal costs its length);
+    returns their sum, the sum of their squares and the number of worlds done (fewer once
+    ``stop[0]`` is set; polled per world).  ``goal_walks`` = (u ends at the goal, b does)."""
+    ho = np.empty(n)
+    hp = np.empty(n)
+    bias = (np.empty(0), np.empty(0), np.empty(n))
+    work = np.empty_like(status)
+    s = 0.0
+    sq = 0.0
+    for i in range(worlds.shape[0]):
+        if stop[0] != 0:
+            return s, sq, i
+        d = 0.0
+        for side in range(2):
+            t = u if side == 0 else b
+            c = u_cost if side == 0 else b_cost
+            if not goal_walks[side]:
+                work[:] = status
+                K.reveal(t, iptr, isw, work, worlds[i])
+                tail, _ = K.optimistic_episode(
+                    n, goal, t, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work,
+                    worlds[i], ho, hp, bias, False,
+                )  # fmt: skip
+                c += tail
+            d += c if side == 0 else -c
+        s += d
+        sq += d * d
+    return s, sq, worlds.shape[0]
+
+
+def significantly_better(total: float, squares: float, m: int, z: float) -> bool:
+    """Whether paired differences (sum ``total``, sum of squares ``squares`` over ``m`` worlds)
+    have a mean below zero by more than ``z`` standard errors."""
+    if m < 2:
+        return False
+    mean = total / m
+    var = max(0.0, squares / m - mean * mean) * m / (m - 1)
+    return mean + z * math.sqrt(var / m) < 0.0
 
 
 BACKUPS = ("mean", "bellman")
@@ -548,7 +621,8 @@ BACKUPS = ("mean", "bellman")
 class UCTPlanner:
     """UCTO with ``rollouts`` iterations per decision (``budget`` overrides it); ``backup`` is
     ``mean`` (classic UCT) or ``bellman`` (partial Bellman backups); ``objective`` is ``safe``
-    (default) or ``A`` (see the module docstring)."""
+    (default) or ``A`` (see the module docstring); ``guard`` (default 2, ``0`` turns it off) is
+    the margin in standard errors by which the tree's action must beat the base policy's."""
 
     name = "ucto"
 
@@ -563,7 +637,7 @@ class UCTPlanner:
         rollout_bias: float = 0.0,
         objective: str = "safe",
         announce: int = 0,
-        guard: float = 0.0,
+        guard: float = 2.0,
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
@@ -622,7 +696,7 @@ class UCTPlanner:
         a = pol.arrays
         st = a.status(task.knowledge.known, task.knowledge.on)
         rng = rng_for("ucto-plan", self.seed, task.start, task.knowledge.known, task.knowledge.on)
-        out, _, split = pol.search(rng, a.start, st, stop)
+        out, _, split, _ = pol.search(rng, a.start, st, stop)
         # the root's value: its outcome children's values, weighted by how often they occurred
         node_v = out[4]
         node_reach = out[2]

@@ -1,0 +1,128 @@
+"""UCTO against the optimistic policy it rolls out, paired on the same worlds (issue 19 item 3).
+
+For every instance of a set, ``--episodes`` worlds are drawn once (``planner_svc.evaluate``:
+solvable worlds, objective C, the CTP literature's scoring; or ``--worlds prior``, objective A),
+and every planner is run on exactly those worlds.  Per set and planner the table prints the sum
+over the instances of the mean episode cost, and beside it the paired difference to the
+optimistic policy (the sum over instances of the mean per-world difference) with its standard
+error (instances are independent: variances add), the difference in standard errors, how many
+instances are worse by more than 2 s.e., and the median seconds per fresh decision (measured in
+this run, so the planners' times are side by side under the same load).
+
+Sets: ``20`` and ``50`` are the public AAAI-10 sets (``testKK_20_T`` / ``testKK_50_T``);
+``dN`` is ten generated Delaunay CTPs with ``N`` vertices, every edge a switch (seeds 0..9, start
+and goal the farthest pair, ``planner_svc.model.generate.delaunay_map``).
+
+Run from the repository root::
+
+    python benchmarks/bench_ucto_base.py --sets 20 50 --rollouts 250 1000 4000 --episodes 100
+    python benchmarks/bench_ucto_base.py --sets d100 --rollouts 250 --planner ucto:guard=0
+
+``--planner`` (repeatable) replaces the UCTO variants: each spec gets ``rollouts=R`` (and
+``condition=solvable`` for solvable worlds) appended for every ``--rollouts`` value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner_svc.evaluate import Instance, evaluate_policy_on, load_instance, sample_episodes
+from planner_svc.model.generate import delaunay_map
+from planner_svc.model.ugraph import UGraph
+from planner_svc.planning.base import BudgetExceeded
+from planner_svc.planning.registry import planner_from_spec
+from planner_svc.planning.rollout import mix_seed
+
+ROOT = Path(__file__).resolve().parents[1]
+CTP = Path(os.environ.get("PLANNER_SVC_CTP_DIR", ROOT.parent / "shared" / "benchmarks" / "ctp"))
+
+
+def instances(name: str) -> list[Instance]:
+    if name.startswith("d"):
+        n = int(name[1:])
+        out = []
+        for seed in range(10):
+            spec, s, g = delaunay_map(n, switch_fraction=1.0, seed=seed)
+            graph = UGraph(spec)
+            out.append(Instance(spec.name or f"delaunay{n}-{seed}", graph, graph.index[s], graph.index[g]))
+        return out
+    return [load_instance(CTP / f"test0{i}_{name}_T.graph") for i in range(10)]
+
+
+@dataclass
+class Run:
+    costs: list[float]
+    seconds: list[float]
+    answered_by: str
+
+
+def run(spec: str, inst: Instance, worlds: object, seed: int) -> Run:
+    planner = planner_from_spec(spec, seed=mix_seed("planner", seed, spec, inst.name))
+    plan = planner.plan(inst.task)
+    if isinstance(plan, BudgetExceeded):
+        raise SystemExit(f"error [budget]: {spec} exceeded its budget on {inst.name}")
+    results, cache = evaluate_policy_on(inst, plan, worlds)  # type: ignore[arg-type]
+    return Run([r.cost for r in results], cache.seconds, plan.planner)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sets", nargs="+", default=["20", "50"])
+    ap.add_argument("--rollouts", nargs="+", type=int, default=[250, 1000, 4000])
+    ap.add_argument("--planner", action="append", help="UCTO variants (default: ucto and ucto:guard=0)")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--worlds", choices=["solvable", "prior"], default="solvable")
+    ap.add_argument("--instances", type=int, default=10, help="the first N instances of each set")
+    args = ap.parse_args(argv)
+    variants = args.planner or ["ucto", "ucto:guard=0"]
+    cond = ",condition=solvable" if args.worlds == "solvable" else ""
+    print(
+        f"episodes {args.episodes} per instance, worlds {args.worlds} (objective "
+        f"{'C' if args.worlds == 'solvable' else 'A'}), seed {args.seed}; diff = planner - optimistic, "
+        "paired on the same worlds, summed over the instances",
+        flush=True,
+    )
+    header = f"{'set':<5} {'planner':<44} {'sum':>9} {'diff':>9} {'+- se':>7} {'z':>6} {'worse':>5}"
+    header += f" {'med s/dec':>9}"
+    for name in args.sets:
+        insts = instances(name)[: args.instances]
+        eps = [sample_episodes(i, args.episodes, args.seed, args.worlds) for i in insts]
+        base = [run("optimistic", i, e, args.seed) for i, e in zip(insts, eps, strict=True)]
+        base_sum = math.fsum(statistics.fmean(b.costs) for b in base)
+        print(header)
+        secs = [s for b in base for s in b.seconds]
+        med = statistics.median(secs)
+        print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {'':>9} {'':>7} {'':>6} {'':>5} {med:9.4f}")
+        for r in args.rollouts:
+            for v in variants:
+                spec = f"{v}{':' if ':' not in v else ','}rollouts={r}{cond}"
+                runs = [run(spec, i, e, args.seed) for i, e in zip(insts, eps, strict=True)]
+                total = math.fsum(statistics.fmean(x.costs) for x in runs)
+                diff = 0.0
+                var = 0.0
+                worse = 0
+                for x, b in zip(runs, base, strict=True):
+                    d = [p - q for p, q in zip(x.costs, b.costs, strict=True)]
+                    m = statistics.fmean(d)
+                    v_i = statistics.variance(d) / len(d) if len(d) > 1 else 0.0
+                    diff += m
+                    var += v_i
+                    worse += m > 2 * math.sqrt(v_i) and m > 0
+                se = math.sqrt(var)
+                z = diff / se if se > 0 else 0.0
+                secs = [s for x in runs for s in x.seconds]
+                med = statistics.median(secs) if secs else 0.0
+                row = f"{name:<5} {spec:<44} {total:9.1f} {diff:+9.1f} {se:7.1f} {z:+6.1f} {worse:5d}"
+                print(f"{row} {med:9.4f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
