@@ -17,6 +17,8 @@ reachable); the exact planner optimises ``objective`` regardless.
 
 from __future__ import annotations
 
+import dataclasses
+
 from planner_svc.errors import InvalidRequest
 from planner_svc.planning.base import BudgetExceeded, CancelFlag, Plan, Planner, PlanOutcome, Task
 from planner_svc.planning.exact import ExactPlanner
@@ -73,11 +75,12 @@ class AutoPlanner:
         limit = check_positive_int("budget", budget) if budget is not None else self.exact_budget
         exact = self.exact.plan(task, limit, stop=stop)
         if isinstance(exact, Plan):
-            return exact
+            return dataclasses.replace(exact, answered_by=f"exact:budget={limit}")
         assert isinstance(exact, BudgetExceeded)
         planner = self._fallback()
         per = planner.plan_samples if isinstance(planner, OptimisticPlanner) else self.rollouts
         work = work_cap(per, budget)
+        unit = "plan_samples" if self.fallback == "optimistic" else "rollouts"
         out = planner.plan(task, work, stop=stop)
         if not isinstance(out, Plan):  # the fallback's own evaluation ran out of work
             return BudgetExceeded(
@@ -95,4 +98,5 @@ class AutoPlanner:
             estimator=out.estimator,
             std_error=out.std_error,
             p_std_error=out.p_std_error,
+            answered_by=f"{self.fallback}:{unit}={work}",
         )

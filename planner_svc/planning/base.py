@@ -91,7 +91,9 @@ class Plan:
     exact planners: both are the policy's values), ``own-policy exact over N worlds`` (the
     policy itself simulated in every world, weighted), ``own-policy N episodes`` or ``optimistic
     rollouts N`` (Monte Carlo over sampled worlds of the policy itself); ``std_error`` and
-    ``p_std_error`` are the standard errors of the two (0 where not sampled).
+    ``p_std_error`` are the standard errors of the two (0 where not sampled).  ``answered_by``:
+    where a planner delegates (``auto``), the spec of the planner and per-decision work that
+    answered (``exact:budget=200000``, ``ucto:rollouts=2000``); empty otherwise.
     """
 
     task: Task
@@ -106,6 +108,7 @@ class Plan:
     estimator: str = "exact"
     std_error: float = 0.0
     p_std_error: float = 0.0
+    answered_by: str = ""
 
 
 @dataclass(frozen=True, slots=True)
