@@ -10,8 +10,9 @@ instances are worse by more than 2 s.e., and the median seconds per fresh decisi
 this run, so the planners' times are side by side under the same load).
 
 Sets: ``20`` and ``50`` are the public AAAI-10 sets (``testKK_20_T`` / ``testKK_50_T``);
-``dN`` is ten generated Delaunay CTPs with ``N`` vertices, every edge a switch (seeds 0..9, start
-and goal the farthest pair, ``planner_svc.model.generate.delaunay_map``).
+``sN`` the public small-graphs set of ``N`` vertices (``testKK_N``); ``dN`` is ten generated
+Delaunay CTPs with ``N`` vertices, every edge a switch (seeds 0..9, start and goal the
+farthest pair, ``planner_svc.model.generate.delaunay_map``).
 
 Run from the repository root::
 
@@ -52,6 +53,8 @@ def instances(name: str) -> list[Instance]:
             graph = UGraph(spec)
             out.append(Instance(spec.name or f"delaunay{n}-{seed}", graph, graph.index[s], graph.index[g]))
         return out
+    if name.startswith("s"):  # the small-graphs sets: testKK_N.graph
+        return [load_instance(CTP / f"test0{i}_{name[1:]}.graph") for i in range(10)]
     return [load_instance(CTP / f"test0{i}_{name}_T.graph") for i in range(10)]
 
 

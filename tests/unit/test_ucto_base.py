@@ -1,0 +1,58 @@
+"""Contract: UCTO is never worse than the optimistic policy it rolls out (issue 19 item 3).
+
+Both policies are evaluated exactly, world by world (:func:`tests.reference.evaluate_policy`),
+on the same small random maps (``tests.randmaps``), so the comparison is paired and free of
+sampling noise in the evaluation; what is random is only UCTO's own sample of worlds per
+decision.  At a handful of rollouts per decision the tree's choice is mostly noise; the guard
+(``guard``, on by default) must then keep the base policy's action unless a paired test on the
+search's worlds shows another is better.  Without it (``guard=0``, the code before the fix)
+map 0 gets worse than the optimistic policy at 4 rollouts (the last test pins that this test
+can fail; measured: 1 of these 100 maps at 4 rollouts, none at 16).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from planner_svc.planning.base import Plan, Task
+from planner_svc.planning.registry import get_planner
+from tests.randmaps import random_case
+from tests.reference import evaluate_policy
+
+SEEDS = range(100)
+TOL = 1e-9
+
+
+@functools.cache
+def _base(seed: int) -> float:
+    return _value("optimistic", seed, samples=16, plan_samples=16)
+
+
+def _value(name: str, seed: int, **options: object) -> float:
+    case = random_case(seed)
+    plan = get_planner(name, seed=0, objective="A", **options).plan(Task(case.graph, case.start, case.goal))
+    assert isinstance(plan, Plan)
+    return evaluate_policy(plan).expected_cost
+
+
+def _worse_maps(rollouts: int, seeds: range = SEEDS, **options: object) -> list[tuple[int, float, float]]:
+    out = []
+    for seed in seeds:
+        base = _base(seed)
+        ucto = _value("ucto", seed, rollouts=rollouts, **options)
+        if ucto > base + TOL * max(1.0, base):
+            out.append((seed, ucto, base))
+    return out
+
+
+@pytest.mark.parametrize("rollouts", [4, 16])
+def test_ucto_is_never_worse_than_its_base_policy(rollouts: int) -> None:
+    worse = _worse_maps(rollouts)
+    assert not worse, f"(seed, ucto, optimistic) where UCTO at {rollouts} rollouts is worse: {worse}"
+
+
+def test_without_the_guard_this_contract_fails() -> None:
+    """The unguarded search (the default before the fix) breaks the contract above."""
+    assert [s for s, _, _ in _worse_maps(4, range(1), guard=0)] == [0]
