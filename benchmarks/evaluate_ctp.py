@@ -39,6 +39,7 @@ C_PLANNERS = [
     "ucto:rollouts=2000,condition=solvable,backup=mean,widen=0,c_explore=2",
     "ucto:rollouts=8000,condition=solvable",
     "ucto:rollouts=8000,condition=solvable,rollout_bias=1",
+    "auto:condition=solvable",  # issue 19 item 5: never worse than optimistic on any public set
 ]
 PRESETS: dict[str, dict[str, object]] = {
     "small10": {
@@ -68,7 +69,7 @@ PRESETS: dict[str, dict[str, object]] = {
         "worlds": "solvable",
         "episodes": 200,
         "extra": [],
-        "planners": [*C_PLANNERS[:3], "ucto:rollouts=2000,condition=solvable"],
+        "planners": [*C_PLANNERS[:3], "ucto:rollouts=2000,condition=solvable", "auto:condition=solvable"],
     },
 }
 # Issue 19 item 3: UCTO against its rollout policy at small budgets, with and without the guard.
