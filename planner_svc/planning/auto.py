@@ -80,7 +80,7 @@ class AutoPlanner:
         planner = self._fallback()
         per = planner.plan_samples if isinstance(planner, OptimisticPlanner) else self.rollouts
         work = work_cap(per, budget)
-        unit = "plan_samples" if self.fallback == "optimistic" else "rollouts"
+        unit = {"ucto": "rollouts", "optimistic": "plan_samples"}.get(self.fallback, "samples")
         out = planner.plan(task, work, stop=stop)
         if not isinstance(out, Plan):  # the fallback's own evaluation ran out of work
             return BudgetExceeded(

@@ -13,14 +13,17 @@ can fail; measured: 1 of these 100 maps at 4 rollouts, none at 16).
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import pytest
 
+from planner_svc.model.mapfile import load_map
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import get_planner
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy
 
+EXAMPLES = Path(__file__).resolve().parents[2] / "planner_svc" / "examples"
 SEEDS = range(100)
 TOL = 1e-9
 
@@ -56,3 +59,15 @@ def test_ucto_is_never_worse_than_its_base_policy(rollouts: int) -> None:
 def test_without_the_guard_this_contract_fails() -> None:
     """The unguarded search (the default before the fix) breaks the contract above."""
     assert [s for s, _, _ in _worse_maps(4, range(1), guard=0)] == [0]
+
+
+def test_auto_says_which_planner_and_budget_answered() -> None:
+    case = random_case(3)
+    exact = get_planner("auto", objective="A").plan(Task(case.graph, case.start, case.goal))
+    assert isinstance(exact, Plan) and exact.planner == "exact" and exact.answered_by == "exact:budget=200000"
+    graph = load_map(EXAMPLES / "test00_8.graph")  # more than one expansion: the fallback answers
+    task = Task(graph, graph.index["1"], graph.index["8"])
+    out = get_planner("auto", objective="A", exact_budget=1, rollouts=300).plan(task)
+    assert isinstance(out, Plan) and out.planner == "ucto" and out.answered_by == "ucto:rollouts=300"
+    out = get_planner("auto", objective="A", exact_budget=1, fallback="hop", rollouts=50).plan(task, 40)
+    assert isinstance(out, Plan) and out.planner == "hop" and out.answered_by == "hop:samples=40"
