@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-
 from planner_svc.errors import InternalError
 from planner_svc.fleet.records import AgentTask, MapEntry, Route
 from planner_svc.fleet.states import TaskState
@@ -11,25 +9,16 @@ from planner_svc.messages import Action, PlanSummary, TaskAssigned, VertexPose
 from planner_svc.model.robots import blocked_edge_ids, path_edge_ids
 from planner_svc.model.ugraph import UGraph
 
-_POSES: dict[str, tuple[VertexPose, ...] | None] = {}
-_POSES_KEPT = 32  # maps whose pose tables are kept (a small memo keyed by the map's digest)
-
 
 def vertex_poses(g: UGraph) -> tuple[VertexPose, ...] | None:
-    """Every vertex's :class:`VertexPose`, in map order, or None if some vertex has no ``x``/``y``."""
-    if g.digest in _POSES:
-        return _POSES[g.digest]
+    """Every vertex's :class:`VertexPose`, in map order, or None if some vertex has no ``x``/``y``
+    (computed once per loaded map: :attr:`MapEntry.poses`)."""
     vs = g.spec.vertices
-    got = (
-        tuple(VertexPose(float(v.x), float(v.y), v.level) for v in vs if v.x is not None and v.y is not None)
-        if all(v.x is not None and v.y is not None for v in vs)
-        else None
+    if not all(v.x is not None and v.y is not None for v in vs):
+        return None
+    return tuple(
+        VertexPose(float(v.x), float(v.y), v.level) for v in vs if v.x is not None and v.y is not None
     )
-    if len(_POSES) >= _POSES_KEPT:
-        with contextlib.suppress(KeyError, StopIteration, RuntimeError):  # (another thread evicted)
-            _POSES.pop(next(iter(_POSES)))
-    _POSES[g.digest] = got
-    return got
 
 
 def action(task: AgentTask, m: MapEntry, r: Route, i: int, poses: bool = False) -> Action:
@@ -51,7 +40,7 @@ def action(task: AgentTask, m: MapEntry, r: Route, i: int, poses: bool = False) 
         if edges:
             closed, unknown = blocked_edge_ids(g, k)
     where: tuple[VertexPose, ...] = ()
-    if moving and poses and (table := vertex_poses(g)) is not None:
+    if moving and poses and (table := m.poses) is not None:
         where = tuple(map(table.__getitem__, r.path[i:]))
     return Action(
         task.agent,

@@ -41,6 +41,7 @@ import msgspec
 
 from planner_svc.errors import InternalError, InvalidRequest, LimitExceeded, PlannerError
 from planner_svc.fleet import views
+from planner_svc.fleet.answers import vertex_poses
 from planner_svc.fleet.context import Context
 from planner_svc.fleet.decisions import Decisions
 from planner_svc.fleet.errors import (
@@ -235,7 +236,12 @@ class Engine:
         version = 0 if old is None else old.knowledge.version + 1
         knowledge = SharedKnowledge(graph, self.config.conflict_policy, version)
         self.maps[ev.map] = MapEntry(
-            ev.map, graph, knowledge, {s.id: s.index for s in graph.switches}, trap_free(graph)
+            ev.map,
+            graph,
+            knowledge,
+            {s.id: s.index for s in graph.switches},
+            trap_free(graph),
+            vertex_poses(graph) if self.config.action_poses else None,
         )
         self._learning.schedule_expiry(self.maps[ev.map])
         self._out.log(

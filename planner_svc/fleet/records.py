@@ -16,7 +16,7 @@ from planner_svc.errors import InternalError
 from planner_svc.fleet.jobs import Objective
 from planner_svc.fleet.knowledge import SharedKnowledge
 from planner_svc.fleet.states import TaskState
-from planner_svc.messages import PlanSummary, check_name
+from planner_svc.messages import PlanSummary, VertexPose, check_name
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.base import Decision, DecisionKind, Plan
@@ -40,6 +40,7 @@ class MapEntry:
     knowledge: SharedKnowledge
     switch_of: dict[str, int]
     trap_free: bool = True  # no agent can strand itself (planning.exact.trap_free)
+    poses: tuple[VertexPose, ...] | None = None  # every vertex's pose, or None (fleet.answers.vertex_poses)
 
 
 @dataclass(slots=True)

@@ -349,8 +349,16 @@ class _FailingStream(io.BytesIO):
 @pytest.mark.parametrize("every", [1, 10])
 def test_a_write_error_stops_recording_but_never_raises(caplog: pytest.LogCaptureFixture, every: int) -> None:
     d = fleet_run()
+    whole = io.BytesIO()  # the same run recorded in full: the disk fills half way through it
+    full = Recorder(None, d.engine.config, stream=whole, options=RecordOptions(flush_every=every))
+    for ev, outs in zip(d.events, d.outputs, strict=True):
+        full(ev, outs)
+    full.close()
     rec = Recorder(
-        None, d.engine.config, stream=_FailingStream(55_000), options=RecordOptions(flush_every=every)
+        None,
+        d.engine.config,
+        stream=_FailingStream(len(whole.getvalue()) // 2),
+        options=RecordOptions(flush_every=every),
     )
     for ev, outs in zip(d.events, d.outputs, strict=True):
         rec(ev, outs)  # never raises
