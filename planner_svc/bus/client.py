@@ -29,10 +29,12 @@ agent's updates key: :meth:`PlannerClient.updates` returns those received so far
 **Verified answers** (``verify=ReplyVerifier.from_file("DIR/signing/public.pem")``, with a
 service run as ``serve --sign-key DIR/signing/key.pem``; see :mod:`planner_svc.bus.signing`):
 every get sends a fresh nonce and accepts only a reply signed over its key, that nonce and its
-payload; unsigned or forged replies are skipped, and if only such replies came the call raises
-:class:`~planner_svc.errors.Unauthenticated`.  Updates that do not verify are dropped and
-counted (:attr:`PlannerClient.forged`).  Error replies cannot be signed (zenoh's
-``reply_err`` has no attachment): they are raised as before.
+payload, and an error reply only if its signature member verifies over its key, that nonce
+and its JSON (zenoh's ``reply_err`` has no attachment); unsigned or forged replies of either
+kind are skipped, and if only such replies came the call raises
+:class:`~planner_svc.errors.Unauthenticated` (or :class:`~planner_svc.errors.RequestTimeout` if
+zenoh's own query timeout was among them).  Updates that do not verify are dropped and
+counted (:attr:`PlannerClient.forged`).
 """
 
 from __future__ import annotations
@@ -101,11 +103,16 @@ def _get(
     timeout: float,
     grace: float = 0.0,
     accept: Callable[[Any], bool] | None = None,
+    accept_err: Callable[[bytes], bytes | None] | None = None,
 ) -> bytes:
     """One get: the first successful reply's bytes, as soon as it arrives (the service's final
     message, which ends the query, is not waited for); error replies raise (module doc).
     ``accept(sample)``: whether a successful reply is genuine (verified answers, module doc);
-    one that is not is skipped, and only such replies raise ``Unauthenticated``.  With no replies at
+    ``accept_err(payload)``: a genuine error reply's payload without its signature, else
+    ``None``.  A reply that is not genuine is skipped, and only such replies raise
+    ``Unauthenticated`` -- or ``RequestTimeout`` if zenoh's own unsigned ``Timeout`` error
+    (from this session or its router) was among them: nothing genuine came in time, which is
+    all a forger sending that text can make the client say.  With no replies at
     all it tries again for up to ``grace`` seconds: usually no service matched, so nothing was
     done (a session that has just connected may not know the service's declarations yet); if a
     leader died after applying the request, the next leader has it from the log and applies it
@@ -113,8 +120,9 @@ def _get(
     assigned again, under a new task id)."""
     end = time.monotonic() + grace
     while True:
-        replies = []
+        replies: list[bytes] = []
         forged = 0
+        timed_out = False
         try:
             for r in getter(payload):
                 if r.ok is not None:  # done: no need to wait for the end of the query
@@ -122,11 +130,21 @@ def _get(
                         return cast(bytes, r.ok.payload.to_bytes())
                     forged += 1
                     continue
-                replies.append(r)
+                err = r.err
+                data = b"" if err is None else bytes(err.payload.to_bytes())
+                genuine = data if accept_err is None else accept_err(data)
+                if genuine is not None:
+                    replies.append(genuine)
+                elif data.strip().lower() == b"timeout":
+                    timed_out = True
+                else:
+                    forged += 1
         except zenoh.ZError as exc:
             raise Unavailable(f"{what}: {exc}") from None
         if replies:
             break
+        if timed_out:
+            raise RequestTimeout(f"{what}: no answer within {timeout} s")
         if forged:
             raise Unauthenticated(
                 f"{what}: {forged} answer(s) came, none signed by the service this client trusts"
@@ -134,8 +152,7 @@ def _get(
         if time.monotonic() >= end:
             raise Unavailable(f"{what}: no planner service answers (is one running on this prefix?)")
         time.sleep(0.02)
-    err = replies[0].err
-    data = b"" if err is None else err.payload.to_bytes()
+    data = replies[0]
     try:
         e = msgspec.json.decode(data, type=ErrorReply)
     except (msgspec.DecodeError, RecursionError):  # (a forged reply nested deep: not a traceback)
@@ -246,10 +263,12 @@ class PlannerClient:
 
     def _call(self, querier: zenoh.Querier, msg: msgspec.Struct, tp: type[_A], what: str) -> _A:
         with self._lock:
-            getter, accept = _signed(
-                lambda p, a: querier.get(payload=p, encoding=JSON, attachment=a), self.verify
+            getter, checks = _signed(
+                lambda p, a: querier.get(payload=p, encoding=JSON, attachment=a),
+                self.verify,
+                str(querier.key_expr),
             )
-            data = _get(getter, encode(msg), f"{what} for {self.agent!r}", self.timeout, self.grace, accept)
+            data = _get(getter, encode(msg), f"{what} for {self.agent!r}", self.timeout, self.grace, **checks)
         return _expect(data, ANSWER_DECODER, tp, what)
 
     # ------------------------------------------------------------------ updates
@@ -299,22 +318,32 @@ class PlannerClient:
 
 
 def _signed(
-    get: Callable[[bytes | None, bytes | None], Any], verify: ReplyVerifier | None
-) -> tuple[Callable[[bytes | None], Any], Callable[[Any], bool] | None]:
-    """A getter and reply check for one get: with ``verify``, a fresh nonce goes with the query
-    and a reply is accepted only if signed over it (module doc)."""
+    get: Callable[[bytes | None, bytes | None], Any],
+    verify: ReplyVerifier | None,
+    key: str,
+) -> tuple[Callable[[bytes | None], Any], dict[str, Any]]:
+    """A getter and the reply checks (:func:`_get`'s keywords) for one get on ``key``: with
+    ``verify``, a fresh nonce goes with the query and a reply, successful or error, is accepted
+    only if signed over it (module doc)."""
     if verify is None:
-        return (lambda p: get(p, None)), None
+        return (lambda p: get(p, None)), {}
     nonce = new_nonce()
-    return (lambda p: get(p, nonce)), (lambda sample: verify.sample(sample, nonce))
+    return (lambda p: get(p, nonce)), {
+        "accept": lambda sample: verify.sample(sample, nonce),
+        "accept_err": lambda data: verify.error(key, nonce, data),
+    }
 
 
 def _session_get(
     session: zenoh.Session, key: str, what: str, timeout: float, verify: ReplyVerifier | None
 ) -> bytes:
     kw: dict[str, Any] = {} if verify is None else _EVERY_REPLY
-    getter, accept = _signed(lambda p, a: session.get(key, timeout=timeout, attachment=a, **kw), verify)
-    return _get(getter, None, what, timeout, accept=accept)
+    getter, checks = _signed(
+        lambda p, a: session.get(key, timeout=timeout, attachment=a, **kw),
+        verify,
+        key.split("?", 1)[0],
+    )
+    return _get(getter, None, what, timeout, **checks)
 
 
 def status(

@@ -634,7 +634,8 @@ class PlannerService:
             if data is None:
                 data = encode(answer)
             if isinstance(answer, ErrorReply):
-                q.reply_err(data, encoding=JSON)
+                signed = data if self.signer is None else self.signer.error_for_query(q, data)
+                q.reply_err(signed, encoding=JSON)
             else:
                 att = None if self.signer is None else self.signer.for_query(q, key, data)
                 q.reply(key, data, encoding=JSON, attachment=att)

@@ -15,13 +15,18 @@ compromised):
   does not verify for another query.  Every publication (plan updates, notices, knowledge)
   carries a signature over its key and payload (no nonce: a subscriber cannot send one; a
   replayed genuine update is detectable by its decision ids and versions, not by this).
-- What it does not cover: **error replies** (zenoh 1.10's ``Query.reply_err`` carries no
-  attachment) are not signed; a verifying client still raises them as typed errors, so a
-  forger who can reach the agent can refuse on the service's behalf (deny service), not steer
-  it.  Liveliness tokens carry no payload and are not signed.
+- **Error replies** are signed too.  Zenoh 1.10's ``Query.reply_err`` carries no attachment,
+  so the signature travels *inside* the error's JSON payload: the service appends one member,
+  ``,"sig":"<128 hex digits>"`` before the closing brace, signed over the query's key
+  expression, its nonce and the error's JSON *without* that member (:meth:`ReplySigner.error`).
+  A verifying client takes an error only if it verifies (:meth:`ReplyVerifier.error`), so a
+  forger can no longer refuse on the service's behalf (deny service); a client that does not
+  verify decodes it as before (an unknown member is ignored).
+- Liveliness tokens carry no payload and are not signed.
 
 Signed bytes: ``DOMAIN || kind || u32 len(key) || key || u32 len(nonce) || nonce || payload``
-with ``kind`` ``r`` (reply) or ``p`` (publication); the attachment is ``TAG || signature``.
+with ``kind`` ``r`` (reply), ``e`` (error reply) or ``p`` (publication); the attachment is
+``TAG || signature``.
 Needs the ``cryptography`` package (``pip install 'planner-svc[security]'``), imported only
 when a key is loaded.
 """
@@ -40,6 +45,9 @@ TAG = b"ps1:"
 NONCE_BYTES = 16
 MAX_NONCE = 64
 """Longer query attachments are not used as a nonce (the reply is signed with none)."""
+SIG_MEMBER = b',"sig":"'
+"""How a signed error reply's signature is appended to its JSON object (module doc)."""
+_SIG_TAIL = len(SIG_MEMBER) + 128 + len(b'"}')
 
 
 def _message(kind: bytes, key: str, nonce: bytes, payload: bytes) -> bytes:
@@ -64,6 +72,16 @@ def _read(path: str | Path, what: str) -> bytes:
         return Path(path).read_bytes()
     except OSError as exc:
         raise InvalidRequest(f"cannot read the {what} {str(path)!r}: {exc.strerror or exc}") from None
+
+
+def query_nonce(attachment: bytes | None) -> bytes:
+    """The nonce a query's attachment carries (empty if none, or if it is too long to be one)."""
+    return attachment if attachment is not None and len(attachment) <= MAX_NONCE else b""
+
+
+def _attachment(query: Any) -> bytes | None:
+    att = query.attachment
+    return None if att is None else bytes(att.to_bytes())
 
 
 def new_nonce() -> bytes:
@@ -103,8 +121,19 @@ class ReplySigner:
 
     def reply(self, key: str, nonce: bytes | None, payload: bytes) -> bytes:
         """The attachment of a reply on ``key`` to a query whose attachment was ``nonce``."""
-        n = nonce if nonce is not None and len(nonce) <= MAX_NONCE else b""
-        return TAG + bytes(self._key.sign(_message(b"r", key, n, payload)))
+        return TAG + bytes(self._key.sign(_message(b"r", key, query_nonce(nonce), payload)))
+
+    def error(self, key: str, nonce: bytes | None, payload: bytes) -> bytes:
+        """The payload of a signed error reply: ``payload`` (one JSON object, as the service
+        encodes an ``ErrorReply``) with the signature member appended (module doc)."""
+        if not payload.endswith(b"}") or len(payload) < 2:
+            raise InvalidRequest("only a JSON object can carry a signature member")
+        sig = bytes(self._key.sign(_message(b"e", key, query_nonce(nonce), payload)))
+        return payload[:-1] + SIG_MEMBER + sig.hex().encode() + b'"}'
+
+    def error_for_query(self, query: Any, payload: bytes) -> bytes:
+        """:meth:`error` for a zenoh ``Query``: signed over its key expression and nonce."""
+        return self.error(str(query.key_expr), _attachment(query), payload)
 
     def publication(self, key: str, payload: bytes) -> bytes:
         """The attachment of a publication on ``key``."""
@@ -112,8 +141,7 @@ class ReplySigner:
 
     def for_query(self, query: Any, key: str, payload: bytes) -> bytes:
         """:meth:`reply` for a zenoh ``Query`` (its attachment is the nonce)."""
-        att = query.attachment
-        return self.reply(key, None if att is None else bytes(att.to_bytes()), payload)
+        return self.reply(key, _attachment(query), payload)
 
 
 class ReplyVerifier:
@@ -150,6 +178,21 @@ class ReplyVerifier:
     def reply(self, key: str, nonce: bytes, payload: bytes, attachment: bytes | None) -> bool:
         """Whether a reply on ``key`` to the query with ``nonce`` is the service's."""
         return self._check(_message(b"r", key, nonce, payload), attachment)
+
+    def error(self, key: str, nonce: bytes, payload: bytes) -> bytes | None:
+        """The error's JSON without its signature member if ``payload`` is an error reply the
+        service signed for the query on ``key`` with ``nonce``; else ``None``."""
+        if len(payload) <= _SIG_TAIL or not payload.endswith(b'"}'):
+            return None
+        head, tail = payload[:-_SIG_TAIL], payload[-_SIG_TAIL:]
+        if not tail.startswith(SIG_MEMBER):
+            return None
+        try:
+            sig = bytes.fromhex(tail[len(SIG_MEMBER) : -2].decode("ascii"))
+        except (ValueError, UnicodeDecodeError):
+            return None
+        original = head + b"}"
+        return original if self._check(_message(b"e", key, nonce, original), TAG + sig) else None
 
     def publication(self, key: str, payload: bytes, attachment: bytes | None) -> bool:
         """Whether a publication on ``key`` is the service's."""

@@ -10,6 +10,8 @@ scouting off, every wait bounded.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 import msgspec
 import pytest
@@ -17,8 +19,8 @@ import zenoh
 
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.client import PlannerClient, knowledge, status
-from planner_svc.errors import Unauthenticated, UnknownAgent
-from planner_svc.messages import Notice, TaskAssigned, encode
+from planner_svc.errors import LimitExceeded, NoActiveTask, Unauthenticated, UnknownAgent
+from planner_svc.messages import ErrorReply, Notice, TaskAssigned, encode
 
 from .conftest import endpoint, running_service
 
@@ -117,4 +119,86 @@ def test_forged_updates_are_dropped_and_signed_ones_arrive(prefix: str) -> None:
                     time.sleep(0.02)
                 assert c.forged == 1 and c.updates() == []
         finally:
+            close_session(attacker)
+
+
+def _error_forger(
+    session: zenoh.Session, prefix: str, payload: Callable[[], bytes], asked: list[str]
+) -> list[Any]:
+    def answer(q: zenoh.Query) -> None:
+        with q:
+            asked.append(str(q.key_expr))
+            q.reply_err(payload())  # at once: before the service, which queues the request
+
+    return [
+        session.declare_queryable(f"{prefix}/agents/r1/{k}", answer, complete=True) for k in ("task", "next")
+    ]
+
+
+def test_forged_and_replayed_error_replies_do_not_deny_a_verifying_agent(prefix: str) -> None:
+    private, public = make_keys()
+    verify = ReplyVerifier(public)
+    with running_service(prefix) as run:
+        run.service.signer = ReplySigner(private)
+        attacker = zenoh.open(make_config(mode="client", connect=[endpoint(run.port)]))
+        # a genuine refusal, signed by the service, captured by the attacker for its own query
+        got = list(
+            attacker.get(
+                f"{prefix}/agents/r1/next",
+                payload=b'{"type":"next","at":"lobby"}',
+                attachment=b"attacker-nonce-0",
+                timeout=10,
+            )
+        )
+        assert got and got[0].err is not None
+        captured = bytes(got[0].err.payload.to_bytes())
+        assert b'"code":"unknown_agent"' in captured and b',"sig":"' in captured
+        forged = encode(ErrorReply("limit_exceeded", "forged: the service refuses you", "r1"))
+        use = {"payload": forged}
+        asked: list[str] = []
+        entities = _error_forger(attacker, prefix, lambda: use["payload"], asked)
+        try:
+            time.sleep(0.3)  # the declarations reach the agents' session
+            for payload in (forged, captured):
+                use["payload"] = payload
+                del asked[:]
+                with PlannerClient(run.agents, "r1", prefix=prefix, timeout=10, verify=verify) as c:
+                    for _ in range(3):
+                        a = c.assign("office", "lobby", "lab")
+                        assert isinstance(a, TaskAssigned)
+                        assert c.next_action("lobby", [("yard-gate", False)]).task == a.task
+                        c.cancel()
+                        # the forger's refusal comes first; the service's own signed one is taken
+                        with pytest.raises(NoActiveTask):
+                            c.next_action("lobby")
+                assert len(asked) >= 12, "the forger was not asked: this set-up proves nothing"
+        finally:
+            for e in entities:
+                e.undeclare()  # type: ignore[no-untyped-call]
+            close_session(attacker)
+
+
+def test_only_forged_errors_are_unauthenticated_not_the_forgers_code(prefix: str) -> None:
+    _, public = make_keys()
+    with running_service(prefix) as run:
+        other = f"{prefix}x"  # no service on this prefix: the forger is alone
+        attacker = zenoh.open(make_config(mode="client", connect=[endpoint(run.port)]))
+        forged = encode(ErrorReply("limit_exceeded", "forged", "r1"))
+        entities = _error_forger(attacker, other, lambda: forged, [])
+        try:
+            time.sleep(0.3)
+            verify = ReplyVerifier(public)
+            with (
+                PlannerClient(run.agents, "r1", prefix=other, timeout=10, verify=verify) as c,
+                pytest.raises(Unauthenticated, match="none signed"),
+            ):
+                c.assign("office", "lobby", "lab")
+            with (
+                PlannerClient(run.agents, "r1", prefix=other, timeout=10) as plain,
+                pytest.raises(LimitExceeded, match="forged"),  # what a non-verifying agent believes
+            ):
+                plain.assign("office", "lobby", "lab")
+        finally:
+            for e in entities:
+                e.undeclare()  # type: ignore[no-untyped-call]
             close_session(attacker)

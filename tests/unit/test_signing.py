@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
 import pytest
 
 pytest.importorskip("cryptography")
 
 from planner_svc.bus.signing import TAG, ReplySigner, ReplyVerifier, make_keys, new_nonce
 from planner_svc.errors import InvalidRequest
+from planner_svc.messages import ErrorReply
 from planner_svc.security.cli import security_main
 
 KEY = "planner/agents/r1/next"
@@ -45,6 +47,39 @@ def test_publications_verify_and_another_key_pair_does_not(pair: tuple[ReplySign
     assert not verifier.publication("planner/agents/r2/updates", PAYLOAD, att)
     other = ReplySigner(make_keys()[0])
     assert not verifier.publication("planner/agents/r1/updates", PAYLOAD, other.publication(KEY, PAYLOAD))
+
+
+ERROR = b'{"type":"error","code":"unknown_agent","message":"no task for \'r1\'","agent":"r1"}'
+
+
+def test_a_signed_error_verifies_for_its_own_key_nonce_and_payload_only(
+    pair: tuple[ReplySigner, ReplyVerifier],
+) -> None:
+    signer, verifier = pair
+    nonce = new_nonce()
+    signed = signer.error(KEY, nonce, ERROR)
+    # still one JSON object a non-verifying client decodes as before (the member is extra)
+    decoded = msgspec.json.decode(signed, type=ErrorReply)
+    assert decoded == msgspec.json.decode(ERROR, type=ErrorReply)
+    assert msgspec.json.decode(signed)["sig"] != ""
+    assert verifier.error(KEY, nonce, signed) == ERROR
+    assert verifier.error(KEY, new_nonce(), signed) is None  # a genuine refusal replayed to another query
+    assert verifier.error("planner/agents/r2/next", nonce, signed) is None  # for another key
+    assert verifier.error(KEY, nonce, ERROR) is None  # unsigned
+    tampered = signed.replace(b"unknown_agent", b"limit_exceeded")
+    assert verifier.error(KEY, nonce, tampered) is None
+    flipped = signed[:-3] + (b"0" if signed[-3:-2] != b"0" else b"1") + signed[-2:]
+    assert verifier.error(KEY, nonce, flipped) is None
+    assert verifier.error(KEY, nonce, signed[:-10] + b"zzzzzzzz" + signed[-2:]) is None  # not hex
+    assert verifier.error(KEY, nonce, b"{}") is None and verifier.error(KEY, nonce, b"") is None
+    # an answer's or a publication's signature is no error's
+    att = signer.reply(KEY, nonce, ERROR)
+    as_member = ERROR[:-1] + b',"sig":"' + att[len(TAG) :].hex().encode() + b'"}'
+    assert verifier.error(KEY, nonce, as_member) is None
+    other = ReplySigner(make_keys()[0])
+    assert verifier.error(KEY, nonce, other.error(KEY, nonce, ERROR)) is None
+    with pytest.raises(InvalidRequest):
+        signer.error(KEY, nonce, b"[1]")
 
 
 def test_an_oversized_nonce_is_not_used(pair: tuple[ReplySigner, ReplyVerifier]) -> None:
