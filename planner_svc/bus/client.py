@@ -34,7 +34,12 @@ and its JSON (zenoh's ``reply_err`` has no attachment); unsigned or forged repli
 kind are skipped, and if only such replies came the call raises
 :class:`~planner_svc.errors.Unauthenticated` (or :class:`~planner_svc.errors.RequestTimeout` if
 zenoh's own query timeout was among them).  Updates that do not verify are dropped and
-counted (:attr:`PlannerClient.forged`).
+counted (:attr:`PlannerClient.forged`); so are genuine updates seen before
+(:attr:`PlannerClient.replayed`): every signed publication carries the service process's
+epoch and a sequence number, and a :class:`~planner_svc.bus.signing.ReplayGuard` takes each
+once (late ones up to 1024 numbers behind the newest; 16 epochs remembered).  What it cannot
+tell: a genuine update published before this client first heard from that service process
+(its epoch), or from an epoch it has forgotten, is taken once.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ import msgspec
 import zenoh
 
 from planner_svc.bus.keys import DEFAULT_PREFIX, Keys
-from planner_svc.bus.signing import ReplyVerifier, new_nonce
+from planner_svc.bus.signing import ReplayGuard, ReplyVerifier, new_nonce
 from planner_svc.errors import (
     MalformedMessage,
     PlannerError,
@@ -198,6 +203,9 @@ class PlannerClient:
         self.verify = verify
         self.forged = 0
         """Updates dropped because they were not signed by the trusted service (``verify``)."""
+        self.replayed = 0
+        """Genuine updates dropped because this client had taken them already (``verify``)."""
+        self._guard = ReplayGuard()
         self.agent = agent
         self.keys = keys = Keys(prefix)
         self.timeout = timeout
@@ -274,9 +282,14 @@ class PlannerClient:
     # ------------------------------------------------------------------ updates
 
     def _received(self, sample: zenoh.Sample) -> None:
-        if self.verify is not None and not self.verify.sample(sample):
-            self.forged += 1  # (not signed by the service: dropped)
-            return
+        if self.verify is not None:
+            pub = self.verify.sample_id(sample)
+            if pub is None:
+                self.forged += 1  # (not signed by the service: dropped)
+                return
+            if not self._guard.fresh(*pub):
+                self.replayed += 1  # (a genuine update seen before: dropped)
+                return
         try:
             u = decode(UPDATE_DECODER, sample.payload.to_bytes(), "update")
         except PlannerError:

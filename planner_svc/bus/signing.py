@@ -13,8 +13,12 @@ compromised):
   expression, the query's **nonce** (16 random bytes the client sends as the query's
   attachment) and the payload: a forged answer does not verify, and a recorded genuine answer
   does not verify for another query.  Every publication (plan updates, notices, knowledge)
-  carries a signature over its key and payload (no nonce: a subscriber cannot send one; a
-  replayed genuine update is detectable by its decision ids and versions, not by this).
+  carries a signature over its key, its payload and a **publication id**: the signer's
+  *epoch* (8 random bytes drawn when it is made: one per service process) and a *sequence
+  number* (1, 2, ... per signer, over all its publications).  A subscriber cannot send a nonce,
+  so freshness is the subscriber's count instead: :class:`ReplayGuard` accepts each id once,
+  in order or up to :data:`REPLAY_WINDOW` behind the newest of its epoch, for the
+  :data:`REPLAY_EPOCHS` epochs last heard (module doc of :mod:`planner_svc.bus.client`).
 - **Error replies** are signed too.  Zenoh 1.10's ``Query.reply_err`` carries no attachment,
   so the signature travels *inside* the error's JSON payload: the service appends one member,
   ``,"sig":"<128 hex digits>"`` before the closing brace, signed over the query's key
@@ -26,7 +30,8 @@ compromised):
 
 Signed bytes: ``DOMAIN || kind || u32 len(key) || key || u32 len(nonce) || nonce || payload``
 with ``kind`` ``r`` (reply), ``e`` (error reply) or ``p`` (publication); the attachment is
-``TAG || signature``.
+``TAG || signature``, for a publication ``TAG || epoch || u64 sequence || signature`` (the
+nonce of its signed bytes is ``epoch || u64 sequence``).
 Needs the ``cryptography`` package (``pip install 'planner-svc[security]'``), imported only
 when a key is loaded.
 """
@@ -35,6 +40,8 @@ from __future__ import annotations
 
 import os
 import struct
+import threading
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +55,12 @@ MAX_NONCE = 64
 SIG_MEMBER = b',"sig":"'
 """How a signed error reply's signature is appended to its JSON object (module doc)."""
 _SIG_TAIL = len(SIG_MEMBER) + 128 + len(b'"}')
+EPOCH_BYTES = 8
+_PUB_ID = EPOCH_BYTES + 8
+REPLAY_WINDOW = 1024
+"""How far behind the newest publication id of its epoch a late one is still taken once."""
+REPLAY_EPOCHS = 16
+"""Publisher epochs (service processes) whose ids a :class:`ReplayGuard` remembers."""
 
 
 def _message(kind: bytes, key: str, nonce: bytes, payload: bytes) -> bytes:
@@ -114,6 +127,10 @@ class ReplySigner:
         if not isinstance(key, Ed25519PrivateKey):
             raise InvalidRequest("the signing key is not an Ed25519 key (use the one security init writes)")
         self._key = key
+        self.epoch = os.urandom(EPOCH_BYTES)
+        """This signer's publication epoch (module doc)."""
+        self._seq = 0
+        self._seq_lock = threading.Lock()
 
     @classmethod
     def from_file(cls, path: str | Path) -> ReplySigner:
@@ -136,8 +153,11 @@ class ReplySigner:
         return self.error(str(query.key_expr), _attachment(query), payload)
 
     def publication(self, key: str, payload: bytes) -> bytes:
-        """The attachment of a publication on ``key``."""
-        return TAG + bytes(self._key.sign(_message(b"p", key, b"", payload)))
+        """The attachment of a publication on ``key``, with the next publication id."""
+        with self._seq_lock:
+            self._seq += 1
+            pub_id = self.epoch + struct.pack(">Q", self._seq)
+        return TAG + pub_id + bytes(self._key.sign(_message(b"p", key, pub_id, payload)))
 
     def for_query(self, query: Any, key: str, payload: bytes) -> bytes:
         """:meth:`reply` for a zenoh ``Query`` (its attachment is the nonce)."""
@@ -195,14 +215,67 @@ class ReplyVerifier:
         return original if self._check(_message(b"e", key, nonce, original), TAG + sig) else None
 
     def publication(self, key: str, payload: bytes, attachment: bytes | None) -> bool:
-        """Whether a publication on ``key`` is the service's."""
-        return self._check(_message(b"p", key, b"", payload), attachment)
+        """Whether a publication on ``key`` is the service's (fresh or not: :class:`ReplayGuard`)."""
+        return self.publication_id(key, payload, attachment) is not None
+
+    def publication_id(self, key: str, payload: bytes, attachment: bytes | None) -> tuple[bytes, int] | None:
+        """``(epoch, sequence)`` of a publication on ``key`` the service signed; else ``None``."""
+        if attachment is None or len(attachment) <= len(TAG) + _PUB_ID or not attachment.startswith(TAG):
+            return None
+        pub_id = attachment[len(TAG) : len(TAG) + _PUB_ID]
+        sig = attachment[len(TAG) + _PUB_ID :]
+        if not self._check(_message(b"p", key, pub_id, payload), TAG + sig):
+            return None
+        return pub_id[:EPOCH_BYTES], struct.unpack(">Q", pub_id[EPOCH_BYTES:])[0]
 
     def sample(self, sample: Any, nonce: bytes | None = None) -> bool:
         """Check a zenoh ``Sample``: a reply's (with the query's ``nonce``) or a publication's."""
-        att = sample.attachment
-        raw = None if att is None else bytes(att.to_bytes())
-        payload = bytes(sample.payload.to_bytes())
         if nonce is None:
-            return self.publication(str(sample.key_expr), payload, raw)
-        return self.reply(str(sample.key_expr), nonce, payload, raw)
+            return self.sample_id(sample) is not None
+        return self.reply(str(sample.key_expr), nonce, bytes(sample.payload.to_bytes()), _attachment(sample))
+
+    def sample_id(self, sample: Any) -> tuple[bytes, int] | None:
+        """:meth:`publication_id` of a zenoh ``Sample``."""
+        return self.publication_id(
+            str(sample.key_expr), bytes(sample.payload.to_bytes()), _attachment(sample)
+        )
+
+
+class ReplayGuard:
+    """Accepts each publication id ``(epoch, sequence)`` once (module doc).
+
+    Per epoch: the newest sequence number and a bit map of the :data:`REPLAY_WINDOW` before it
+    (an id further behind is refused: too old to tell); at most :data:`REPLAY_EPOCHS` epochs,
+    the one heard from least recently forgotten first.  Memory is bounded; the price: an id of
+    an epoch this guard never heard of, or has forgotten, is taken (once).  Thread-safe.
+    """
+
+    def __init__(self, window: int = REPLAY_WINDOW, epochs: int = REPLAY_EPOCHS) -> None:
+        if window < 1 or epochs < 1:
+            raise ValueError("a replay guard needs a window and at least one epoch")
+        self.window = window
+        self.epochs = epochs
+        self._seen: OrderedDict[bytes, tuple[int, int]] = OrderedDict()  # epoch -> (newest, bits)
+        self._lock = threading.Lock()
+
+    def fresh(self, epoch: bytes, seq: int) -> bool:
+        """Whether ``(epoch, seq)`` is new (it is then remembered)."""
+        with self._lock:
+            known = self._seen.get(epoch)
+            if known is None:
+                self._seen[epoch] = (seq, 1)
+                while len(self._seen) > self.epochs:
+                    self._seen.popitem(last=False)
+                return True
+            newest, bits = known
+            if seq > newest:
+                bits = ((bits << (seq - newest)) | 1) & ((1 << self.window) - 1)
+                newest = seq
+            else:
+                back = newest - seq
+                if back >= self.window or bits >> back & 1:
+                    return False  # a duplicate, or too far behind to tell
+                bits |= 1 << back
+            self._seen[epoch] = (newest, bits)
+            self._seen.move_to_end(epoch)
+            return True

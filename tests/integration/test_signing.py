@@ -202,3 +202,46 @@ def test_only_forged_errors_are_unauthenticated_not_the_forgers_code(prefix: str
             for e in entities:
                 e.undeclare()  # type: ignore[no-untyped-call]
             close_session(attacker)
+
+
+def test_a_captured_genuine_update_published_again_is_dropped_as_a_replay(prefix: str) -> None:
+    private, public = make_keys()
+    with running_service(prefix) as run:
+        run.service.signer = ReplySigner(private)
+        attacker = zenoh.open(make_config(mode="client", connect=[endpoint(run.port)]))
+        captured: list[tuple[bytes, bytes | None]] = []
+
+        def capture(s: zenoh.Sample) -> None:
+            att = s.attachment
+            captured.append((bytes(s.payload.to_bytes()), None if att is None else bytes(att.to_bytes())))
+
+        spy = attacker.declare_subscriber(f"{prefix}/agents/r1/updates", capture)
+        try:
+            verify = ReplyVerifier(public)
+            with (
+                PlannerClient(run.agents, "r1", prefix=prefix, timeout=10, verify=verify) as c,
+                PlannerClient(run.agents, "r1", prefix=prefix, timeout=10, liveliness=False) as plain,
+            ):
+                time.sleep(0.3)
+                c.report("moon-door", True, map_id="office")  # the service answers with a notice
+                got = c.wait_update(5.0)
+                assert isinstance(got, Notice) and got.code == "unknown_switch", got
+                assert isinstance(plain.wait_update(5.0), Notice)
+                end = time.monotonic() + 5.0
+                while not captured and time.monotonic() < end:
+                    time.sleep(0.02)
+                assert len(captured) == 1 and captured[0][1] is not None
+                payload, att = captured[0]
+                for _ in range(3):  # the genuine, signed update, published again by the attacker
+                    attacker.put(f"{prefix}/agents/r1/updates", payload, attachment=att)
+                assert isinstance(plain.wait_update(5.0), Notice)  # a client that does not check: fooled
+                end = time.monotonic() + 5.0
+                while c.replayed < 3 and time.monotonic() < end:
+                    time.sleep(0.02)
+                assert c.replayed == 3 and c.forged == 0 and c.updates() == []
+                c.report("moon-door", True, map_id="office")  # a new genuine update still arrives
+                again = c.wait_update(5.0)
+                assert isinstance(again, Notice) and again.code == "unknown_switch"
+        finally:
+            spy.undeclare()  # type: ignore[no-untyped-call]
+            close_session(attacker)

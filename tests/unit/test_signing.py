@@ -9,7 +9,16 @@ import pytest
 
 pytest.importorskip("cryptography")
 
-from planner_svc.bus.signing import TAG, ReplySigner, ReplyVerifier, make_keys, new_nonce
+from planner_svc.bus.signing import (
+    REPLAY_EPOCHS,
+    REPLAY_WINDOW,
+    TAG,
+    ReplayGuard,
+    ReplySigner,
+    ReplyVerifier,
+    make_keys,
+    new_nonce,
+)
 from planner_svc.errors import InvalidRequest
 from planner_svc.messages import ErrorReply
 from planner_svc.security.cli import security_main
@@ -114,3 +123,57 @@ def test_serve_refuses_an_unreadable_signing_key(tmp_path: Path, capsys: pytest.
     assert serve_main(["--no-examples", "--sign-key", str(tmp_path / "nope.pem")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error [invalid_request]:") and "nope.pem" in err
+
+
+def test_publications_carry_an_id_that_counts_up_per_signer(pair: tuple[ReplySigner, ReplyVerifier]) -> None:
+    signer, verifier = pair
+    key = "planner/agents/r1/updates"
+    private, public = make_keys()
+    fresh = ReplySigner(private)
+    ids = [verifier.publication_id(key, PAYLOAD, signer.publication(key, PAYLOAD)) for _ in range(2)]
+    assert ids[0] is not None and ids[1] == (signer.epoch, ids[0][1] + 1)
+    att = fresh.publication(key, PAYLOAD)
+    assert ReplyVerifier(public).publication_id(key, PAYLOAD, att) == (fresh.epoch, 1)
+    other = ReplySigner(make_keys()[0])
+    assert other.epoch != signer.epoch  # (8 random bytes per signer: one per service process)
+    att = signer.publication(key, PAYLOAD)
+    # the id is signed: a forger cannot renumber a captured update to pass as a new one
+    renumbered = att[: len(TAG) + 8] + (10**9).to_bytes(8, "big") + att[len(TAG) + 16 :]
+    assert verifier.publication_id(key, PAYLOAD, renumbered) is None
+    assert verifier.publication_id(key, PAYLOAD, att[: len(TAG) + 16]) is None
+    assert verifier.publication_id(key, PAYLOAD, TAG) is None
+
+
+def test_the_replay_guard_takes_each_id_once_and_late_ones_within_its_window() -> None:
+    g = ReplayGuard(window=8, epochs=2)
+    e = b"epoch--1"
+    assert [g.fresh(e, s) for s in (1, 2, 3)] == [True, True, True]
+    assert not g.fresh(e, 3) and not g.fresh(e, 1)  # replays
+    assert g.fresh(e, 10)  # a gap: 4..9 were another agent's
+    assert g.fresh(e, 5) and not g.fresh(e, 5)  # late, within the window: once
+    assert g.fresh(e, 4) and g.fresh(e, 9)  # late but new
+    assert not g.fresh(e, 3)  # 7 behind the newest: still in the bit map, a replay
+    assert not g.fresh(e, 2)  # 8 behind: too old to tell, refused
+    assert g.fresh(e, 100) and not g.fresh(e, 10)  # a jump clears the old bits; 10 is far behind
+    # epochs are separate (a service restart or another replica numbers from 1 again)
+    f = b"epoch--2"
+    assert g.fresh(f, 1) and not g.fresh(f, 1) and not g.fresh(e, 100)
+    # bounded: a third epoch pushes out the one last taken from least recently (e: its refused
+    # replay does not count)
+    assert g.fresh(b"epoch--3", 1)
+    assert g.fresh(e, 100)  # e was forgotten: its replay is taken once (the documented price)
+    assert not g.fresh(e, 100)
+
+
+def test_the_replay_guard_stays_bounded_under_many_epochs_and_a_full_window() -> None:
+    g = ReplayGuard()
+    for i in range(REPLAY_EPOCHS * 4):
+        assert g.fresh(i.to_bytes(8, "big"), 1)
+    assert len(g._seen) == REPLAY_EPOCHS
+    e = b"\xff" * 8
+    assert all(g.fresh(e, s) for s in range(1, 3 * REPLAY_WINDOW))
+    newest, bits = g._seen[e]
+    assert newest == 3 * REPLAY_WINDOW - 1 and bits.bit_length() <= REPLAY_WINDOW
+    assert not any(g.fresh(e, s) for s in range(1, 3 * REPLAY_WINDOW))
+    with pytest.raises(ValueError):
+        ReplayGuard(window=0)
