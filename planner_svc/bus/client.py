@@ -40,6 +40,11 @@ epoch and a sequence number, and a :class:`~planner_svc.bus.signing.ReplayGuard`
 once (late ones up to 1024 numbers behind the newest; 16 epochs remembered).  What it cannot
 tell: a genuine update published before this client first heard from that service process
 (its epoch), or from an epoch it has forgotten, is taken once.
+
+**Signed requests** (``sign=RequestSigner.from_file("DIR/agent-r1/key.pem")``, from
+:mod:`planner_svc.bus.agentauth`): every request and report carries the agent's signature, so
+a service run as ``serve --require-signed DIR`` can tell them from a forger's under this
+agent's key.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ from typing import Any, TypeVar, cast
 import msgspec
 import zenoh
 
+from planner_svc.bus.agentauth import RequestSigner
 from planner_svc.bus.keys import DEFAULT_PREFIX, Keys
 from planner_svc.bus.signing import ReplayGuard, ReplyVerifier, new_nonce
 from planner_svc.errors import (
@@ -181,7 +187,8 @@ class PlannerClient:
     """One agent's connection to the service (``agent`` is its id: one key chunk).
 
     Declares the agent's liveliness token (``liveliness=False`` to skip) and subscribes to its
-    updates.  ``verify``: accept only answers and updates signed by the service (module doc).
+    updates.  ``verify``: accept only answers and updates signed by the service; ``sign``: sign
+    requests and reports with this agent's key (module doc).
     ``timeout`` (seconds) bounds every get; ``grace`` is how long a request that no service
     received is retried (a freshly connected session learns routes within ms).  Requests of
     one client are sent one at a time; use one client per agent.
@@ -198,9 +205,11 @@ class PlannerClient:
         on_update: Callable[[Update], None] | None = None,
         grace: float = 1.0,
         verify: ReplyVerifier | None = None,
+        sign: RequestSigner | None = None,
     ) -> None:
         self.session = session
         self.verify = verify
+        self.sign = sign
         self.forged = 0
         """Updates dropped because they were not signed by the trusted service (``verify``)."""
         self.replayed = 0
@@ -264,8 +273,10 @@ class PlannerClient:
     def report(self, switch: str, is_open: bool, *, at: str | None = None, map_id: str | None = None) -> None:
         """Publish a switch status for the fleet (problems come back as a ``Notice`` update)."""
         msg = SwitchReport(switch, is_open, at=at, map=map_id, time_ns=time.time_ns())
+        key, data = self.keys.reports(self.agent), encode(msg)
+        att = None if self.sign is None else self.sign.attachment(key, b"", data)
         try:
-            self.session.put(self.keys.reports(self.agent), encode(msg), encoding=JSON)
+            self.session.put(key, data, encoding=JSON, attachment=att)
         except zenoh.ZError as exc:
             raise Unavailable(f"report: {exc}") from None
 
@@ -275,6 +286,7 @@ class PlannerClient:
                 lambda p, a: querier.get(payload=p, encoding=JSON, attachment=a),
                 self.verify,
                 str(querier.key_expr),
+                self.sign,
             )
             data = _get(getter, encode(msg), f"{what} for {self.agent!r}", self.timeout, self.grace, **checks)
         return _expect(data, ANSWER_DECODER, tp, what)
@@ -334,14 +346,19 @@ def _signed(
     get: Callable[[bytes | None, bytes | None], Any],
     verify: ReplyVerifier | None,
     key: str,
+    sign: RequestSigner | None = None,
 ) -> tuple[Callable[[bytes | None], Any], dict[str, Any]]:
     """A getter and the reply checks (:func:`_get`'s keywords) for one get on ``key``: with
     ``verify``, a fresh nonce goes with the query and a reply, successful or error, is accepted
-    only if signed over it (module doc)."""
-    if verify is None:
-        return (lambda p: get(p, None)), {}
+    only if signed over it; with ``sign``, the nonce and the agent's signature (module doc)."""
     nonce = new_nonce()
-    return (lambda p: get(p, nonce)), {
+
+    def getter(p: bytes | None) -> Any:
+        return get(p, nonce if sign is None else sign.attachment(key, nonce, p or b""))
+
+    if verify is None:
+        return (getter if sign is not None else (lambda p: get(p, None))), {}
+    return getter, {
         "accept": lambda sample: verify.sample(sample, nonce),
         "accept_err": lambda data: verify.error(key, nonce, data),
     }

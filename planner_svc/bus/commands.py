@@ -54,6 +54,7 @@ from types import FrameType
 import zenoh
 
 from planner_svc import __version__, _jit
+from planner_svc.bus.agentauth import AgentAuthority
 from planner_svc.bus.client import PlannerClient, map_document, status, wait_for_service
 from planner_svc.bus.config import close_session, describe, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
@@ -239,6 +240,13 @@ def serve_parser() -> argparse.ArgumentParser:
         help="sign every reply and publication with this Ed25519 key (security init writes"
         " signing/key.pem; agents verify with signing/public.pem); needs planner-svc[security]",
     )
+    ap.add_argument(
+        "--require-signed",
+        metavar="DIR",
+        help="refuse an agent's request or report not signed by that agent's key (its certificate"
+        " DIR/agent-NAME/cert.pem, issued by DIR/ca.pem: the security init directory; agents sign"
+        " with PlannerClient(sign=...)); needs planner-svc[security]",
+    )
     ap.add_argument("--service-id", help="this replica's id (default: svc-<zenoh id>)")
     ap.add_argument(
         "--replicate",
@@ -393,6 +401,7 @@ def _serve(argv: list[str]) -> int:
         )
     )
     signer = None if args.sign_key is None else ReplySigner.from_file(args.sign_key)
+    authority = None if args.require_signed is None else AgentAuthority(args.require_signed)
     recording = record_dir(args, dict(os.environ))
     record_options(args)
     if recording is not None:
@@ -420,7 +429,7 @@ def _serve(argv: list[str]) -> int:
             replicate=args.replicate,
             limits=limits,
         )
-        svc.signer = signer
+        svc.signer, svc.authority = signer, authority
         try:
             if point is None:
                 rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)

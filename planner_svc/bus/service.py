@@ -145,6 +145,7 @@ from planner_svc.names import escape
 from planner_svc.planning.base import CancelFlag
 from planner_svc.record.format import CANONICAL
 
+from .agentauth import AgentAuthority
 from .keys import DEFAULT_PREFIX, Keys
 from .replica import LOG_PAGE, EventLog, Inbox, ReportBuffer, elect
 from .scheduler import Scheduler
@@ -330,6 +331,7 @@ class PlannerService:
         self._electing_state = threading.Lock()  # role and term changes vs. incoming entries
         self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
         self.signer: ReplySigner | None = None  # signs replies and publications (bus/signing.py)
+        self.authority: AgentAuthority | None = None  # refuses unsigned agent requests (bus/agentauth.py)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -671,6 +673,8 @@ class PlannerService:
             payload = q.payload
             data = None if payload is None else payload.to_bytes()
             self._check_size(data, f"{op} request")
+            if self.authority is not None:
+                self.authority.check(agent, key, q.attachment, data, query=True)
             try:
                 req = (
                     decode(decoder, data, f"{op} request from {agent!r}", self._decode_limits)
@@ -715,6 +719,8 @@ class PlannerService:
         try:
             data = sample.payload.to_bytes()
             self._check_size(data, "report")
+            if self.authority is not None:
+                self.authority.check(agent, key, sample.attachment, data, query=False)
             req = decode(REPORT_DECODER, data, f"report from {agent!r}", self._decode_limits)
         except PlannerError as exc:
             if isinstance(exc, LimitExceeded):

@@ -56,6 +56,8 @@ SIG_MEMBER = b',"sig":"'
 """How a signed error reply's signature is appended to its JSON object (module doc)."""
 _SIG_TAIL = len(SIG_MEMBER) + 128 + len(b'"}')
 EPOCH_BYTES = 8
+REQ_TAG = b"as1:"
+"""Marks an agent's request signature in a query's attachment, after the nonce."""
 _PUB_ID = EPOCH_BYTES + 8
 REPLAY_WINDOW = 1024
 """How far behind the newest publication id of its epoch a late one is still taken once."""
@@ -88,8 +90,14 @@ def _read(path: str | Path, what: str) -> bytes:
 
 
 def query_nonce(attachment: bytes | None) -> bytes:
-    """The nonce a query's attachment carries (empty if none, or if it is too long to be one)."""
-    return attachment if attachment is not None and len(attachment) <= MAX_NONCE else b""
+    """The nonce a query's attachment carries: all of it, or its first :data:`NONCE_BYTES` if
+    a request signature follows (:mod:`planner_svc.bus.agentauth`); empty if none, or if it is
+    too long to be one."""
+    if attachment is None:
+        return b""
+    if attachment[NONCE_BYTES : NONCE_BYTES + len(REQ_TAG)] == REQ_TAG:
+        return attachment[:NONCE_BYTES]
+    return attachment if len(attachment) <= MAX_NONCE else b""
 
 
 def _attachment(query: Any) -> bytes | None:
