@@ -58,8 +58,20 @@ contradicts a trusted witness is struck at once.  Reports with a lifetime (``ttl
 reporter says the door changes) are never struck.  At :data:`DISTRUST_AFTER` strikes a source
 is **distrusted** (said once, :attr:`Merge.flagged`): its remote reports of unknown switches
 are no longer learnt (:attr:`Merge.distrusted`), and any trusted report outweighs it.  Trust is
-per map and does not recover (a new map version starts afresh).  Strikes, claims and weights
-depend only on the order of events: deterministic, and replayed exactly.
+per map (a new map version starts afresh).
+
+**Forgiveness** (trust recovers).  A struck source earns a *credit* when a trusted witness --
+another source, standing at the door -- confirms a status that this source told the fleet
+first (it is the known status's provenance: its report was news, not an echo of what
+everybody knew), once per such claim; :data:`FORGIVE_AFTER` credits remit one strike (said
+once when a distrusted source is trusted again, :attr:`Merge.forgiven`), and a new strike
+cancels the credits earned towards the next remission.  So trust is lost faster than it is
+regained (one contradiction costs what two confirmations win back), a liar cannot farm
+credits by repeating what is known, and an honest agent struck by a door that changed
+regains its voice by being right where others can see.  The table of strikes is bounded
+(:data:`MAX_SOURCES`): beyond it the source with the fewest strikes (the longest-unstruck
+first) is forgotten, with its credits.  Strikes, credits, claims and weights depend only on
+the order of events: deterministic, and replayed exactly.
 
 What it cannot tell: an agent's position is what the engine accepted from the agent itself (a
 declared start, then the routes it was given), not a physical fact.  An authenticated agent
@@ -89,6 +101,10 @@ CONFLICT_POLICIES = ("first", "latest", "witness")
 DISTRUST_AFTER = 2
 """Strikes after which a source is distrusted (policy ``witness``): one contradicted claim may
 be a sensor's slip, two are a pattern."""
+FORGIVE_AFTER = 2
+"""Credits (a struck source's news confirmed by a trusted witness) that remit one strike."""
+MAX_SOURCES = 1024
+"""Sources whose strikes and credits are remembered (policy ``witness``; module doc)."""
 CLAIMS_KEPT = 32
 """Sources whose latest claim on one switch is remembered (policy ``witness``; oldest out)."""
 CONFLICT_LOG = 64
@@ -129,8 +145,8 @@ class Merge:
     """What a merge did: switches learnt and switches whose status changed (index order),
     conflicts (in report order), duplicates, and expiries moved later by a re-observation.
     Policy ``witness`` only: switches forgotten because contested, reports of unknown switches
-    not learnt because their source is distrusted, and the sources distrusted by this merge
-    (``flagged``) with their strike counts (module doc)."""
+    not learnt because their source is distrusted, the sources distrusted by this merge
+    (``flagged``) and those trusted again (``forgiven``) (module doc)."""
 
     learnt: tuple[int, ...]
     conflicts: tuple[Conflict, ...]
@@ -140,6 +156,7 @@ class Merge:
     forgotten: tuple[int, ...] = ()
     distrusted: tuple[int, ...] = ()
     flagged: tuple[str, ...] = ()
+    forgiven: tuple[str, ...] = ()
 
     @property
     def updated(self) -> tuple[int, ...]:
@@ -192,9 +209,12 @@ class SharedKnowledge:
         """Policy ``witness``: per switch, the trusted source that saw (or confirmed) its known
         status directly."""
         self.strikes: dict[str, int] = {}
-        """Policy ``witness``: strikes per source (module doc)."""
-        self.claims: dict[int, dict[str, tuple[bool, bool]]] = {}
-        """Policy ``witness``: per switch, each source's latest claim ``(open, witness)``."""
+        """Policy ``witness``: strikes per source, the most recently struck last (module doc)."""
+        self.credits: dict[str, int] = {}
+        """Policy ``witness``: credits towards the next remission, per struck source."""
+        self.claims: dict[int, dict[str, tuple[bool, bool, bool]]] = {}
+        """Policy ``witness``: per switch, each source's latest claim ``(open, witness,
+        credited)``."""
 
     # ------------------------------------------------------------------ changes
 
@@ -225,6 +245,7 @@ class SharedKnowledge:
         distrusted: list[int] = []
         conflicts: list[Conflict] = []
         struck: list[str] = []
+        forgiven: list[str] = []
         dups = refreshed = 0
         new_version = self.version + 1
         for s, is_open in statuses:
@@ -241,7 +262,7 @@ class SharedKnowledge:
                     if witness_policy:
                         if witness:
                             self.witness_of[s] = source  # a confirmation by a witness
-                        self._claim(s, source, is_open, witness, life, struck)
+                        self._claim(s, source, is_open, witness, life, struck, forgiven)
                     continue
                 if p.source == source and time_ns < p.time_ns and self.policy != "first":
                     outcome = "stale"
@@ -256,7 +277,7 @@ class SharedKnowledge:
                     if outcome == "kept" and life is None and self._witnessed(s):
                         self._strike(source, struck)  # contradicts a trusted witness: struck at once
                     else:
-                        self._claim(s, source, is_open, witness, life, struck)
+                        self._claim(s, source, is_open, witness, life, struck, forgiven)
                 if outcome == "contested":
                     forgotten.append(s)
                     self._forget(s)
@@ -270,7 +291,7 @@ class SharedKnowledge:
             else:
                 learnt.append(s)
                 if witness_policy:
-                    self._claim(s, source, is_open, witness, life, struck)
+                    self._claim(s, source, is_open, witness, life, struck, forgiven)
             self.known |= bit
             self.on = self.on | bit if is_open else self.on & ~bit
             self._set(s, Provenance(source, at, time_ns, new_version, expires))
@@ -293,6 +314,7 @@ class SharedKnowledge:
             tuple(sorted(forgotten)),
             tuple(sorted(distrusted)),
             tuple(struck),
+            tuple(forgiven),
         )
 
     # ------------------------------------------------------------------ policy witness
@@ -322,30 +344,64 @@ class SharedKnowledge:
         return "applied" if direct else "contested"
 
     def _claim(
-        self, s: int, source: str, is_open: bool, witness: bool, life: int | None, struck: list[str]
+        self,
+        s: int,
+        source: str,
+        is_open: bool,
+        witness: bool,
+        life: int | None,
+        struck: list[str],
+        forgiven: list[str],
     ) -> None:
         """Remember ``source``'s claim on ``s`` and, for a trusted witness, strike the claims it
         contradicts (module doc).  A report with a lifetime is neither a claim nor struck."""
         claims = self.claims.setdefault(s, {})
         if life is None:
-            claims.pop(source, None)
-            claims[source] = (is_open, witness)
+            old = claims.pop(source, None)
+            credited = old is not None and old[0] == is_open and old[2]  # (repeating earns nothing)
+            claims[source] = (is_open, witness, credited)
             while len(claims) > CLAIMS_KEPT:
                 del claims[next(iter(claims))]  # (insertion order: the oldest claim)
         if not witness or life is not None:
             return
-        witnesses = sum(1 for o, w in claims.values() if w and o == is_open)
+        witnesses = sum(1 for o, w, _ in claims.values() if w and o == is_open)
+        p = self.provenance.get(s)
         for other in sorted(claims):
-            o, w = claims[other]
-            if other != source and o != is_open and (not w or witnesses >= 2):
+            o, w, c = claims[other]
+            if other == source:
+                continue
+            if o != is_open and (not w or witnesses >= 2):
                 del claims[other]
                 self._strike(other, struck)
+            elif o == is_open and not c and p is not None and p.source == other and other in self.strikes:
+                claims[other] = (o, w, True)  # its news, confirmed by a witness: once
+                self._credit(other, forgiven)
 
     def _strike(self, source: str, struck: list[str]) -> None:
-        n = self.strikes.get(source, 0) + 1
-        self.strikes[source] = n
+        n = self.strikes.pop(source, 0) + 1
+        self.strikes[source] = n  # (re-inserted: the most recently struck last)
+        self.credits.pop(source, None)  # a new strike cancels the credits towards a remission
         if n == DISTRUST_AFTER:
             struck.append(source)
+        while len(self.strikes) > MAX_SOURCES:
+            fewest = min(self.strikes.values())
+            gone = next(src for src, k in self.strikes.items() if k == fewest)
+            del self.strikes[gone]
+            self.credits.pop(gone, None)
+
+    def _credit(self, source: str, forgiven: list[str]) -> None:
+        n = self.credits.get(source, 0) + 1
+        if n < FORGIVE_AFTER:
+            self.credits[source] = n
+            return
+        self.credits.pop(source, None)
+        left = self.strikes[source] - 1
+        if left == DISTRUST_AFTER - 1:
+            forgiven.append(source)
+        if left:
+            self.strikes[source] = left
+        else:
+            del self.strikes[source]
 
     def _forget(self, s: int) -> None:
         bit = 1 << s

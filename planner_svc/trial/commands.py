@@ -27,6 +27,7 @@ import msgspec
 from planner_svc import _jit
 from planner_svc.cliutil import Parser, output_dir, positive_int, require, run
 from planner_svc.errors import InvalidRequest
+from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.ugraph import UGraph
@@ -58,7 +59,10 @@ def trial_parser() -> argparse.ArgumentParser:
         help="kill the leading replica at this turn (shared run)",
     )
     ap.add_argument(
-        "--policy", choices=("first", "latest", "witness"), default="first", help="conflict policy"
+        "--policy",
+        choices=("first", "latest", "witness"),
+        default=EngineConfig().conflict_policy,
+        help="conflict policy (default: witness, as serve's)",
     )
     ap.add_argument("--workers", type=int, default=2, help="planning workers per replica")
     ap.add_argument("--no-record", action="store_true", help="do not record to MCAP")

@@ -67,7 +67,7 @@ class TrialOptions:
     record: Path | None = None
     kill_leader_at: int | None = None
     workers: int = 2
-    policy: str = "first"
+    policy: str = EngineConfig().conflict_policy  # (witness: serve's default)
     prefix: str | None = None
     timeout: float = 10.0
 

@@ -34,7 +34,11 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--map", action="append", default=[], metavar="ID=PATH", help="load a map (repeatable)")
     ap.add_argument("--record", metavar="DIR", help="record to MCAP files in DIR")
     ap.add_argument("--workers", type=int, default=2, help="planning worker threads")
-    ap.add_argument("--policy", default="first", help="conflict policy: first, latest or witness")
+    ap.add_argument(
+        "--policy",
+        default=EngineConfig().conflict_policy,
+        help="conflict policy: first, latest or witness (default: witness, as serve's)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="the trial's seed (recorded)")
     return ap
 

@@ -253,3 +253,93 @@ def test_claims_per_switch_are_bounded_and_the_oldest_go_first() -> None:
     for t, src in enumerate(sources):
         k.merge([(LAB_DOOR, True)], src, -1, t)
     assert list(k.claims[LAB_DOOR]) == sources[-CLAIMS_KEPT:]
+
+
+# --- limits: the strikes table is bounded; trust recovers ------------------------------------
+
+STORAGE_DOOR, YARD_GATE = 1, 2
+
+
+def _struck_at_once(k: SharedKnowledge, source: str, t: int) -> None:
+    """``source`` contradicts the witnessed open lab door from afar: one strike at once."""
+    k.merge([(LAB_DOOR, False)], source, -1, t)
+
+
+def test_the_strikes_table_is_bounded_and_the_least_struck_oldest_go_first() -> None:
+    from planner_svc.fleet.knowledge import MAX_SOURCES
+
+    k = SharedKnowledge(OFFICE, "witness")
+    k.merge([(LAB_DOOR, True)], "w", HALL_E, 0, direct=True)
+    bad = [f"bad{i}" for i in range(10)]
+    for i, src in enumerate(bad * DISTRUST_AFTER):
+        _struck_at_once(k, src, 1 + i)
+    once = [f"s{i:04d}" for i in range(MAX_SOURCES + 50)]
+    for i, src in enumerate(once):
+        _struck_at_once(k, src, 100 + i)
+        assert len(k.strikes) <= MAX_SOURCES
+    # expected from the rule alone: the distrusted stay; of the once-struck, the newest fill the rest
+    assert set(k.strikes) == set(bad) | set(once[-(MAX_SOURCES - len(bad)) :])
+    assert k.distrusted_sources() == tuple(sorted(bad))
+    assert k.trusted("w") and k.trusted(once[0])  # forgotten: a clean slate (the price of the bound)
+
+
+def test_a_distrusted_source_whose_news_witnesses_confirm_is_trusted_again() -> None:
+    k = SharedKnowledge(OFFICE, "witness")
+    k.merge([(LAB_DOOR, True)], "w", HALL_E, 0, direct=True)
+    for t in (1, 2):
+        _struck_at_once(k, "x", t)
+    assert not k.trusted("x")
+    # x, standing at the storage door, is the first to tell the fleet it is open; h1 confirms
+    k.merge([(STORAGE_DOOR, True)], "x", LAB, 3, direct=True)
+    m = k.merge([(STORAGE_DOOR, True)], "h1", LAB, 4, direct=True)
+    assert k.strikes["x"] == DISTRUST_AFTER and k.credits["x"] == 1 and m.forgiven == ()
+    # the same news confirmed again, or repeated by x and confirmed, earns nothing more
+    k.merge([(STORAGE_DOOR, True)], "h2", LAB, 5, direct=True)
+    k.merge([(STORAGE_DOOR, True)], "x", LAB, 6, direct=True)
+    k.merge([(STORAGE_DOOR, True)], "h1", LAB, 7, direct=True)
+    assert k.credits["x"] == 1
+    # an echo of what someone else told first earns nothing either
+    k.merge([(YARD_GATE, True)], "h1", OFFICE.vertex("lobby"), 8, direct=True)
+    k.merge([(YARD_GATE, True)], "x", OFFICE.vertex("lobby"), 9, direct=True)
+    k.merge([(YARD_GATE, True)], "h2", OFFICE.vertex("lobby"), 10, direct=True)
+    assert k.credits["x"] == 1
+    # the second piece of news confirmed: one strike remitted, x is trusted again (said once)
+    k.merge([(3, True)], "x", OFFICE.vertex("yard"), 11, direct=True)
+    m = k.merge([(3, True)], "h2", OFFICE.vertex("yard"), 12, direct=True)
+    assert m.forgiven == ("x",) and k.strikes["x"] == DISTRUST_AFTER - 1 and k.trusted("x")
+    assert "x" not in k.credits
+
+
+def test_a_new_strike_cancels_the_credits_towards_a_remission() -> None:
+    k = SharedKnowledge(OFFICE, "witness")
+    k.merge([(LAB_DOOR, True)], "w", HALL_E, 0, direct=True)
+    _struck_at_once(k, "x", 1)
+    k.merge([(STORAGE_DOOR, True)], "x", LAB, 2, direct=True)
+    k.merge([(STORAGE_DOOR, True)], "h1", LAB, 3, direct=True)
+    assert k.credits["x"] == 1
+    _struck_at_once(k, "x", 4)
+    assert k.strikes["x"] == 2 and "x" not in k.credits and not k.trusted("x")
+
+
+def test_a_liar_that_keeps_lying_never_recovers() -> None:
+    """Lies are never confirmed, so they earn no credit: strikes only grow."""
+    k = SharedKnowledge(OFFICE, "witness")
+    k.merge([(LAB_DOOR, True)], "w", HALL_E, 0, direct=True)
+    for t in range(1, 20):
+        _struck_at_once(k, "liar", t)
+        k.merge([(LAB_DOOR, True)], f"h{t}", HALL_E, 100 + t, direct=True)
+    assert k.strikes["liar"] == 19 and "liar" not in k.credits
+
+
+def test_trial_defaults_to_serves_policy() -> None:
+    from planner_svc.bus.commands import serve_parser
+    from planner_svc.trial import replica
+    from planner_svc.trial.commands import trial_parser
+    from planner_svc.trial.harness import TrialOptions
+
+    serve_default = serve_parser().parse_args([]).conflict_policy
+    assert serve_default == "witness"
+    assert TrialOptions().policy == serve_default
+    assert trial_parser().parse_args([]).policy == serve_default
+    argv = ["--connect", "tcp/127.0.0.1:1", "--prefix", "p", "--id", "r"]
+    assert replica.parser().parse_args(argv).policy == serve_default
