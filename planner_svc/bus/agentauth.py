@@ -25,7 +25,8 @@ the nonce.  The service takes each ``(epoch, sequence)`` of an agent once
 (:class:`~planner_svc.bus.signing.ReplayGuard`): a captured request sent again is refused.
 
 Limits: a request replayed from an epoch the service never heard of or has forgotten (16 per
-agent; 4096 agents) is taken once, as is one after a service restart.  The certificate's
+agent; 4096 agents) is taken once, as is one after a service restart or a failover (each
+replica keeps its own memory of request ids, and followers do not see the queries).  The certificate's
 validity dates are not checked here (no clock: mutual TLS checks them at connect).
 Revocation is removing ``DIR/agent-X/`` and restarting the service (keys are cached).
 Needs the ``cryptography`` package.
