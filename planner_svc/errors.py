@@ -28,7 +28,7 @@
      +-- StaleTerm                    "stale_term": a replication entry from a deposed leader
      +-- RefusedEntry                 "refused_entry": a replication entry no real leader sent
      +-- RequestTimeout               "timeout": no answer within the caller's timeout
-     +-- Unauthenticated              "unauthenticated": answers not signed by the trusted service
+     +-- Unauthenticated              "unauthenticated": not signed by the trusted service or agent
      +-- MissingExtra                 "missing_extra": an optional dependency is not installed
      +-- InternalError                "internal": a bug in planner-svc
      +-- ServiceError                 an error reply the client received (any code)
@@ -268,7 +268,9 @@ class RequestTimeout(PlannerError):
 
 class Unauthenticated(PlannerError):
     """Answers came, but none signed by the service this client trusts (a forger answered, or
-    the service does not sign: ``serve --sign-key``); nothing was accepted."""
+    the service does not sign: ``serve --sign-key``); nothing was accepted.  From a service run
+    with ``serve --require-signed``: the request was not signed by the agent its key names, or
+    was sent before (:mod:`planner_svc.bus.agentauth`)."""
 
     code = "unauthenticated"
 
