@@ -27,7 +27,10 @@ and the others pay almost nothing; 0: every 1024 events),
 the engine is rebuilt by replaying the recording (refused, exit 2, if it is damaged, too new,
 written by a live process, or recorded with another engine configuration than the flags give),
 recording continues the same run in a new segment, and planning jobs that never finished are
-started again.  With no recording in ``DIR`` yet it starts a new run (a first start).
+started again.  With no recording in ``DIR`` yet it starts a new run (a first start).  With
+``--replicate`` each replica resumes from its own recording, which is its replicated log: it
+serves that log to the others again, the elected leader first fetches what another holds beyond
+its own, and restarts the unfinished jobs (:mod:`planner_svc.bus.replication`).
 
 Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
 """
@@ -35,12 +38,10 @@ Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
 from __future__ import annotations
 
 import argparse
-import itertools
 import logging
 import math
 import os
 import random
-import signal
 import socket
 import sys
 import threading
@@ -49,7 +50,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from types import FrameType
 
 import zenoh
 
@@ -60,6 +60,8 @@ from planner_svc.bus.config import close_session, describe, make_config, open_se
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.bus.signing import ReplySigner, ReplyVerifier
+from planner_svc.bus.wiring import Serving, serve_until, stop_on_signals
+from planner_svc.bus.workers import default_workers, serving_process
 from planner_svc.cliutil import Parser, UsageError, output_dir, run
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
@@ -213,7 +215,12 @@ def serve_parser() -> argparse.ArgumentParser:
     ap.add_argument("--map", action="append", default=[], metavar="[ID=]PATH", help="load a map (repeatable)")
     add_import_arguments(ap)
     ap.add_argument("--no-examples", action="store_true", help="do not load the bundled example maps")
-    ap.add_argument("--workers", type=int, default=2, help="planning worker threads (default 2)")
+    ap.add_argument(
+        "--workers",
+        type=int,
+        default=default_workers(),
+        help=f"planning worker threads (default: the cores but one, here {default_workers()})",
+    )
     ap.add_argument("--planner", default="exact", help="default planner spec for tasks that name none")
     ap.add_argument("--budget", type=int, default=EngineConfig().default_budget, help="default work budget")
     ap.add_argument(
@@ -326,15 +333,14 @@ def _limits(args: argparse.Namespace) -> ServiceLimits:
 
 def _resume(directory: str | None, args: argparse.Namespace, config: EngineConfig) -> ResumePoint | None:
     """The state recorded in ``directory`` (``None``: nothing recorded yet); raises
-    :class:`PlannerError` (``--resume`` without a recording directory, with ``--replicate``,
-    or with another configuration than the recorded one; a recording that cannot be resumed)."""
+    :class:`PlannerError` (``--resume`` without a recording directory, or with another
+    configuration than the recorded one; a recording that cannot be resumed).  With
+    ``--replicate`` the point keeps every event: a replica's recording is its log."""
     if directory is None:
         raise InvalidRequest("--resume needs a recording: --record DIR (or $PLANNER_SVC_RECORD)")
-    if args.replicate:
-        raise InvalidRequest("--resume is for an unreplicated service (a replica catches up from the leader)")
     if not has_recording(directory):
         return None
-    point = resume(directory)
+    point = resume(directory, keep_events=args.replicate)  # (a replica serves its log again)
     if point.run.config_json != canonical_config(config).decode():
         raise InvalidRequest(
             f"--resume: {directory} was recorded with the engine configuration {point.run.config_json};"
@@ -354,9 +360,8 @@ def _continue(svc: PlannerService, rec: Recorder | None, point: ResumePoint) -> 
             maps=point.maps,
             scene=point.scene,
         )
-    # request ids go on after the recorded ones (a pending request's id is never reused)
-    svc._rid = itertools.count(point.max_rid + 1)  # (private: no public setter yet)
-    svc._max_rid = point.max_rid
+    svc.continue_after(point.max_rid)  # request ids go on after the recorded ones
+    svc.replication.restore(point.log)  # (a replica's recording is its log: empty unless --replicate)
 
 
 def load_maps(
@@ -381,13 +386,9 @@ def _serve(argv: list[str]) -> int:
     )
     for h in logging.getLogger().handlers:  # no raw control or bidi characters in the log
         h.setFormatter(EscapingFormatter("%(levelname)s %(message)s"))
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
+    serving_process()  # (bus/workers.py: the GIL's switch interval)
     limits = _limits(args)
     maps = load_maps(args.map, not args.no_examples, args)
     cfg = make_config(mode=args.mode, listen=args.listen, connect=args.connect, config_file=args.config)
@@ -413,23 +414,11 @@ def _serve(argv: list[str]) -> int:
         for note in point.notes:
             print(f"  note: {note}", flush=True)
     _jit.ensure_compiled(_jit.groups_for(args.planner))  # before the first request, not during it
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
+    stop = threading.Event()
+    stop_on_signals(stop)
     sys.setswitchinterval(0.001)  # answer quickly even while a pure-Python plan runs
-    session = open_session(cfg)
-    rec = None
-    try:
-        svc = PlannerService(
-            session,
-            engine,
-            prefix=args.prefix,
-            workers=args.workers,
-            service_id=args.service_id,
-            replicate=args.replicate,
-            limits=limits,
-        )
-        svc.signer, svc.authority = signer, authority
+
+    def recorder(svc: PlannerService) -> Recorder | None:
         try:
             if point is None:
                 rec = make_recorder(recording, args, engine.config, service_id=svc.service_id)
@@ -445,31 +434,38 @@ def _serve(argv: list[str]) -> int:
                 _continue(svc, rec, point)
         except OSError as exc:
             raise OSError(f"cannot record into {recording}: {exc}") from None
-        svc.recorder = rec  # (before start: no event has been applied yet)
         if rec is not None:
             print(rec.describe(), flush=True)
-        try:
-            if not args.replicate:
-                for map_id, spec in maps:  # before start: the first answer already knows every map
-                    print(svc.load_map(map_id, spec), flush=True)
-            svc.start()
-            if point is not None and point.pending_jobs:  # announced, never finished: run them again
-                svc._start_jobs([engine.job(j) for j in point.pending_jobs])
-            if args.replicate:  # after joining: a follower keeps them for when it leads
-                for map_id, spec in maps:
-                    print(svc.load_map(map_id, spec), flush=True)
-            role = f", replica ({svc.role})" if args.replicate else ""
-            print(
-                f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id}{role},"
-                f" {describe(cfg)}",
-                flush=True,
-            )
-            while not stop.wait(0.2):
-                pass
-            print("planner-svc stopping", flush=True)
-        finally:
-            svc.close()
-            _close_recorder(rec)
+        return rec
+
+    def resume_jobs(svc: PlannerService) -> None:
+        if point is not None and point.pending_jobs and not args.replicate:  # (a leader runs them)
+            svc._start_jobs([engine.job(j) for j in point.pending_jobs])
+
+    def serving_line(svc: PlannerService) -> None:
+        role = f", replica ({svc.role})" if args.replicate else ""
+        print(
+            f"planner-svc {__version__} serving: prefix {args.prefix!r}, service {svc.service_id}{role},"
+            f" {describe(cfg)}",
+            flush=True,
+        )
+
+    serving = Serving(
+        engine, args.prefix, args.workers, args.service_id, args.replicate, limits, signer, maps, authority
+    )
+    session = open_session(cfg)
+    try:
+        serve_until(
+            session,
+            serving,
+            stop,
+            recorder=recorder,
+            close_recorder=_close_recorder,
+            after_start=resume_jobs,
+            on_serving=serving_line,
+            on_stopping=lambda svc: print("planner-svc stopping", flush=True),
+            say=lambda message: print(message, flush=True),
+        )
     finally:
         close_session(session)
     print("planner-svc stopped cleanly", flush=True)

@@ -139,10 +139,20 @@ class ReplySigner:
         """This signer's publication epoch (module doc)."""
         self._seq = 0
         self._seq_lock = threading.Lock()
+        self._verifier: ReplyVerifier | None = None
 
     @classmethod
     def from_file(cls, path: str | Path) -> ReplySigner:
         return cls(_read(path, "signing key"))
+
+    def verifier(self) -> ReplyVerifier:
+        """The verifier of this key's signatures (replicas, which share the key, check each
+        other's replication traffic with it: :mod:`planner_svc.bus.replication`)."""
+        if self._verifier is None:
+            ser = _serialization()
+            pem = self._key.public_key().public_bytes(ser.Encoding.PEM, ser.PublicFormat.SubjectPublicKeyInfo)
+            self._verifier = ReplyVerifier(pem)
+        return self._verifier
 
     def reply(self, key: str, nonce: bytes | None, payload: bytes) -> bytes:
         """The attachment of a reply on ``key`` to a query whose attachment was ``nonce``."""
