@@ -105,6 +105,7 @@ from planner_svc.planning.base import CancelFlag
 from planner_svc.record.format import CANONICAL
 from planner_svc.record.sink import EventSink, PlainRecorder, as_sink
 
+from .agentauth import AgentAuthority
 from .keys import DEFAULT_PREFIX, Keys
 from .outbox import Outbox
 from .reads import Reads
@@ -235,6 +236,7 @@ class PlannerService:
         self._closing = threading.Lock()
         self._declaring = threading.Lock()  # the agents' entities: declared by one, undeclared by close()
         self.signer: ReplySigner | None = None  # signs replies, publications, replica traffic
+        self.authority: AgentAuthority | None = None  # refuses unsigned agent requests (bus/agentauth.py)
         self.replication = Replication(self, replica_timeout=replica_timeout, join_timeout=join_timeout)
         self.rkeys = self.replication.rkeys
         self.reads = Reads(self)
@@ -577,7 +579,8 @@ class PlannerService:
             if data is None:
                 data = encode(answer)
             if isinstance(answer, ErrorReply):
-                q.reply_err(data, encoding=JSON)
+                signed = data if self.signer is None else self.signer.error_for_query(q, data)
+                q.reply_err(signed, encoding=JSON)
             else:
                 att = None if self.signer is None else self.signer.for_query(q, key, data)
                 q.reply(key, data, encoding=JSON, attachment=att)
@@ -618,6 +621,8 @@ class PlannerService:
             payload = q.payload
             data = None if payload is None else payload.to_bytes()
             self._check_size(data, f"{op} request")
+            if self.authority is not None:
+                self.authority.check(agent, key, q.attachment, data, query=True)
             try:
                 req = (
                     decode(decoder, data, f"{op} request from {agent!r}", self._decode_limits)
@@ -662,6 +667,8 @@ class PlannerService:
         try:
             data = sample.payload.to_bytes()
             self._check_size(data, "report")
+            if self.authority is not None:
+                self.authority.check(agent, key, sample.attachment, data, query=False)
             req = decode(REPORT_DECODER, data, f"report from {agent!r}", self._decode_limits)
         except PlannerError as exc:
             if isinstance(exc, LimitExceeded):

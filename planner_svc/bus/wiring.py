@@ -20,6 +20,7 @@ from planner_svc.fleet.engine import Engine
 from planner_svc.model.spec import MapSpec
 from planner_svc.record.writer import Recorder
 
+from .agentauth import AgentAuthority
 from .keys import DEFAULT_PREFIX
 from .service import PlannerService, ServiceLimits
 from .signing import ReplySigner
@@ -43,6 +44,7 @@ class Serving:
     limits: ServiceLimits | None = None
     signer: ReplySigner | None = None
     maps: Sequence[tuple[str, MapSpec]] = ()
+    authority: AgentAuthority | None = None  # serve --require-signed (bus/agentauth.py)
 
 
 def stop_on_signals(stop: threading.Event) -> None:
@@ -87,7 +89,7 @@ def serve_until(
         replicate=serving.replicate,
         limits=serving.limits,
     )
-    svc.signer = serving.signer
+    svc.signer, svc.authority = serving.signer, serving.authority
     rec = None if recorder is None else recorder(svc)
     svc.recorder = rec  # (before start: no event has been applied yet)
     try:
