@@ -30,7 +30,6 @@ import os
 import random
 import re
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
@@ -42,7 +41,7 @@ from typing import Any
 
 import zenoh
 
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.client import PlannerClient, wait_for_service
 from planner_svc.fleet.driver import SyncDriver
 from planner_svc.fleet.sim import World, sample_world, walk, worlds
@@ -57,12 +56,6 @@ ROOT = Path(__file__).resolve().parents[1]
 OFFICE = ROOT / "planner_svc" / "examples" / "office.json"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def pct(xs: list[float], q: float) -> float:
     s = sorted(xs)
     return s[min(len(s) - 1, int(q * len(s)))]
@@ -73,7 +66,7 @@ def pct(xs: list[float], q: float) -> float:
 
 def _serve(port: int, prefix: str, record: list[str]) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--listen", f"tcp/127.0.0.1:{port}",
+        [sys.executable, "-m", "planner_svc.cli", "serve", "--listen", f"tcp/127.0.0.1:{port}",
          "--prefix", prefix, *(record or ["--no-record"])],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,

@@ -3,7 +3,7 @@
 Maps: the ``tests.randmaps`` cases (seeds ``0..N-1``, default 400) on which an agent can strand
 itself (``tests.reference.trap_free`` False).  Every planner plans each map under both
 objectives, and its policy is evaluated exactly, world by world (``tests.reference``).  The
-reference is the brute force of ``tests/unit/test_planner_contract_oneway.py`` (best P(success)
+reference is the brute force of ``tests/unit/planning/test_planner_contract_oneway.py`` (best P(success)
 over single-edge policies that may stop anywhere).
 
 Columns, per planner and objective (one run, side by side): mean realised P(success); the mean
@@ -31,7 +31,7 @@ from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import get_planner
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy, trap_free
-from tests.unit.test_planner_contract_oneway import best_safe_value
+from tests.unit.planning.test_planner_contract_oneway import best_safe_value
 
 PLANNERS: dict[str, tuple[str, dict[str, Any]]] = {
     "optimistic": ("optimistic", {"samples": 16, "plan_samples": 4000}),

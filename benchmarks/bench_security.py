@@ -18,7 +18,6 @@ ratio of the medians.
 from __future__ import annotations
 
 import argparse
-import socket
 import statistics
 import sys
 import tempfile
@@ -28,20 +27,14 @@ from pathlib import Path
 
 import zenoh
 
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.bus.service import PlannerService
+from planner_svc.cli.security import security_main
 from planner_svc.client import PlannerClient, status, wait_for_service
 from planner_svc.model import load_map
-from planner_svc.security.cli import security_main
 
 OFFICE = load_map(Path(__file__).resolve().parents[1] / "planner_svc" / "examples" / "office.json")
 PREFIX = "bench/planner"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Deployment:

@@ -31,7 +31,6 @@ import json
 import os
 import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -42,7 +41,7 @@ from typing import Any
 
 import zenoh
 
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient, status, wait_for_service
 from planner_svc.errors import PlannerError
@@ -54,12 +53,6 @@ ROOT = Path(__file__).resolve().parents[1]
 OFFICE = ROOT / "planner_svc" / "examples" / "office.json"
 PREFIX = "bench/planner"
 BARE_PAYLOAD = b"x" * 330  # about the size of an encoded Action
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 # --------------------------------------------------------------------------- child: the service

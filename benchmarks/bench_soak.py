@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import random
-import socket
 import statistics
 import subprocess
 import sys
@@ -47,7 +46,7 @@ from typing import Any
 import msgspec
 import zenoh
 
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.client import PlannerClient, status, wait_for_service
 from planner_svc.errors import PlannerError
 from planner_svc.messages import AssignTask, SwitchReport, encode
@@ -66,12 +65,6 @@ ALLOWED = frozenset(
     }
 )
 """Error codes a flood may provoke: typed refusals of bad or superseded requests."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def hard_ctp_map(path: Path, seed: int = 3) -> list[str]:
@@ -337,7 +330,7 @@ def soak(args: argparse.Namespace) -> SoakResult:
     hard = work / "hard.graph"
     hard_ctp_map(hard)
     args.endpoint = ep
-    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--mode", "client", "--connect", ep]
+    cmd = [sys.executable, "-m", "planner_svc.cli", "serve", "--mode", "client", "--connect", ep]
     cmd += ["--prefix", PREFIX, "--workers", str(args.workers), "--map", f"hard={hard}", "--no-record"]
     cmd += list(args.serve_arg)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

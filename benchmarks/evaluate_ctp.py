@@ -26,7 +26,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from planner_svc.evaluate_cmd import evaluate_main
+from planner_svc.cli.evaluate import evaluate_main
 
 ROOT = Path(__file__).resolve().parents[1]
 CTP = Path(os.environ.get("PLANNER_SVC_CTP_DIR", ROOT.parent / "shared" / "benchmarks" / "ctp"))

@@ -36,7 +36,6 @@ import os
 import random
 import shutil
 import signal
-import socket
 import statistics
 import struct
 import subprocess
@@ -52,7 +51,7 @@ import msgspec
 import zenoh
 from bench_record import alternate  # (this folder: the same walks)
 
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient, wait_for_service
 from planner_svc.fleet.sim import sample_world
@@ -64,12 +63,6 @@ from planner_svc.record.format import CANONICAL
 ROOT = Path(__file__).resolve().parents[1]
 OFFICE = ROOT / "planner_svc" / "examples" / "office.json"
 PREFIX = "probe/planner"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 Answers = Sequence[bytes | None] | None

@@ -2,6 +2,6 @@
 
 import sys
 
-from planner_svc.cli import main
+from planner_svc.cli.app import main
 
 sys.exit(main())

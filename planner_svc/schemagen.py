@@ -2,16 +2,14 @@
 
 The schemas are in the form Foxglove accepts (:mod:`planner_svc.schemaform`).  The registry
 :data:`SCHEMAS` names every generated file: ``schemas/NAME.schema.json``.
-``python -m planner_svc.schemagen`` writes them;
+``python -m planner_svc.cli.schemas`` writes them (:mod:`planner_svc.cli.schemas`);
 ``--check`` only compares and exits 1 if a file is missing or stale.  Output is byte-stable
 (sorted keys, two-space indent, ASCII, a trailing newline).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -69,27 +67,6 @@ def stale(directory: str | Path = DEFAULT_DIR) -> list[Path]:
         if not path.is_file() or path.read_bytes() != render(tp).encode("ascii"):
             out.append(path)
     return out
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m planner_svc.schemagen", description="generate schemas/*.json"
-    )
-    ap.add_argument("--check", action="store_true", help="only check that the files are up to date")
-    ap.add_argument("--dir", default=str(DEFAULT_DIR), help=f"output directory (default {DEFAULT_DIR})")
-    args = ap.parse_args(argv)
-    if args.check:
-        bad = stale(args.dir)
-        for p in bad:
-            print(f"out of date: {p} (run python -m planner_svc.schemagen)", file=sys.stderr)
-        return 1 if bad else 0
-    for p in write_all(args.dir):
-        print(f"wrote {p}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 __all__ = [

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from planner_svc import __version__, _jit
-from planner_svc.cliutil import Parser, UsageError, output_file, run
+from planner_svc.cli.common import Parser, UsageError, output_file, run
 from planner_svc.errors import InvalidRequest
 
 from .progress import ProgressBar

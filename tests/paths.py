@@ -17,6 +17,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CTP_ENV = "PLANNER_SVC_CTP_DIR"
 EXAMPLES = ROOT / "planner_svc" / "examples"
+DATA = ROOT / "tests" / "data"
+MAPS = DATA / "maps"
+RECORDINGS = DATA / "recordings"
 
 
 def _ctp_dir() -> Path:

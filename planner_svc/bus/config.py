@@ -11,6 +11,7 @@ Without a config file, :func:`make_config` builds one that
 With a config file (``config_file``, else the ``ZENOH_CONFIG`` environment variable) the file
 is used as written; ``mode``, ``listen`` and ``connect`` given explicitly still override it.
 Zenoh's exceptions become :class:`~planner_svc.errors.BusConfigError` here.
+:func:`free_port` is a free loopback TCP port (for a router or listener of a test, trial or demo).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import socket
 from collections.abc import Mapping, Sequence
 from typing import Any, cast
 
@@ -105,3 +107,11 @@ def describe(c: zenoh.Config) -> str:
             return None
 
     return f"mode {get('mode')}, listen {get('listen/endpoints')}, connect {get('connect/endpoints')}"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (the OS picks it; another process may
+    still take it before it is listened on)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

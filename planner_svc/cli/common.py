@@ -9,6 +9,7 @@
   folder (made if missing) before any work starts, so that a long run never ends in a
   traceback and lost results.
 - :func:`require`: an optional dependency (``pip install 'planner-svc[plot]'``), checked up front.
+- :func:`example_path`: a bundled example map by name (``office``, ``figure2``).
 
 Exit codes: 0 success, 1 a check found differences (replay), 2 bad input or an environment
 that cannot be used, 3 budget exceeded (``plan``), 70 a bug in planner-svc (``internal``),
@@ -129,6 +130,13 @@ def require(module: str, extra: str, why: str) -> None:
 
     if find_spec(module) is None:
         raise MissingExtra(f"{why} needs {module}: pip install 'planner-svc[{extra}]'")
+
+
+def example_path(name: str) -> Path:
+    """Path of a bundled example map (``planner_svc/examples/NAME.json``; it may not exist)."""
+    from importlib import resources
+
+    return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
 
 
 def _say(stream: IO[str], line: str) -> None:

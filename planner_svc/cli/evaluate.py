@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from planner_svc import _jit
-from planner_svc.cliutil import Parser, UsageError, output_file, positive_int, run
+from planner_svc.cli.common import Parser, UsageError, output_file, positive_int, run
 from planner_svc.evaluate import (
     DISTRIBUTIONS,
     _json_default,

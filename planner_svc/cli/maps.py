@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from planner_svc.cliutil import Parser, output_file, run
+from planner_svc.cli.common import Parser, output_file, run
 from planner_svc.errors import InvalidRequest, Problem
 from planner_svc.model.importopts import import_options_help, parse_assignments
 from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits

@@ -1,10 +1,9 @@
-"""``planner-svc``: the command line (an adapter: it reads files, the clock and the terminal).
+"""``planner-svc plan``, ``validate`` and ``warmup``: a map file in, a conditional plan out.
 
-Each subcommand has its own parser, built only when that subcommand runs, and heavy modules
-(numba, numpy, networkx, zenoh) are imported only by the subcommands that use them: ``--help``
-and ``--version`` import nothing but this module.  Every subcommand runs under
-:func:`planner_svc.cliutil.run`, the one place that turns errors into ``error [code]: message``
-and exit codes.
+:func:`plan_report` is the ``plan`` command's work as a function (the ``--json`` object), also
+used by the start-up tests.  A small map is planned by the exact planner's Python twin before
+numba is even imported (:data:`QUICK_EXPANSIONS`); heavy modules are imported inside the
+functions, so that ``planner-svc --help`` does not pay for them.
 """
 
 from __future__ import annotations
@@ -17,55 +16,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from planner_svc import __version__
-from planner_svc.cliutil import Parser, UsageError, positive_int, run
+from planner_svc.cli.common import Parser, UsageError, positive_int
 
 if TYPE_CHECKING:
     from planner_svc.model.ugraph import UGraph
-
-DESCRIPTION = """\
-Optimal navigation plans on maps where some connections may be closed (U-graphs): a conditional
-plan with its expected cost and probability of success, and a planning service on Eclipse Zenoh
-for robot fleets that share what they discover.
-
-  try:           planner-svc plan MAP --from A --to B
-                 planner-svc demo
-  on a command:  planner-svc COMMAND --help
-"""
-
-EPILOG = """\
-exit codes: 0 success, 2 bad input (error [code]: message on stderr), 3 planning budget exceeded"""
 
 DEFAULT_PLAN_BUDGET = 2_000_000
 """``plan``'s default work budget (configurations expanded): about 10 s and 1 GB at most on the
 public 10-vertex CTP instances, all of which it solves."""
 
-# name -> one-line help, in the order --help lists them
-COMMANDS: dict[str, str] = {
-    "plan": "plan a task on a map file and print the conditional plan",
-    "validate": "check a map file and report every problem, with where it is",
-    "demo": "the service and three simulated agents on the bundled office map",
-    "serve": "run the planning service on zenoh",
-    "evaluate": "run planners over sampled worlds and compare their costs",
-    "trial": "a field trial: simulated agents on a live service, with and without sharing",
-    "voi": "how much each unknown connection is worth knowing, for the fleet",
-    "draw": "draw a map (and with --from/--to its conditional plan) as a PNG or SVG picture",
-    "export": "write a map for Nav2, Open-RMF or GeoJSON",
-    "security": "certificates and zenoh configs with mutual TLS and access control (init, add-agent)",
-    "warmup": "compile the planner's kernels now (once per install; later runs load them)",
-}
-
-
-def example_path(name: str) -> Path:
-    """Path of a bundled example map (``planner_svc/examples/NAME.json``)."""
-    from importlib import resources
-
-    return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
-
 
 def _load(path: str, fmt: str | None, args: argparse.Namespace | None = None) -> UGraph:
     if args is not None:
-        from planner_svc.maptools import load_with_options
+        from planner_svc.cli.maps import load_with_options
 
         return load_with_options(path, fmt, args)  # type: ignore[no-any-return]
     from planner_svc.model.mapfile import load_map, loads_map
@@ -316,7 +279,7 @@ _MAP_HELP = (
 
 
 def plan_parser() -> Parser:
-    from planner_svc.maptools import add_import_arguments
+    from planner_svc.cli.maps import add_import_arguments
     from planner_svc.model.mapfile import FORMATS
     from planner_svc.planning.registry import PLANNERS
 
@@ -375,7 +338,7 @@ def _budget(text: str) -> int:
 
 
 def validate_parser() -> Parser:
-    from planner_svc.maptools import add_import_arguments
+    from planner_svc.cli.maps import add_import_arguments
     from planner_svc.model.mapfile import FORMATS
 
     v = Parser(
@@ -396,90 +359,3 @@ def warmup_parser() -> Parser:
         " wait (the Docker image does this at build time). Cache: $PLANNER_SVC_CACHE_DIR/numba,"
         " else $XDG_CACHE_HOME/planner-svc/numba or ~/.cache/planner-svc/numba.",
     )
-
-
-def draw_parser() -> Parser:
-    from planner_svc.viz import mapdraw
-
-    holder = Parser(prog="planner-svc").add_subparsers(parser_class=Parser)
-    p = mapdraw.add_parser(holder)
-    p.prog = "planner-svc draw"
-    assert isinstance(p, Parser)
-    return p
-
-
-def cmd_draw(args: argparse.Namespace) -> int:
-    from planner_svc.viz import mapdraw
-
-    return mapdraw.run(args)
-
-
-def top_parser() -> Parser:
-    ap = Parser(prog="planner-svc", description=DESCRIPTION, epilog=EPILOG, add_help=True)
-    ap.add_argument("--version", action="version", version=f"planner-svc {__version__}")
-    sub = ap.add_subparsers(dest="command", metavar="COMMAND", title="commands")
-    for name, text in COMMANDS.items():
-        sub.add_parser(name, help=text, add_help=False)
-    return ap
-
-
-def _local(
-    parser: Callable[[], Parser], cmd: Callable[[argparse.Namespace], int]
-) -> Callable[[list[str]], int]:
-    def main(argv: list[str]) -> int:
-        return cmd(parser().parse_args(argv))
-
-    return main
-
-
-def _subcommand(name: str) -> Callable[[list[str]], int]:
-    if name == "plan":
-        return _local(plan_parser, cmd_plan)
-    if name == "validate":
-        return _local(validate_parser, cmd_validate)
-    if name == "warmup":
-        return _local(warmup_parser, cmd_warmup)
-    if name == "draw":
-        return _local(draw_parser, cmd_draw)
-    if name == "export":
-        from planner_svc.maptools import export_main
-
-        return export_main
-    if name == "security":
-        from planner_svc.security.cli import security_main
-
-        return security_main
-    if name in ("demo", "serve"):
-        from planner_svc.bus.commands import demo_main, serve_main
-
-        return demo_main if name == "demo" else serve_main
-    if name == "evaluate":
-        from planner_svc.evaluate_cmd import evaluate_main
-
-        return evaluate_main
-    if name in ("trial", "voi"):
-        from planner_svc.trial import trial_main, voi_main
-
-        return trial_main if name == "trial" else voi_main
-    raise AssertionError(name)  # pragma: no cover - COMMANDS and this list agree (tested)
-
-
-def dispatch(argv: list[str]) -> int:
-    """``planner-svc ARGV``: the subcommand's own parser gets everything after its name."""
-    if not argv or argv[0] not in COMMANDS:
-        ap = top_parser()
-        if not argv:
-            ap.print_help(sys.stderr)
-            raise UsageError("planner-svc: a command is required (see: planner-svc --help)")
-        ap.parse_args(argv[:1])  # --help, --version, or a usage error naming the choices
-        raise UsageError(f"planner-svc: unknown command {argv[0]!r} (see: planner-svc --help)")
-    return _subcommand(argv[0])(argv[1:])
-
-
-def main(argv: list[str] | None = None) -> int:
-    """The ``planner-svc`` console script; returns the exit code."""
-    return run(dispatch, argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

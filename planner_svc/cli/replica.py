@@ -1,4 +1,4 @@
-"""One service replica in its own process: ``python -m planner_svc.trial.replica ...``.
+"""One service replica in its own process: ``python -m planner_svc.cli.replica ...``.
 
 Used by ``planner-svc trial --processes`` and by the tests that kill a replica with SIGKILL.
 It connects as a zenoh client (``--connect``, loopback by default, multicast scouting off),
@@ -18,14 +18,14 @@ from types import FrameType
 
 from planner_svc.bus.config import close_session, make_config, open_session
 from planner_svc.bus.service import PlannerService
-from planner_svc.cliutil import Parser, run
+from planner_svc.cli.common import Parser, run
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.model.mapfile import load_map
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = Parser(prog="python -m planner_svc.trial.replica", description=__doc__)
+    ap = Parser(prog="python -m planner_svc.cli.replica", description=__doc__)
     ap.add_argument(
         "--connect", action="append", required=True, metavar="ENDPOINT", help="the trial's zenoh router"
     )

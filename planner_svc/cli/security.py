@@ -21,12 +21,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
 from planner_svc.bus import signing
-from planner_svc.errors import InvalidRequest, PlannerError
+from planner_svc.cli.common import Parser, run
+from planner_svc.errors import InvalidRequest
 from planner_svc.names import check_id
 from planner_svc.security import configs, pki
 
@@ -145,10 +145,17 @@ def add_agent(args: argparse.Namespace) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="planner-svc security", description=__doc__.split("\n\n")[0])
-    sub = ap.add_subparsers(dest="action", required=True)
-    i = sub.add_parser("init", help="a CA, certificates and zenoh configs (mTLS + access control)")
+def parser() -> Parser:
+    ap = Parser(
+        prog="planner-svc security",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.HelpFormatter,  # its help texts state their defaults themselves
+    )
+    sub = ap.add_subparsers(dest="action", required=True, parser_class=Parser)
+    plain = argparse.HelpFormatter
+    i = sub.add_parser(
+        "init", help="a CA, certificates and zenoh configs (mTLS + access control)", formatter_class=plain
+    )
     i.add_argument("--agents", default="", help="comma-separated agent ids")
     i.add_argument("--replicas", default="svc-1", help="comma-separated service replica ids (default svc-1)")
     i.add_argument("--out", required=True, help="output directory")
@@ -173,7 +180,9 @@ def parser() -> argparse.ArgumentParser:
     )
     i.add_argument("--force", action="store_true", help="replace an existing deployment in DIR")
     i.set_defaults(func=init)
-    a = sub.add_parser("add-agent", help="a certificate, config and access rules for one more agent")
+    a = sub.add_parser(
+        "add-agent", help="a certificate, config and access rules for one more agent", formatter_class=plain
+    )
     a.add_argument("name")
     a.add_argument("--out", required=True, help="the deployment directory")
     a.set_defaults(func=add_agent)
@@ -181,12 +190,10 @@ def parser() -> argparse.ArgumentParser:
 
 
 def security_main(argv: list[str] | None = None) -> int:
+    """``planner-svc security ARGV``; returns the exit code (errors: ``error [code]: message``, 2)."""
+    return run(_security, argv)
+
+
+def _security(argv: list[str]) -> int:
     args = parser().parse_args(argv)
-    try:
-        return int(args.func(args))
-    except PlannerError as exc:
-        print(f"error [{exc.code}]: {exc.message}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"error [io]: {exc}", file=sys.stderr)
-        return 2
+    return int(args.func(args))

@@ -29,7 +29,7 @@ written by a live process, or recorded with another engine configuration than th
 recording continues the same run in a new segment, and planning jobs that never finished are
 started again.  With no recording in ``DIR`` yet it starts a new run (a first start).
 
-Run either as ``python -m planner_svc.bus.commands serve|demo ...``.
+Run either as ``planner-svc serve|demo ...`` or ``python -m planner_svc.cli serve|demo ...``.
 """
 
 from __future__ import annotations
@@ -41,13 +41,11 @@ import math
 import os
 import random
 import signal
-import socket
 import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from types import FrameType
 
@@ -55,16 +53,16 @@ import zenoh
 
 from planner_svc import __version__, _jit
 from planner_svc.bus.client import PlannerClient, map_document, status, wait_for_service
-from planner_svc.bus.config import close_session, describe, make_config, open_session
+from planner_svc.bus.config import close_session, describe, free_port, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
 from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.bus.signing import ReplySigner, ReplyVerifier
-from planner_svc.cliutil import Parser, UsageError, output_dir, run
+from planner_svc.cli.common import Parser, example_path, output_dir, run
+from planner_svc.cli.maps import add_import_arguments, load_with_options
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.fleet.sim import World, sample_world
-from planner_svc.maptools import add_import_arguments, load_with_options
 from planner_svc.messages import Action, PlanUpdate, TaskAssigned
 from planner_svc.model.mapfile import load_map
 from planner_svc.model.spec import MapSpec
@@ -79,10 +77,6 @@ RECORD_ENV = "PLANNER_SVC_RECORD"
 """``serve`` records into this directory when it is set (unless ``--record`` or ``--no-record``)."""
 Say = Callable[[str], None]
 OFFICE_TASKS = (("lobby", "lab"), ("storage", "workshop"), ("hall_e", "yard"), ("workshop", "lobby"))
-
-
-def example_path(name: str) -> Path:
-    return Path(str(resources.files("planner_svc") / "examples" / f"{name}.json"))
 
 
 def _zenoh_args(ap: argparse.ArgumentParser) -> None:
@@ -511,12 +505,6 @@ class _Agent:
     log: list[str] = field(default_factory=list)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _tasks(g: UGraph, n: int, rng: random.Random, map_id: str) -> list[tuple[str, str]]:
     fixed = list(OFFICE_TASKS) if map_id == "office" else []
     ids = list(g.vertex_ids)
@@ -673,7 +661,7 @@ def _demo(argv: list[str]) -> int:
                 default_mode="client",
             )
         else:
-            port = _free_port()
+            port = free_port()
             listen = args.listen or [f"tcp/127.0.0.1:{port}"]
             scfg = make_config(mode="peer", listen=listen, config_file=args.config)
             svc_session = open_session(scfg)
@@ -704,17 +692,3 @@ def _demo(argv: list[str]) -> int:
         _close_recorder(rec)
         if rec is not None and rec.paths:
             print(f"replay it: planner-replay check {rec.directory}")
-
-
-def _main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("serve", "demo"):
-        raise UsageError("usage: python -m planner_svc.bus.commands serve|demo [options]")
-    return _serve(argv[1:]) if argv[0] == "serve" else _demo(argv[1:])
-
-
-def main(argv: list[str] | None = None) -> int:
-    return run(_main, argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """``planner-svc trial`` and ``planner-svc voi``: :func:`trial_main` and :func:`voi_main`.
 
-``trial --agents N --map MAP --seed S`` runs a field trial (:mod:`.harness`): N simulated
+``trial --agents N --map MAP --seed S`` runs a field trial (:mod:`planner_svc.trial.harness`): N simulated
 agents as zenoh clients of a live service (``--replicas R``, in this process or
 ``--processes``), in a hidden world drawn from the priors with the seed, once with sharing and
 once without; it writes ``report.json``, ``report.txt``, ``trial.png`` and the MCAP
@@ -8,7 +8,7 @@ recordings (``recordings/REPLICA/``, unless ``--no-record``) into ``--out`` and 
 report.  ``--memory`` runs the engine in memory instead (no zenoh, no recording).  Exit 0, or
 2 with ``error [code]: message``.
 
-``voi MAP`` prints the value of information of every unknown switch (:mod:`.voi`) for agents
+``voi MAP`` prints the value of information of every unknown switch (:mod:`planner_svc.fleet.voi`) for agents
 ``--agent FROM:TO`` (their current vertex and goal) and statuses ``--known SWITCH=open|closed``;
 ``voi --live MAP_ID`` asks a running service instead (the ``P/voi/{map}`` key; ``--connect``,
 ``--prefix``).  ``--json`` prints one JSON object.
@@ -19,13 +19,12 @@ report.  ``--memory`` runs the engine in memory instead (no zenoh, no recording)
 from __future__ import annotations
 
 import argparse
-from importlib import resources
 from pathlib import Path
 
 import msgspec
 
 from planner_svc import _jit
-from planner_svc.cliutil import Parser, output_dir, positive_int, require, run
+from planner_svc.cli.common import Parser, example_path, output_dir, positive_int, require, run
 from planner_svc.errors import InvalidRequest
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.mapfile import load_map
@@ -34,7 +33,7 @@ from planner_svc.model.ugraph import UGraph
 
 def resolve_map(text: str) -> tuple[UGraph, str]:
     """A bundled example by name, else a map file; returns ``(graph, name)``."""
-    bundled = Path(str(resources.files("planner_svc") / "examples" / f"{text}.json"))
+    bundled = example_path(text)
     if "/" not in text and "." not in text and bundled.is_file():
         return load_map(bundled), text
     return load_map(text), Path(text).stem

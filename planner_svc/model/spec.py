@@ -12,7 +12,7 @@ finiteness, self-loops, an edge that is also a switch) is checked by
 :func:`planner_svc.model.mapfile.validate`.
 
 The JSON Schema in ``schemas/map.schema.json`` is generated from these Structs
-(``python -m planner_svc.schemagen``); a test fails if it is out of date.  It is stricter than
+(``python -m planner_svc.cli.schemas``); a test fails if it is out of date.  It is stricter than
 the loader in one respect: an optional field is written by leaving it out, and the schema
 (shaped for Foxglove, which has no ``null`` type) rejects an explicit ``null`` that the loader
 reads as "absent".

@@ -1,15 +1,11 @@
-"""Field trials and value of information (adapters over the pure core, plus one pure module).
+"""Field trials (adapters over the pure core).
 
 - :mod:`.fleetsim`: simulated agents in a hidden world, in simulated time, through a port
   (in memory, or zenoh: :mod:`.zport`);
 - :mod:`.harness`: a trial on a live service (router, replicas, agents as zenoh clients);
-- :mod:`.report`, :mod:`.plot`: the trial's report (JSON, text) and picture (PNG);
-- :mod:`.voi`: the value of information of each unknown switch for the fleet (pure);
-- :mod:`.replica`: one service replica in its own process;
-- :mod:`.commands`: ``planner-svc trial`` (:func:`trial_main`) and ``planner-svc voi``
-  (:func:`voi_main`).
+- :mod:`.report`, :mod:`.plot`: the trial's report (JSON, text) and picture (PNG).
+
+The commands ``planner-svc trial`` and ``planner-svc voi`` are :mod:`planner_svc.cli.trial`;
+one service replica in its own process is :mod:`planner_svc.cli.replica`; the value of
+information itself is :mod:`planner_svc.fleet.voi` (pure).
 """
-
-from planner_svc.trial.commands import trial_main, voi_main
-
-__all__ = ["trial_main", "voi_main"]

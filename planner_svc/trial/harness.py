@@ -4,7 +4,7 @@
 
 - a zenoh router (a Python session in router mode) on a free ``127.0.0.1`` port;
 - ``replicas`` service replicas as zenoh clients of the router, in this process or each in
-  its own process (``processes``, :mod:`planner_svc.trial.replica`); with one replica the
+  its own process (``processes``, :mod:`planner_svc.cli.replica`); with one replica the
   service runs unreplicated.  The first replica leads and loads the map twice (``trial`` for
   the run with sharing, ``trial-solo`` for the run without); the others follow it.  Each
   replica records every event and output to MCAP under ``record/REPLICA/``
@@ -23,7 +23,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -36,7 +35,7 @@ from typing import Any
 import zenoh
 
 from planner_svc.bus.client import knowledge
-from planner_svc.bus.config import close_session, make_config, open_session
+from planner_svc.bus.config import close_session, free_port, make_config, open_session
 from planner_svc.bus.service import PlannerService
 from planner_svc.errors import InvalidRequest, Unavailable
 from planner_svc.fleet.engine import Engine
@@ -48,12 +47,6 @@ from planner_svc.trial.fleetsim import Task3, draw, simulate
 from planner_svc.trial.zport import ZenohPort
 
 MAPS = ("trial", "trial-solo")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -133,7 +126,7 @@ class ReplicaSet:
         cmd = [
             sys.executable,
             "-m",
-            "planner_svc.trial.replica",
+            "planner_svc.cli.replica",
             "--connect",
             self.endpoint,
             "--prefix",

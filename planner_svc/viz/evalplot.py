@@ -11,7 +11,7 @@ apart by this run):
 
 A dashed line marks the exact optimum (objective A, an expected value: no error bar) when the
 report has it.  Points of one planner name share a colour and are labelled with their options.
-``planner-svc evaluate --plot FILE`` (:mod:`planner_svc.evaluate_cmd`) checks matplotlib and the
+``planner-svc evaluate --plot FILE`` (:mod:`planner_svc.cli.evaluate`) checks matplotlib and the
 output path before any episode runs, then calls :func:`plot_evaluation`.
 """
 

@@ -4,32 +4,24 @@ from __future__ import annotations
 
 import itertools
 import os
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 import zenoh
 
 from planner_svc import client
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.bus.service import PlannerService
 from planner_svc.fleet.engine import Engine
 from planner_svc.model import MapSpec, load_map
-from tests.paths import EXAMPLES
+from tests.paths import EXAMPLES, ROOT
 
 _count = itertools.count()
 OFFICE = load_map(EXAMPLES / "office.json")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def endpoint(port: int) -> str:
@@ -45,10 +37,10 @@ def serve_process(port: int, prefix: str, *args: str, output: bool = False) -> s
     """``planner-svc serve`` in its own process, a zenoh client of the router on ``port``
     (fork+exec: no Python runs in the child before exec); ``output``: its stdout and stderr on
     a pipe (else discarded)."""
-    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--mode", "client"]
+    cmd = [sys.executable, "-m", "planner_svc.cli", "serve", "--mode", "client"]
     return subprocess.Popen(
         [*cmd, "--connect", endpoint(port), "--prefix", prefix, *args],
-        cwd=Path(__file__).resolve().parents[2],
+        cwd=ROOT,
         stdout=subprocess.PIPE if output else subprocess.DEVNULL,
         stderr=subprocess.STDOUT if output else subprocess.DEVNULL,
         text=True,

@@ -14,9 +14,9 @@ import pytest
 import yaml
 import zenoh
 
-from planner_svc.bus.commands import demo_main, demo_parser, serve_parser
 from planner_svc.bus.config import close_session
 from planner_svc.bus.service import PlannerService
+from planner_svc.cli.serve import demo_main, demo_parser, serve_parser
 from planner_svc.client import status
 
 from .conftest import OFFICE, endpoint, free_port, wait_for_service
@@ -157,7 +157,7 @@ def test_the_secure_configs_work_with_a_python_router(tmp_path: Path, capsys: An
     """The deployment the compose header generates, with the router on a free loopback port
     (``localhost`` instead of the compose host name ``router``) and DIR where the test has it."""
     pytest.importorskip("cryptography")
-    from planner_svc.security.cli import security_main
+    from planner_svc.cli.security import security_main
 
     header = " ".join(line.lstrip("# ").rstrip("\\ ") for line in COMPOSE_TEXT.splitlines()[:12])
     (init,) = re.findall(r"planner-svc security init (.*?--path-in-config \S+)", header)

@@ -27,7 +27,7 @@ from planner_svc.record import Recorder, RecordOptions
 from planner_svc.record.format import EVENTS_TOPIC, OUTPUTS_TOPIC
 from planner_svc.record.mcapread import Channel, McapRecords, Message, Metadata, Schema
 from planner_svc.record.scene import SCENE_TOPIC
-from tests.unit.test_record_writer import fleet_run, record
+from tests.unit.record.test_record_writer import fleet_run, record
 
 ROOT = Path(__file__).resolve().parents[2]
 JS = ROOT / "tests" / "js"

@@ -87,14 +87,14 @@ def test_a_service_killed_mid_trial_resumes_from_its_recording_and_the_trial_end
 
 
 def test_resume_refuses_a_damaged_recording_before_it_serves(tmp_path: Path) -> None:
-    from tests.unit.test_record_writer import fleet_run, record
+    from tests.unit.record.test_record_writer import fleet_run, record
 
     rec = record(fleet_run(), tmp_path / "rec")
     (path,) = rec.paths
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x10  # one bit, mid-file
     path.write_bytes(bytes(data))
-    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", "--listen", "tcp/127.0.0.1:1"]
+    cmd = [sys.executable, "-m", "planner_svc.cli", "serve", "--listen", "tcp/127.0.0.1:1"]
     p = subprocess.run(
         [*cmd, "--record", str(tmp_path / "rec"), "--resume"],
         cwd=ROOT,

@@ -31,7 +31,7 @@ from .conftest import endpoint, free_port
 
 pytest.importorskip("cryptography")
 
-from planner_svc.security.cli import security_main
+from planner_svc.cli.security import security_main
 
 ROOT = Path(__file__).resolve().parents[2]
 FORGED = b'{"type":"assigned","forged":true}'
@@ -53,7 +53,7 @@ class Deployment:
 
 
 def _serve(prefix: str, sid: str, *zargs: str) -> subprocess.Popen[str]:
-    cmd = [sys.executable, "-m", "planner_svc.bus.commands", "serve", *zargs, "--prefix", prefix]
+    cmd = [sys.executable, "-m", "planner_svc.cli", "serve", *zargs, "--prefix", prefix]
     return subprocess.Popen(
         [*cmd, "--service-id", sid, "--replicate", "--no-record", "-v"],
         cwd=ROOT,

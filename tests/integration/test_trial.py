@@ -8,12 +8,12 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from planner_svc.cli.trial import trial_main, voi_main
 from planner_svc.client import PlannerClient
 from planner_svc.fleet.sim import World
 from planner_svc.fleet.voi import fleet_voi
 from planner_svc.messages import VOI_DECODER, VoiReport
 from planner_svc.model import Knowledge
-from planner_svc.trial.commands import trial_main, voi_main
 from planner_svc.trial.fleetsim import simulate
 from planner_svc.trial.harness import TrialOptions, memory_report
 from planner_svc.trial.zport import ZenohPort

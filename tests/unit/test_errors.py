@@ -114,8 +114,9 @@ def test_no_error_reply_is_built_from_a_literal_code() -> None:
 
 
 def test_one_missing_extra_class_for_every_optional_dependency() -> None:
-    """``draw`` (viz) and the commands that call ``cliutil.require`` raise the same declared class."""
-    from planner_svc import cliutil, viz
+    """``draw`` (viz) and the commands that call ``cli.common.require`` raise the same declared class."""
+    from planner_svc import viz
+    from planner_svc.cli import common as cliutil
     from planner_svc.errors import MissingExtra
 
     assert ERRORS["missing_extra"] is MissingExtra

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from planner_svc.cli.evaluate import evaluate_main
 from planner_svc.evaluate import (
     DecisionCache,
     EpisodeError,
@@ -21,13 +22,12 @@ from planner_svc.evaluate import (
     run_episode,
     sample_episodes,
 )
-from planner_svc.evaluate_cmd import evaluate_main
 from planner_svc.model import Config, loads_map
 from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.registry import get_planner
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy, p_goal_reachable
-from tests.unit.test_planners_determinism import CTP
+from tests.unit.planning.test_planners_determinism import CTP
 
 FIG2 = b"""{"vertices": [{"id": "A"}, {"id": "B"}, {"id": "C"}, {"id": "D"}],
  "edges": [{"from": "A", "to": "B", "weight": 10}, {"from": "A", "to": "C", "weight": 1},

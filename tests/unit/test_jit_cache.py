@@ -15,7 +15,7 @@ from planner_svc import _jit
 ROOT = Path(__file__).resolve().parents[2]
 # Figure 2 with a one-way dead end at A: the safe objective then runs its own search, which has
 # no Python twin, so ``plan`` needs the kernels even for this 5-vertex map (on Figure 2 itself
-# it plans in Python without loading numba: tests/unit/test_startup.py).
+# it plans in Python without loading numba: tests/unit/cli/test_startup.py).
 ONE_WAY = {
     "vertices": [{"id": v} for v in ("A", "B", "C", "D", "T")],
     "edges": [

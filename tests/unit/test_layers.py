@@ -8,14 +8,23 @@ inside functions, runs down the layer order, never up, and never round in a cycl
     planning                        one module per planner, the registry, bounds
     messages                        the msgspec wire types (a leaf above the map schema)
     fleet                           the pure engine: events in, decisions out
-    adapters                        bus, record, the command modules, trial, viz, maptools,
-                                    evaluate, schemaform, schemagen, client, and replay/
+    adapters                        bus, record, trial, viz, security, evaluate, schemaform,
+                                    schemagen, client, progress, _jit
+    cli                             the command line: planner_svc/cli/ (every planner-svc
+                                    command and the one run() wrapper), replay/ (the
+                                    planner-replay tool), and planner_svc/__main__
 
 A module may import its own layer or any layer below; a module of the core (``model``,
 ``planning``, ``fleet``, and the leaves) imports no threads, clock, environment, command line,
 plotting or transport.  Among the adapters every package may import another as long as no
 cycle forms.  Within a package, modules import each other without a cycle too.  An import hidden
 inside a function to dodge a cycle is a cycle here, as it is at run time.
+
+Only the command-line layer parses command lines: :mod:`argparse` is imported by
+``planner_svc/cli/`` and by ``replay/cli.py`` alone.  The replay tool keeps its parser in its own
+package (built on ``planner_svc.cli.common``'s parser and ``run`` wrapper) because
+``planner_replay`` imports ``planner_svc`` and never the reverse: moving its parser into
+``planner_svc/cli/`` would turn that arrow round.
 
 The expected order comes from this docstring's table, not from the code under test; the test
 reads the source with :mod:`ast`, so nothing is imported to check it.
@@ -42,22 +51,17 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     (
         "bus",
         "record",
-        "cli",
         "client",
         "trial",
         "viz",
-        "maptools",
         "evaluate",
         "schemaform",
         "schemagen",
-        "replay",
-        "__main__",
         "_jit",
-        "cliutil",
-        "evaluate_cmd",
         "progress",
         "security",
     ),
+    ("cli", "replay", "__main__"),
 )
 """Lowest first.  A unit is a sub-package or module of ``planner_svc`` (or ``replay``)."""
 
@@ -286,3 +290,20 @@ def test_the_checker_sees_imports_inside_functions() -> None:
     env = ast.parse("import os\nx = os.environ.get('A')\n")
     hits = [n.attr for n in ast.walk(env) if isinstance(n, ast.Attribute) and n.attr in _CLOCK_OR_ENV["os"]]
     assert hits == ["environ"]
+
+
+ARGPARSE_ALLOWED = ("replay.cli",)
+"""Modules outside the ``cli`` unit that may import :mod:`argparse` (see the module docstring)."""
+
+
+def test_only_the_cli_layer_parses_command_lines() -> None:
+    bad = [
+        f"{imp.module}:{imp.line} imports argparse"
+        for imp in IMPORTS
+        if imp.target.split(".")[0] == "argparse"
+        and unit(imp.module) != "cli"
+        and imp.module not in ARGPARSE_ALLOWED
+    ]
+    assert bad == []
+    users = {imp.module for imp in IMPORTS if imp.target == "argparse"}
+    assert "planner_svc.cli.common" in users and "replay.cli" in users  # the check sees them at all

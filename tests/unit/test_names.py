@@ -14,6 +14,7 @@ from planner_svc.messages import AssignTask, ErrorReply
 from planner_svc.model import load_map
 from planner_svc.model.mapfile import validate
 from planner_svc.names import MAX_ID, EscapingFormatter, bad_label, check_id, check_label, escape
+from tests.paths import EXAMPLES
 
 BAD_IDS = [
     "",
@@ -45,7 +46,7 @@ def test_bad_ids_are_refused_everywhere(name: str) -> None:
     with pytest.raises(InvalidRequest):
         Keys("planner").knowledge(name)
     d = SyncDriver()
-    d.load("office", load_map("planner_svc/examples/office.json").spec)
+    d.load("office", load_map(EXAMPLES / "office.json").spec)
     got = d.request(name, AssignTask("office", "lobby", "lab"))
     assert isinstance(got, ErrorReply) and got.code == "invalid_request"
 

@@ -58,9 +58,9 @@ def test_committed_schemas_are_up_to_date(tmp_path: Path) -> None:
     assert sorted(p.name for p in written) == sorted(f"{n}.schema.json" for n in schemagen.SCHEMAS)
     for p in written:
         committed = ROOT / "schemas" / p.name
-        assert committed.is_file(), f"{committed} is missing: run python -m planner_svc.schemagen"
+        assert committed.is_file(), f"{committed} is missing: run python -m planner_svc.cli.schemas"
         assert committed.read_bytes() == p.read_bytes(), (
-            f"{committed} is stale: run python -m planner_svc.schemagen"
+            f"{committed} is stale: run python -m planner_svc.cli.schemas"
         )
     assert schemagen.stale(ROOT / "schemas") == []
 
@@ -75,7 +75,7 @@ def test_output_is_byte_stable() -> None:
 
 def test_check_mode_of_the_command(tmp_path: Path) -> None:
     def run(*args: str) -> subprocess.CompletedProcess[str]:
-        cmd = [sys.executable, "-m", "planner_svc.schemagen", *args]
+        cmd = [sys.executable, "-m", "planner_svc.cli.schemas", *args]
         return subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
 
     assert run("--check", "--dir", str(tmp_path)).returncode == 1  # missing

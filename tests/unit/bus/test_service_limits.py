@@ -5,15 +5,13 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from pathlib import Path
 
 import pytest
 
-from planner_svc.bus.commands import serve_main, serve_parser
 from planner_svc.bus.service import ServiceLimits
+from planner_svc.cli.serve import serve_main, serve_parser
 from planner_svc.errors import InvalidRequest
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.paths import ROOT
 
 
 def _limits_table() -> dict[str, str]:

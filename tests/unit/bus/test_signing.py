@@ -9,8 +9,8 @@ import pytest
 pytest.importorskip("cryptography")
 
 from planner_svc.bus.signing import TAG, ReplySigner, ReplyVerifier, make_keys, new_nonce
+from planner_svc.cli.security import security_main
 from planner_svc.errors import InvalidRequest
-from planner_svc.security.cli import security_main
 
 KEY = "planner/agents/r1/next"
 PAYLOAD = b'{"type":"action","agent":"r1"}'
@@ -74,7 +74,7 @@ def test_security_init_writes_a_key_pair_that_works(tmp_path: Path) -> None:
 
 
 def test_serve_refuses_an_unreadable_signing_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from planner_svc.bus.commands import serve_main
+    from planner_svc.cli.serve import serve_main
 
     assert serve_main(["--no-examples", "--sign-key", str(tmp_path / "nope.pem")]) == 2
     err = capsys.readouterr().err

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-DATA = ROOT / "tests" / "data" / "maps"
-FIGURE2 = ROOT / "planner_svc" / "examples" / "figure2.json"
+from tests.paths import EXAMPLES
+from tests.paths import MAPS as DATA
+
+FIGURE2 = EXAMPLES / "figure2.json"
 
 
 def cli(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
@@ -130,7 +131,7 @@ def test_plan_default_budget_is_the_sampling_planners_own() -> None:
     from planner_svc.planning.registry import counts_worlds
     from planner_svc.planning.rollout import PLAN_DECISIONS
 
-    ctp8 = ROOT / "planner_svc" / "examples" / "test00_8.graph"
+    ctp8 = EXAMPLES / "test00_8.graph"
     own = json.loads(cli("plan", ctp8, "--planner", "hop:samples=64", "--json").stdout)
     given = json.loads(cli("plan", ctp8, "--planner", "hop:samples=64", "--budget", "32", "--json").stdout)
     assert 0 < own["states_expanded"] <= 64 * PLAN_DECISIONS, own

@@ -1,5 +1,5 @@
 """Every subcommand of ``planner-svc`` and ``planner-replay`` on bad input: ``error [code]: ...``,
-exit 2, never a traceback and never the ``internal`` code (which :func:`planner_svc.cliutil.run`
+exit 2, never a traceback and never the ``internal`` code (which :func:`planner_svc.cli.common.run`
 reserves for bugs).
 
 A small seeded generator builds the command lines: each case takes one *poison* that must be
@@ -19,10 +19,12 @@ from pathlib import Path
 import pytest
 from planner_replay import cli as replay_cli
 
-from planner_svc import cli
+from planner_svc.cli import app as cli
+from planner_svc.cli.draw import draw_parser
+from planner_svc.cli.plan import plan_parser, validate_parser, warmup_parser
+from tests.paths import EXAMPLES
 
-ROOT = Path(__file__).resolve().parents[2]
-FIGURE2 = ROOT / "planner_svc" / "examples" / "figure2.json"
+FIGURE2 = EXAMPLES / "figure2.json"
 
 GARBAGE: dict[str, bytes] = {
     "garbage.json": b'{"vertices": [{"id": 1}], "edges": "no"}',
@@ -191,16 +193,16 @@ def test_every_argument_of_every_parser_has_help() -> None:
 
     from planner_replay.cli import parser as replay_parser
 
-    from planner_svc.bus.commands import demo_parser, serve_parser
-    from planner_svc.evaluate_cmd import build_parser as evaluate_parser
-    from planner_svc.trial.commands import trial_parser, voi_parser
-    from planner_svc.trial.replica import parser as replica_parser
+    from planner_svc.cli.evaluate import build_parser as evaluate_parser
+    from planner_svc.cli.replica import parser as replica_parser
+    from planner_svc.cli.serve import demo_parser, serve_parser
+    from planner_svc.cli.trial import trial_parser, voi_parser
 
     parsers = {
-        "draw": cli.draw_parser(),
-        "plan": cli.plan_parser(),
-        "validate": cli.validate_parser(),
-        "warmup": cli.warmup_parser(),
+        "draw": draw_parser(),
+        "plan": plan_parser(),
+        "validate": validate_parser(),
+        "warmup": warmup_parser(),
         "serve": serve_parser(),
         "demo": demo_parser(),
         "trial": trial_parser(),

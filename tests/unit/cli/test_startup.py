@@ -36,9 +36,9 @@ from planner_svc.planning.exact import (
 from planner_svc.planning.keygraph import map_dijkstra_py
 from planner_svc.planning.plantree import plan_tree
 from planner_svc.planning.registry import get_planner
+from tests.paths import EXAMPLES
 from tests.randmaps import random_case
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "planner_svc" / "examples"
 KINDS = ({}, {"one_way": 0.5}, {"one_way": 0.6, "sinks": 1})
 
 
@@ -250,7 +250,7 @@ def _plan_cli(args: list[str]) -> tuple[dict[str, object], dict[str, object]]:
 def _compiled_report(path: Path, start: str, goal: str, budget: int | None, **kw: str) -> dict[str, object]:
     """The same report from the planner as the registry builds it, without the Python attempt
     (compiled kernels unless the suite runs with ``PLANNER_SVC_NO_JIT=1``)."""
-    from planner_svc.cli import DEFAULT_PLAN_BUDGET, plan_report
+    from planner_svc.cli.plan import DEFAULT_PLAN_BUDGET, plan_report
     from planner_svc.model.mapfile import load_map
 
     report = plan_report(

@@ -29,7 +29,7 @@ from planner_svc.messages import (
 from planner_svc.model import load_map
 from planner_svc.record import open_recordings
 from tests.paths import EXAMPLES
-from tests.unit.test_record_writer import record
+from tests.unit.record.test_record_writer import record
 
 OFFICE = load_map(EXAMPLES / "office.json")
 

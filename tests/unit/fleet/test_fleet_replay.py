@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import msgspec
 import pytest
@@ -26,7 +25,7 @@ from planner_svc.messages import (
     encode,
 )
 from planner_svc.model import load_map
-from tests.paths import EXAMPLES
+from tests.paths import EXAMPLES, ROOT
 
 OFFICE = load_map(EXAMPLES / "office.json")
 
@@ -83,14 +82,14 @@ def test_replay_reproduces_every_output_byte() -> None:
 SCRIPT = """
 import sys, hashlib
 sys.path.insert(0, {root!r})
-from tests.unit.test_fleet_replay import scenario
+from tests.unit.fleet.test_fleet_replay import scenario
 from planner_svc.fleet.driver import output_bytes
 print(hashlib.sha256(b"".join(output_bytes(scenario().outputs))).hexdigest())
 """
 
 
 def test_same_bytes_under_other_hash_seeds() -> None:
-    root = str(Path(__file__).resolve().parents[2])
+    root = str(ROOT)
     here = scenario()
     import hashlib
 

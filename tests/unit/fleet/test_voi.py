@@ -11,9 +11,9 @@ import json
 
 import pytest
 
+from planner_svc.cli.trial import voi_main
 from planner_svc.fleet.voi import fleet_voi, render
 from planner_svc.model import Knowledge, load_map
-from planner_svc.trial.commands import voi_main
 from tests.paths import EXAMPLES
 
 FIG2 = load_map(EXAMPLES / "figure2.json")

@@ -19,9 +19,9 @@ from planner_svc.messages import Action, AssignTask, NextAction, SwitchObs, Task
 from planner_svc.model import load_map
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.model.robots import blocked_edge_ids, path_edge_ids, route_legs
-from tests.paths import EXAMPLES
+from tests.paths import DATA, EXAMPLES
 
-NAV2 = Path(__file__).resolve().parents[1] / "data" / "upstream" / "nav2"
+NAV2 = DATA / "upstream" / "nav2"
 
 
 def raw_edges(path: Path) -> dict[str, tuple[str, str, dict[str, Any]]]:

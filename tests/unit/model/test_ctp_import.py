@@ -15,10 +15,9 @@ import pytest
 from planner_svc.errors import MapError
 from planner_svc.model import load_map, loads_map
 from planner_svc.model.ctp import parse_ctp
-from tests.paths import CTP_DIR
+from tests.paths import CTP_DIR, DATA
 
-HERE = Path(__file__).resolve().parent
-COPIED = sorted((HERE.parent / "data" / "maps" / "ctp").glob("*.graph"))
+COPIED = sorted((DATA / "maps" / "ctp").glob("*.graph"))
 PUBLIC = CTP_DIR
 
 

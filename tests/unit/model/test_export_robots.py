@@ -17,8 +17,8 @@ from planner_svc.model.export import to_geojson, to_rmf
 from planner_svc.model.importopts import ImportOptions
 from planner_svc.model.robots import DoorState, EdgesChanged, LaneRequest, Pose, route_legs, switch_reports
 from planner_svc.model.spec import MapSpec
+from tests.paths import DATA
 
-DATA = Path(__file__).resolve().parents[1] / "data"
 UP = DATA / "upstream"
 MAPS = [
     DATA / "maps" / "nav2_figure2.geojson",

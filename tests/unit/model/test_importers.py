@@ -15,7 +15,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -26,8 +25,8 @@ from planner_svc.model import Config, UGraph, load_map, nav2, rmf
 from planner_svc.model.importopts import ImportOptions
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import ExactPlanner
+from tests.paths import MAPS as DATA
 
-DATA = Path(__file__).resolve().parent.parent / "data" / "maps"
 NAV2 = DATA / "nav2_figure2.geojson"
 RMF = DATA / "rmf_figure2.yaml"
 

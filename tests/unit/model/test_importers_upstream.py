@@ -22,8 +22,9 @@ import yaml
 from planner_svc.errors import MapError, Problem
 from planner_svc.model import UGraph, load_map, nav2, rmf
 from planner_svc.model.mapfile import loads_map
+from tests.paths import DATA
 
-UP = Path(__file__).resolve().parents[1] / "data" / "upstream"
+UP = DATA / "upstream"
 NAV2_FILES = sorted((UP / "nav2").glob("*.geojson"))
 RMF_FILES = sorted((UP / "rmf").glob("*.yaml"))
 

@@ -24,9 +24,9 @@ from planner_svc.errors import LimitExceeded, MalformedMessage, MapError
 from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, json_depth
 from planner_svc.model.mapcheck import decode_document, validate
 from planner_svc.model.mapfile import load_map, load_spec, loads_map
+from tests.paths import EXAMPLES
 
-ROOT = Path(__file__).resolve().parents[2]
-FIGURE2 = ROOT / "planner_svc" / "examples" / "figure2.json"
+FIGURE2 = EXAMPLES / "figure2.json"
 DEEP = 100_000
 
 

@@ -16,9 +16,8 @@ import pytest
 from planner_svc.errors import InvalidRequest, MapError
 from planner_svc.model import load_map, loads_map, validate
 from planner_svc.model.mapfile import decode_document, load_spec
-
-DATA = Path(__file__).resolve().parent.parent / "data" / "maps"
-EXAMPLES = Path(__file__).resolve().parents[2] / "planner_svc" / "examples"
+from tests.paths import EXAMPLES
+from tests.paths import MAPS as DATA
 
 
 def two(**extra: Any) -> dict[str, Any]:

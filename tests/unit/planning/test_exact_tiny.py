@@ -23,9 +23,10 @@ from planner_svc.model import Config, UGraph, load_map, validate
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.plantree import plan_tree, render_text
+from tests.paths import EXAMPLES
 from tests.reference import brute_force_value, evaluate_policy
 
-FIGURE2 = Path(__file__).resolve().parents[2] / "planner_svc" / "examples" / "figure2.json"
+FIGURE2 = EXAMPLES / "figure2.json"
 TOL = 1e-9
 
 

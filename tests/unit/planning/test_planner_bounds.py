@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -26,9 +25,8 @@ from planner_svc.model.ugraph import UGraph
 from planner_svc.planning import rollout
 from planner_svc.planning.base import CancelFlag, Plan, Task
 from planner_svc.planning.registry import PLANNERS, planner_from_spec
+from tests.paths import EXAMPLES
 from tests.randmaps import random_case
-
-EXAMPLES = Path(__file__).resolve().parents[2] / "planner_svc" / "examples"
 
 
 def ctp_task(name: str) -> Task:

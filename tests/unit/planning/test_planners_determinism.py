@@ -12,10 +12,9 @@ from pathlib import Path
 from planner_svc.evaluate import DecisionCache, Instance, run_episode, sample_episodes
 from planner_svc.model import load_map
 from planner_svc.planning.registry import planner_from_spec
-from tests.paths import CTP_DIR
+from tests.paths import CTP_DIR, ROOT
 
 CTP = CTP_DIR
-ROOT = Path(__file__).resolve().parents[2]
 SPECS = (
     "optimistic",
     "hop:samples=64",
@@ -69,7 +68,7 @@ def test_same_decisions_for_any_hash_seed() -> None:
     here = json.loads(json.dumps(decisions_trace(p, 3)))
     code = (
         "import json, sys; sys.path.insert(0, sys.argv[1]);"
-        "from tests.unit.test_planners_determinism import decisions_trace;"
+        "from tests.unit.planning.test_planners_determinism import decisions_trace;"
         "print(json.dumps(decisions_trace(sys.argv[2], 3)))"
     )
     for hash_seed in ("0", "1", "987654"):

@@ -69,7 +69,7 @@ def test_auto_is_exact_when_the_budget_allows_and_says_so_otherwise() -> None:
 
 
 def test_auto_falls_back_to_ucto_beyond_its_budget() -> None:
-    from tests.unit.test_planners_determinism import _map_path
+    from tests.unit.planning.test_planners_determinism import _map_path
 
     g = load_map(_map_path())
     task = Task(g, 0, g.n_vertices - 1)

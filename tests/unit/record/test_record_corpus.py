@@ -25,7 +25,7 @@ from mcap.reader import make_reader
 from planner_replay.cli import main
 
 from planner_svc.record.format import FORMAT
-from tests.unit.test_record_writer import fleet_run, record
+from tests.unit.record.test_record_writer import fleet_run, record
 
 ERROR_LINE = re.compile(r"^error \[[a-z_]+\]: \S.*$")
 EVENTS = len(fleet_run().events)

@@ -2,7 +2,7 @@
 time: every later version must still read them with the same verdict (format versioning).
 
 - ``format1-compacted.mcap``: ``planner-svc/recording@1``, finished and compacted (the
-  office and Figure 2 fleet run of ``tests.unit.test_record_writer.fleet_run``).
+  office and Figure 2 fleet run of ``tests.unit.record.test_record_writer.fleet_run``).
 - ``format1-killed.mcap``: the same run's live file, copied while its writer was still open
   after 25 events (as a SIGKILL leaves it): the events flushed before the copy are readable.
 - ``format2-compacted.mcap``, ``format2-killed.mcap``: the same for ``planner-svc/recording@2``
@@ -20,7 +20,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 from planner_replay.cli import main
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "recordings"
+from tests.paths import RECORDINGS as DATA
 
 
 def _events(path: Path, seeking: bool) -> int:

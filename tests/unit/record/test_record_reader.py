@@ -26,7 +26,7 @@ from planner_svc.record.format import (
 )
 from planner_svc.record.mcapread import McapRecords, Message
 from planner_svc.record.reader import Segment
-from tests.unit.test_record_writer import fleet_run, record
+from tests.unit.record.test_record_writer import fleet_run, record
 
 
 def _run_meta(**over: str) -> dict[str, str]:

@@ -24,7 +24,7 @@ from planner_svc.record import (
 from planner_svc.record.errors import RecordingBusy
 from planner_svc.record.format import CANONICAL, OutputRecord, Time, config_from_json
 from planner_svc.record.scene import SCENE_TOPIC
-from tests.unit.test_record_writer import fleet_run, record
+from tests.unit.record.test_record_writer import fleet_run, record
 
 
 def _killed(tmp_path: Path, n_events: int) -> Path:

@@ -17,7 +17,7 @@ from planner_svc.record.errors import RecordingBusy
 from planner_svc.record.format import CANONICAL
 from planner_svc.record.resume import has_recording, resume
 from replay.check import check
-from tests.unit.test_record_writer import fleet_run, record
+from tests.unit.record.test_record_writer import fleet_run, record
 
 
 def _killed_at(n: int, tmp_path: Path) -> Path:
@@ -118,7 +118,7 @@ def test_what_cannot_be_resumed_is_refused(tmp_path: Path) -> None:
 def test_serve_resume_refuses_before_it_opens_a_session(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from planner_svc.bus.commands import serve_main
+    from planner_svc.cli.serve import serve_main
 
     monkeypatch.delenv("PLANNER_SVC_RECORD", raising=False)
     listen = ["--listen", "tcp/127.0.0.1:1"]  # (never opened: every case is refused before)

@@ -21,7 +21,8 @@ from planner_svc.record import open_recordings
 from planner_svc.record.format import OUTPUTS_TOPIC
 from planner_svc.record.scene import COLORS, SCENE_SCHEMA, SCENE_TOPIC, scene_update_schema
 from planner_svc.schemagen import foxglove_problems
-from tests.unit.test_record_writer import FIG2, OFFICE, fleet_run, record
+from tests.paths import ROOT
+from tests.unit.record.test_record_writer import FIG2, OFFICE, fleet_run, record
 
 
 def scene_of(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -148,7 +149,7 @@ def test_the_schema_is_foxglove_scene_update_shape() -> None:
         jsonschema.validate({"deletions": [], "entities": [{"id": 3}]}, s)
 
 
-LAYOUT = Path(__file__).resolve().parents[2] / "examples" / "foxglove-layout.json"
+LAYOUT = ROOT / "examples" / "foxglove-layout.json"
 
 
 def _resolve(doc: Any, fields: list[str]) -> Any:

@@ -54,10 +54,10 @@ from planner_svc.record.mcapwrite import McapWriter
 from planner_svc.record.reader import Segment
 from planner_svc.record.writer import LIBRARY
 from planner_svc.schemagen import foxglove_problems
+from tests.paths import EXAMPLES, ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
-OFFICE = load_map(ROOT / "planner_svc" / "examples" / "office.json")
-FIG2 = load_map(ROOT / "planner_svc" / "examples" / "figure2.json")
+OFFICE = load_map(EXAMPLES / "office.json")
+FIG2 = load_map(EXAMPLES / "figure2.json")
 
 
 def _walk_round_robin(d: SyncDriver, world: Any, agents: dict[str, str], max_rounds: int = 60) -> None:

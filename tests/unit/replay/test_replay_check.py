@@ -17,10 +17,8 @@ from planner_replay import cli
 from planner_replay.check import check
 
 from planner_svc.record import open_recordings
-from tests.unit.test_record_writer import fleet_run, record
-
-ROOT = Path(__file__).resolve().parents[2]
-
+from tests.paths import ROOT
+from tests.unit.record.test_record_writer import fleet_run, record
 
 DROP: dict[str, object] = {}
 """Returned by an ``alter`` function: leave this message out."""

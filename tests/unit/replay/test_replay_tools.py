@@ -17,7 +17,7 @@ from planner_replay.progress import ProgressBar
 
 from planner_svc.messages import Action, AssignTask, Inbound, PlanUpdate, SendReply, SendUpdate, TaskAssigned
 from planner_svc.record import Recorder, RecordOptions
-from tests.unit.test_record_writer import fleet_run, record
+from tests.unit.record.test_record_writer import fleet_run, record
 
 
 @pytest.fixture(scope="module")

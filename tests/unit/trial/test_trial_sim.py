@@ -13,9 +13,9 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from planner_svc.cli.trial import trial_main
 from planner_svc.fleet.sim import World, worlds
 from planner_svc.model import load_map
-from planner_svc.trial.commands import trial_main
 from planner_svc.trial.fleetsim import draw, make_tasks, memory_trial
 from planner_svc.trial.harness import TrialOptions, memory_report
 from planner_svc.trial.plot import plot_trial

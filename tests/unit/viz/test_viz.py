@@ -24,10 +24,11 @@ from planner_svc.planning.base import Task
 from planner_svc.planning.registry import planner_from_spec
 from planner_svc.viz.layout import infer_levels, layout, levels_from_file, stress_layout
 from planner_svc.viz.planview import unroll
+from tests.paths import EXAMPLES as EXAMPLE_DIR
+from tests.paths import MAPS as DATA
+from tests.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
-EXAMPLES = sorted((ROOT / "planner_svc" / "examples").glob("*.json"))
-DATA = ROOT / "tests" / "data" / "maps"
+EXAMPLES = sorted(EXAMPLE_DIR.glob("*.json"))
 GOOD_MAPS = [
     *EXAMPLES,
     DATA / "office_doors.yaml",
@@ -57,7 +58,7 @@ def test_every_map_draws_to_png_and_svg(path: Path, tmp_path: Path) -> None:
 
 
 def test_the_plan_is_drawn_with_the_papers_numbers(tmp_path: Path) -> None:
-    g = load_map(ROOT / "planner_svc" / "examples" / "figure2.json")
+    g = load_map(EXAMPLE_DIR / "figure2.json")
     plan = planner_from_spec("exact").plan(Task.by_ids(g, "A", "B"))
     root = unroll(plan)
     # Figure 2: go C (d2 = 2), then C-D open (p 0.8): d4 + d3 = 4; closed: d2 + d1 = 11
@@ -66,7 +67,7 @@ def test_the_plan_is_drawn_with_the_papers_numbers(tmp_path: Path) -> None:
     kids = [(k.label, round(k.probability, 9), k.path, k.expected_cost) for k in root.kids]
     assert kids == [("C-D open", 0.8, ["C", "D", "B"], 4.0), ("C-D closed", 0.2, ["C", "A", "B"], 11.0)]
     svg = tmp_path / "p.svg"
-    assert main(["draw", str(ROOT / "planner_svc/examples/figure2.json"), "--from", "A", "--to", "B",
+    assert main(["draw", str(EXAMPLE_DIR / "figure2.json"), "--from", "A", "--to", "B",
                  "-o", str(svg)]) == 0  # fmt: skip
     text = svg.read_text()
     assert "C-D open, p=0.8" in text and "E[cost] 7.4" in text and "E[cost] 11" in text
@@ -100,9 +101,9 @@ def _svg_under_hash_seed(seed: str, tmp_path: Path, *args: str) -> bytes:
 @pytest.mark.parametrize(
     "args",
     [
-        ("planner_svc/examples/figure2.json", "--from", "A", "--to", "B"),  # stress layout
-        ("planner_svc/examples/office.json", "--from", "lobby", "--to", "lab"),  # coordinates
-        ("tests/data/maps/rmf_figure2.yaml",),  # levels
+        (str(EXAMPLE_DIR / "figure2.json"), "--from", "A", "--to", "B"),  # stress layout
+        (str(EXAMPLE_DIR / "office.json"), "--from", "lobby", "--to", "lab"),  # coordinates
+        (str(DATA / "rmf_figure2.yaml"),),  # levels
     ],
     ids=["layout", "coordinates", "levels"],
 )
@@ -130,7 +131,7 @@ def test_levels_are_side_by_side_and_never_overprinted() -> None:
     assert exact is not None and exact["D"] == "L1" and exact["D2"] == "L2" and exact["L2:2"] == "L2"
     inferred = infer_levels(g)
     assert inferred is not None and inferred["D"] != inferred["D2"]
-    assert levels_from_file(ROOT / "planner_svc" / "examples" / "office.json") is None
+    assert levels_from_file(EXAMPLE_DIR / "office.json") is None
     lay = layout(g, exact)
     # D and D2 share coordinates in the file; in the picture they are a level apart
     assert g.spec.vertices[3].x == 3.0 and lay.pos["D"] != lay.pos["D2"]
@@ -139,7 +140,7 @@ def test_levels_are_side_by_side_and_never_overprinted() -> None:
 
 
 def test_bad_arguments_are_refused_before_any_work(tmp_path: Path) -> None:
-    fig2 = "planner_svc/examples/figure2.json"
+    fig2 = str(EXAMPLE_DIR / "figure2.json")
     cases = [
         (["draw", "nosuch.json", "-o", str(tmp_path / "x.txt")], "invalid_request", "must end in"),
         (["draw", "nosuch.json", "-o", str(tmp_path / "no" / "x.png")], "invalid_request", "does not exist"),
