@@ -5,15 +5,16 @@
 - :func:`run`: runs a command's ``main`` and turns every typed error into
   ``error [code]: message`` on stderr and an exit code; nothing else in the project prints an
   error line by hand.
-- :func:`output_file`, :func:`output_dir`: check an output file (its folder must exist) or
-  folder (made if missing) before any work starts, so that a long run never ends in a
-  traceback and lost results.
+- :func:`output_file`, :func:`output_dir` (from :mod:`planner_svc.outputs`, where the image
+  writers' check shares them): check an output file (its folder must exist) or folder (made if
+  missing) before any work starts, so that a long run never ends in a traceback and lost results.
 - :func:`require`: an optional dependency (``pip install 'planner-svc[plot]'``), checked up front.
 - :func:`example_path`: a bundled example map by name (``office``, ``figure2``).
 
 Exit codes: 0 success, 1 a check found differences (replay), 2 bad input or an environment
 that cannot be used, 3 budget exceeded (``plan``), 70 a bug in planner-svc (``internal``),
-130 interrupted.  This module imports only the standard library and :mod:`planner_svc.errors`.
+130 interrupted.  This module imports only the standard library, :mod:`planner_svc.errors` and
+:mod:`planner_svc.outputs`.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from pathlib import Path
 from typing import IO, NoReturn
 
 from planner_svc.errors import InternalError, InvalidRequest, MissingExtra, PlannerError
+from planner_svc.outputs import output_dir as output_dir
+from planner_svc.outputs import output_file as output_file
 
 EXIT_OK = 0
 EXIT_INPUT = 2
@@ -92,36 +95,6 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, not {value}")
     return value
-
-
-def output_file(path: str | Path, what: str = "output file") -> Path:
-    """An output file that can be written, checked before any work: not a folder, in a folder
-    that exists (it is not made: a mistyped path is refused, not created) and can be written.
-
-    Raises :class:`InvalidRequest`."""
-    p = Path(path)
-    if p.is_dir():
-        raise InvalidRequest(f"{what} {str(p)!r} is a folder, not a file")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise InvalidRequest(f"{what} {str(p)!r}: the folder {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise InvalidRequest(f"{what} {str(p)!r}: not writable")
-    return p
-
-
-def output_dir(path: str | Path, what: str = "output folder") -> Path:
-    """An output folder that exists (made if missing) and can be written."""
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise InvalidRequest(f"{what} {str(p)!r} exists and is not a folder")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OSError(f"cannot create {what} {str(p)!r}: {exc.strerror or exc}") from None
-    if not os.access(p, os.W_OK):
-        raise OSError(f"cannot write into {what} {str(p)!r}: permission denied")
-    return p
 
 
 def require(module: str, extra: str, why: str) -> None:

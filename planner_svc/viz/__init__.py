@@ -11,11 +11,11 @@ the same bytes (layouts never depend on ``PYTHONHASHSEED``, see :mod:`.layout`).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 from planner_svc.errors import InvalidRequest, MissingExtra
+from planner_svc.outputs import output_file
 
 IMAGE_SUFFIXES = (".png", ".svg")
 
@@ -41,14 +41,7 @@ def check_output(path: str | Path, suffixes: tuple[str, ...] = IMAGE_SUFFIXES, o
         raise InvalidRequest(
             f"{option} {str(path)!r}: the file name must end in {' or '.join(suffixes)} (the image format)"
         )
-    if p.is_dir():
-        raise InvalidRequest(f"{option} {str(path)!r} is a folder, not a file")
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise InvalidRequest(f"{option} {str(path)!r}: the folder {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise InvalidRequest(f"{option} {str(path)!r}: not writable")
-    return p
+    return output_file(p, option)
 
 
 def save(fig: Any, path: Path, dpi: int = 110) -> Path:

@@ -9,7 +9,7 @@ inside functions, runs down the layer order, never up, and never round in a cycl
     messages                        the msgspec wire types (a leaf above the map schema)
     fleet                           the pure engine: events in, decisions out
     adapters                        bus, record, trial, viz, security, evaluate, schemaform,
-                                    schemagen, client, progress, _jit
+                                    schemagen, client, progress, outputs, _jit
     cli                             the command line: planner_svc/cli/ (every planner-svc
                                     command and the one run() wrapper), replay/ (the
                                     planner-replay tool), and planner_svc/__main__
@@ -60,6 +60,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "_jit",
         "progress",
         "security",
+        "outputs",
     ),
     ("cli", "replay", "__main__"),
 )
