@@ -25,9 +25,9 @@ from planner_svc.evaluate import (
 from planner_svc.model import Config, loads_map
 from planner_svc.planning.base import Decision, Plan, Task
 from planner_svc.planning.registry import get_planner
+from tests.paths import CTP_DIR as CTP
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy, p_goal_reachable
-from tests.paths import CTP_DIR as CTP
 
 FIG2 = b"""{"vertices": [{"id": "A"}, {"id": "B"}, {"id": "C"}, {"id": "D"}],
  "edges": [{"from": "A", "to": "B", "weight": 10}, {"from": "A", "to": "C", "weight": 1},

@@ -14,8 +14,8 @@ import pytest
 from planner_svc.model import load_map
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import planner_from_spec
-from tests.reference import evaluate_policy
 from tests.paths import CTP_DIR as CTP
+from tests.reference import evaluate_policy
 
 pytestmark = pytest.mark.skipif(
     not (CTP / "exact_5_to_7.csv").exists(), reason="shared CTP benchmarks absent"

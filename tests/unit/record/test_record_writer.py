@@ -20,7 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from planner_svc import __version__
-from planner_svc.bus import commands
+from planner_svc.cli import serve as commands
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.driver import SyncDriver
 from planner_svc.fleet.sim import sample_world
