@@ -18,7 +18,7 @@ from pathlib import Path
 
 from planner_svc.bus.agentauth import AgentAuthority, RequestSigner, agent_key_path
 from planner_svc.bus.signing import ReplayGuard, ReplySigner, ReplyVerifier, new_nonce
-from planner_svc.security.cli import security_main
+from planner_svc.cli.security import security_main
 
 KEY = "planner/agents/r1/next"
 ANSWER = b'{"type":"action","agent":"r1","kind":"move","path":["lobby","hall_w","hall_e"]}'

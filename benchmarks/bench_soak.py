@@ -42,7 +42,6 @@ import json
 import os
 import random
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -56,7 +55,7 @@ from typing import Any
 import msgspec
 import zenoh
 
-from planner_svc.bus.config import close_session, make_config
+from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.client import PlannerClient, status, wait_for_service
 from planner_svc.errors import PlannerError
 from planner_svc.messages import AssignTask, SwitchReport, encode
@@ -75,12 +74,6 @@ ALLOWED = frozenset(
     }
 )
 """Error codes a flood may provoke: typed refusals of bad or superseded requests."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def hard_ctp_map(path: Path, seed: int = 3) -> list[str]:
@@ -347,11 +340,9 @@ def soak(args: argparse.Namespace, root: Path = ROOT, probe: str | None = None) 
     hard = work / "hard.graph"
     hard_ctp_map(hard)
     args.endpoint = ep
-    entry = (
-        ["-m", "planner_svc.bus.commands"]
-        if probe is None
-        else [str(ROOT / "benchmarks" / "probe_service.py")]
-    )
+    new_layout = (root / "planner_svc" / "cli").is_dir()  # (--compare: a tree from before planner_svc/cli/)
+    serve_module = "planner_svc.cli" if new_layout else "planner_svc.bus.commands"
+    entry = ["-m", serve_module] if probe is None else [str(ROOT / "benchmarks" / "probe_service.py")]
     cmd = [sys.executable, *entry, "serve", "--mode", "client", "--connect", ep]
     cmd += ["--prefix", PREFIX, "--map", f"hard={hard}", "--no-record"]
     cmd += [] if args.workers is None else ["--workers", str(args.workers)]

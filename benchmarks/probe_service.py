@@ -30,8 +30,9 @@ import time
 from collections import defaultdict
 from typing import Any
 
+from planner_svc.bus import reads as R
 from planner_svc.bus import service as S
-from planner_svc.bus.commands import main
+from planner_svc.cli import main  # (planner-svc; its argv starts with "serve")
 
 _tl = threading.local()
 _stats: defaultdict[str, defaultdict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
@@ -91,12 +92,13 @@ def _patch() -> None:
         self._work = threading.Condition(self._lock)
 
     S.PlannerService.__init__ = patched_init  # type: ignore[method-assign]
-    for name in ("_on_next", "_on_task", "_on_report", "_on_status"):
-        _time_callback(name)
+    for name in ("_on_next", "_on_task", "_on_report"):
+        _time_callback(S.PlannerService, name)
+    _time_callback(R.Reads, "_on_status")  # (the read-only gets: bus/reads.py)
 
 
-def _time_callback(name: str) -> None:
-    f = getattr(S.PlannerService, name)
+def _time_callback(cls: Any, name: str) -> None:
+    f = getattr(cls, name)
 
     def timed(self: Any, *a: Any, **k: Any) -> Any:
         _tl.kind = name
@@ -110,7 +112,7 @@ def _time_callback(name: str) -> None:
             st["runq"].append(_runq() - r0)
             _tl.kind = None
 
-    setattr(S.PlannerService, name, timed)
+    setattr(cls, name, timed)
 
 
 def _prober() -> None:

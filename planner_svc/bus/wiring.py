@@ -1,8 +1,8 @@
 """The serve wiring, written once: a :class:`PlannerService` on an open session, its recorder and
 maps, serving until a stop is asked, then closed in order.
 
-``planner-svc serve`` (:mod:`planner_svc.bus.commands`) and one replica process of a trial
-(:mod:`planner_svc.trial.replica`) both run :func:`serve_until`; what differs between them (how
+``planner-svc serve`` (:mod:`planner_svc.cli.serve`) and one replica process of a trial
+(:mod:`planner_svc.cli.replica`) both run :func:`serve_until`; what differs between them (how
 the recorder is made, what is printed, a resume) comes in as arguments.
 """
 

@@ -16,10 +16,10 @@ import msgspec
 import pytest
 import zenoh
 
-from planner_svc.bus import commands
 from planner_svc.bus import reads as reads_module
 from planner_svc.bus.config import close_session, make_config
 from planner_svc.bus.service import PlannerService, ServiceLimits
+from planner_svc.cli import serve as commands
 from planner_svc.client import status
 from planner_svc.fleet.voi import fleet_voi as real_voi
 from planner_svc.messages import ErrorReply, ServiceStatus, VoiReport

@@ -24,7 +24,7 @@ from .conftest import endpoint, running_service
 pytest.importorskip("cryptography")
 
 from planner_svc.bus.agentauth import AgentAuthority, RequestSigner, agent_key_path
-from planner_svc.security.cli import security_main
+from planner_svc.cli.security import security_main
 
 
 @pytest.fixture(scope="module")

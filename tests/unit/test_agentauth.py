@@ -15,8 +15,8 @@ pytest.importorskip("cryptography")
 from planner_svc.bus import agentauth
 from planner_svc.bus.agentauth import AgentAuthority, RequestSigner, agent_key_path
 from planner_svc.bus.signing import NONCE_BYTES, ReplySigner, ReplyVerifier, new_nonce, query_nonce
+from planner_svc.cli.security import security_main
 from planner_svc.errors import InvalidRequest, Unauthenticated
-from planner_svc.security.cli import security_main
 
 NEXT = "planner/agents/r1/next"
 TASK = "planner/agents/r1/task"
@@ -130,7 +130,7 @@ def test_bad_directories_and_keys_are_typed_errors(tmp_path: Path, deployment: P
 
 
 def test_serve_refuses_a_missing_deployment(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from planner_svc.bus.commands import serve_main
+    from planner_svc.cli.serve import serve_main
 
     assert serve_main(["--no-examples", "--require-signed", str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err

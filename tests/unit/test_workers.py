@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from planner_svc.bus import commands
 from planner_svc.bus.workers import SWITCH_INTERVAL, default_workers, serving_process, usable_cores
+from planner_svc.cli import serve as commands
 
 
 def test_the_planners_take_every_core_but_one_and_at_least_one() -> None:
