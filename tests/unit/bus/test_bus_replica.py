@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 
 from planner_svc.bus.replica import INBOX_LIMIT, Inbox
 from planner_svc.messages import PlanFinished, ReplicaEntry
+from tests.paths import ROOT
 
-BUS = Path(__file__).resolve().parents[2] / "planner_svc" / "bus"
+BUS = ROOT / "planner_svc" / "bus"
 
 
 def entry(seq: int) -> ReplicaEntry:

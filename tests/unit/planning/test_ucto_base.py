@@ -13,17 +13,16 @@ can fail; measured: 1 of these 100 maps at 4 rollouts, none at 16).
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 
 import pytest
 
 from planner_svc.model.mapfile import load_map
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import get_planner
+from tests.paths import EXAMPLES
 from tests.randmaps import random_case
 from tests.reference import evaluate_policy
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "planner_svc" / "examples"
 SEEDS = range(100)
 TOL = 1e-9
 
