@@ -67,6 +67,19 @@ def map_dijkstra(ptr, to, w, src, dist, pred, blocked):
 
 
 @_jit
+def nearest(dist, done, n):
+    """The dense Dijkstra step every key-graph search here shares: the unsettled vertex nearest
+    the source (the first of equals), or -1 when every vertex left is unreachable."""
+    u = -1
+    du = INF
+    for j in range(n):
+        if not done[j] and dist[j] < du:
+            du = dist[j]
+            u = j
+    return u
+
+
+@_jit
 def key_dist(src, usable, C, ap, aj, aw, asw, dist, done, target, inc, known):
     """Dense Dijkstra on the key graph: direct certain segments ``C`` plus the ``usable`` switches.
 
@@ -80,12 +93,8 @@ def key_dist(src, usable, C, ap, aj, aw, asw, dist, done, target, inc, known):
         done[i] = False
     dist[src] = 0.0
     for _ in range(n):
-        u = -1
-        du = INF
-        for j in range(n):
-            if not done[j] and dist[j] < du:
-                du = dist[j]
-                u = j
+        u = nearest(dist, done, n)
+        du = INF if u < 0 else dist[u]
         if u < 0 or u == target:
             break
         done[u] = True
@@ -112,12 +121,8 @@ def key_reliability(src, usable, on, C, ap, aj, asw, lp, dist, done, goal):
         done[i] = False
     dist[src] = 0.0
     for _ in range(n):
-        u = -1
-        du = INF
-        for j in range(n):
-            if not done[j] and dist[j] < du:
-                du = dist[j]
-                u = j
+        u = nearest(dist, done, n)
+        du = INF if u < 0 else dist[u]
         if u < 0 or u == goal:
             break
         done[u] = True

@@ -55,6 +55,21 @@ def usable(status: Any, s: int, optimistic: bool) -> bool:
 
 
 @_jit
+def nearest(dist: Any, done: Any, n: int) -> int:
+    """The dense Dijkstra step every key-graph search here shares: the unsettled vertex nearest
+    the source (the first of equals), or -1 when every vertex left is unreachable.  (The same
+    step as :func:`planner_svc.planning.kernels.nearest`: each compiled group keeps its own copy,
+    because numba's cache does not notice a change in a function of another file.)"""
+    u = -1
+    du = INF
+    for j in range(n):
+        if not done[j] and dist[j] < du:
+            du = dist[j]
+            u = j
+    return u
+
+
+@_jit
 def dist_to_goal(
     n: int, goal: int, rptr: Any, rfrom: Any, rw: Any, rsw: Any, status: Any, optimistic: bool, dist: Any
 ) -> None:
@@ -74,12 +89,8 @@ def dist_to_goal_biased(
         dist[i] = INF
     dist[goal] = 0.0
     for _ in range(n):
-        u = -1
-        du = INF
-        for j in range(n):
-            if not done[j] and dist[j] < du:
-                du = dist[j]
-                u = j
+        u = nearest(dist, done, n)
+        du = INF if u < 0 else dist[u]
         if u < 0:
             break
         done[u] = True
@@ -103,12 +114,8 @@ def dist_from(
         dist[i] = INF
     dist[src] = 0.0
     for _ in range(n):
-        u = -1
-        du = INF
-        for j in range(n):
-            if not done[j] and dist[j] < du:
-                du = dist[j]
-                u = j
+        u = nearest(dist, done, n)
+        du = INF if u < 0 else dist[u]
         if u < 0:
             break
         done[u] = True
@@ -132,12 +139,8 @@ def dist_from_stopping(
         dist[i] = INF
     dist[src] = 0.0
     for _ in range(n):
-        u = -1
-        du = INF
-        for j in range(n):
-            if not done[j] and dist[j] < du:
-                du = dist[j]
-                u = j
+        u = nearest(dist, done, n)
+        du = INF if u < 0 else dist[u]
         if u < 0:
             break
         done[u] = True
