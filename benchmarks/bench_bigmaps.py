@@ -10,7 +10,8 @@ graph (``.yaml``, :func:`~planner_svc.model.export.to_rmf`).
 
 Each load runs in a fresh subprocess (``planner_svc.model.mapfile.load_map``, the ``validate``
 command's path: file to :class:`UGraph`); the child reports its wall time and its peak RSS
-(``resource.getrusage(RUSAGE_SELF).ru_maxrss``) and its RSS after the imports, before the load.
+(``VmHWM`` in ``/proc/self/status``: ``ru_maxrss`` would include the peak of the benchmark's own
+process, which forked it, across the exec) and its RSS after the imports, before the load.
 The table gives the median of ``--runs`` runs: wall seconds, CPU seconds of the load (the fair
 figure on a shared machine), peak RSS, and bytes per vertex of the load itself (peak minus the
 RSS before loading, over the vertex count).  ``--tree DIR`` loads each map also with the
@@ -54,7 +55,8 @@ before = rss_now()
 t, c = time.perf_counter(), time.process_time()
 g = load_map(sys.argv[1], fmt=sys.argv[2], **kw)
 dt, cpu = time.perf_counter() - t, time.process_time() - c
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+with open("/proc/self/status") as f:  # VmHWM: this process's own peak (ru_maxrss keeps the
+    peak = next(int(l.split()[1]) * 1024 for l in f if l.startswith("VmHWM:"))  # parent's across exec)
 print(dt, cpu, peak, before, g.n_vertices)
 """
 
