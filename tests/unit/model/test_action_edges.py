@@ -104,7 +104,7 @@ def test_maps_without_file_ids_send_what_old_clients_know() -> None:
 # ---------------------------------------------------------------------------------------------
 # poses: a move says where each vertex of its path is (issue 18, item 2)
 
-RMF = Path(__file__).resolve().parents[1] / "data" / "upstream" / "rmf"
+RMF = DATA / "upstream" / "rmf"
 
 
 def rmf_poses(path: Path) -> dict[str, tuple[float, float, str]]:
