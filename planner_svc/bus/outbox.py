@@ -14,7 +14,7 @@ Whoever adds an item flushes afterwards; a thread that finds another one sending
 items to it (that thread checks the queue again after releasing the send lock, so nothing is
 stranded), so a callback thread never waits behind another thread's sends.
 
-Pure Python and threads only (no zenoh): unit-tested in ``tests/unit/test_outbox.py``.
+Pure Python and threads only (no zenoh): unit-tested in ``tests/unit/bus/test_outbox.py``.
 """
 
 from __future__ import annotations

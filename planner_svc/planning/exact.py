@@ -81,7 +81,7 @@ if TYPE_CHECKING:
 
 # numpy, numba and the kernels (planning.kernels) are imported only by the compiled solver (and
 # networkx never): a plan of a small map on the Python search (planner_svc.cli) starts without
-# them.  These constants equal the kernels' (tests/unit/test_startup.py checks).
+# them.  These constants equal the kernels' (tests/unit/cli/test_startup.py checks).
 COMMIT = -1
 STOP = -2
 REL_TOL = 1e-12
@@ -109,7 +109,7 @@ def trap_free(graph: UGraph) -> bool:
 def _strong_components(n: int, succ: list[list[int]]) -> list[int]:
     """A component number per vertex: equal exactly for mutually reachable vertices (Kosaraju's
     two depth-first passes, iterative; plain Python, checked against networkx's
-    ``strongly_connected_components`` in tests/unit/test_startup.py)."""
+    ``strongly_connected_components`` in tests/unit/cli/test_startup.py)."""
     order: list[int] = []
     seen = [False] * n
     for root in range(n):
@@ -155,7 +155,7 @@ def relevant_switches(graph: UGraph, start: int, goal: int) -> list[int]:
     In the undirected optimistic graph plus a virtual start-goal edge, the edges on simple
     start-goal paths are exactly those in the virtual edge's biconnected component.  Directed
     connections are treated as undirected here, which can only keep more switches.  (Plain
-    Python, no networkx: tests/unit/test_startup.py checks it against networkx's
+    Python, no networkx: tests/unit/cli/test_startup.py checks it against networkx's
     ``biconnected_component_edges`` on random maps.)
     """
     if start == goal:
@@ -604,7 +604,7 @@ def python_twin(planner: object, task: Task) -> ExactPlanner | None:
     The twin exists when ``planner`` is an :class:`ExactPlanner` and runs objective A's search
     on ``task`` (objective A, or the safe objective where the map is trap-free and every
     relevant door can be open): :class:`PySolver` is that search step for step, so the same
-    values, decisions and expansion counts, bit for bit (tests/unit/test_startup.py checks on
+    values, decisions and expansion counts, bit for bit (tests/unit/cli/test_startup.py checks on
     random maps).  Elsewhere the safe objective's Python search (:class:`SafeSolver`) reaches the
     same values by a different route (other expansion counts, so other budget outcomes): no
     twin.  A command line that plans one small map uses the twin to start without numba."""

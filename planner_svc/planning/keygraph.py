@@ -36,7 +36,7 @@ PY_DIJKSTRA_MAX_WORK = 4000
 run in Python (:func:`map_dijkstra_py`), beyond it the compiled
 :func:`~planner_svc.planning.kernels.map_dijkstra`: the same algorithm with the same float
 operations in the same order, so the same distances and predecessors bit for bit
-(tests/unit/test_startup.py), and a small map's plan needs neither numpy nor numba."""
+(tests/unit/cli/test_startup.py), and a small map's plan needs neither numpy nor numba."""
 
 
 def map_dijkstra_py(
