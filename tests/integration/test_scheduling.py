@@ -147,8 +147,9 @@ def test_queue_bounds_refuse_fresh_assigns_with_a_typed_error(prefix: str, polli
         _close(svc, ss, agents, rec)
     refused = [a for a in answers if isinstance(a, PlannerError)]
     served = [a for a in answers if isinstance(a, TaskAssigned)]
-    # one runs, two wait, the rest are refused (they came while two waited)
-    assert len(served) + len(refused) == 6 and len(served) >= 3 and len(refused) >= 1
+    # two wait (one of them may already run: the worker takes it whenever it gets a core, so a
+    # third request can find two waiting or one running and two waiting); the rest are refused
+    assert len(served) + len(refused) == 6 and 2 <= len(served) <= 3 and len(refused) >= 3
     assert {a.code for a in refused} == {"limit_exceeded"}
     assert all("max_queued_jobs" in a.message for a in refused)
     assert st.refused == len(refused)
