@@ -28,6 +28,18 @@ def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels() -> None:
+    """The planner's kernels compiled into the cache once, before any test here starts a service,
+    as a deployment does (``planner-svc warmup``; the Docker image runs it at build).  Otherwise
+    the first plan in a fresh cache compiles inside whichever test comes first (a minute or more
+    on a loaded 2-core machine), and a test that bounds a wait by seconds can fail for that alone:
+    the suspected cause of the stop test's "hard plan never started", which failed in two CI
+    rehearsals with a cold cache and was reproduced once with a fresh cache dir, never warm."""
+    cmd = [sys.executable, "-m", "planner_svc", "warmup"]
+    subprocess.run(cmd, check=True, timeout=1200, capture_output=True)
+
+
 @pytest.fixture
 def prefix() -> str:
     return f"it{os.getpid()}x{next(_count)}/planner"

@@ -75,7 +75,7 @@ def test_sigterm_stops_a_service_running_a_hard_plan(prefix: str, tmp_path: Path
             ]
             end = time.monotonic() + 90
             while status(agents, prefix=prefix, timeout=30).running_jobs < 1:
-                assert time.monotonic() < end, "the hard plan never started"
+                assert time.monotonic() < end, "the hard plan never started:\n" + "".join(lines)
                 time.sleep(0.05)
             time.sleep(0.5)
             t0 = time.monotonic()
