@@ -112,6 +112,12 @@ class Learning:
                 f"map {m.map_id!r}: {name!r} was contradicted by direct observations"
                 f" {kn.strikes[name]} times: its reports no longer outweigh anyone's",
             )
+        for name in merge.forgiven:  # policy witness: witnesses confirmed what it told first
+            out.log(
+                "source_trusted",
+                f"map {m.map_id!r}: {name!r} is trusted again: witnesses confirmed news it told first"
+                f" ({kn.strikes.get(name, 0)} strikes left)",
+            )
         if merge.distrusted:
             ids = [g.switches[s].id for s in merge.distrusted]
             out.notice(

@@ -343,3 +343,20 @@ def test_trial_defaults_to_serves_policy() -> None:
     assert trial_parser().parse_args([]).policy == serve_default
     argv = ["--connect", "tcp/127.0.0.1:1", "--prefix", "p", "--id", "r"]
     assert replica.parser().parse_args(argv).policy == serve_default
+
+
+def test_the_engine_says_in_its_log_when_a_distrusted_source_is_trusted_again() -> None:
+    """The rule's outcome (``Merge.forgiven``) reaches the log, once, naming the source."""
+    d = office()
+    lie(d)
+    d.request("b", AssignTask("office", "hall_e", "lab", observations=(SwitchObs("lab-door", True),)))
+    lie(d)
+    assert d.engine.knowledge_snapshot("office").distrusted == ("mallory",)
+    outs: list[Any] = []
+    for door_id, at, witness in (("storage-door", "lab", "h1"), ("fire-door", "yard", "h2")):
+        for who in ("mallory", witness):  # mallory, standing at the door, tells first; confirmed
+            seen = (SwitchObs(door_id, True),)
+            outs += d.apply_request(who, AssignTask("office", at, "lobby", observations=seen))
+    logged = [o for o in outs if isinstance(o, Logged) and o.code == "source_trusted"]
+    assert len(logged) == 1 and "'mallory'" in logged[0].message, outs
+    assert d.engine.knowledge_snapshot("office").distrusted == ()
