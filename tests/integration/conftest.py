@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import itertools
 import os
 import subprocess
@@ -14,6 +15,7 @@ import pytest
 import zenoh
 
 from planner_svc import client
+from planner_svc._jit import ensure_compiled
 from planner_svc.bus.config import close_session, free_port, make_config
 from planner_svc.bus.service import PlannerService
 from planner_svc.fleet.engine import Engine
@@ -38,6 +40,10 @@ def compiled_kernels() -> None:
     rehearsals with a cold cache and was reproduced once with a fresh cache dir, never warm."""
     cmd = [sys.executable, "-m", "planner_svc", "warmup"]
     subprocess.run(cmd, check=True, timeout=1200, capture_output=True)
+    # and loaded into this process, for the tests that run a PlannerService in it: the first plan
+    # of a process loads numba and the cache (seconds under load), which a client's 10 s timeout
+    # must not pay
+    ensure_compiled(stream=io.StringIO())
 
 
 @pytest.fixture
