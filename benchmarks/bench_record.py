@@ -234,8 +234,10 @@ def recorder_cost(d: SyncDriver) -> list[dict[str, Any]]:
     ]
     out: list[dict[str, Any]] = []
     for label, opts, n in (
-        ("flush before every answer (default)", RecordOptions(), len(pairs)),
+        ("flush before every answer (default: live scene)", RecordOptions(), len(pairs)),
+        ("flush before every answer, no scene", RecordOptions(scene=False), len(pairs)),
         ("flush every 10 answered events", RecordOptions(flush_every=10), len(pairs)),
+        ("flush every 10 answered events, no scene", RecordOptions(flush_every=10, scene=False), len(pairs)),
         ("flush every 1024 events (flush_every 0)", RecordOptions(flush_every=0), len(pairs)),
         ("flush before every answer + fsync", RecordOptions(fsync=True), min(2000, len(pairs))),
     ):
@@ -332,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid-width", type=int, default=20)
     ap.add_argument("--grid-doors", type=int, default=12)
     ap.add_argument("--skip-overhead", action="store_true", help="only the in-process parts")
+    ap.add_argument("--skip-replay", action="store_true", help="no replay-speed part")
     args = ap.parse_args(argv)
     print(f"planner-svc recording benchmark ({os.cpu_count()} cores, Python {sys.version.split()[0]})\n")
     ok = True
@@ -386,6 +389,8 @@ def main(argv: list[str] | None = None) -> int:
             f" | {c['zstd'][1]:.0f} / {c['lz4'][1]:.0f} / {c['none'][1]:.0f} |"
         )
 
+    if args.skip_replay:
+        return 0 if ok else 1
     tmp = Path(tempfile.mkdtemp(prefix="bench-replay-"))
     try:
         cached = replay_in_fresh_process(_write(d, tmp / "cached"))

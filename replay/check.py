@@ -202,7 +202,9 @@ class _Scenes:
         seg = self.segments[self.current]
         got, want = seg.scene, self.expected
         self.found += len(got)
-        if got and got != want:  # (a file not compacted yet has no scene: nothing to compare)
+        if seg.problem is not None and len(got) > len(want) and got[: len(want)] == want:
+            got = want  # (a cut file: the scene messages of the event it lost, written before it)
+        if got and got != want:  # (an older file not compacted yet has no scene: nothing to compare)
             k = next((j for j, (a, b) in enumerate(zip(got, want, strict=False)) if a != b), None)
             k = min(len(got), len(want)) if k is None else k
             self.problems.append(

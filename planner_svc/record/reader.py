@@ -139,6 +139,8 @@ class Segment:
         self.chunked = False
         """After :meth:`entries`: whether the file is in chunks (compacted, indexed)."""
         self.scene: list[tuple[int, bytes]] = []
+        self.scene_channel = False
+        """After :meth:`entries`: whether the file has a scene channel (messages or not)."""
         self.scene_start = "state"
         """``state``: the scene starts from the run's state at the file's first event; ``empty``:
         from nothing (a later segment recovered on its own)."""
@@ -179,6 +181,7 @@ class Segment:
         self.problem = None
         self.maps = []
         self.scene = []
+        self.scene_channel = False
         self.events = 0
         n = 0
         last_time = -1
@@ -237,6 +240,7 @@ class Segment:
                         if rec.topic in topics.values():
                             raise RecordingError(f"{where}: {stream.where()}: a second {rec.topic} channel")
                         self.scene_start = rec.metadata.get("start", "state")
+                        self.scene_channel = True
                     topics[rec.id] = rec.topic
                 elif isinstance(rec, Schema):
                     schemas[rec.id] = rec

@@ -168,7 +168,7 @@ def _recover(
     if seg.finished and seg.problem is None and seg.chunked and not compact:
         return RecoverReport(src, None, events, 0, 0, None)
     if scene_channel:
-        if not seg.scene:
+        if not seg.scene and not seg.scene_channel:  # (a live scene is copied: .writer)
             scene_messages_ = derived
         if scene is not None or seg.run.segment == 0:  # (else: not the run's true state)
             scene_end = end
@@ -182,6 +182,7 @@ def _recover(
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
         current = 0
+        held: list[Message] = []
         try:
             for rec in guarded(McapRecords(src), where):
                 if isinstance(rec, Header):
@@ -205,18 +206,22 @@ def _recover(
                     )
                 elif isinstance(rec, Message):
                     topic = topics.get(rec.channel_id)
-                    if topic == SCENE_TOPIC:  # (already derived: copied as it is)
-                        w.add_message(
-                            channel_ids[rec.channel_id],
-                            rec.log_time,
-                            rec.data,
-                            rec.publish_time,
-                            rec.sequence,
-                        )
-                        messages += 1
+                    if topic == SCENE_TOPIC:  # (already drawn: copied as it is, with its event)
+                        held.append(rec)
                         continue
                     if topic == EVENTS_TOPIC:
                         current = EVENT_RECORD_DECODER.decode(rec.data).seq
+                        # a live scene message is written just before its event's record
+                        # (.writer): kept if that event is complete, else dropped with it
+                        for m in held:
+                            if current in complete:
+                                w.add_message(
+                                    channel_ids[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence
+                                )
+                                messages += 1
+                            else:
+                                dropped += 1
+                        held = []
                     keep = topic not in (EVENTS_TOPIC, OUTPUTS_TOPIC) or current in complete
                     if not keep:
                         dropped += 1
@@ -229,6 +234,14 @@ def _recover(
                     break
             if w is None:
                 raise RecordingError(f"{where}: no MCAP header")
+            # scene messages after the last event: in a finished file, the ones a compaction
+            # derived (appended at the end); in a cut live file, those of an event it lost
+            for m in held:
+                if seg.finished and seg.problem is None:
+                    w.add_message(channel_ids[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
+                    messages += 1
+                else:
+                    dropped += 1
             if scene_messages_:
                 sid = w.register_schema(SCENE_SCHEMA, SCHEMA_ENCODING, scene_schema_bytes())
                 start = "state" if scene is not None or seg.run.segment == 0 else "empty"

@@ -33,9 +33,23 @@ with ``compact`` (the default), it is rewritten by the official ``mcap`` writer 
 ``chunk_size`` chunks compressed with ``compression``, with chunk and message indexes, and
 renamed into place (:func:`planner_svc.record.recover.compact`): indexed readers (Foxglove,
 ``@mcap/core``) then seek in it, and with zstd it is about an eighth of the size.  With
-``scene`` (the default) the compaction also draws the Foxglove scene channel from the file's
-records (:mod:`.scene`), starting from the state the previous file's compaction ended with: so
-nothing of the scene runs on the answers' path.  A rotated file is
+``scene`` (the default) the file carries the Foxglove scene channel (:mod:`.scene`), which
+the compaction copies.
+
+The live scene
+--------------
+With ``scene``, the recorder draws the scene *as it records*: each event is applied to a
+:class:`~planner_svc.record.scene.SceneBuilder` and the ``SceneUpdate`` of what it changed (and,
+at a segment's first event, the full state) is written to :data:`~.scene.SCENE_TOPIC` just
+**before** the event's own record, in the same write.  So a file cut anywhere (its writer
+killed) holds a scene message for every complete event, and ``planner-replay recover`` keeps
+exactly the scene messages whose event is complete; a running ``serve --record`` or
+``trial --record`` shows the fleet in Foxglove as it goes.  The scene is a pure function of
+the events and outputs (nothing of it feeds back into a decision), and ``planner-replay
+check`` derives it again and compares it byte for byte.  Its cost, on the engine lock with
+flush policy 1: an agent's update is rendered and encoded per answer
+(``benchmarks/bench_record.py`` measures it beside the recorder without a scene); with other
+policies it is drawn at the flush, off the answers' path.  A rotated file is
 compacted on a background thread; :meth:`Recorder.close` compacts the last one and waits for
 the others.  A file whose writer was killed has no summary: the reader streams it
 (:mod:`.reader`), and ``planner-replay recover`` turns it into a compacted, indexed file.
@@ -108,7 +122,7 @@ from planner_svc.record.format import (
 )
 from planner_svc.record.lock import lock
 from planner_svc.record.mcapwrite import McapWriter
-from planner_svc.record.scene import SceneBuilder
+from planner_svc.record.scene import SCENE_SCHEMA, SCENE_TOPIC, SceneBuilder, scene_schema_bytes
 
 log = logging.getLogger("planner_svc.record")
 
@@ -128,8 +142,8 @@ class RecordOptions:
 
     ``max_bytes`` 0 and ``max_seconds`` 0 turn that rotation off.  ``compact``: rewrite each
     finished file in ``chunk_size`` chunks with ``compression`` (``zstd``, ``lz4`` or
-    ``none``) and indexes, and with ``scene`` draw the Foxglove scene channel into it
-    (:mod:`.scene`).  ``prefix`` starts every file name.
+    ``none``) and indexes; with ``scene`` write the Foxglove scene channel as it records
+    (:mod:`.scene`, module doc: the live scene).  ``prefix`` starts every file name.
     """
 
     max_bytes: int = 64 * MIB
@@ -221,11 +235,11 @@ class Recorder:
         self._compactions: list[threading.Thread] = []
         self.compacted: list[Path] = []
         self._schemas = (record_schema(EventRecord), record_schema(OutputRecord))
-        self._scene_ends: dict[int, tuple[threading.Event, list[SceneBuilder | None]]] = {}
-        """Per file (index in :attr:`paths`): set when its compaction has drawn its scene, with
-        the scene state at its end (``None``: not drawn), which the next file's scene starts
-        from (:mod:`.scene`: nothing of it runs on the answers' path)."""
-        self._scene_initial: SceneBuilder | None = SceneBuilder()
+        self._scene: SceneBuilder | None = SceneBuilder() if self.options.scene else None
+        """The live scene's state (module doc); ``None``: no scene is drawn."""
+        self._scene_channel = 0
+        self._scene_seq = 0
+        self._scene_first = False
 
     def continue_at(
         self,
@@ -251,7 +265,8 @@ class Recorder:
             self.outputs = outputs
             self._last_time = last_time
             self._maps = dict(maps)
-            self._scene_initial = scene.copy() if scene is not None else None  # (None: draw no scene)
+            # (None: the run's scene state is unknown: draw no scene rather than a wrong one)
+            self._scene = scene.copy() if scene is not None and self.options.scene else None
 
     # ------------------------------------------------------------------ recording
 
@@ -302,6 +317,8 @@ class Recorder:
                 self._flush()
         else:
             ev, data = self._encode(event, outputs, seq, oseq, answers)
+            if self._scene is not None:
+                self._draw(w, t, event, outputs)
             if visible and type(event) is not MapLoaded:  # answered: one write, before it leaves
                 w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data, flush=True)
                 if self.options.fsync:
@@ -349,6 +366,8 @@ class Recorder:
         try:
             for t, event, outputs, seq, oseq in pending:
                 ev, data = self._encode(event, outputs, seq, oseq)
+                if self._scene is not None:
+                    self._draw(w, t, event, outputs)
                 w.add_event(t, event.time_ns, self._channels, (seq, oseq), ev, data)
                 if type(event) is MapLoaded:
                     self._map_loaded(w, event, outputs, seq)
@@ -356,6 +375,21 @@ class Recorder:
             self.events -= len(pending)  # (none of them reached the file: counted as lost)
             self.lost += len(pending)
             raise
+
+    def _draw(self, w: McapWriter, t: int, event: Event, outputs: list[Output]) -> None:
+        """Buffer the scene messages of one event (before its record: module doc)."""
+        b = self._scene
+        assert b is not None
+        if self._scene_first:
+            self._scene_first = False
+            ids = b.entity_ids()
+            if ids:
+                self._scene_seq += 1
+                w.add_message(self._scene_channel, t, t, self._scene_seq & 0xFFFFFFFF, b.render(ids, t))
+        changed = b.apply(event, outputs)
+        if changed:
+            self._scene_seq += 1
+            w.add_message(self._scene_channel, t, t, self._scene_seq & 0xFFFFFFFF, b.render(changed, t))
 
     def _map_loaded(self, w: McapWriter, event: MapLoaded, outputs: list[Output], seq: int) -> None:
         if not any(isinstance(o, Logged) and o.code == "map_loaded" for o in outputs):
@@ -395,7 +429,6 @@ class Recorder:
             path = self.directory / f"{self.options.prefix}-{self.run_id}_{self._segment:04d}{FILE_SUFFIX}"
             f = open(path, "xb", buffering=0)  # noqa: SIM115 (closed by _close_segment); a flush = 1 write
             lock(f, path)  # held until the file is closed: recover and compact refuse it meanwhile
-            self._scene_ends[len(self.paths)] = (threading.Event(), [None])
             self.paths.append(path)
         self._file = f
         w = McapWriter(f)
@@ -408,6 +441,13 @@ class Recorder:
             w.register_channel(EVENTS_TOPIC, MESSAGE_ENCODING, ev_schema, meta),
             w.register_channel(OUTPUTS_TOPIC, MESSAGE_ENCODING, out_schema, meta),
         )
+        if self._scene is not None:
+            scene_schema = w.register_schema(SCENE_SCHEMA, SCHEMA_ENCODING, scene_schema_bytes())
+            self._scene_channel = w.register_channel(
+                SCENE_TOPIC, MESSAGE_ENCODING, scene_schema, {"derived": "1", "start": "state"}
+            )
+            self._scene_seq = 0
+            self._scene_first = True
         w.flush()  # the header, run metadata, schemas and channels are on disk before any event
         self._writer = w
         o = self.options
@@ -467,30 +507,11 @@ class Recorder:
         from planner_svc.record.recover import compact  # (recover reads with .reader)
 
         o = self.options
-        i = self.paths.index(path)
-        done, end = self._scene_ends[i]
-        start: SceneBuilder | None = None
-        if o.scene:
-            if i == 0:
-                start = self._scene_initial
-            else:  # the previous file's compaction (started before this one) gives the state
-                prev_done, prev_end = self._scene_ends[i - 1]
-                prev_done.wait()
-                start = prev_end[0]
-        try:
-            report = compact(
-                path,
-                compression=o.compression,
-                chunk_size=o.chunk_size,
-                scene=start,
-                scene_channel=start is not None,
-            )
-            end[0] = report.scene_end
+        try:  # (the live scene, if any, is copied; none is derived here)
+            compact(path, compression=o.compression, chunk_size=o.chunk_size, scene_channel=False)
             self.compacted.append(path)
         except (OSError, PlannerError) as exc:
             log.warning("could not compact %s (it stays valid, unindexed): %s", path, exc)
-        finally:
-            done.set()  # (end[0] None unless drawn: the next files draw no scene)
 
     def _fail(self, exc: BaseException) -> None:
         self.failed = f"{type(exc).__name__}: {exc}"

@@ -157,7 +157,7 @@ def test_every_cut_of_a_live_file_reads_exactly_the_events_before_it(
             if channel_of[cid] == "/planner/events":
                 pending = doc["outputs"]
                 ends.append(end)
-            else:
+            elif channel_of[cid] == "/planner/outputs":  # (the live scene is not an event's)
                 pending -= 1
                 ends[-1] = end
             assert pending >= 0

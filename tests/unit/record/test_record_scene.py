@@ -199,13 +199,13 @@ def test_compacting_a_directory_later_carries_the_scene_from_file_to_file(tmp_pa
     from planner_replay import cli
 
     d = fleet_run()
-    rec = record(d, tmp_path, max_bytes=30_000, compact=False)  # live files: no scene yet
+    rec = record(d, tmp_path, max_bytes=30_000, compact=False, scene=False)  # files without a scene
     assert len(rec.paths) >= 3
     assert cli.main(["compact", str(tmp_path)]) == 0
     for p in rec.paths[2:]:  # each later file starts with the whole state, both maps included
         first = scene_of(p)[1][0]
         assert {"map/office", "map/figure2"} <= {e["id"] for e in first["entities"]}
-    # ... the same scene as the recorder draws when it compacts as it goes
+    # ... the same scene as the recorder draws live, as it records
     live = record(d, tmp_path / "live", max_bytes=30_000)
     assert [scene_of(p)[1] for p in rec.paths] == [scene_of(p)[1] for p in live.paths]
     # one file recovered on its own starts from nothing, says so, and still checks
@@ -213,7 +213,7 @@ def test_compacting_a_directory_later_carries_the_scene_from_file_to_file(tmp_pa
     assert check(recording).ok
     alone = tmp_path / "alone"
     alone.mkdir()
-    src = record(d, tmp_path / "raw", max_bytes=30_000, compact=False).paths
+    src = record(d, tmp_path / "raw", max_bytes=30_000, compact=False, scene=False).paths
     assert len(src) == len(d.events)  # (one event per file: each live file outgrows 30 kB at once)
     for p in src:
         (alone / p.name).write_bytes(p.read_bytes())
@@ -229,3 +229,95 @@ def test_compacting_a_directory_later_carries_the_scene_from_file_to_file(tmp_pa
     (recording,) = open_recordings([alone])
     report = check(recording)
     assert report.ok and report.scene_messages > 0, report.lines()
+
+
+def _live_scene(path: Path) -> list[dict[str, Any]]:
+    """The scene messages of a live file (no summary yet), streamed in file order."""
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+
+    out = []
+    with open(path, "rb") as f:
+        try:
+            for _, ch, m in NonSeekingReader(f).iter_messages(log_time_order=False):
+                if ch.topic == SCENE_TOPIC:
+                    out.append(json.loads(m.data))
+        except McapError:  # (a live file ends without its summary: the reader says so at the end)
+            pass
+    return out
+
+
+def test_a_live_file_shows_the_scene_while_it_is_written(tmp_path: Path) -> None:
+    """A running recorder's file, read by the official streaming reader before it is finished:
+    the maps and every agent so far, where the engine's own answers put them."""
+    from planner_svc.record import Recorder, RecordOptions
+
+    d = fleet_run()
+    half = len(d.events) // 2
+    rec = Recorder(tmp_path, d.engine.config, options=RecordOptions())
+    try:
+        for ev, outs in zip(d.events[:half], d.outputs[:half], strict=True):
+            rec(ev, outs)
+        (path,) = rec.paths
+        msgs = _live_scene(path)  # (flushed before every answer: readable now)
+    finally:
+        rec.close()
+    assert msgs
+    schema = scene_update_schema()
+    for m in msgs:
+        jsonschema.validate(m, schema)
+    ents = last_entities(msgs)
+    assert {"map/office", "map/office/switches", "map/figure2"} <= set(ents)
+    last: dict[str, Action] = {}
+    for outs in d.outputs[:half]:
+        for o in outs:
+            if isinstance(o, SendReply) and isinstance(o.answer, Action):
+                last[o.answer.agent] = o.answer
+            elif isinstance(o, SendUpdate) and isinstance(o.update, PlanUpdate):
+                last[o.update.agent] = o.update.action
+    assert last
+    for agent, a in last.items():
+        meta = {kv["key"]: kv["value"] for kv in ents[f"agent/{agent}"]["metadata"]}
+        assert (meta["at"], meta["kind"]) == (a.at, a.kind)
+    # the compacted file carries the same scene, and check derives it again
+    assert scene_of(path)[1][: len(msgs)] == msgs
+    (recording,) = open_recordings([tmp_path])
+    report = check(recording)
+    assert report.ok and report.scene_messages == len(scene_of(path)[1]), report.lines()
+
+
+def test_a_cut_live_file_recovers_with_the_scene_of_its_complete_events(tmp_path: Path) -> None:
+    """A killed writer's file, cut at many places, recovered: each is a finished file that
+    ``check`` compares strictly (every complete event's scene message, none of a lost one), and
+    its scene is a prefix of the one the compaction path derives for a recording of the same
+    run made without a live scene."""
+    from planner_replay import cli
+
+    d = fleet_run()
+    live = record(d, tmp_path / "live", compact=False)
+    data = live.paths[0].read_bytes()
+    plain = record(d, tmp_path / "plain", compact=False, scene=False)
+    assert cli.main(["compact", str(plain.paths[0])]) == 0  # (its scene drawn from its records)
+    want_all = scene_of(plain.paths[0])[1]
+    cut_dir = tmp_path / "cut"
+    cut_dir.mkdir()
+    target = cut_dir / live.paths[0].name
+    sizes = set()
+    from tests.unit.record.test_record_corpus import records
+
+    # (cut between the first message and the summary: the header and schemas come first)
+    first = min(p for p, op, _ in records(data) if op == 0x05)
+    data_end = max(p for p, op, _ in records(data) if op == 0x0F)
+    for frac in (0.2, 0.35, 0.5, 0.65, 0.8, 0.9, 1.0):  # (the first 10 %: the first map)
+        for p in cut_dir.iterdir():
+            p.unlink()
+        target.write_bytes(data[: first + int((data_end - first) * frac)])
+        assert cli.main(["recover", str(target)]) == 0
+        (recording,) = open_recordings([cut_dir])
+        report = check(recording)
+        assert report.ok and recording.incomplete is None, report.lines()
+        got = scene_of(target)[1]
+        assert got and got == want_all[: len(got)], frac
+        assert report.scene_messages == len(got)
+        sizes.add(len(got))
+    assert len(sizes) >= 4  # (the cuts fall in different places of the scene)

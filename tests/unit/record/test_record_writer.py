@@ -532,7 +532,12 @@ def test_the_fast_envelopes_are_what_msgspec_writes(answers: bool) -> None:
     rec.close()
     assert replies >= 10
     buf.seek(0)
-    msgs = [(c.topic, m.data) for _, c, m in make_reader(buf).iter_messages(log_time_order=False)]
+    msgs = [  # (the live scene channel is the scene tests' concern)
+        (c.topic, m.data)
+        for _, c, m in make_reader(buf).iter_messages(
+            topics=[EVENTS_TOPIC, OUTPUTS_TOPIC], log_time_order=False
+        )
+    ]
     want = []
     k = 0
     for i, (ev, outs) in enumerate(zip(d.events, d.outputs, strict=True)):
