@@ -129,3 +129,49 @@ def _export(argv: list[str]) -> int:
         Path(args.output).write_text(text)
         print(f"{args.output}: {args.to} ({graph.n_vertices} vertices, {graph.n_switches} switches)")
     return 0
+
+
+def describe_map(spec: Any) -> list[str]:
+    """What ``validate`` prints under its ``ok`` line: the connections, switches and lanes of a
+    map (a door on several lanes is one switch), its levels, and what the importer joined (two
+    opposite lanes or edges of the file made one undirected connection, a door's lane pairs
+    made one switch, a lift's waypoints joined by edges), counted from the map itself."""
+    sw = spec.switches
+    lanes = sum(len(s.lanes) for s in sw)
+    conns = [*spec.edges, *(c for s in sw for c in s.connections())]
+    directed = sum(1 for c in conns if c.directed)
+    out = [
+        f"  connections: {len(conns)} ({len(spec.edges)} certain, {len(sw) + lanes} behind"
+        f" {len(sw)} switches; {directed} one-way)",
+    ]
+    multi = [s for s in sw if s.lanes]
+    out.append(
+        f"  switches: {len(sw)}, {len(multi)} of them on several lanes ({len(sw) + lanes} lanes in all)"
+    )
+    levels = sorted({v.level for v in spec.vertices if v.level is not None})
+    if levels:
+        per = {lv: sum(1 for v in spec.vertices if v.level == lv) for lv in levels}
+        out.append("  levels: " + ", ".join(f"{lv} ({per[lv]} vertices)" for lv in levels))
+    with_origin = [c for c in conns if c.origin is not None]
+    drawn = [c for c in with_origin if not c.origin.lift]  # (a lift's moves are not the file's lanes)
+    if drawn:
+        pairs = sum(1 for c in drawn if c.origin.ids and c.origin.back)
+        many = sum(1 for c in drawn if len(c.origin.ids) > 1 or len(c.origin.back) > 1)
+        file_ids = sum(len(c.origin.ids) + len(c.origin.back) for c in drawn)
+        out.append(
+            f"  joined: {file_ids} connections of the file into {len(drawn)}"
+            f" ({pairs} opposite pairs made one undirected connection"
+            + (f", {many} with parallel duplicates" if many else "")
+            + ")"
+        )
+    for s in multi:
+        ends = ", ".join(f"{c.source}-{c.target}" for c in s.connections())
+        out.append(f"  joined: door {s.id}: one switch on {len(s.lanes) + 1} lanes ({ends})")
+    lifts: dict[str, int] = {}
+    for c in with_origin:
+        if c.origin.lift:
+            lifts[c.origin.lift] = lifts.get(c.origin.lift, 0) + 1
+    for name in sorted(lifts):
+        n = lifts[name]
+        out.append(f"  joined: lift {name}: {n} connection{'s' if n != 1 else ''} between its levels")
+    return out

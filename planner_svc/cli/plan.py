@@ -257,6 +257,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
         f"{args.map}: ok ({graph.n_vertices} vertices, {len(graph.spec.edges)} edges,"
         f" {graph.n_switches} switches)"
     )
+    from planner_svc.cli.maps import describe_map
+
+    print("\n".join(describe_map(graph.spec)))
     return 0
 
 
