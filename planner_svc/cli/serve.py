@@ -48,6 +48,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -74,6 +75,9 @@ from planner_svc.names import EscapingFormatter
 from planner_svc.record.format import canonical_config
 from planner_svc.record.resume import ResumePoint, has_recording, resume
 from planner_svc.record.writer import MIB, Recorder, RecordOptions
+
+if TYPE_CHECKING:
+    from planner_svc.bus.foxglove_live import LiveScene
 
 EXAMPLES = ("office", "figure2")
 RECORD_ENV = "PLANNER_SVC_RECORD"
@@ -179,6 +183,19 @@ def record_options(args: argparse.Namespace) -> RecordOptions:
     ).check()
 
 
+def _live_view(port: int | None) -> LiveScene | None:
+    """The Foxglove live view (``--foxglove-port``), started; ``None`` without the option."""
+    if port is None:
+        return None
+    if not 0 <= port <= 65535:
+        raise InvalidRequest(f"--foxglove-port must be a port number 0..65535, not {port}")
+    from planner_svc.bus.foxglove_live import LiveScene
+
+    live = LiveScene(port)
+    print(live.describe(), flush=True)
+    return live
+
+
 def _close_recorder(rec: Recorder | None) -> None:
     if rec is None:
         return
@@ -257,6 +274,14 @@ def serve_parser() -> argparse.ArgumentParser:
     ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
     _limit_args(ap)
     _record_args(ap, env_default=True)
+    ap.add_argument(
+        "--foxglove-port",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also serve the scene live to Foxglove / Lichtblick on ws://127.0.0.1:N (0: a free port;"
+        " needs planner-svc[foxglove])",
+    )
     ap.add_argument(
         "--resume",
         action="store_true",
@@ -447,6 +472,7 @@ def _serve(argv: list[str]) -> int:
     serving = Serving(
         engine, args.prefix, args.workers, args.service_id, args.replicate, limits, signer, maps, authority
     )
+    live = _live_view(args.foxglove_port)
     session = open_session(cfg)
     try:
         serve_until(
@@ -455,6 +481,7 @@ def _serve(argv: list[str]) -> int:
             stop,
             recorder=recorder,
             close_recorder=_close_recorder,
+            before_start=live.attach if live is not None else None,
             after_start=resume_jobs,
             on_serving=serving_line,
             on_stopping=lambda svc: print("planner-svc stopping", flush=True),
@@ -462,6 +489,8 @@ def _serve(argv: list[str]) -> int:
         )
     finally:
         close_session(session)
+        if live is not None:
+            live.close()
     print("planner-svc stopped cleanly", flush=True)
     return 0
 

@@ -1,0 +1,146 @@
+"""The Foxglove live view (``serve --foxglove-port``): a WebSocket client speaking the Foxglove
+WebSocket protocol (subprotocol ``foxglove.sdk.v1``: serverInfo, advertise, subscribe, binary message
+data) receives ``foxglove.SceneUpdate`` messages that validate against Foxglove's own published
+schema (``@foxglove/schemas``, through Node as in ``test_record_js``), showing what the engine's
+own outputs say.  Skipped without the optional SDK (``planner-svc[foxglove]``)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+
+from planner_svc.messages import Action, PlanUpdate, SendReply, SendUpdate
+from planner_svc.record.scene import SCENE_SCHEMA, SCENE_TOPIC
+from tests.integration.test_record_js import foxglove_schema, js_dir  # noqa: F401 (a fixture)
+from tests.unit.record.test_record_writer import fleet_run
+
+pytest.importorskip("foxglove", reason="the live view needs planner-svc[foxglove] (foxglove-sdk)")
+websockets = pytest.importorskip("websockets", reason="the test's client needs websockets")
+
+SUBPROTOCOL = "foxglove.sdk.v1"  # (the SDK 0.30 subprotocol; Lichtblick and Foxglove offer it)
+
+
+async def _subscribe_and_receive(port: int, feed: Any, want: int) -> tuple[dict[str, Any], list[bytes]]:
+    """Connect, find the scene channel in the server's advertise, subscribe, then ``feed()``
+    the events; the advertised channel and the payloads of the first ``want`` messages."""
+    from websockets.asyncio.client import connect
+
+    async with connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+        assert ws.subprotocol == SUBPROTOCOL
+        channel = None
+        while channel is None:
+            msg = json.loads(await asyncio.wait_for(ws.recv(), 10))
+            if msg.get("op") == "advertise":
+                for ch in msg["channels"]:
+                    if ch["topic"] == SCENE_TOPIC:
+                        channel = ch
+        sub = {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel["id"]}]}
+        await ws.send(json.dumps(sub))
+        await asyncio.sleep(0.3)  # (the subscription reaches the server before the events start)
+        await asyncio.get_running_loop().run_in_executor(None, feed)
+        payloads: list[bytes] = []
+        while len(payloads) < want:
+            data = await asyncio.wait_for(ws.recv(), 10)
+            if isinstance(data, bytes) and data[0] == 0x01:  # MessageData
+                sub, _t = struct.unpack_from("<IQ", data, 1)
+                assert sub == 7
+                payloads.append(data[13:])
+        return channel, payloads
+
+
+def test_a_viewer_subscribes_and_sees_the_fleet(js_dir: Path) -> None:  # noqa: F811
+    from planner_svc.bus.foxglove_live import LiveScene
+
+    official = foxglove_schema(js_dir, "SceneUpdate")
+    validator = jsonschema.Draft202012Validator(official)
+    d = fleet_run()
+    last: dict[str, Action] = {}
+    for outs in d.outputs:
+        for o in outs:
+            if isinstance(o, SendReply) and isinstance(o.answer, Action):
+                last[o.answer.agent] = o.answer
+            elif isinstance(o, SendUpdate) and isinstance(o.update, PlanUpdate):
+                last[o.update.agent] = o.update.action
+    live = LiveScene(0)
+    try:
+        assert live.port > 0
+
+        def feed() -> None:
+            for ev, outs in zip(d.events, d.outputs, strict=True):
+                live(ev, outs, None)
+
+        # the first message: the whole (empty) state is not sent; then one per changing event
+        # -- wait for at least as many as there are agents and maps
+        channel, payloads = asyncio.run(_subscribe_and_receive(live.port, feed, want=len(last) + 2))
+        assert channel["schemaName"] == SCENE_SCHEMA and channel["encoding"] == "json"
+        assert channel["schemaEncoding"] == "jsonschema"
+        ours = json.loads(channel["schema"])
+        seen: dict[str, dict[str, Any]] = {}
+        for p in payloads:
+            doc = json.loads(p)
+            errors = [e.message for e in validator.iter_errors(doc)]
+            assert not errors, errors[:3]
+            jsonschema.validate(doc, ours)
+            for e in doc["entities"]:
+                seen[e["id"]] = e
+        assert "map/office" in seen and "map/office/switches" in seen
+        assert len(payloads) >= len(last) + 2
+    finally:
+        live.close()
+
+
+def test_a_late_viewer_gets_the_whole_state_first(js_dir: Path) -> None:  # noqa: F811
+    """Events applied before anyone watched: a viewer that subscribes then receives the whole
+    state at once (every map and every agent, as the engine's last answers put them)."""
+    from planner_svc.bus.foxglove_live import LiveScene
+
+    d = fleet_run()
+    last: dict[str, Action] = {}
+    for outs in d.outputs:
+        for o in outs:
+            if isinstance(o, SendReply) and isinstance(o.answer, Action):
+                last[o.answer.agent] = o.answer
+            elif isinstance(o, SendUpdate) and isinstance(o.update, PlanUpdate):
+                last[o.update.agent] = o.update.action
+    live = LiveScene(0)
+    try:
+        for ev, outs in zip(d.events, d.outputs, strict=True):
+            live(ev, outs, None)
+        _channel, (first,) = asyncio.run(_subscribe_and_receive(live.port, lambda: None, want=1))
+        doc = json.loads(first)
+        ids = [e["id"] for e in doc["entities"]]
+        assert {"map/office", "map/figure2"} <= set(ids)
+        for agent, a in last.items():
+            (e,) = [e for e in doc["entities"] if e["id"] == f"agent/{agent}"]
+            assert {kv["key"]: kv["value"] for kv in e["metadata"]}["at"] == a.at
+        official = jsonschema.Draft202012Validator(foxglove_schema(js_dir, "SceneUpdate"))
+        assert not list(official.iter_errors(doc))
+    finally:
+        live.close()
+
+
+def test_the_server_binds_loopback_only() -> None:
+    import socket
+
+    from planner_svc.bus.foxglove_live import HOST, LiveScene
+
+    live = LiveScene(0)
+    try:
+        assert HOST == "127.0.0.1"
+        # reachable on loopback; the address it is bound to is not the wildcard
+        with socket.create_connection(("127.0.0.1", live.port), timeout=5):
+            pass
+        import subprocess
+
+        out = subprocess.run(["ss", "-ltn"], capture_output=True, text=True, check=False).stdout
+        mine = [line for line in out.splitlines() if f":{live.port} " in line]
+        if mine:  # (ss is there: the listening socket is 127.0.0.1 only)
+            assert all("127.0.0.1:" in line for line in mine), mine
+    finally:
+        live.close()
