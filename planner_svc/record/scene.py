@@ -21,23 +21,27 @@ What it shows (frame :data:`FRAME`, entity ids in brackets):
   and the route of that answer (the ``path`` of a ``move``) as a blue line; updated on every
   ``Action`` (a reply or a plan update).
 
-When it is written: when a file is *compacted* (:mod:`.recover`; the recorder compacts every
-finished file), from the file's own records, so nothing of it runs on the answers' path.  A
-file's scene starts from the state at the end of the previous file (the recorder's compaction
-of file N waits for that of file N - 1, which hands on its final state; a resumed service
-gets it from its replay) and begins with that full state, so a rotated segment opened alone
-shows the maps too.  Live (not yet compacted) files have none; ``planner-replay recover`` or
-``compact`` of a later segment on its own draws only what its own events show (channel
-metadata ``start`` ``empty``, which ``check`` takes into account).
+When it is written: as the recorder records (:mod:`.writer`, "the live scene"): each event's
+update just before the event's own record, a file's full state at its first event, so a live
+file shows the fleet and a file cut anywhere holds the scene of exactly its complete events
+(:mod:`.recover` keeps those).  Older files (written before the live scene, or with
+``scene=False``) get it derived at ``planner-replay compact`` / ``recover``, starting from the
+state the previous file ended with when a directory is compacted in order; a later segment
+compacted on its own draws only what its own events show (channel metadata ``start``
+``empty``, which ``check`` takes into account).  The live view (``serve --foxglove-port``,
+:mod:`planner_svc.bus.foxglove_live`) sends the same messages over the Foxglove WebSocket
+protocol.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
+
+import msgspec
 
 from planner_svc.messages import (
     Action,
@@ -227,6 +231,16 @@ class _Map:
     spec: MapSpec
     xyz: dict[str, tuple[float, float, float]]
     known: dict[str, bool] = field(default_factory=dict)
+    raw: dict[Any, msgspec.Raw] = field(default_factory=dict)
+    """Encoded pieces of the drawing that do not change (:meth:`SceneBuilder.render`: the
+    recorder draws on the engine lock, so each update reuses what it can)."""
+
+    def piece(self, key: Any, make: Callable[..., Any], *args: Any) -> msgspec.Raw:
+        """The canonical JSON of ``make(*args)``, computed once per ``key``."""
+        r = self.raw.get(key)
+        if r is None:
+            r = self.raw[key] = msgspec.Raw(CANONICAL.encode(make(*args)))
+        return r
 
 
 @dataclass(slots=True)
@@ -267,7 +281,7 @@ class SceneBuilder:
 
     def copy(self) -> SceneBuilder:
         b = SceneBuilder()
-        b.maps = {k: _Map(m.spec, m.xyz, dict(m.known)) for k, m in self.maps.items()}
+        b.maps = {k: _Map(m.spec, m.xyz, dict(m.known), m.raw) for k, m in self.maps.items()}
         b.agents = dict(self.agents)
         return b
 
@@ -342,17 +356,21 @@ class SceneBuilder:
 
     def _switches(self, mid: str, stamp: dict[str, int]) -> dict[str, Any]:
         m = self.maps[mid]
-        lines = []
-        texts = []
+        lines: list[Any] = []
+        texts: list[Any] = []
         for s in m.spec.switches:
             state = m.known.get(s.id)
             key = "unknown" if state is None else ("open" if state else "closed")
             label = f"{s.id} p={s.p_open:.2f}" if state is None else f"{s.id} {key}"
-            for c in s.connections():  # one door on several lanes: drawn (and named) on each
-                a, b = m.xyz[c.source], m.xyz[c.target]
-                lines.append(_line(0, [_pt(a), _pt(b)], 0.15, COLORS[key]))
-                mid_pt = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2 + 0.3)
-                texts.append(_text(mid_pt, 0.35, label, COLORS[key]))
+            for i, c in enumerate(s.connections()):  # one door on several lanes: drawn (and named) on each
+                k = (s.id, i, key)
+                if ("sw-line", *k) not in m.raw:
+                    a, b = m.xyz[c.source], m.xyz[c.target]
+                    mid_pt = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, (a[2] + b[2]) / 2 + 0.3)
+                    m.piece(("sw-line", *k), _line, 0, [_pt(a), _pt(b)], 0.15, COLORS[key])
+                    m.piece(("sw-text", *k), _text, mid_pt, 0.35, label, COLORS[key])
+                lines.append(m.raw[("sw-line", *k)])
+                texts.append(m.raw[("sw-text", *k)])
         known = sum(1 for s in m.spec.switches if s.id in m.known)
         meta = [("map", mid), ("known", str(known)), ("switches", str(len(m.spec.switches)))]
         return _entity(f"map/{mid}/switches", stamp, meta, lines=lines, texts=texts)
@@ -363,18 +381,19 @@ class SceneBuilder:
         xyz = m.xyz if m is not None else {}
         meta = [("agent", name), ("map", ag.map), ("at", ag.at), ("kind", ag.kind)]
         at = xyz.get(ag.at)
-        if at is None:  # (its map was replaced by one without that vertex: nothing to draw)
+        if m is None or at is None:  # (its map was replaced by one without that vertex: nothing to draw)
             return _entity(f"agent/{name}", stamp, meta)
-        route = [_pt(xyz[v]) for v in ag.path if v in xyz]
+        raw = m.raw
+        route = [raw.get(("pt", v)) or m.piece(("pt", v), _pt, xyz[v]) for v in ag.path if v in xyz]
         lines = [_line(0, route, 0.2, COLORS["agent"])] if len(route) >= 2 else []
         head = (at[0], at[1], at[2] + 0.8)
         return _entity(
             f"agent/{name}",
             stamp,
             meta,
-            spheres=[_sphere(at, 0.7, COLORS["agent"])],
+            spheres=[m.piece(("agent-sphere", ag.at), _sphere, at, 0.7, COLORS["agent"])],
             lines=lines,
-            texts=[_text(head, 0.5, name)],
+            texts=[m.piece(("agent-text", ag.at, name), _text, head, 0.5, name)],
         )
 
 
@@ -414,9 +433,7 @@ def _text(
     }
 
 
-def _line(
-    kind: int, pts: list[dict[str, float]], width: float, c: tuple[float, float, float, float]
-) -> dict[str, Any]:
+def _line(kind: int, pts: list[Any], width: float, c: tuple[float, float, float, float]) -> dict[str, Any]:
     return {
         "type": kind,
         "pose": _ORIGIN,
