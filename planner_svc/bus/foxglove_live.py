@@ -10,7 +10,8 @@ planner-svc[foxglove]``, package ``foxglove-sdk``).  The server binds 127.0.0.1 
 recorder if there is one: under the engine lock it calls the recorder, then puts the event and
 its outputs on a queue, and nothing more.  A thread of its own takes them in order, applies them
 to a :class:`~planner_svc.record.scene.SceneBuilder` and, only while a viewer is subscribed,
-renders and sends what changed; a viewer that subscribes gets the whole state first.  Nothing
+renders and sends what changed, at most :data:`PERIOD` apart (what changed meanwhile goes in one
+update); a viewer that subscribes gets the whole state first.  Nothing
 of it feeds back into a decision, and a viewer that is slow or gone costs the service nothing
 but the SDK's bounded per-client backlog.
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, cast
 
@@ -35,6 +37,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("planner_svc.foxglove")
 
 HOST = "127.0.0.1"
+PERIOD = 0.05
+"""Seconds between two updates at most 20 a second: what changed meanwhile is sent at once, so
+the drawing takes the service's interpreter lock a bounded number of times a second."""
 _FULL = object()  # (a queue item: send the whole state, a viewer subscribed)
 _STOP = object()
 
@@ -101,25 +106,31 @@ class LiveScene:
         b = self.builder
         ch = self.channel
         while True:
-            item = self._queue.get()
-            if item is _STOP:
-                return
+            items = [self._queue.get()]
+            while True:  # (everything queued meanwhile: applied at once, drawn once)
+                try:
+                    items.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            changed: dict[str, None] = {}
+            full = False
             try:
-                if item is _FULL:
-                    ids = b.entity_ids()
-                    if ids:
-                        t = self._last
-                        ch.log(b.render(ids, t), log_time=t)
-                        self.sent += 1
-                    continue
-                event, outputs = item
-                self._last = event.time_ns
-                changed = b.apply(event, outputs)
-                if changed and ch.has_sinks():
-                    ch.log(b.render(changed, event.time_ns), log_time=event.time_ns)
+                for item in items:
+                    if item is _STOP:
+                        return
+                    if item is _FULL:
+                        full = True
+                        continue
+                    event, outputs = item
+                    self._last = event.time_ns
+                    changed.update(dict.fromkeys(b.apply(event, outputs)))
+                ids = b.entity_ids() if full else list(changed)
+                if ids and (full or ch.has_sinks()):
+                    ch.log(b.render(ids, self._last), log_time=self._last)
                     self.sent += 1
             except Exception:  # (never into the service; the view is best effort)
                 log.exception("the Foxglove live view failed on an event")
+            time.sleep(PERIOD)  # (pacing only: a viewer needs no more; nothing decides by it)
 
     _last = 0
 

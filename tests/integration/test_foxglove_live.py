@@ -26,9 +26,9 @@ websockets = pytest.importorskip("websockets", reason="the test's client needs w
 SUBPROTOCOL = "foxglove.sdk.v1"  # (the SDK 0.30 subprotocol; Lichtblick and Foxglove offer it)
 
 
-async def _subscribe_and_receive(port: int, feed: Any, want: int) -> tuple[dict[str, Any], list[bytes]]:
+async def _subscribe_and_receive(port: int, feed: Any, done: Any) -> tuple[dict[str, Any], list[bytes]]:
     """Connect, find the scene channel in the server's advertise, subscribe, then ``feed()``
-    the events; the advertised channel and the payloads of the first ``want`` messages."""
+    the events; the advertised channel and the payloads received until ``done(payloads)``."""
     from websockets.asyncio.client import connect
 
     async with connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None) as ws:
@@ -45,52 +45,89 @@ async def _subscribe_and_receive(port: int, feed: Any, want: int) -> tuple[dict[
         await asyncio.sleep(0.3)  # (the subscription reaches the server before the events start)
         await asyncio.get_running_loop().run_in_executor(None, feed)
         payloads: list[bytes] = []
-        while len(payloads) < want:
-            data = await asyncio.wait_for(ws.recv(), 10)
+        while not done(payloads):
+            data = await asyncio.wait_for(ws.recv(), 20)
             if isinstance(data, bytes) and data[0] == 0x01:  # MessageData
-                sub, _t = struct.unpack_from("<IQ", data, 1)
-                assert sub == 7
+                sub_id, _t = struct.unpack_from("<IQ", data, 1)
+                assert sub_id == 7
                 payloads.append(data[13:])
         return channel, payloads
 
 
-def test_a_viewer_subscribes_and_sees_the_fleet(js_dir: Path) -> None:  # noqa: F811
-    from planner_svc.bus.foxglove_live import LiveScene
-
-    official = foxglove_schema(js_dir, "SceneUpdate")
-    validator = jsonschema.Draft202012Validator(official)
-    d = fleet_run()
+def _last_actions(d: Any, n: int) -> dict[str, Action]:
+    """Each agent's latest action among the first ``n`` events' outputs (the engine's own)."""
     last: dict[str, Action] = {}
-    for outs in d.outputs:
+    for outs in d.outputs[:n]:
         for o in outs:
             if isinstance(o, SendReply) and isinstance(o.answer, Action):
                 last[o.answer.agent] = o.answer
             elif isinstance(o, SendUpdate) and isinstance(o.update, PlanUpdate):
                 last[o.update.agent] = o.update.action
+    return last
+
+
+def _state(payloads: list[bytes]) -> dict[str, dict[str, Any]]:
+    seen: dict[str, dict[str, Any]] = {}
+    for p in payloads:
+        for e in json.loads(p)["entities"]:
+            seen[e["id"]] = e
+    return seen
+
+
+def _shows(payloads: list[bytes], last: dict[str, Action]) -> bool:
+    """Whether the updates so far show every agent where its latest action put it."""
+    seen = _state(payloads)
+    for agent, a in last.items():
+        e = seen.get(f"agent/{agent}")
+        if e is None or {kv["key"]: kv["value"] for kv in e["metadata"]}.get("at") != a.at:
+            return False
+    return "map/office" in seen
+
+
+def test_a_viewer_subscribes_and_sees_the_fleet(js_dir: Path) -> None:  # noqa: F811
+    """Events applied while a viewer watches, in two halves: after each, the updates received
+    show every agent where the engine's answers so far put it; each validates."""
+    from planner_svc.bus.foxglove_live import LiveScene
+
+    official = foxglove_schema(js_dir, "SceneUpdate")
+    validator = jsonschema.Draft202012Validator(official)
+    d = fleet_run()
+    half = len(d.events) // 2
+    pairs = list(zip(d.events, d.outputs, strict=True))
     live = LiveScene(0)
+    got: list[bytes] = []
     try:
         assert live.port > 0
 
         def feed() -> None:
-            for ev, outs in zip(d.events, d.outputs, strict=True):
+            for ev, outs in pairs[:half]:
                 live(ev, outs, None)
 
-        # the first message: the whole (empty) state is not sent; then one per changing event
-        # -- wait for at least as many as there are agents and maps
-        channel, payloads = asyncio.run(_subscribe_and_receive(live.port, feed, want=len(last) + 2))
+        def first_half(payloads: list[bytes]) -> bool:
+            return _shows(payloads, _last_actions(d, half))
+
+        channel, payloads = asyncio.run(_subscribe_and_receive(live.port, feed, first_half))
+        got += payloads
         assert channel["schemaName"] == SCENE_SCHEMA and channel["encoding"] == "json"
         assert channel["schemaEncoding"] == "jsonschema"
+
+        def feed2() -> None:
+            for ev, outs in pairs[half:]:
+                live(ev, outs, None)
+
+        def everything(payloads: list[bytes]) -> bool:
+            return _shows(payloads, _last_actions(d, len(pairs)))
+
+        _channel, payloads = asyncio.run(_subscribe_and_receive(live.port, feed2, everything))
+        got += payloads
         ours = json.loads(channel["schema"])
-        seen: dict[str, dict[str, Any]] = {}
-        for p in payloads:
+        for p in got:
             doc = json.loads(p)
             errors = [e.message for e in validator.iter_errors(doc)]
             assert not errors, errors[:3]
             jsonschema.validate(doc, ours)
-            for e in doc["entities"]:
-                seen[e["id"]] = e
-        assert "map/office" in seen and "map/office/switches" in seen
-        assert len(payloads) >= len(last) + 2
+        seen = _state(got)
+        assert {"map/office", "map/office/switches", "map/figure2"} <= set(seen)
     finally:
         live.close()
 
@@ -101,18 +138,14 @@ def test_a_late_viewer_gets_the_whole_state_first(js_dir: Path) -> None:  # noqa
     from planner_svc.bus.foxglove_live import LiveScene
 
     d = fleet_run()
-    last: dict[str, Action] = {}
-    for outs in d.outputs:
-        for o in outs:
-            if isinstance(o, SendReply) and isinstance(o.answer, Action):
-                last[o.answer.agent] = o.answer
-            elif isinstance(o, SendUpdate) and isinstance(o.update, PlanUpdate):
-                last[o.update.agent] = o.update.action
+    last = _last_actions(d, len(d.events))
     live = LiveScene(0)
     try:
         for ev, outs in zip(d.events, d.outputs, strict=True):
             live(ev, outs, None)
-        _channel, (first,) = asyncio.run(_subscribe_and_receive(live.port, lambda: None, want=1))
+        _channel, (first,) = asyncio.run(
+            _subscribe_and_receive(live.port, lambda: None, lambda payloads: len(payloads) >= 1)
+        )
         doc = json.loads(first)
         ids = [e["id"] for e in doc["entities"]]
         assert {"map/office", "map/figure2"} <= set(ids)
