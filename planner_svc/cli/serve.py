@@ -140,6 +140,12 @@ def _record_args(ap: argparse.ArgumentParser, env_default: bool) -> None:
         action="store_true",
         help="leave finished files as written (unchunked, unindexed) instead of compacting them",
     )
+    g.add_argument(
+        "--record-no-scene",
+        action="store_true",
+        help="write no Foxglove scene channel (/planner/scene) as it records (less work per answer;"
+        " planner-replay compact can add it later)",
+    )
 
 
 def record_dir(args: argparse.Namespace, env: dict[str, str] | None = None) -> str | None:
@@ -180,6 +186,7 @@ def record_options(args: argparse.Namespace) -> RecordOptions:
         fsync=args.record_fsync,
         compression=args.record_compression,
         compact=not args.record_no_compact,
+        scene=not getattr(args, "record_no_scene", False),
     ).check()
 
 

@@ -321,3 +321,19 @@ def test_a_cut_live_file_recovers_with_the_scene_of_its_complete_events(tmp_path
         assert report.scene_messages == len(got)
         sizes.add(len(got))
     assert len(sizes) >= 4  # (the cuts fall in different places of the scene)
+
+
+def test_record_no_scene_writes_none_and_compact_adds_it(tmp_path: Path) -> None:
+    from planner_replay import cli
+
+    from planner_svc.cli.serve import record_options, serve_parser
+
+    opts = record_options(serve_parser().parse_args(["--record", str(tmp_path), "--record-no-scene"]))
+    assert opts.scene is False and record_options(serve_parser().parse_args([])).scene is True
+    d = fleet_run()
+    rec = record(d, tmp_path / "r", scene=False)
+    with open(rec.paths[0], "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and all(c.topic != SCENE_TOPIC for c in summary.channels.values())
+    assert cli.main(["compact", str(rec.paths[0])]) == 0
+    assert scene_of(rec.paths[0])[1]  # (derived from the records)
