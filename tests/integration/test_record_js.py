@@ -162,11 +162,10 @@ def test_mcap_core_streams_a_file_whose_writer_was_killed(js_dir: Path, tmp_path
     js = node_read(js_dir, killed, stream=True)
     py = ours(killed)
     assert not py["finished"] and not js["done"]
-    assert (
-        js["counted"]
-        == py["counted"]
-        == {"/planner/events": n, "/planner/outputs": sum(map(len, d.outputs[:n]))}
-    )
+    assert js["counted"] == py["counted"]
+    counted = dict(js["counted"])
+    assert counted.pop(SCENE_TOPIC) > 0  # (the live scene: drawn as the file is written)
+    assert counted == {"/planner/events": n, "/planner/outputs": sum(map(len, d.outputs[:n]))}
     assert js["schemas"] == py["schemas"] and js["channels"] == py["channels"]
     assert js["sequencesIncrease"] and js["jsonOk"]
 
@@ -177,7 +176,12 @@ def test_mcap_core_reads_a_finished_file_that_was_not_compacted(js_dir: Path, tm
     every message."""
     d = fleet_run()
     (path,) = record(d, tmp_path, compact=False).paths
-    n = {"/planner/events": len(d.events), "/planner/outputs": sum(map(len, d.outputs))}
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:  # (the scene's count: the official Python reader's)
+        scene = sum(1 for _ in make_reader(f).iter_messages(topics=[SCENE_TOPIC]))
+    assert scene > 0
+    n = {"/planner/events": len(d.events), "/planner/outputs": sum(map(len, d.outputs)), SCENE_TOPIC: scene}
     js = node_read(js_dir, path)
     py = ours(path)
     assert js["statistics"]["chunkCount"] == 0 and js["statistics"]["channelMessageCounts"] == n
