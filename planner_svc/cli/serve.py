@@ -190,12 +190,21 @@ def record_options(args: argparse.Namespace) -> RecordOptions:
     ).check()
 
 
+def _port(text: str) -> int:
+    """argparse type: a TCP port number, 0 (any free one) to 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, not {value}")
+    return value
+
+
 def _live_view(port: int | None) -> LiveScene | None:
     """The Foxglove live view (``--foxglove-port``), started; ``None`` without the option."""
     if port is None:
         return None
-    if not 0 <= port <= 65535:
-        raise InvalidRequest(f"--foxglove-port must be a port number 0..65535, not {port}")
     from planner_svc.bus.foxglove_live import LiveScene
 
     live = LiveScene(port)
@@ -283,7 +292,7 @@ def serve_parser() -> argparse.ArgumentParser:
     _record_args(ap, env_default=True)
     ap.add_argument(
         "--foxglove-port",
-        type=int,
+        type=_port,
         default=None,
         metavar="N",
         help="also serve the scene live to Foxglove / Lichtblick on ws://127.0.0.1:N (0: a free port;"

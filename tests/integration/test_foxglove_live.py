@@ -177,3 +177,20 @@ def test_the_server_binds_loopback_only() -> None:
             assert all("127.0.0.1:" in line for line in mine), mine
     finally:
         live.close()
+
+
+def test_bad_or_taken_ports_are_typed_errors() -> None:
+    """``--foxglove-port`` out of range: a usage error before anything starts; a port in use:
+    ``error [io]`` from the live view, exit 2 (the SDK's own error is named)."""
+    import socket
+
+    from planner_svc.bus.foxglove_live import LiveScene
+    from planner_svc.cli import main
+
+    for bad in ("70000", "-1", "http"):
+        assert main(["serve", "--foxglove-port", bad, "--no-record"]) == 2
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        with pytest.raises(OSError, match=r"cannot serve the Foxglove live view on 127\.0\.0\.1"):
+            LiveScene(s.getsockname()[1])
