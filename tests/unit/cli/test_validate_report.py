@@ -24,7 +24,7 @@ def _validate(path: str, capsys: pytest.CaptureFixture[str]) -> list[str]:
 
 
 def test_rmf_doors_on_several_lanes_and_lifts(capsys: pytest.CaptureFixture[str]) -> None:
-    for name in ("hotel_1.yaml", "clinic_0.yaml", "office_0.yaml"):
+    for name in ("hotel_1.yaml", "clinic_0.yaml", "office_0.yaml", "campus_0.yaml"):
         doc = yaml.safe_load((UP / "rmf" / name).read_text())
         lanes = [ln for lv in doc["levels"].values() for ln in lv.get("lanes", [])]
         # per door: its distinct undirected vertex pairs (a lane and its reverse are one)

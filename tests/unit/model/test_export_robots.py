@@ -27,6 +27,7 @@ MAPS = [
     UP / "rmf" / "office_0.yaml",
     UP / "rmf" / "clinic_0.yaml",
     UP / "rmf" / "hotel_1.yaml",
+    UP / "rmf" / "campus_0.yaml",
 ]
 
 
