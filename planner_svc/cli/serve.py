@@ -48,6 +48,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -74,6 +75,9 @@ from planner_svc.names import EscapingFormatter
 from planner_svc.record.format import canonical_config
 from planner_svc.record.resume import ResumePoint, has_recording, resume
 from planner_svc.record.writer import MIB, Recorder, RecordOptions
+
+if TYPE_CHECKING:
+    from planner_svc.bus.foxglove_live import LiveScene
 
 EXAMPLES = ("office", "figure2")
 RECORD_ENV = "PLANNER_SVC_RECORD"
@@ -136,6 +140,12 @@ def _record_args(ap: argparse.ArgumentParser, env_default: bool) -> None:
         action="store_true",
         help="leave finished files as written (unchunked, unindexed) instead of compacting them",
     )
+    g.add_argument(
+        "--record-no-scene",
+        action="store_true",
+        help="write no Foxglove scene channel (/planner/scene) as it records (less work per answer;"
+        " planner-replay compact can add it later)",
+    )
 
 
 def record_dir(args: argparse.Namespace, env: dict[str, str] | None = None) -> str | None:
@@ -176,7 +186,30 @@ def record_options(args: argparse.Namespace) -> RecordOptions:
         fsync=args.record_fsync,
         compression=args.record_compression,
         compact=not args.record_no_compact,
+        scene=not getattr(args, "record_no_scene", False),
     ).check()
+
+
+def _port(text: str) -> int:
+    """argparse type: a TCP port number, 0 (any free one) to 65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number 0..65535, not {value}")
+    return value
+
+
+def _live_view(port: int | None) -> LiveScene | None:
+    """The Foxglove live view (``--foxglove-port``), started; ``None`` without the option."""
+    if port is None:
+        return None
+    from planner_svc.bus.foxglove_live import LiveScene
+
+    live = LiveScene(port)
+    print(live.describe(), flush=True)
+    return live
 
 
 def _close_recorder(rec: Recorder | None) -> None:
@@ -257,6 +290,14 @@ def serve_parser() -> argparse.ArgumentParser:
     ap.add_argument("-v", "--verbose", action="store_true", help="log every map and planning event")
     _limit_args(ap)
     _record_args(ap, env_default=True)
+    ap.add_argument(
+        "--foxglove-port",
+        type=_port,
+        default=None,
+        metavar="N",
+        help="also serve the scene live to Foxglove / Lichtblick on ws://127.0.0.1:N (0: a free port;"
+        " needs planner-svc[foxglove])",
+    )
     ap.add_argument(
         "--resume",
         action="store_true",
@@ -447,6 +488,7 @@ def _serve(argv: list[str]) -> int:
     serving = Serving(
         engine, args.prefix, args.workers, args.service_id, args.replicate, limits, signer, maps, authority
     )
+    live = _live_view(args.foxglove_port)
     session = open_session(cfg)
     try:
         serve_until(
@@ -455,6 +497,7 @@ def _serve(argv: list[str]) -> int:
             stop,
             recorder=recorder,
             close_recorder=_close_recorder,
+            before_start=live.attach if live is not None else None,
             after_start=resume_jobs,
             on_serving=serving_line,
             on_stopping=lambda svc: print("planner-svc stopping", flush=True),
@@ -462,6 +505,8 @@ def _serve(argv: list[str]) -> int:
         )
     finally:
         close_session(session)
+        if live is not None:
+            live.close()
     print("planner-svc stopped cleanly", flush=True)
     return 0
 
