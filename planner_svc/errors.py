@@ -222,6 +222,7 @@ class LimitExceeded(InputError):
         self.limit = limit
         self.value = value
         self.bound = bound
+        self.what = what
         detail = f" ({what})" if what else ""
         super().__init__(f"{limit} exceeded{detail}: {value} > {bound}")
 

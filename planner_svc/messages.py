@@ -542,7 +542,31 @@ class PlanFinished(_Record, frozen=True, tag="plan_finished"):
     cancelled: bool = False
 
 
-Event = MapLoaded | Inbound | PlanFinished
+SCHEDULING_LIMITS = ("max_queued_jobs", "max_jobs_per_agent")
+"""The service's scheduling bounds (``serve --max-queued-jobs``, ``--max-jobs-per-agent``):
+the bounds whose refusals are recorded as :class:`Refused` events."""
+
+
+class Refused(_Record, frozen=True, tag="refused"):
+    """Engine event: the service refused ``request`` of ``agent`` (request id ``rid``) before
+    the engine saw it, because a scheduling bound was reached: ``limit`` (one of
+    :data:`SCHEDULING_LIMITS`) is ``bound`` and the request would have made it ``value``;
+    ``what`` says what the bound counts.  The engine changes nothing and answers the request
+    ``limit_exceeded`` with the message of exactly that refusal, so a refusal is recorded,
+    replicated and replayed like any answer (a recording made before this event existed has
+    none: its refusals were not recorded)."""
+
+    time_ns: int
+    agent: Id
+    request: Request
+    limit: str
+    value: int
+    bound: int
+    what: str = ""
+    rid: int | None = None
+
+
+Event = MapLoaded | Inbound | PlanFinished | Refused
 
 
 class SendReply(_Record, frozen=True, tag="reply"):

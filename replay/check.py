@@ -28,6 +28,7 @@ from planner_svc.messages import (
     NextAction,
     Output,
     PlanFinished,
+    Refused,
     SwitchReport,
 )
 from planner_svc.record.errors import RecordingError
@@ -271,6 +272,9 @@ def describe_event(seq: int, ev: Event) -> str:
             what = "cancel"
         rid = "" if ev.rid is None else f", rid {ev.rid}"
         return f"event {seq} ({what} from {ev.agent!r}{rid})"
+    if isinstance(ev, Refused):
+        rid = "" if ev.rid is None else f", rid {ev.rid}"
+        return f"event {seq} ({type(ev.request).__name__} from {ev.agent!r} refused at {ev.limit}{rid})"
     if isinstance(ev, PlanFinished):
         return f"event {seq} (planning job {ev.job} finished)"
     if isinstance(ev, MapLoaded):

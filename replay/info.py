@@ -9,7 +9,7 @@ from typing import Any
 
 import msgspec
 
-from planner_svc.messages import AssignTask, Inbound, MapLoaded, PlanFinished
+from planner_svc.messages import AssignTask, Inbound, MapLoaded, PlanFinished, Refused
 from planner_svc.record.reader import Progress, Recording
 
 
@@ -50,6 +50,9 @@ def summarize(rec: Recording, progress: Progress | None = None) -> dict[str, Any
             tag = type(ev.request).__struct_config__.tag
             events[str(tag)] += 1
             tasks += isinstance(ev.request, AssignTask)
+        elif isinstance(ev, Refused):  # a request refused at a scheduling bound
+            agents.add(ev.agent)
+            events[f"refused:{ev.limit}"] += 1
         elif isinstance(ev, PlanFinished):
             events["plan_finished"] += 1
         elif isinstance(ev, MapLoaded):

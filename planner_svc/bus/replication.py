@@ -107,6 +107,7 @@ from planner_svc.messages import (
     Inbound,
     Output,
     PlanFinished,
+    Refused,
     ReplicaEntry,
     ReplicaInfo,
     ReplicaLog,
@@ -302,6 +303,8 @@ class Replication:
             return True
 
     def track(self, event: Event, follower: bool) -> None:
+        if isinstance(event, Refused) and event.rid is not None and event.rid > self.max_rid:
+            self.max_rid = event.rid  # (a refused request took a request id too)
         if isinstance(event, Inbound):
             if event.rid is not None and event.rid > self.max_rid:
                 self.max_rid = event.rid

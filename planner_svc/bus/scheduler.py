@@ -26,9 +26,10 @@ the key's name and the ticket's arrival number (no hashing decides anything).
 ``max_queued_jobs`` jobs waiting in total (a fresh assign is refused beyond it) and
 ``max_jobs_per_agent`` jobs queued or running per agent (cancelled ones still count until their
 worker returns: an agent cannot pile up work faster than cancellation takes it away).  Both
-refusals are :class:`~planner_svc.errors.LimitExceeded`.  Superseded jobs are not queued behind
-the new one: :meth:`Scheduler.reap` removes every queued job the engine no longer wants and
-names the running ones to stop.
+refusals are :class:`~planner_svc.errors.LimitExceeded`; the service records each as a
+:class:`~planner_svc.messages.Refused` event (:func:`refusal`), which the engine answers.
+Superseded jobs are not queued behind the new one: :meth:`Scheduler.reap` removes every
+queued job the engine no longer wants and names the running ones to stop.
 
 Memory: a ticket per queued or running job, and a tag per map and agent with work queued or
 running, or used recently (idle keys at or behind the virtual time are forgotten, and at most
@@ -42,11 +43,21 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from planner_svc.errors import InternalError, LimitExceeded
+from planner_svc.messages import SCHEDULING_LIMITS, Inbound, Refused
 
 URGENT_REASONS = frozenset({"assign", "next", "answer"})
 """Job reasons that somebody waits for (the rest, ``update`` and ``refresh``, are background)."""
 IDLE_TAGS = 4096
 """At most this many idle maps and agents keep their tags (the oldest are forgotten first)."""
+
+
+def refusal(event: Inbound, exc: LimitExceeded) -> Refused:
+    """The :class:`~planner_svc.messages.Refused` event that records ``event`` refused by
+    :meth:`Scheduler.admit` with ``exc``: the engine answers it with exactly ``exc``'s reply."""
+    if exc.limit not in SCHEDULING_LIMITS:
+        raise InternalError(f"{exc.limit} is not a scheduling bound")
+    value, bound = int(exc.value), int(exc.bound)
+    return Refused(event.time_ns, event.agent, event.request, exc.limit, value, bound, exc.what, event.rid)
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,8 +26,11 @@ Scheduling and cancellation (issue 15)
 Jobs wait in a :class:`~.scheduler.Scheduler` (bounded, fair: see its module doc) for
 ``workers`` threads, which run niced (:data:`.workers.WORKER_NICE`).  A request that would exceed a
 scheduling bound (:class:`ServiceLimits`) is answered ``limit_exceeded`` by the service
-*before* the engine sees it: it is no engine event, so it is not recorded and replay stays
-exact (like a ``malformed`` payload); the status counts it (``refused``).  After every event
+*before* the engine sees the request: the service applies a
+:class:`~planner_svc.messages.Refused` event instead (the request, the bound and both
+values), which the engine answers with that ``limit_exceeded`` and nothing else, so the
+refusal is recorded, replicated and replayed byte for byte; the status counts it
+(``refused``).  After every event
 the service asks :meth:`Engine.wanted` about each queued and running job: an unwanted queued
 job is removed, an unwanted running job has its :class:`~planner_svc.planning.base.CancelFlag`
 set, and for each the service applies ``PlanFinished(job, cancelled=True)`` at once (an
@@ -112,7 +115,7 @@ from .reads import Reads
 from .replica import EventLog
 from .replication import MAX_AHEAD, ReplicaKeys, Replication, undeclare
 from .roles import Lifecycle, LifecycleTrigger, Role, step_lifecycle
-from .scheduler import Scheduler
+from .scheduler import Scheduler, refusal
 from .signing import ReplySigner
 from .workers import lower_priority
 
@@ -422,8 +425,8 @@ class PlannerService:
         """Apply ``event`` under the engine lock, replicate it (leader), dispatch its outputs,
         queue its jobs and stop the jobs it made unwanted; then, off the lock, send its replies
         and publications (:mod:`.outbox`).  A follower refuses (its engine follows the leader's
-        log).  A request (``query`` given) over a scheduling bound is answered
-        ``limit_exceeded`` and never reaches the engine (module doc)."""
+        log).  A request (``query`` given) over a scheduling bound never reaches the engine as
+        itself: its :class:`Refused` event does, answered ``limit_exceeded`` (module doc)."""
         try:
             return self._submit(event, outcome, query)
         finally:
@@ -446,8 +449,9 @@ class PlannerService:
                 except LimitExceeded as exc:
                     self.refused += 1
                     log.warning("refused a request of %s: %s", escape(event.agent), exc.message)
-                    self._refuse(query[0], query[1], exc, event.agent)
-                    return []
+                    if event.rid is not None:
+                        self._queries[event.rid] = query
+                    return self._apply(refusal(event, exc))  # (an event: recorded, replayed)
                 if event.rid is not None:
                     self._queries[event.rid] = query
             outs = self._apply(event, outcome)

@@ -193,7 +193,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     parse_spec(args.planner)  # a bad spec is refused before the map is read
     from planner_svc.planning.registry import planner_from_spec
 
-    planner_from_spec(args.planner, seed=args.seed, objective=args.objective)  # and before compiling
+    # and before compiling; an option worth more work than --max-budget is limit_exceeded
+    planner_from_spec(args.planner, seed=args.seed, objective=args.objective, max_work=args.max_budget)
     graph = _load(args.map, args.format, args)
     start, goal = args.start, args.goal
     if args.format == "ctp" or (args.format is None and args.map.endswith(".graph")):
@@ -280,6 +281,7 @@ _MAP_HELP = (
 
 def plan_parser() -> Parser:
     from planner_svc.cli.maps import add_import_arguments
+    from planner_svc.fleet.jobs import EngineConfig
     from planner_svc.model.mapfile import FORMATS
     from planner_svc.planning.registry import PLANNERS
 
@@ -318,6 +320,15 @@ def plan_parser() -> Parser:
         help=f"work budget: configurations expanded (exact, auto; default {DEFAULT_PLAN_BUDGET:,}) or"
         " sampled worlds per decision (optimistic, hop, oro, ucto; default: the planner's own"
         " samples or rollouts); 0: no limit",
+    )
+    p.add_argument(
+        "--max-budget",
+        type=positive_int,
+        default=EngineConfig().max_budget,
+        metavar="N",
+        help="the most work units a planner option may ask for (rollouts, samples, plan_samples,"
+        " announce, exact_budget; enumerate_up_to=k counts 2^k): a larger one is refused"
+        " (limit_exceeded, exit 2), as serve --max-budget refuses it",
     )
     p.add_argument(
         "--max-nodes", type=positive_int, default=40, metavar="N", help="decision nodes of the plan to print"

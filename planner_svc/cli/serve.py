@@ -218,7 +218,11 @@ def serve_parser() -> argparse.ArgumentParser:
     ap.add_argument("--planner", default="exact", help="default planner spec for tasks that name none")
     ap.add_argument("--budget", type=int, default=EngineConfig().default_budget, help="default work budget")
     ap.add_argument(
-        "--max-budget", type=int, default=EngineConfig().max_budget, help="largest budget accepted"
+        "--max-budget",
+        type=int,
+        default=EngineConfig().max_budget,
+        help="the most work units a task may ask for, by its budget or a planner option (rollouts,"
+        " samples, ...); more is refused (limit_exceeded)",
     )
     ap.add_argument(
         "--objective",

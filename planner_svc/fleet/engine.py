@@ -3,7 +3,9 @@
 Theory of operation
 -------------------
 ``engine.apply(event) -> list[Output]`` is the only way in.  Events (:data:`~planner_svc.messages.Event`)
-are maps loaded, requests received from agents, and planning jobs finished; outputs are
+are maps loaded, requests received from agents, planning jobs finished, and requests the
+service refused at a scheduling bound (:class:`~planner_svc.messages.Refused`: answered
+``limit_exceeded``, nothing else changes, so the refusal is recorded and replays); outputs are
 replies, publications, and *planning jobs to run* (:class:`~planner_svc.messages.StartPlan`).
 Planning is the one slow thing, so it is not done inside ``apply``: the caller runs
 ``engine.job(n).run()`` wherever it likes (a worker thread) and then applies
@@ -70,6 +72,7 @@ from planner_svc.fleet.records import (
 from planner_svc.fleet.roster import Roster
 from planner_svc.fleet.states import TaskState, Trigger, step
 from planner_svc.messages import (
+    SCHEDULING_LIMITS,
     AssignTask,
     CancelTask,
     Event,
@@ -81,6 +84,7 @@ from planner_svc.messages import (
     NextAction,
     Output,
     PlanFinished,
+    Refused,
     SwitchReport,
     TaskCancelled,
 )
@@ -124,6 +128,9 @@ class Engine:
         event (computed here when omitted).
         """
         self.events += 1
+        if isinstance(event, Refused):  # refused before the engine: nothing changes (not even time)
+            self._refused(event)
+            return self._out.take()
         self._ctx.now = event.time_ns
         try:
             self._roster.free_idle(event.time_ns)
@@ -208,6 +215,25 @@ class Engine:
         """The :data:`~.context.Replan` hook of the pieces below :mod:`.plans`."""
         self._plans.start(task, origin, reason)
 
+    def _refused(self, ev: Refused) -> None:
+        """Answer a request the service refused at one of its scheduling bounds: the
+        ``limit_exceeded`` of that refusal.  A refusal that no bound explains (an unknown
+        bound, a value within it) is a bug of whoever made the event: ``internal``."""
+        exc: PlannerError
+        try:
+            check_name(ev.agent, "agent id")
+            if ev.limit not in SCHEDULING_LIMITS or not 1 <= ev.bound < ev.value:
+                raise InternalError(
+                    f"a refusal that no scheduling bound explains: {ev.limit} at {ev.value} of {ev.bound}"
+                )
+            exc = LimitExceeded(ev.limit, ev.value, ev.bound, ev.what)
+        except PlannerError as bad:
+            exc = bad
+        if ev.rid is not None:
+            self._out.error(ev.rid, ev.agent, exc)
+        else:
+            self._out.notice(ev.agent, exc.code, exc.message)
+
     def _failed(self, event: Event, exc: PlannerError) -> None:
         out = self._out
         if isinstance(event, Inbound):
@@ -276,11 +302,14 @@ class Engine:
             raise InvalidRequest(f"unknown objective {req.objective!r}: choose 'safe' (the default) or 'A'")
         planner = c.default_planner if req.planner is None else req.planner
         if (planner, req.seed) not in self._valid_planners:
-            planner_from_spec(planner, seed=req.seed)  # raises InvalidRequest for a bad spec
+            # raises InvalidRequest for a bad spec, LimitExceeded for an option over max_budget
+            planner_from_spec(planner, seed=req.seed, max_work=c.max_budget if c.work_limits else None)
             if len(self._valid_planners) < 1024:
                 self._valid_planners.add((planner, req.seed))
         budget = c.default_budget if req.budget is None else req.budget
         if budget > c.max_budget:
+            if c.work_limits:
+                raise LimitExceeded("max_budget", budget, c.max_budget, "the task's budget in work units")
             raise InvalidRequest(f"budget {budget} exceeds this service's maximum {c.max_budget}")
         prev = self.tasks.get(ev.agent)
         if prev is None and len(self.tasks) >= c.max_agents:

@@ -39,7 +39,11 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     - ``default_planner``, ``default_budget``: used when a task names none.  A budget counts the
       planner's work units (configurations expanded), so it bounds planning time on every map.
-    - ``max_budget``: larger task budgets are an ``invalid_request``.
+    - ``max_budget``: the most work units one task may ask for: a larger task budget, or a
+      planner option worth more (``rollouts``, ``samples``, ... :data:`~planner_svc.planning.
+      registry.WORK_OPTIONS`), is refused ``limit_exceeded`` naming ``max_budget`` (with
+      ``work_limits``; without it, as recorded before the field existed, a larger budget is an
+      ``invalid_request`` and options are only clamped by the task's budget).
     - ``max_agents``: agents with a task (any state) at once.
     - ``plan_cache``: solved plans kept for re-use (least recently used out).
     - ``plan_cache_bytes``: the estimated bytes of cached plans and their decision memos that
@@ -65,6 +69,8 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
       ``semantics`` field and replay as 1 (:func:`planner_svc.record.format.config_from_json`).
     - ``action_poses``: every ``move`` carries its vertices' poses (``Action.poses``) on maps
       that have them; recordings made before the field existed replay without them.
+    - ``work_limits``: requests over ``max_budget`` are ``limit_exceeded`` (see there);
+      recordings made before the field existed replay with ``False``.
     """
 
     default_planner: str = "exact"
@@ -80,6 +86,7 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     objective: Objective = "safe"
     semantics: Literal[1, 2] = 2
     action_poses: bool = True
+    work_limits: bool = True
 
 
 @dataclass(frozen=True, slots=True)

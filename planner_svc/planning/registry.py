@@ -46,6 +46,12 @@ refused: a decision never simulates more than ``budget`` worlds and a sampling p
 job at most :data:`~planner_svc.planning.rollout.PLAN_DECISIONS` times that.  ``stop``
 (:class:`~planner_svc.planning.base.CancelFlag`) is polled in every long loop, compiled kernels
 included; once set the call raises :class:`~planner_svc.errors.Cancelled`.
+
+At the request boundary (the engine's assign, ``planner-svc plan``) such an option is *refused*,
+not clamped, when it is worth more than the configured maximum work (``max_work``:
+``EngineConfig.max_budget``, ``serve --max-budget``, ``plan --max-budget``): the error is
+:class:`~planner_svc.errors.LimitExceeded` naming ``max_budget`` and both values
+(:func:`check_work_options`, :data:`WORK_OPTIONS`).
 """
 
 from __future__ import annotations
@@ -55,7 +61,7 @@ from collections.abc import Callable
 from importlib import import_module
 from typing import Any
 
-from planner_svc.errors import InvalidRequest
+from planner_svc.errors import InvalidRequest, LimitExceeded
 from planner_svc.planning.base import Planner
 
 
@@ -141,6 +147,48 @@ def counts_worlds(spec: str) -> bool:
     return spec.partition(":")[0].strip() in SAMPLING
 
 
+def _worlds(value: int | float) -> int | float:
+    return value
+
+
+def _enumerated(k: int | float) -> int | float:
+    """``enumerate_up_to=k`` enumerates up to 2^k worlds per decision (a huge ``k`` is compared
+    without building its power)."""
+    if k >= 64:
+        return float("inf")
+    return 2 ** int(k) if k >= 0 else 0
+
+
+WORK_OPTIONS: dict[str, Callable[[int | float], int | float]] = {
+    "samples": _worlds,
+    "plan_samples": _worlds,
+    "rollouts": _worlds,
+    "announce": _worlds,
+    "exact_budget": _worlds,
+    "enumerate_up_to": _enumerated,
+}
+"""Planner options that set an amount of work, and the work units a value is worth (sampled
+worlds, episodes, configurations; ``enumerate_up_to=k``: 2^k worlds)."""
+
+
+def check_work_options(name: str, options: dict[str, Any], max_work: int) -> None:
+    """Raise :class:`LimitExceeded` (bound ``max_budget``, with both values) if an option of
+    ``options`` (of planner ``name``) is worth more than ``max_work`` work units
+    (:data:`WORK_OPTIONS`).  Values that are not numbers are left to the planner's own checks
+    (``invalid_request``)."""
+    for key, value in options.items():
+        worth = WORK_OPTIONS.get(key)
+        if worth is None or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if value != value:  # NaN is no amount of work: the planner refuses it
+            continue
+        units = worth(value)
+        if units > max_work:
+            extra = f": 2^{value} worlds per decision" if key == "enumerate_up_to" else ""
+            what = f"planner option {key}={value} of {name!r}{extra}"
+            raise LimitExceeded("max_budget", units, max_work, what)
+
+
 def get_planner(name: str, *, seed: int = 0, objective: str | None = None, **options: Any) -> Planner:
     """A fresh planner called ``name`` with ``options``; raises :class:`InvalidRequest` for an
     unknown name, an unknown option or a bad option value.
@@ -190,10 +238,15 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name.strip(), options
 
 
-def planner_from_spec(spec: str, *, seed: int = 0, objective: str | None = None) -> Planner:
+def planner_from_spec(
+    spec: str, *, seed: int = 0, objective: str | None = None, max_work: int | None = None
+) -> Planner:
     """The planner of ``spec`` (:func:`parse_spec`); an ``objective`` written in the spec wins
-    over the task's ``objective``."""
+    over the task's ``objective``.  ``max_work``: refuse an option worth more work units
+    (:func:`check_work_options`; ``None``: no check, the job's budget still clamps)."""
     name, options = parse_spec(spec)
+    if max_work is not None:
+        check_work_options(name, options, max_work)
     if "seed" in options:  # the task's seed, given by whoever runs the job: not an option
         raise InvalidRequest(
             f"bad options for planner {name!r}: 'seed' is not a planner option (the task's seed is used)"

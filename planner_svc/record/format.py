@@ -196,6 +196,8 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
             config = msgspec.structs.replace(config, plan_cache_bytes=0, agent_idle_ns=0)
         if '"action_poses"' not in text:  # recorded before moves carried poses (issue 18)
             config = msgspec.structs.replace(config, action_poses=False)
+        if '"work_limits"' not in text:  # recorded before work options were refused (issue 15)
+            config = msgspec.structs.replace(config, work_limits=False)
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(

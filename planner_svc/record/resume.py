@@ -41,7 +41,7 @@ from pathlib import Path
 
 from planner_svc.errors import PlannerError
 from planner_svc.fleet.engine import Engine
-from planner_svc.messages import Event, Inbound
+from planner_svc.messages import Event, Inbound, Refused
 from planner_svc.record.errors import RecordingBusy, RecordingError
 from planner_svc.record.format import CANONICAL, FILE_SUFFIX
 from planner_svc.record.lock import is_locked
@@ -170,6 +170,6 @@ def _replay(
         outputs += len(got)
         last_time = e.log_time
         ev = e.event
-        if type(ev) is Inbound and ev.rid is not None and ev.rid > max_rid:
+        if (type(ev) is Inbound or type(ev) is Refused) and ev.rid is not None and ev.rid > max_rid:
             max_rid = ev.rid
     return engine, events, outputs, last_time, max_rid, last_start
