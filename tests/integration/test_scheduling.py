@@ -22,7 +22,17 @@ from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.client import status
 from planner_svc.errors import Cancelled, PlannerError, ServiceError
 from planner_svc.fleet.engine import Engine
-from planner_svc.messages import ANSWER_DECODER, AssignTask, PlanFinished, TaskAssigned, encode
+from planner_svc.messages import (
+    ANSWER_DECODER,
+    OUTPUT_DECODER,
+    AssignTask,
+    ErrorReply,
+    PlanFinished,
+    Refused,
+    SendReply,
+    TaskAssigned,
+    encode,
+)
 from planner_svc.planning import registry
 from planner_svc.planning.base import CancelFlag, Task
 from planner_svc.record import Recorder, open_recordings
@@ -133,9 +143,14 @@ def test_thirty_reassigns_run_one_plan_and_the_cancels_replay(
     assert report.ok, "\n".join(report.lines())
 
 
-def test_queue_bounds_refuse_fresh_assigns_with_a_typed_error(prefix: str, polling: type[_Polling]) -> None:
+def test_queue_bounds_refuse_fresh_assigns_with_a_typed_error(
+    prefix: str, tmp_path: Path, polling: type[_Polling]
+) -> None:
+    """Over ``max_queued_jobs`` a fresh assign is refused ``limit_exceeded``; each refusal is a
+    recorded :class:`Refused` event whose recorded reply is the one the agent got, and the
+    recording replays with zero mismatches (``planner-replay check``)."""
     polling.SECONDS = 1.5
-    svc, ss, agents, rec = _serve(prefix, None, 1, ServiceLimits(max_queued_jobs=2))
+    svc, ss, agents, rec = _serve(prefix, tmp_path, 1, ServiceLimits(max_queued_jobs=2))
     try:
         pending = [
             _assign_async(agents, prefix, f"a{i}", AssignTask("office", "lobby", "lab", planner="polling"))
@@ -153,6 +168,19 @@ def test_queue_bounds_refuse_fresh_assigns_with_a_typed_error(prefix: str, polli
     assert {a.code for a in refused} == {"limit_exceeded"}
     assert all("max_queued_jobs" in a.message for a in refused)
     assert st.refused == len(refused)
+    (recording,) = open_recordings([tmp_path])
+    entries = list(recording.entries())
+    recorded = [e for e in entries if isinstance(e.event, Refused)]
+    events = [e.event for e in recorded if isinstance(e.event, Refused)]
+    assert len(recorded) == len(refused)
+    assert {(ev.limit, ev.bound) for ev in events} == {("max_queued_jobs", 2)}
+    sent = sorted(a.message for a in refused)
+    outs = [OUTPUT_DECODER.decode(o) for e in recorded for o in e.outputs]
+    assert all(isinstance(o, SendReply) and isinstance(o.answer, ErrorReply) for o in outs), outs
+    assert sorted(o.answer.message for o in outs) == sent
+    assert {o.answer.code for o in outs} == {"limit_exceeded"}
+    report = check(recording)
+    assert report.ok, "\n".join(report.lines())
 
 
 def test_a_fresh_assign_on_another_map_does_not_wait_for_the_backlog(

@@ -1,0 +1,35 @@
+"""``planner-svc plan`` refuses a planner option worth more work than ``--max-budget`` (issue 15):
+``error [limit_exceeded]`` naming ``max_budget`` and both values, exit 2, before the map is
+planned; an option at the bound plans.  Real command in a subprocess."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from tests.paths import EXAMPLES
+
+FIGURE2 = EXAMPLES / "figure2.json"
+
+
+def _plan(*args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "planner_svc.cli", "plan", str(FIGURE2), "--from", "A", "--to", "B", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=180, check=False)
+
+
+def test_plan_refuses_an_option_over_the_default_max_budget() -> None:
+    r = _plan("--planner", "auto:rollouts=20000000")
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr == (
+        "error [limit_exceeded]: max_budget exceeded (planner option rollouts=20000000 of 'auto'):"
+        " 20000000 > 5000000\n"
+    )
+
+
+def test_plan_max_budget_sets_the_bound() -> None:
+    over = _plan("--planner", "hop:samples=101", "--max-budget", "100")
+    assert over.returncode == 2 and "Traceback" not in over.stderr, over.stderr
+    assert over.stderr.startswith("error [limit_exceeded]: max_budget exceeded")
+    assert over.stderr.rstrip().endswith(": 101 > 100")
+    at = _plan("--planner", "hop:samples=100", "--max-budget", "100")
+    assert at.returncode == 0, (at.stdout, at.stderr)
