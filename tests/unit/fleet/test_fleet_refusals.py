@@ -81,6 +81,10 @@ def _refusal(answer: object) -> ErrorReply:
             "optimistic:samples=20000000",
             "max_budget exceeded (planner option samples=20000000 of 'optimistic'): 20000000 > 1000",
         ),
+        (  # the literal spelling: a float
+            "optimistic:samples=2e7",
+            "max_budget exceeded (planner option samples=20000000.0 of 'optimistic'): 20000000.0 > 1000",
+        ),
         (
             "optimistic:plan_samples=5000",
             "max_budget exceeded (planner option plan_samples=5000 of 'optimistic'): 5000 > 1000",
