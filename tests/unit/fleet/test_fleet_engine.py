@@ -289,7 +289,7 @@ def test_errors_are_typed_and_the_engine_keeps_serving() -> None:
     assert error(d.request("r1", AssignTask("office", "lobby", "moon"))) == "unknown_vertex"
     assert error(d.request("r1", AssignTask("office", "lobby", "lab", objective="B"))) == "invalid_request"
     assert error(d.request("r1", AssignTask("office", "lobby", "lab", planner="magic"))) == "invalid_request"
-    assert error(d.request("r1", AssignTask("office", "lobby", "lab", budget=10**9))) == "invalid_request"
+    assert error(d.request("r1", AssignTask("office", "lobby", "lab", budget=10**9))) == "limit_exceeded"
     assert error(d.request("r/1", AssignTask("office", "lobby", "lab"))) == "invalid_request"
     bad_obs = AssignTask("office", "lobby", "lab", observations=obs(lab_door=True))
     assert error(d.request("r1", bad_obs)) == "invalid_observation"  # lab-door does not end at lobby

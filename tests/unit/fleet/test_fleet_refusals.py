@@ -24,6 +24,7 @@ from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import EngineConfig
 from planner_svc.messages import (
     EVENT_DECODER,
+    REPLICA_DECODER,
     AssignTask,
     CancelTask,
     ErrorReply,
@@ -32,6 +33,7 @@ from planner_svc.messages import (
     NextAction,
     Notice,
     Refused,
+    ReplicaEntry,
     Request,
     SendReply,
     SendUpdate,
@@ -230,6 +232,8 @@ def test_refused_events_round_trip_through_the_event_codec() -> None:
     data = encode(ev)
     assert b'"type":"refused"' in data
     assert EVENT_DECODER.decode(data) == ev
+    entry = ReplicaEntry(4, 1, "svc-a", ev)  # followers apply it from the replicated log
+    assert REPLICA_DECODER.decode(encode(entry)) == entry
 
 
 def test_a_refused_request_after_a_plan_keeps_the_task_waiting() -> None:
