@@ -108,6 +108,7 @@ from planner_svc.record.sink import EventSink, PlainRecorder, as_sink
 from .agentauth import AgentAuthority
 from .keys import DEFAULT_PREFIX, Keys
 from .outbox import Outbox
+from .procpool import process_pool
 from .reads import Reads
 from .replica import EventLog
 from .replication import MAX_AHEAD, ReplicaKeys, Replication, undeclare
@@ -197,6 +198,7 @@ class PlannerService:
         replica_timeout: float = 2.0,
         join_timeout: float = 10.0,
         limits: ServiceLimits | None = None,
+        workers_kind: str = "thread",
     ) -> None:
         self.session = session
         self.engine = engine or Engine()
@@ -204,6 +206,7 @@ class PlannerService:
         self.service_id = service_id or f"svc-{session.zid()}"
         self.keys.live_service(self.service_id)  # checks the name
         self.workers = workers
+        self._pool = process_pool(workers_kind, workers)  # None: plan jobs run in the threads
         self.clock = clock
         self._sink = as_sink(recorder)
         self.replicate = replicate
@@ -316,6 +319,8 @@ class PlannerService:
         a job that ignores its cancel cannot keep the process alive after :meth:`close`."""
         with self._lock:
             self._working = True
+        if self._pool is not None:
+            self._pool.start()
         for i in range(self.workers):
             w = threading.Thread(target=self._work_loop, name=f"planner-job-{i}", daemon=True)
             w.start()
@@ -377,6 +382,8 @@ class PlannerService:
                 w.join(max(0.0, end - time.monotonic()))
         with self._lock:
             self._abandoned = True  # a job that returns from now on is dropped
+        if self._pool is not None:
+            self._pool.close()  # (a planning process still running is killed)
         alive = [w.name for w in (*self._workers, self._voi_worker) if w is not None and w.is_alive()]
         if alive:
             log.warning(
@@ -534,7 +541,8 @@ class PlannerService:
     def _work_loop(self) -> None:
         """A planning worker: the scheduler's next job, run with its cancel flag; its result
         is applied unless the job was cancelled meanwhile (or the service is stopping)."""
-        lower_priority()  # (workers.py)
+        if self._pool is None:
+            lower_priority()  # (workers.py; a process pool's processes are niced instead)
         while True:
             with self._lock:
                 ticket = self._sched.pop() if self._working else None
@@ -568,6 +576,8 @@ class PlannerService:
             self._outbox.flush()
 
     def _run(self, job: PlanJob, flag: CancelFlag) -> JobResult:
+        if self._pool is not None and job.kind == "plan":
+            return self._pool.run(job, flag)  # (procpool.py)
         if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
             with self._deciding:
                 return job.run(flag)

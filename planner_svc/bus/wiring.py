@@ -45,6 +45,7 @@ class Serving:
     signer: ReplySigner | None = None
     maps: Sequence[tuple[str, MapSpec]] = ()
     authority: AgentAuthority | None = None  # serve --require-signed (bus/agentauth.py)
+    workers_kind: str = "thread"  # serve --workers-kind (bus/procpool.py)
 
 
 def stop_on_signals(stop: threading.Event) -> None:
@@ -88,6 +89,7 @@ def serve_until(
         service_id=serving.service_id,
         replicate=serving.replicate,
         limits=serving.limits,
+        workers_kind=serving.workers_kind,
     )
     svc.signer, svc.authority = serving.signer, serving.authority
     rec = None if recorder is None else recorder(svc)

@@ -56,6 +56,7 @@ from planner_svc.bus.agentauth import AgentAuthority
 from planner_svc.bus.client import PlannerClient, map_document, status, wait_for_service
 from planner_svc.bus.config import close_session, describe, free_port, make_config, open_session
 from planner_svc.bus.keys import DEFAULT_PREFIX
+from planner_svc.bus.procpool import DEFAULT_KIND, KINDS
 from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.bus.signing import ReplySigner, ReplyVerifier
 from planner_svc.bus.wiring import Serving, serve_until, stop_on_signals
@@ -214,6 +215,13 @@ def serve_parser() -> argparse.ArgumentParser:
         type=int,
         default=default_workers(),
         help=f"planning worker threads (default: the cores but one, here {default_workers()})",
+    )
+    ap.add_argument(
+        "--workers-kind",
+        choices=KINDS,
+        default=DEFAULT_KIND,
+        help="where plan jobs run: in the worker threads, or each worker thread's own process,"
+        f" which holds no GIL of the service (default {DEFAULT_KIND}; README 'Scheduling')",
     )
     ap.add_argument("--planner", default="exact", help="default planner spec for tasks that name none")
     ap.add_argument("--budget", type=int, default=EngineConfig().default_budget, help="default work budget")
@@ -445,7 +453,16 @@ def _serve(argv: list[str]) -> int:
         )
 
     serving = Serving(
-        engine, args.prefix, args.workers, args.service_id, args.replicate, limits, signer, maps, authority
+        engine,
+        args.prefix,
+        args.workers,
+        args.service_id,
+        args.replicate,
+        limits,
+        signer,
+        maps,
+        authority,
+        workers_kind=args.workers_kind,
     )
     session = open_session(cfg)
     try:
