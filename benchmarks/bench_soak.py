@@ -439,6 +439,385 @@ def print_comparison(before: SoakResult, after: SoakResult, root: Path) -> None:
                 print(f"| {label} {name} | {who} | {a * 1e3:.2f} | {b * 1e3:.2f} | {b / a:.2f} |")
 
 
+# ---------------------------------------------------------------------------- A/B windows
+
+WINDOW_KINDS = ("unloaded", "control", "loaded")
+"""``--ab``: the window kinds of one cycle, in order (module doc of :func:`ab_soak`)."""
+
+
+@dataclass
+class Window:
+    kind: str
+    cycle: int
+    start: float = 0.0
+    end: float = 0.0
+    nxt: list[float] = field(default_factory=list)
+    assign: list[float] = field(default_factory=list)
+    cpu: dict[str, float] = field(default_factory=dict)
+    inside: dict[str, float] = field(default_factory=dict)  # the probe's figures (ms)
+
+
+def _ticks(pid: int) -> float:
+    """CPU seconds (user + system) of process ``pid`` so far (0 if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            parts = f.read().rsplit(")", 1)[1].split()
+        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                out += [int(c) for c in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
+def _machine_busy() -> float:
+    """CPU seconds every process of the machine has used (``/proc/stat``: all but idle, iowait)."""
+    with open("/proc/stat") as f:
+        vals = [int(x) for x in f.readline().split()[1:]]
+    return (sum(vals[:8]) - vals[3] - vals[4]) / os.sysconf("SC_CLK_TCK")
+
+
+class CpuMeter:
+    """CPU used per party between two :meth:`read` calls: the service process (its threads), its
+    planning processes (its children), the flooder, this benchmark (agents and router) and every
+    other process of the machine (other engineers' jobs on a shared machine)."""
+
+    def __init__(self, service: int, flooder: int) -> None:
+        self.service, self.flooder = service, flooder
+        self.seen: dict[int, float] = {}
+        self.last = self._now()
+
+    def _now(self) -> dict[str, float]:
+        kids = _children(self.service)
+        for k in kids:
+            self.seen[k] = max(self.seen.get(k, 0.0), _ticks(k))
+        t = os.times()
+        now = {
+            "service": _ticks(self.service),
+            "planning processes": sum(self.seen.values()),
+            "flooder": _ticks(self.flooder),
+            "benchmark": t.user + t.system,
+            "machine": _machine_busy(),
+        }
+        return now
+
+    def read(self) -> dict[str, float]:
+        now = self._now()
+        d = {k: now[k] - self.last[k] for k in now}
+        self.last = now
+        d["others"] = d.pop("machine") - sum(d.values())
+        return d
+
+
+def ab_asker(
+    session: zenoh.Session,
+    name: str,
+    seed: int,
+    out: list[tuple[float, float]],
+    stop: threading.Event,
+    pace: float,
+) -> None:
+    """One measured agent: one assign, then a cached next-action every ``pace`` seconds on a
+    fixed schedule (a late answer does not delay the schedule, nor does it make a burst): the
+    same stream whatever the service is doing."""
+    with PlannerClient(session, name, prefix=PREFIX, timeout=60) as c:
+        c.assign("office", "lobby", "lab", seed=seed)
+        c.next_action("lobby", [("yard-gate", True)])
+        due = time.perf_counter()
+        while not stop.is_set():
+            due = max(due + pace, time.perf_counter())
+            if stop.wait(max(0.0, due - time.perf_counter())):
+                return
+            t0 = time.perf_counter()
+            try:
+                c.next_action("lobby")
+            except PlannerError as exc:
+                out.append((t0, -1.0))
+                print(f"{name}: {_code(exc)}", file=sys.stderr)
+                continue
+            out.append((t0, time.perf_counter() - t0))
+
+
+def ab_fresh(
+    session: zenoh.Session, out: list[tuple[float, float]], stop: threading.Event, pace: float
+) -> None:
+    """One agent whose every request is a fresh assign (a planning job), one every ``pace`` s."""
+    with PlannerClient(session, "fresh-0", prefix=PREFIX, timeout=120) as c:
+        seed = 0
+        due = time.perf_counter()
+        while not stop.is_set():
+            due = max(due + pace, time.perf_counter())
+            if stop.wait(max(0.0, due - time.perf_counter())):
+                return
+            seed += 1
+            t0 = time.perf_counter()
+            try:
+                c.assign("office", "lobby", "lab", seed=seed)
+            except PlannerError:
+                out.append((t0, -1.0))
+                continue
+            out.append((t0, time.perf_counter() - t0))
+
+
+def ab_flood_child(args: argparse.Namespace) -> int:
+    """``--flood-child ENDPOINT --ab``: hold plans for ``--flood-agents`` agents, re-assigned every
+    0.5 s, with the budget the mode read from stdin says: ``loaded`` 100,000 (the hard map spends
+    it all: the pool is saturated), ``control`` 1 (the same requests, trivial jobs), ``unloaded``
+    none (one budget-1 assign each supersedes what runs, then nothing); ``quit`` ends."""
+    session = zenoh.open(make_config(mode="client", connect=[args.flood_child]))
+    mode = ["unloaded"]
+    codes: Counter[str] = Counter()
+    pending: list[Any] = []
+
+    def send(budget: int, seed: int) -> None:
+        for i in range(args.flood_agents):
+            req = AssignTask("hard", "1", "12", budget=budget, seed=seed)
+            pending.append(session.get(f"{PREFIX}/agents/flood-h{i}/task", payload=encode(req), timeout=120))
+        while len(pending) > 4 * args.flood_agents:
+            c = _reply_code(pending.pop(0))
+            if c is not None:
+                codes[c] += 1
+
+    def loop() -> None:
+        seed, was = 0, "unloaded"
+        while mode[0] != "quit":
+            m = mode[0]
+            seed += 1
+            if m in ("loaded", "control"):
+                send(100_000 if m == "loaded" else 1, seed)
+            elif was != "unloaded":
+                send(1, seed)
+            was = m
+            time.sleep(0.5)
+
+    t = threading.Thread(target=loop, daemon=True)
+    t.start()
+    for line in sys.stdin:
+        mode[0] = line.strip()
+        if mode[0] == "quit":
+            break
+    mode[0] = "quit"
+    t.join(30)
+    for p in pending:
+        c = _reply_code(p)
+        if c is not None:
+            codes[c] += 1
+    close_session(session)
+    print(json.dumps(dict(codes)), flush=True)
+    return 0
+
+
+def _probe_figures(path: Path) -> dict[str, float]:
+    """From one probe file: the next-action callback's time (p50, p99) and the 1 ms sleeper's
+    lateness with its run-queue part (p50, p99), in ms."""
+    out: dict[str, float] = {}
+    if not path.exists():
+        return out
+    for line in path.read_text().splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) < 8:
+            continue
+        where, what = cells[0], cells[1]
+        for (w, m), name in (
+            (("_on_next", "wall"), "callback"),
+            (("_on_next", "lock_wait"), "lock wait"),
+            (("_on_next", "runq"), "callback runq"),
+            (("probe-1ms-sleep", "late"), "sleeper late"),
+            (("probe-1ms-sleep", "runq"), "sleeper runq"),
+        ):
+            if (where, what) == (w, m):
+                out[f"{name} p50"] = float(cells[3])
+                out[f"{name} p99"] = float(cells[5])
+    return out
+
+
+def ab_soak(
+    args: argparse.Namespace, root: Path = ROOT, kind: str | None = None, label: str = ""
+) -> list[Window]:
+    """``--ab N``: one service, ``N`` cycles of three windows of ``--window`` seconds each
+    (:data:`WINDOW_KINDS`), the measured agents' stream unchanged throughout (:func:`ab_asker`);
+    only the flooder's budget changes.  The first ``--settle`` seconds of a window are not
+    counted (the previous window's jobs end or are superseded)."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    router = zenoh.open(make_config(mode="router", listen=[ep]))
+    work = Path(args.workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    hard = work / "hard.graph"
+    hard_ctp_map(hard)
+    probe = None if args.probe is None else f"{args.probe}{label}"
+    entry = ["-m", "planner_svc.cli"] if probe is None else [str(ROOT / "benchmarks" / "probe_service.py")]
+    cmd = [sys.executable, *entry, "serve", "--mode", "client", "--connect", ep]
+    cmd += ["--prefix", PREFIX, "--map", f"hard={hard}", "--no-record"]
+    cmd += [] if args.workers is None else ["--workers", str(args.workers)]
+    cmd += [] if kind is None else ["--workers-kind", kind]
+    cmd += list(args.serve_arg)
+    env = dict(os.environ, PYTHONPATH=str(root))
+    if probe is not None:
+        env["PLANNER_PROBE_OUT"] = probe
+        env["PLANNER_PROBE_WINDOWS"] = "1"
+    proc = subprocess.Popen(cmd, cwd=root, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    sessions: list[zenoh.Session] = []
+    flood = None
+    windows: list[Window] = []
+    try:
+        sessions = [zenoh.open(make_config(mode="client", connect=[ep])) for _ in range(args.sessions)]
+        wait_for_service(sessions[0], prefix=PREFIX, timeout=300)
+        fcmd = [sys.executable, str(Path(__file__).resolve()), "--flood-child", ep, "--ab", "1"]
+        fcmd += ["--flood-agents", str(args.flood_agents), "--workdir", args.workdir]
+        flood = subprocess.Popen(fcmd, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        stop = threading.Event()
+        asks: list[tuple[float, float]] = []
+        fresh: list[tuple[float, float]] = []
+        threads = [
+            threading.Thread(
+                target=ab_asker,
+                args=(sessions[i % len(sessions)], f"good-{i:03d}", i + 1, asks, stop, args.pace),
+                daemon=True,
+            )
+            for i in range(args.agents)
+        ]
+        threads.append(threading.Thread(target=ab_fresh, args=(sessions[0], fresh, stop, 1.0), daemon=True))
+        for t in threads:
+            t.start()
+        end = time.monotonic() + 120
+        while len({round(t0, 9) for t0, _ in asks}) < args.agents and time.monotonic() < end:
+            time.sleep(0.2)  # (until the agents have their plans and ask)
+        assert flood.stdin is not None
+        flood.stdin.write("loaded\n")  # warm-up, not counted: the planners load their kernels
+        flood.stdin.flush()
+        time.sleep(2 * args.settle)
+        meter = CpuMeter(proc.pid, flood.pid)
+        for cycle in range(args.ab):
+            for wk in WINDOW_KINDS:
+                flood.stdin.write(wk + "\n")
+                flood.stdin.flush()
+                time.sleep(args.settle)
+                w = Window(wk, cycle, start=time.perf_counter())
+                meter.read()
+                if probe is not None:
+                    os.kill(proc.pid, signal.SIGUSR1)  # (the probe starts this window afresh)
+                time.sleep(args.window)
+                w.end = time.perf_counter()
+                w.cpu = meter.read()
+                if probe is not None:
+                    os.kill(proc.pid, signal.SIGUSR1)
+                    time.sleep(0.3)
+                    n = 2 * len(windows) + 1  # (odd files: the windows; even: the settles)
+                    w.inside = _probe_figures(Path(f"{probe}.{n}"))
+                windows.append(w)
+        flood.stdin.write("quit\n")
+        flood.stdin.flush()
+        stop.set()
+        for t in threads:
+            t.join(120)
+        for w in windows:
+            w.nxt = [dt for t0, dt in asks if w.start <= t0 < w.end and dt >= 0]
+            w.assign = [dt for t0, dt in fresh if w.start <= t0 < w.end and dt >= 0]
+        errors = sum(1 for _, dt in asks if dt < 0)
+        out, _ = flood.communicate(timeout=120)
+        print(
+            f"ab{label}: measured agents' errors: {errors}; flooder's codes: {out.strip().splitlines()[-1:]}"
+        )
+        return windows
+    finally:
+        if flood is not None and flood.poll() is None:
+            flood.kill()
+        for s in sessions:
+            close_session(s)
+        proc.terminate()
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+        close_session(router)
+
+
+def print_ab(windows: list[Window], title: str) -> dict[str, float]:
+    """Every window, then the per-cycle ratios and their medians; returns the medians."""
+    print(f"### {title}")
+    print()
+    cpu_keys = ("service", "planning processes", "flooder", "benchmark", "others")
+    inside_keys = ("callback p50", "callback p99", "lock wait p99", "sleeper late p99", "sleeper runq p99")
+    head = "| cycle | window | asks | next p50 ms | next p99 ms | assign p50 ms | assign p99 ms |"
+    head += "".join(f" CPU {k} % |" for k in cpu_keys)
+    has_inside = any(w.inside for w in windows)
+    if has_inside:
+        head += "".join(f" {k} |" for k in inside_keys)
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for w in windows:
+        span = max(w.end - w.start, 1e-9)
+        row = f"| {w.cycle} | {w.kind} | {len(w.nxt)} |"
+        row += f" {pct(w.nxt, 0.5) * 1e3:.2f} | {pct(w.nxt, 0.99) * 1e3:.2f} |"
+        row += f" {pct(w.assign, 0.5) * 1e3:.1f} | {pct(w.assign, 0.99) * 1e3:.1f} |"
+        row += "".join(f" {100 * w.cpu.get(k, 0.0) / span:.0f} |" for k in cpu_keys)
+        if has_inside:
+            row += "".join(f" {w.inside.get(k, float('nan')):.2f} |" for k in inside_keys)
+        print(row)
+    print()
+    ratios: dict[str, list[float]] = {}
+    cycles = sorted({w.cycle for w in windows})
+    for c in cycles:
+        by = {w.kind: w for w in windows if w.cycle == c}
+        for a, b in (("loaded", "unloaded"), ("control", "unloaded"), ("loaded", "control")):
+            for q in (0.5, 0.99):
+                key = f"next p{int(q * 100)} {a}/{b}"
+                ratios.setdefault(key, []).append(pct(by[a].nxt, q) / pct(by[b].nxt, q))
+            key = f"assign p50 {a}/{b}"
+            ratios.setdefault(key, []).append(pct(by[a].assign, 0.5) / pct(by[b].assign, 0.5))
+    print("| ratio | per cycle | median |")
+    print("|---|---|---|")
+    medians = {}
+    for key, xs in ratios.items():
+        medians[key] = statistics.median(xs)
+        print(f"| {key} | {', '.join(f'{x:.2f}' for x in xs)} | **{medians[key]:.2f}** |")
+    print()
+    return medians
+
+
+def ab_main(args: argparse.Namespace) -> int:
+    """``--ab N`` (module doc): for each tree and workers kind asked, one A/B soak; then the
+    median ratios side by side."""
+    runs: list[tuple[str, Path, str | None]] = []
+    if args.compare is not None:
+        runs.append((f"before: {args.compare}", args.compare.resolve(), None))
+    for k in args.kinds.split(","):
+        runs.append((f"this tree, --workers-kind {k}", ROOT, k))
+    results = []
+    for i, (title, root, kind) in enumerate(runs):
+        ws = ab_soak(args, root, kind, label=f".{i}")
+        results.append((title, print_ab(ws, title), ws))
+    print("### side by side: medians of the per-cycle ratios")
+    print()
+    keys = list(results[0][1])
+    print("| ratio | " + " | ".join(t for t, _, _ in results) + " |")
+    print("|---|" + "---|" * len(results))
+    for key in keys:
+        print(f"| {key} | " + " | ".join(f"{m[key]:.2f}" for _, m, _ in results) + " |")
+    print()
+    print("| median over windows | " + " | ".join(t for t, _, _ in results) + " |")
+    print("|---|" + "---|" * len(results))
+    for wk in WINDOW_KINDS:
+        for q in (0.5, 0.99):
+            vals = [
+                statistics.median(pct(w.nxt, q) * 1e3 for w in ws if w.kind == wk) for _, _, ws in results
+            ]
+            print(f"| {wk} next p{int(q * 100)} ms | " + " | ".join(f"{v:.2f}" for v in vals) + " |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({t: m for t, m, _ in results}, indent=1) + "\n")
+    return 0
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--agents", type=int, default=200, help="good agents (default 200)")
@@ -463,6 +842,21 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--probe", metavar="FILE", help="time the service's callbacks (probe_service.py) into FILE"
     )
+    ap.add_argument(
+        "--ab",
+        type=int,
+        metavar="N",
+        help="alternate unloaded / control / loaded windows N times, the measured stream unchanged",
+    )
+    ap.add_argument("--window", type=float, default=15.0, help="--ab: seconds per window (default 15)")
+    ap.add_argument(
+        "--settle", type=float, default=3.0, help="--ab: seconds not counted per window (default 3)"
+    )
+    ap.add_argument(
+        "--kinds",
+        default="thread,process",
+        help="--ab: this tree's --workers-kind values to run (default both)",
+    )
     ap.add_argument("--flood-child", metavar="ENDPOINT", help=argparse.SUPPRESS)
     return ap
 
@@ -470,7 +864,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.flood_child:
-        return flood_child(args)
+        return ab_flood_child(args) if args.ab else flood_child(args)
+    if args.ab:
+        return ab_main(args)
     before = None
     if args.compare is not None:
         probe = None if args.probe is None else f"{args.probe}.before"

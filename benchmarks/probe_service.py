@@ -147,8 +147,11 @@ def write(path: str) -> None:
 def run(argv: list[str]) -> int:
     out = os.environ.get("PLANNER_PROBE_OUT", "probe-service.md")
 
+    windows = [0]
+
     def phase(*_a: object) -> None:
-        write(f"{out}.unloaded")
+        windows[0] += 1  # (PLANNER_PROBE_WINDOWS: bench_soak --ab numbers the files)
+        write(f"{out}.{windows[0]}" if os.environ.get("PLANNER_PROBE_WINDOWS") else f"{out}.unloaded")
         _stats.clear()
 
     _patch()
