@@ -606,10 +606,8 @@ def ab_flood_child(args: argparse.Namespace) -> int:
             break
     mode[0] = "quit"
     t.join(30)
-    for p in pending:
-        c = _reply_code(p)
-        if c is not None:
-            codes[c] += 1
+    send(1, 10**9)  # (supersede what still runs; the replies still pending are not waited for)
+    codes["not waited for"] = len(pending)
     close_session(session)
     print(json.dumps(dict(codes)), flush=True)
     return 0
@@ -723,7 +721,11 @@ def ab_soak(
             w.nxt = [dt for t0, dt in asks if w.start <= t0 < w.end and dt >= 0]
             w.assign = [dt for t0, dt in fresh if w.start <= t0 < w.end and dt >= 0]
         errors = sum(1 for _, dt in asks if dt < 0)
-        out, _ = flood.communicate(timeout=120)
+        try:
+            out, _ = flood.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            flood.kill()
+            out, _ = flood.communicate(timeout=30)
         print(
             f"ab{label}: measured agents' errors: {errors}; flooder's codes: {out.strip().splitlines()[-1:]}"
         )
@@ -797,6 +799,7 @@ def ab_main(args: argparse.Namespace) -> int:
     for i, (title, root, kind) in enumerate(runs):
         ws = ab_soak(args, root, kind, label=f".{i}")
         results.append((title, print_ab(ws, title), ws))
+        sys.stdout.flush()
     print("### side by side: medians of the per-cycle ratios")
     print()
     keys = list(results[0][1])

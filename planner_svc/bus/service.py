@@ -24,7 +24,9 @@ with ``unavailable``.  Nothing is left hanging, and nothing that runs can delay 
 Scheduling and cancellation (issue 15)
 --------------------------------------
 Jobs wait in a :class:`~.scheduler.Scheduler` (bounded, fair: see its module doc) for
-``workers`` threads, which run niced (:data:`.workers.WORKER_NICE`).  A request that would exceed a
+``workers`` threads, which run niced (:data:`.workers.WORKER_NICE`); with
+``workers_kind="process"`` each thread runs its plan jobs in its own process instead
+(:mod:`.procpool`: no planner holds this process's GIL).  A request that would exceed a
 scheduling bound (:class:`ServiceLimits`) is answered ``limit_exceeded`` by the service
 *before* the engine sees it: it is no engine event, so it is not recorded and replay stays
 exact (like a ``malformed`` payload); the status counts it (``refused``).  After every event

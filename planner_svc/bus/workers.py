@@ -17,12 +17,11 @@ while it encoded and sent its answers.  Three changes answer that in the design:
 
 Planning workers still run niced (:data:`WORKER_NICE`, per thread on Linux).
 
-Not done (the next step if a cached answer must stay within 2x of unloaded on a saturated
-machine): planning in worker *processes*.  :class:`~planner_svc.fleet.jobs.PlanJob` is pure and
-its map can be shipped once per process by digest, but a plan's policy holds the exact
-solver's compiled memo (up to ~100 MB on hard maps) and answers later decisions from it, so
-the policy would have to stay in its worker process and answer ``decide`` there, with the
-results byte-identical to in-process planning (replay runs jobs in place).
+``serve --workers-kind process`` (:mod:`.procpool`) runs each worker thread's plan jobs in its
+own process instead: the planners then hold no GIL of the service at all (their Python parts,
+not only the compiled kernels), the process is niced as a whole, and the worker thread only
+waits on a pipe; plans come back with their compiled memo (:mod:`planner_svc.planning.shipping`)
+and are the same as plans made in place.
 """
 
 from __future__ import annotations
