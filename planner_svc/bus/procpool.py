@@ -45,6 +45,7 @@ import os
 import threading
 from collections import OrderedDict
 from multiprocessing.sharedctypes import RawArray
+from pathlib import Path
 from typing import Any
 
 from planner_svc.errors import Cancelled, InternalError, InvalidRequest
@@ -76,6 +77,7 @@ def _child_main(conn: multiprocessing.connection.Connection, cancel: Any, nice: 
     flag = CancelFlag()
     flag.array = np.frombuffer(cancel, dtype=np.uint8)
     graphs: dict[str, Any] = {}
+    _warm_up()
     while True:
         try:
             header = conn.recv_bytes()
@@ -97,6 +99,20 @@ def _child_main(conn: multiprocessing.connection.Connection, cancel: Any, nice: 
             conn.send_bytes(out)
         except (EOFError, OSError):
             return
+
+
+def _warm_up() -> None:
+    """Load the compiled kernels (numba's cache) before the first job: plan a bundled example
+    and ship the plan, as a job does; a failure here is the first job's to report."""
+    with contextlib.suppress(Exception):
+        from planner_svc.model.mapfile import load_map
+        from planner_svc.planning import shipping
+        from planner_svc.planning.base import Task
+
+        path = Path(__file__).resolve().parents[1] / "examples" / "figure2.json"
+        graph = load_map(path)
+        job = PlanJob(0, "warm-up", 0, Task.by_ids(graph, "A", "D"), "exact", 0, 1000, "assign", 0)
+        shipping.loads(shipping.dumps(job.run(), {graph.digest: graph}), {graph.digest: graph})
 
 
 class _Proc:

@@ -296,6 +296,8 @@ class PlannerService:
     def start(self) -> PlannerService:
         if self._state is not Lifecycle.NEW:
             raise InternalError(f"cannot start a service that is {self._state}")
+        if self._pool is not None:  # (before anything is declared: nobody waits for its spawn)
+            self._pool.start()
         k = self.keys
         s = self.session
         try:
@@ -321,8 +323,6 @@ class PlannerService:
         a job that ignores its cancel cannot keep the process alive after :meth:`close`."""
         with self._lock:
             self._working = True
-        if self._pool is not None:
-            self._pool.start()
         for i in range(self.workers):
             w = threading.Thread(target=self._work_loop, name=f"planner-job-{i}", daemon=True)
             w.start()
