@@ -24,3 +24,9 @@ def test_a_serving_process_switches_threads_sooner() -> None:
         assert sys.getswitchinterval() == SWITCH_INTERVAL < 0.005
     finally:
         sys.setswitchinterval(before)
+
+
+def test_serve_runs_plan_jobs_in_threads_unless_told() -> None:
+    ap = commands.serve_parser()
+    assert ap.parse_args([]).workers_kind == "thread"
+    assert ap.parse_args(["--workers-kind", "process"]).workers_kind == "process"
