@@ -158,9 +158,12 @@ class ProcessPool:
         self.unshippable = 0
 
     def start(self) -> ProcessPool:
+        """Spawn the processes (each warms its kernels), and load the kernels that take plans
+        back in this process too, on a daemon thread (not in the first answer)."""
         with self._lock:
             while len(self._idle) < self.n:
                 self._idle.append(_Proc(self._ctx, self.nice))
+        threading.Thread(target=_warm_up, name="planner-warm-up", daemon=True).start()
         return self
 
     def pids(self) -> list[int]:
