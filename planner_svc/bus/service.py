@@ -24,7 +24,9 @@ with ``unavailable``.  Nothing is left hanging, and nothing that runs can delay 
 Scheduling and cancellation (issue 15)
 --------------------------------------
 Jobs wait in a :class:`~.scheduler.Scheduler` (bounded, fair: see its module doc) for
-``workers`` threads, which run niced (:data:`.workers.WORKER_NICE`).  A request that would exceed a
+``workers`` threads, which run niced (:data:`.workers.WORKER_NICE`); with
+``workers_kind="process"`` each thread runs its plan jobs in its own process instead
+(:mod:`.procpool`: no planner holds this process's GIL).  A request that would exceed a
 scheduling bound (:class:`ServiceLimits`) is answered ``limit_exceeded`` by the service
 *before* the engine sees the request: the service applies a
 :class:`~planner_svc.messages.Refused` event instead (the request, the bound and both
@@ -111,6 +113,7 @@ from planner_svc.record.sink import EventSink, PlainRecorder, as_sink
 from .agentauth import AgentAuthority
 from .keys import DEFAULT_PREFIX, Keys
 from .outbox import Outbox
+from .procpool import process_pool
 from .reads import Reads
 from .replica import EventLog
 from .replication import MAX_AHEAD, ReplicaKeys, Replication, undeclare
@@ -200,6 +203,7 @@ class PlannerService:
         replica_timeout: float = 2.0,
         join_timeout: float = 10.0,
         limits: ServiceLimits | None = None,
+        workers_kind: str = "thread",
     ) -> None:
         self.session = session
         self.engine = engine or Engine()
@@ -207,6 +211,7 @@ class PlannerService:
         self.service_id = service_id or f"svc-{session.zid()}"
         self.keys.live_service(self.service_id)  # checks the name
         self.workers = workers
+        self._pool = process_pool(workers_kind, workers)  # None: plan jobs run in the threads
         self.clock = clock
         self._sink = as_sink(recorder)
         self.replicate = replicate
@@ -294,6 +299,8 @@ class PlannerService:
     def start(self) -> PlannerService:
         if self._state is not Lifecycle.NEW:
             raise InternalError(f"cannot start a service that is {self._state}")
+        if self._pool is not None:  # (before anything is declared: nobody waits for its spawn)
+            self._pool.start()
         k = self.keys
         s = self.session
         try:
@@ -380,6 +387,8 @@ class PlannerService:
                 w.join(max(0.0, end - time.monotonic()))
         with self._lock:
             self._abandoned = True  # a job that returns from now on is dropped
+        if self._pool is not None:
+            self._pool.close()  # (a planning process still running is killed)
         alive = [w.name for w in (*self._workers, self._voi_worker) if w is not None and w.is_alive()]
         if alive:
             log.warning(
@@ -538,7 +547,8 @@ class PlannerService:
     def _work_loop(self) -> None:
         """A planning worker: the scheduler's next job, run with its cancel flag; its result
         is applied unless the job was cancelled meanwhile (or the service is stopping)."""
-        lower_priority()  # (workers.py)
+        if self._pool is None:
+            lower_priority()  # (workers.py; a process pool's processes are niced instead)
         while True:
             with self._lock:
                 ticket = self._sched.pop() if self._working else None
@@ -572,6 +582,8 @@ class PlannerService:
             self._outbox.flush()
 
     def _run(self, job: PlanJob, flag: CancelFlag) -> JobResult:
+        if self._pool is not None and job.kind == "plan":
+            return self._pool.run(job, flag)  # (procpool.py)
         if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
             with self._deciding:
                 return job.run(flag)
