@@ -659,3 +659,57 @@ def actions_at(
         costs[m] = dv
         m += 1
     return m, 0.0
+
+
+@_jit
+def base_gap(
+    n: int,
+    goal: int,
+    fptr: Any,
+    fto: Any,
+    fw: Any,
+    fsw: Any,
+    rptr: Any,
+    rfrom: Any,
+    rw: Any,
+    rsw: Any,
+    iptr: Any,
+    isw: Any,
+    status: Any,
+    worlds: Any,
+    u: int,
+    u_cost: float,
+    b: int,
+    b_cost: float,
+    goal_walks: Any,
+    stop: Any,
+) -> tuple[float, float, int]:
+    """Paired differences, world by world, of "walk to ``u``, then the optimistic policy" minus
+    "walk to ``b``, then the optimistic policy" (a walk ending at the goal costs its length);
+    returns their sum, the sum of their squares and the number of worlds done (fewer once
+    ``stop[0]`` is set; polled per world).  ``goal_walks`` = (u ends at the goal, b does)."""
+    ho = np.empty(n)
+    hp = np.empty(n)
+    bias = (np.empty(0), np.empty(0), np.empty(n))
+    work = np.empty_like(status)
+    s = 0.0
+    sq = 0.0
+    for i in range(worlds.shape[0]):
+        if stop[0] != 0:
+            return s, sq, i
+        d = 0.0
+        for side in range(2):
+            t = u if side == 0 else b
+            c = u_cost if side == 0 else b_cost
+            if not goal_walks[side]:
+                work[:] = status
+                reveal(t, iptr, isw, work, worlds[i])
+                tail, _ = optimistic_episode(
+                    n, goal, t, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work,
+                    worlds[i], ho, hp, bias, False,
+                )  # fmt: skip
+                c += tail
+            d += c if side == 0 else -c
+        s += d
+        sq += d * d
+    return s, sq, worlds.shape[0]

@@ -20,20 +20,20 @@ Costs along the path plus the leaf value are backed up into every action's mean.
 action is the most visited root action (ties: lower mean, then lower index), or with the
 default Bellman backup the lowest ``Q``.
 
-**Never worse than the base (``guard``).**  With few rollouts the tree's choice is noise, and
-following it can cost more than the rollout policy itself.  So the decision keeps the base
-policy's action (the optimistic walk's end, which is among the root's actions) unless the
-tree's choice ``u`` is better by more than ``guard`` standard errors in a *paired* test on the
-search's own worlds: in each world, "walk to ``u``, then the optimistic policy" against "walk
-to the base's end, then the optimistic policy" (:func:`base_gap`).  Each accepted deviation is
-then a statistically significant one-step improvement over the base policy (the policy
-improvement step ORO takes exactly), and later decisions are guarded the same way.  Pairing
-matters: an earlier version compared the tree's own returns of the two actions (Welch, from
-different worlds), whose world-to-world variance hid most real improvements (at 250 rollouts
-on the AAAI-20 set it gave up a third of UCTO's gain over the optimistic policy).  The test
-runs only when the tree disagrees with the base, and costs up to two optimistic episodes per
-sampled world.  It is off with biased rollouts (their base is another policy) and under the
-safe objective on maps with traps (whose base is the safe optimistic policy).
+**Never worse than the base (``guard``).** With few rollouts the tree's choice is noise, and
+following it can cost more than the rollout policy itself. So the decision keeps the base policy's
+action (the optimistic walk's end, which is among the root's actions) unless the tree's choice
+``u`` is better by more than ``guard`` standard errors in a *paired* test on the search's own
+worlds: in each world, "walk to ``u``, then the optimistic policy" against "walk to the base's
+end, then the optimistic policy" (:func:`~planner_svc.planning.kernels_rollout.base_gap`). Each
+accepted deviation is then a statistically significant one-step improvement over the base policy
+(the policy improvement step ORO takes exactly), and later decisions are guarded the same way.
+Pairing matters: an earlier version compared the tree's own returns of the two actions (Welch,
+from different worlds), whose world-to-world variance hid most real improvements (at 250 rollouts
+on the AAAI-20 set it gave up a third of UCTO's gain over the optimistic policy). The test runs
+only when the tree disagrees with the base, and costs up to two optimistic episodes per sampled
+world. It is off with biased rollouts (their base is another policy) and under the safe objective
+on maps with traps (whose base is the safe optimistic policy).
 
 The root of ``plan``'s tree (``announce=0``) is the uncontrolled initial configuration: its
 children are the start's outcomes, so
@@ -68,6 +68,7 @@ import numpy as np
 
 from planner_svc.planning import kernels_rollout as K
 from planner_svc.planning.base import CancelFlag, Plan, PlanOutcome, Task, check_stop, stop_array
+from planner_svc.planning.kernels_rollout import base_gap as base_gap  # (re-export: it lived here)
 from planner_svc.planning.rollout import (
     F64,
     I8,
@@ -533,7 +534,7 @@ class UCTPolicy(ActionPolicy):
         act_target, act_cost = out[5], out[6]
         tu, tb = int(act_target[u]), int(act_target[b])
         walks = np.array([tu == a.goal, tb == a.goal], dtype=np.bool_)
-        total, squares, m = base_gap(
+        total, squares, m = K.base_gap(
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             status, rows, tu, float(act_cost[u]), tb, float(act_cost[b]), walks, stop_array(stop),
         )  # fmt: skip
@@ -549,60 +550,6 @@ class UCTPolicy(ActionPolicy):
         arcs = np.empty(a.n + a.k + 2, dtype=np.int64)
         m = K.walk(a.n, a.goal, pos, a.fptr, a.fto, a.fw, a.fsw, a.iptr, a.isw, status, ho, True, arcs)
         return int(a.fto[arcs[m - 1]]) if m > 0 else -1
-
-
-@K._jit
-def base_gap(
-    n: int,
-    goal: int,
-    fptr: Any,
-    fto: Any,
-    fw: Any,
-    fsw: Any,
-    rptr: Any,
-    rfrom: Any,
-    rw: Any,
-    rsw: Any,
-    iptr: Any,
-    isw: Any,
-    status: Any,
-    worlds: Any,
-    u: int,
-    u_cost: float,
-    b: int,
-    b_cost: float,
-    goal_walks: Any,
-    stop: Any,
-) -> tuple[float, float, int]:
-    """Paired differences, world by world, of "walk to ``u``, then the optimistic policy" minus
-    "walk to ``b``, then the optimistic policy" (a walk ending at the goal costs its length);
-    returns their sum, the sum of their squares and the number of worlds done (fewer once
-    ``stop[0]`` is set; polled per world).  ``goal_walks`` = (u ends at the goal, b does)."""
-    ho = np.empty(n)
-    hp = np.empty(n)
-    bias = (np.empty(0), np.empty(0), np.empty(n))
-    work = np.empty_like(status)
-    s = 0.0
-    sq = 0.0
-    for i in range(worlds.shape[0]):
-        if stop[0] != 0:
-            return s, sq, i
-        d = 0.0
-        for side in range(2):
-            t = u if side == 0 else b
-            c = u_cost if side == 0 else b_cost
-            if not goal_walks[side]:
-                work[:] = status
-                K.reveal(t, iptr, isw, work, worlds[i])
-                tail, _ = K.optimistic_episode(
-                    n, goal, t, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, work,
-                    worlds[i], ho, hp, bias, False,
-                )  # fmt: skip
-                c += tail
-            d += c if side == 0 else -c
-        s += d
-        sq += d * d
-    return s, sq, worlds.shape[0]
 
 
 def significantly_better(total: float, squares: float, m: int, z: float) -> bool:
