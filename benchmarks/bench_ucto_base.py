@@ -6,8 +6,11 @@ and every planner is run on exactly those worlds.  Per set and planner the table
 over the instances of the mean episode cost, and beside it the paired difference to the
 optimistic policy (the sum over instances of the mean per-world difference) with its standard
 error (instances are independent: variances add), the difference in standard errors, how many
-instances are worse by more than 2 s.e., and the median seconds per fresh decision (measured in
-this run, so the planners' times are side by side under the same load).
+instances are worse by more than 2 s.e., and the median and slowest seconds per fresh decision
+(measured in this run, so the planners' times are side by side under the same load).  The
+``hindsight`` row is the clairvoyant lower bound on the same worlds (the mean shortest
+start-goal distance with every switch known: no policy can do better in any world), and
+``closed`` is the share of the optimistic policy's gap to that bound a planner closes.
 
 Sets: ``20`` and ``50`` are the public AAAI-10 sets (``testKK_20_T`` / ``testKK_50_T``);
 ``sN`` the public small-graphs set of ``N`` vertices (``testKK_N``); ``dN`` is ten generated
@@ -26,6 +29,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import heapq
 import math
 import os
 import statistics
@@ -65,6 +69,26 @@ class Run:
     answered_by: str
 
 
+def clairvoyant(inst: Instance, world: int) -> float:
+    """The shortest start-goal distance in ``world`` (the switches on in the mask are usable)."""
+    g = inst.graph
+    dist = {inst.start: 0.0}
+    heap = [(0.0, inst.start)]
+    while heap:
+        d, v = heapq.heappop(heap)
+        if v == inst.goal:
+            return d
+        if d > dist[v]:
+            continue
+        arcs = list(g.certain_out[v]) + [(w, c) for w, c, s in g.switch_out[v] if world >> s & 1]
+        for w, c in arcs:
+            nd = d + c
+            if nd < dist.get(w, math.inf):
+                dist[w] = nd
+                heapq.heappush(heap, (nd, w))
+    return 0.0  # an unsolvable world: objective A charges nothing once it is known
+
+
 def run(spec: str, inst: Instance, worlds: object, seed: int) -> Run:
     planner = planner_from_spec(spec, seed=mix_seed("planner", seed, spec, inst.name))
     plan = planner.plan(inst.task)
@@ -93,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     header = f"{'set':<5} {'planner':<44} {'sum':>9} {'diff':>9} {'+- se':>7} {'z':>6} {'worse':>5}"
-    header += f" {'med s/dec':>9}"
+    header += f" {'med s/dec':>9} {'max s/dec':>9} {'closed':>6}"
     for name in args.sets:
         insts = instances(name)[: args.instances]
         eps = [sample_episodes(i, args.episodes, args.seed, args.worlds) for i in insts]
@@ -102,7 +126,14 @@ def main(argv: list[str] | None = None) -> int:
         print(header)
         secs = [s for b in base for s in b.seconds]
         med = statistics.median(secs)
-        print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {'':>9} {'':>7} {'':>6} {'':>5} {med:9.4f}")
+        top = max(secs)
+        blank = f"{'':>9} {'':>7} {'':>6} {'':>5}"
+        print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {blank} {med:9.4f} {top:9.4f}")
+        hind = [[clairvoyant(i, w) for w in e.worlds] for i, e in zip(insts, eps, strict=True)]
+        hind_sum = math.fsum(statistics.fmean(h) for h in hind)
+        gap = base_sum - hind_sum
+        label = "hindsight (clairvoyant lower bound)"
+        print(f"{name:<5} {label:<44} {hind_sum:9.1f} {hind_sum - base_sum:+9.1f}", flush=True)
         for r in args.rollouts:
             for v in variants:
                 spec = f"{v}{':' if ':' not in v else ','}rollouts={r}{cond}"
@@ -122,8 +153,10 @@ def main(argv: list[str] | None = None) -> int:
                 z = diff / se if se > 0 else 0.0
                 secs = [s for x in runs for s in x.seconds]
                 med = statistics.median(secs) if secs else 0.0
+                top = max(secs) if secs else 0.0
                 row = f"{name:<5} {spec:<44} {total:9.1f} {diff:+9.1f} {se:7.1f} {z:+6.1f} {worse:5d}"
-                print(f"{row} {med:9.4f}", flush=True)
+                closed = f"{-diff / gap:6.1%}" if gap > 0 else ""
+                print(f"{row} {med:9.4f} {top:9.4f} {closed}", flush=True)
     return 0
 
 
