@@ -563,13 +563,15 @@ def significantly_better(total: float, squares: float, m: int, z: float) -> bool
 
 
 BACKUPS = ("mean", "bellman")
+GUARD_FULL = 250  # rollouts per decision up to which the guard keeps its full margin (0: always)
 
 
 class UCTPlanner:
     """UCTO with ``rollouts`` iterations per decision (``budget`` overrides it); ``backup`` is
     ``mean`` (classic UCT) or ``bellman`` (partial Bellman backups); ``objective`` is ``safe``
     (default) or ``A`` (see the module docstring); ``guard`` (default 2, ``0`` turns it off) is
-    the margin in standard errors by which the tree's action must beat the base policy's."""
+    the margin in standard errors by which the tree's action must beat the base policy's, kept in
+    full up to ``guard_full`` rollouts per decision and decaying beyond (:meth:`guard_at`)."""
 
     name = "ucto"
 
@@ -585,6 +587,7 @@ class UCTPlanner:
         objective: str = "safe",
         announce: int = 0,
         guard: float = 2.0,
+        guard_full: int = GUARD_FULL,
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
@@ -592,6 +595,9 @@ class UCTPlanner:
         if not (isinstance(guard, int | float) and not isinstance(guard, bool) and 0.0 <= guard <= 10.0):
             raise InvalidRequest(f"guard must be a number in [0, 10], got {guard!r}")
         self.guard = float(guard)
+        if isinstance(guard_full, bool) or not isinstance(guard_full, int) or guard_full < 0:
+            raise InvalidRequest(f"guard_full must be an integer >= 0, got {guard_full!r}")
+        self.guard_full = guard_full
         if isinstance(announce, bool) or not isinstance(announce, int) or announce < 0:
             raise InvalidRequest(f"announce must be an integer >= 0, got {announce!r}")
         self.announce = announce
@@ -609,18 +615,28 @@ class UCTPlanner:
         self.widen = float(widen)
         self.rollout_bias = check_bias(rollout_bias)
 
+    def guard_at(self, rollouts: int) -> float:
+        """The guard's margin (standard errors) at ``rollouts`` per decision: ``guard`` up to
+        ``guard_full`` rollouts, then falling as ``sqrt(guard_full / rollouts)`` (a larger tree's
+        choice is less often noise, and more of its gain comes from lookahead the one-step test
+        cannot see); ``guard_full=0`` keeps the full margin at every budget."""
+        if self.guard_full == 0 or rollouts <= self.guard_full:
+            return self.guard
+        return self.guard * math.sqrt(self.guard_full / rollouts)
+
     def policy(self, task: Task, rollouts: int | None = None) -> UCTPolicy:
+        r = rollouts or self.rollouts
         return UCTPolicy(
             KeyArrays(task),
             self.seed,
-            rollouts or self.rollouts,
+            r,
             self.c_explore,
             self.condition,
             self.backup == "bellman",
             self.widen,
             self.rollout_bias,
             self.objective,
-            self.guard if self.rollout_bias == 0.0 else 0.0,
+            self.guard_at(r) if self.rollout_bias == 0.0 else 0.0,
         )
 
     def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:

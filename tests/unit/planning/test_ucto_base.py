@@ -16,6 +16,7 @@ import functools
 
 import pytest
 
+from planner_svc.errors import InvalidRequest
 from planner_svc.model.mapfile import load_map
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import get_planner
@@ -70,3 +71,22 @@ def test_auto_says_which_planner_and_budget_answered() -> None:
     assert isinstance(out, Plan) and out.planner == "ucto" and out.answered_by == "ucto:rollouts=300"
     out = get_planner("auto", objective="A", exact_budget=1, fallback="hop", rollouts=50).plan(task, 40)
     assert isinstance(out, Plan) and out.planner == "hop" and out.answered_by == "hop:samples=40"
+
+
+def test_the_guard_keeps_its_full_margin_at_small_budgets_and_decays_beyond() -> None:
+    """``guard`` standard errors up to ``guard_full`` rollouts, then ``guard * sqrt(guard_full / R)``
+    (2 s.e. at 250 -> 1 at 1000 -> 0.5 at 4000); ``guard_full=0`` never decays."""
+    ucto = get_planner("ucto", guard=2, guard_full=250)
+    assert [ucto.guard_at(r) for r in (4, 16, 250, 1000, 4000)] == [2.0, 2.0, 2.0, 1.0, 0.5]  # type: ignore[attr-defined]
+    flat = get_planner("ucto", guard=2, guard_full=0)
+    assert flat.guard_at(4000) == 2.0  # type: ignore[attr-defined]
+    graph = load_map(EXAMPLES / "test00_8.graph")
+    task = Task(graph, graph.index["1"], graph.index["8"])
+    policy = get_planner("ucto", guard_full=250).policy(task, 1000)  # type: ignore[attr-defined]
+    assert policy.guard == 1.0  # the margin the decisions at 1000 rollouts use
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True, "250"])
+def test_a_bad_guard_full_is_refused(bad: object) -> None:
+    with pytest.raises(InvalidRequest, match="guard_full"):
+        get_planner("ucto", guard_full=bad)
