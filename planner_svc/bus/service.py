@@ -304,21 +304,25 @@ class PlannerService:
         k = self.keys
         s = self.session
         try:
-            self._entities = [
-                s.declare_subscriber(k.all_agents("reports"), self._on_report),
-                *self.reads.declare(s),
-            ]
+            self._entities = [s.declare_subscriber(k.all_agents("reports"), self._on_report)]
             if self.replicate:
-                self._entities += self.replication.declare()
-            self._token = s.liveliness().declare_token(k.live_service(self.service_id))
+                self._entities += [*self.reads.declare(s), *self.replication.declare()]
+                self._token = s.liveliness().declare_token(k.live_service(self.service_id))
         except zenoh.ZError as exc:
             raise Unavailable(f"cannot declare the service's key expressions: {exc}") from None
         self._step(LifecycleTrigger.START)
         self._start_workers()
-        if not self.replicate:
-            self._serve_agents()
+        if self.replicate:
+            self.replication.start()
             return self
-        self.replication.start()
+        self._serve_agents()
+        # announced (status, liveliness) only once agents are served: a client that saw the
+        # service answer must find its task and next keys declared, not a request with no reply
+        try:
+            self._token = s.liveliness().declare_token(k.live_service(self.service_id))
+            self._entities += self.reads.declare(s)
+        except zenoh.ZError as exc:
+            raise Unavailable(f"cannot declare the service's key expressions: {exc}") from None
         return self
 
     def _start_workers(self) -> None:

@@ -9,7 +9,11 @@ from typing import Any
 
 import msgspec
 import pytest
+import zenoh
 
+from planner_svc.bus.config import close_session, free_port, make_config
+from planner_svc.bus.keys import Keys
+from planner_svc.bus.service import PlannerService
 from planner_svc.client import PlannerClient, knowledge, map_document, status, wait_for_service
 from planner_svc.errors import PlannerError, PositionInconsistent, ServiceError, Unavailable, UnknownVertex
 from planner_svc.fleet.driver import SyncDriver
@@ -337,4 +341,36 @@ def test_a_request_caught_by_close_is_answered_unavailable(prefix: str) -> None:
         assert got["seconds"] < 4.5 and not svc._queries  # the bug: held until the 5 s timeout
     finally:
         close_session(ag)
+        close_session(ss)
+
+
+def test_a_service_that_answers_its_status_serves_agents_already(
+    prefix: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The status and the liveliness token say "here I am" only once the agents' keys are
+    declared: a request sent as soon as the status answers gets a reply (here: a typed refusal
+    of its payload), not silence.  The agents' declaration is slowed to make the window wide."""
+    declare = PlannerService._declare_agents
+
+    def slow(self: PlannerService) -> None:
+        time.sleep(1.5)
+        declare(self)
+
+    monkeypatch.setattr(PlannerService, "_declare_agents", slow)
+    port = free_port()
+    ss = zenoh.open(make_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]))
+    agents = zenoh.open(make_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
+    svc = PlannerService(ss, prefix=prefix, workers=1)
+    starter = threading.Thread(target=svc.start)
+    try:
+        starter.start()
+        wait_for_service(agents, prefix=prefix, timeout=30, poll=0.02)
+        replies = list(agents.get(Keys(prefix).next("r1"), payload=b"{}", timeout=5))
+        assert replies, "the status answered before the agents' keys were declared"
+        tokens = list(agents.liveliness().get(f"{prefix}/live/service/*", timeout=2))
+        assert len(tokens) == 1
+    finally:
+        starter.join(timeout=30)
+        svc.close()
+        close_session(agents)
         close_session(ss)
