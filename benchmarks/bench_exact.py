@@ -6,6 +6,7 @@ benchmark, never inside the planner (whose budget is counted in expansions).
 
     python benchmarks/bench_exact.py ctp --sets 10 11          # the issue's targets
     python benchmarks/bench_exact.py ctp --sets 12 13 14 15 --repeat 1 --limit 60
+    python benchmarks/bench_exact.py ctp --sets 11 --base /tmp/base   # beside another checkout
     python benchmarks/bench_exact.py ctp --sets 8 --baseline    # side by side with the full DP
     python benchmarks/bench_exact.py grid                       # 10,000-vertex buildings, 20 doors
     python benchmarks/bench_exact.py delaunay                   # 200 vertices, growing #switches
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import statistics
 import subprocess
 import sys
@@ -30,7 +32,8 @@ def one(args: argparse.Namespace) -> None:
     """Child process: load, plan, print one JSON line."""
     import resource
 
-    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(args.root or ROOT))
+    import planner_svc
     from planner_svc.model.generate import delaunay_map, grid_task, grid_with_doors
     from planner_svc.model.mapfile import load_map
     from planner_svc.model.ugraph import UGraph
@@ -57,8 +60,10 @@ def one(args: argparse.Namespace) -> None:
     ExactPlanner().plan(Task(warm, 0, 1))
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
+    c0 = time.process_time()
     out = planner.plan(Task(g, start, goal), budget=args.budget)
     seconds = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     print(
         json.dumps(
@@ -69,36 +74,87 @@ def one(args: argparse.Namespace) -> None:
                 "value": None if isinstance(out, BudgetExceeded) else out.expected_cost,
                 "expanded": out.states_expanded,
                 "seconds": seconds,
+                "cpu_seconds": cpu,
                 "rss_mb": rss / 1024,
                 "rss_base_mb": rss0 / 1024,
+                "code": str(Path(planner_svc.__file__).resolve().parents[1]),
             }
         )
     )
 
 
-def run(kind: str, arg: str, planner: str, limit: float, budget: int | None) -> dict[str, Any] | None:
+MEM_GB = [4.0]  # address-space cap of every measured child process (--mem-gb)
+CPU_LIMIT = [0.0]  # with --cpu: the limit is on the plan's CPU seconds, not the wall clock
+COMPILE_CPU = 300  # CPU seconds a child may spend before the plan (compiling the kernels)
+
+
+def _cap_memory() -> None:  # pragma: no cover - runs in the child before exec
+    import resource
+
+    cap = int(MEM_GB[0] * 2**30)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+    if CPU_LIMIT[0] > 0:
+        cpu = int(CPU_LIMIT[0]) + COMPILE_CPU
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+
+
+def run(
+    kind: str, arg: str, planner: str, limit: float, budget: int | None, root: str | None = None
+) -> dict[str, Any] | None:
+    """One child run; None if it took longer than ``limit`` or failed (its ``why``: see
+    :data:`LAST_FAILURE`, e.g. the memory cap)."""
     cmd = [sys.executable, __file__, "--one", kind, arg, "--planner", planner]
     if budget is not None:
         cmd += ["--budget", str(budget)]
+    if root is not None:
+        cmd += ["--root", root]
+    cpu = CPU_LIMIT[0] > 0
+    unit = "CPU s" if cpu else "s"
+    wall = 20 * limit + 2 * COMPILE_CPU if cpu else limit + 15
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=limit + 15, check=True)
+        res = subprocess.run(
+            cmd, capture_output=True, text=True, timeout=wall, check=False, preexec_fn=_cap_memory
+        )
     except subprocess.TimeoutExpired:
+        LAST_FAILURE[0] = f"> {limit:.0f} {unit}" if not cpu else f"> {wall:.0f} s wall"
+        return None
+    if res.returncode != 0:
+        if res.returncode in (-signal.SIGXCPU, -signal.SIGKILL) and cpu:
+            LAST_FAILURE[0] = f"> {limit:.0f} {unit}"
+            return None
+        memory = "MemoryError" in res.stderr or "std::bad_alloc" in res.stderr or res.returncode < 0
+        LAST_FAILURE[0] = f"> {MEM_GB[0]:g} GB" if memory else f"failed (exit {res.returncode})"
         return None
     r: dict[str, Any] = json.loads(res.stdout.strip().splitlines()[-1])
-    return None if r["seconds"] > limit else r
+    if r["cpu_seconds" if cpu else "seconds"] > limit:
+        LAST_FAILURE[0] = f"> {limit:.0f} {unit}"
+        return None
+    if root is not None and Path(r["code"]) != Path(root).resolve():
+        raise SystemExit(f"the child imported planner_svc from {r['code']}, not {root}")
+    return r
+
+
+LAST_FAILURE = [""]
 
 
 def measure(
-    kind: str, arg: str, planner: str, repeat: int, limit: float, budget: int | None
+    kind: str,
+    arg: str,
+    planner: str,
+    repeat: int,
+    limit: float,
+    budget: int | None,
+    root: str | None = None,
 ) -> dict[str, Any] | None:
     runs = []
     for _ in range(repeat):
-        r = run(kind, arg, planner, limit, budget)
+        r = run(kind, arg, planner, limit, budget, root)
         if r is None:
             return None
         runs.append(r)
     out = dict(runs[0])
     out["seconds"] = statistics.median(r["seconds"] for r in runs)
+    out["cpu_seconds"] = statistics.median(r["cpu_seconds"] for r in runs)
     out["rss_mb"] = max(r["rss_mb"] for r in runs)
     return out
 
@@ -112,6 +168,9 @@ def table(rows: list[list[str]], head: list[str]) -> None:
 
 
 def cmd_ctp(a: argparse.Namespace) -> None:
+    if a.base:
+        cmd_ctp_base(a)
+        return
     for size in a.sets:
         rows = []
         times = []
@@ -139,6 +198,47 @@ def cmd_ctp(a: argparse.Namespace) -> None:
         if times:
             print(f"median {statistics.median(times):.3f} s, slowest {max(times):.3f} s, repeat={a.repeat}\n")
         table(rows, head)
+
+
+def cmd_ctp_base(a: argparse.Namespace) -> None:
+    """Each instance planned by the ``--base`` checkout and by this one, alternately, in one run:
+    expansions, CPU seconds of the plan (median of ``--repeat``; CPU, not wall clock, because
+    the machine is shared: the time limit is on the wall clock) and peak RSS side by side.  The
+    values must agree bit for bit (the search is exact either way); a difference stops it."""
+    for size in a.sets:
+        files = sorted(CTP.glob(f"test0?_{size}.graph"))
+        rows = []
+        times: dict[str, list[float]] = {"base": [], "new": []}
+        rss: dict[str, list[float]] = {"base": [], "new": []}
+        for f in files:
+            b = measure("ctp", str(f), "exact", a.repeat, a.base_limit or a.limit, None, a.base)
+            why_b = LAST_FAILURE[0]
+            r = measure("ctp", str(f), "exact", a.repeat, a.limit, None, str(ROOT))
+            why_r = LAST_FAILURE[0]
+            if b is not None and r is not None and b["value"] != r["value"]:
+                raise SystemExit(f"{f.name}: values differ: base {b['value']!r}, new {r['value']!r}")
+            for name, x in (("base", b), ("new", r)):
+                if x is not None:
+                    times[name].append(x["cpu_seconds"])
+                    rss[name].append(x["rss_mb"])
+            v = next((x for x in (r, b) if x is not None), None)
+            row = [f.name, "" if v is None else str(v["switches"]), "" if v is None else f"{v['value']:.4f}"]
+            row += [str(b["expanded"]) if b else "", str(r["expanded"]) if r else ""]
+            row += [f"{b['cpu_seconds']:.2f}" if b else why_b, f"{r['cpu_seconds']:.2f}" if r else why_r]
+            row += [f"{b['cpu_seconds'] / r['cpu_seconds']:.1f}x" if b and r else ""]
+            row += [f"{b['rss_mb']:.0f}" if b else "", f"{r['rss_mb']:.0f}" if r else ""]
+            rows.append(row)
+            print("  " + " | ".join(row), file=sys.stderr, flush=True)
+        print(f"### {size}-vertex set, base {a.base} against this checkout, repeat={a.repeat}\n")
+        for name in ("base", "new"):
+            t, m = times[name], rss[name]
+            lim = (a.base_limit or a.limit) if name == "base" else a.limit
+            if t:
+                print(f"{name}: {len(t)}/{len(files)} solved within {lim:.0f} s;", end=" ")
+                print(f"median {statistics.median(t):.2f} CPU s, slowest {max(t):.2f},", end=" ")
+                print(f"peak RSS {max(m):.0f} MB\n")
+        head = ["instance", "switches", "A_opt", "expanded base", "expanded new", "CPU s base", "CPU s new"]
+        table(rows, [*head, "speed-up", "RSS MB base", "RSS MB new"])
 
 
 def cmd_grid(a: argparse.Namespace) -> None:
@@ -179,12 +279,17 @@ def main() -> None:
     ap.add_argument("--one", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("--planner", default="exact", help=argparse.SUPPRESS)
     ap.add_argument("--budget", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--root", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--mem-gb", type=float, default=4.0, help="address-space cap per child (GB)")
     sub = ap.add_subparsers(dest="cmd")
     c = sub.add_parser("ctp")
     c.add_argument("--sets", nargs="+", type=int, default=[10, 11])
     c.add_argument("--repeat", type=int, default=3)
     c.add_argument("--limit", type=float, default=60.0)
     c.add_argument("--baseline", action="store_true", help="also run the full DP (slow) for the ratio")
+    c.add_argument("--base", default=None, help="a checkout of another version, run side by side")
+    c.add_argument("--base-limit", type=float, default=None, help="the base's time limit (default --limit)")
+    c.add_argument("--cpu", action="store_true", help="limits on CPU seconds (a shared machine)")
     c.set_defaults(func=cmd_ctp)
     g = sub.add_parser("grid")
     g.add_argument("--widths", nargs="+", type=int, default=[100])
@@ -198,6 +303,9 @@ def main() -> None:
     d.add_argument("--limit", type=float, default=10.0)
     d.set_defaults(func=cmd_delaunay)
     a = ap.parse_args()
+    MEM_GB[0] = a.mem_gb
+    if getattr(a, "cpu", False):
+        CPU_LIMIT[0] = max(a.limit, a.base_limit or 0.0)
     if a.one:
         one(a)
     elif a.cmd:

@@ -23,8 +23,11 @@ depth-first branch and bound over it, in the style of AO* with caching:
 
 1. **Lower bounds** ``h``: 0 at bad terminals, the value at good terminals, ``SD_opt`` when a
    pessimistic path exists (every world is then solvable and costs at least ``SD_opt``), else
-   ``SD_opt * P(most reliable path open)`` (a lower bound on ``P(solvable) * SD_opt``).
-   Admissible (``h <= V``) on trap-free maps (:func:`trap_free`); elsewhere ``h = 0``.
+   ``SD_opt * (1 - prod(1 - P(path i open)))`` over switch-disjoint paths found greedily, most
+   reliable first (independent events, so a lower bound on ``P(solvable)``; every solvable
+   world costs at least ``SD_opt``).  Admissible (``h <= V``) on trap-free maps
+   (:func:`trap_free`); elsewhere ``h = 0``.  (Before issue 19 only the most reliable path
+   counted; test07_11 needed 4.5 M expansions with it.)
 2. **Upper bounds**: the commit value ``SD_pess``, then the best action found so far.
 3. **Pruning**: actions are tried in order of their lower bound ``cost + sum q*h(child)``; one
    whose bound is not below the best value so far (or the caller's bound) is never expanded.
@@ -270,31 +273,54 @@ class PySolver:
         """The cancel flag the following searches poll at every expansion (``None``: none)."""
         self.stop = stop
 
-    def _reliability(self, src: int, usable: int, on: int) -> float:
+    def _disjoint_reliability(self, src: int, usable: int, on: int) -> float:
+        """:func:`kernels.key_disjoint_reliability`: ``1 - prod(1 - P(path open))`` over
+        switch-disjoint paths, each the most reliable one left (the same float operations)."""
         kg = self.kg
         n = kg.n
-        dist = [INF] * n
-        done = [False] * n
-        dist[src] = 0.0
-        for _ in range(n):
-            u, du = -1, INF
-            for j in range(n):
-                if not done[j] and dist[j] < du:
-                    du, u = dist[j], j
-            if u < 0 or u == kg.goal:
+        closed = 1.0
+        while True:
+            dist = [INF] * n
+            done = [False] * n
+            via = [-1] * n
+            hop = [-1] * n
+            dist[src] = 0.0
+            for _ in range(n):
+                u, du = -1, INF
+                for j in range(n):
+                    if not done[j] and dist[j] < du:
+                        du, u = dist[j], j
+                if u < 0 or u == kg.goal:
+                    break
+                done[u] = True
+                row = kg.certain[u]
+                for j in range(n):
+                    if row[j] < INF and du < dist[j]:
+                        dist[j] = du
+                        via[j] = u
+                        hop[j] = -1
+                for j, _w, s in kg.switch_adj[u]:
+                    if usable >> s & 1:
+                        nd = du + (0.0 if on >> s & 1 else self.logp[s])
+                        if nd < dist[j]:
+                            dist[j] = nd
+                            via[j] = u
+                            hop[j] = s
+            d = dist[kg.goal]
+            if d == INF:
                 break
-            done[u] = True
-            row = kg.certain[u]
-            for j in range(n):
-                if row[j] < INF and du < dist[j]:
-                    dist[j] = du
-            for j, _w, s in kg.switch_adj[u]:
-                if usable >> s & 1:
-                    nd = du + (0.0 if on >> s & 1 else self.logp[s])
-                    if nd < dist[j]:
-                        dist[j] = nd
-        d = dist[kg.goal]
-        return 0.0 if d == INF else math.exp(-d)
+            closed *= 1.0 - math.exp(-d)
+            v = kg.goal
+            cut = 0
+            while v != src:
+                s = hop[v]
+                if s >= 0 and not on >> s & 1:
+                    cut |= 1 << s
+                v = via[v]
+            if closed == 0.0 or cut == 0:
+                break
+            usable &= ~cut
+        return 1.0 - closed
 
     def heuristic(self, pos: int, known: int, on: int) -> Entry:
         key = (pos, known, on)
@@ -315,7 +341,7 @@ class PySolver:
             elif d_pess < INF:
                 e = (d_opt, False, 0.0, 0)
             else:
-                e = (d_opt * self._reliability(pos, opt_usable, on), False, 0.0, 0)
+                e = (d_opt * self._disjoint_reliability(pos, opt_usable, on), False, 0.0, 0)
         self.memo[key] = e
         return e
 

@@ -142,6 +142,64 @@ def key_reliability(src, usable, on, C, ap, aj, asw, lp, dist, done, goal):
 
 
 @_jit
+def key_disjoint_reliability(src, usable, on, C, ap, aj, asw, lp, dist, done, goal):
+    """A lower bound on P(solvable): ``1 - prod(1 - P(path i open))`` over switch-disjoint paths.
+
+    Path 1 is the most reliable ``src``-``goal`` path (as :func:`key_reliability`); its unknown
+    switches are then left out and the next most reliable path is found, until none is left.
+    The paths share no unknown switch, so "path i is open" are independent events, and the
+    goal is reachable if any of them is open.  (Known-open switches may be shared: they are
+    open in every world.)  Every path found has an unknown switch when no known-open path
+    exists (the only case the search asks), so at most one path per switch.
+    """
+    n = C.shape[0]
+    via = np.empty(n, dtype=np.int64)
+    hop = np.empty(n, dtype=np.int64)  # the switch of the last hop into a key, -1: a certain segment
+    closed = 1.0
+    while True:
+        for i in range(n):
+            dist[i] = INF
+            done[i] = False
+            via[i] = -1
+            hop[i] = -1
+        dist[src] = 0.0
+        for _ in range(n):
+            u = nearest(dist, done, n)
+            du = INF if u < 0 else dist[u]
+            if u < 0 or u == goal:
+                break
+            done[u] = True
+            for j in range(n):
+                if C[u, j] < INF and du < dist[j]:
+                    dist[j] = du
+                    via[j] = u
+                    hop[j] = -1
+            for e in range(ap[u], ap[u + 1]):
+                s = asw[e]
+                if (usable >> s) & 1:
+                    j = aj[e]
+                    nd = du + (0.0 if (on >> s) & 1 else lp[s])
+                    if nd < dist[j]:
+                        dist[j] = nd
+                        via[j] = u
+                        hop[j] = s
+        if dist[goal] == INF:
+            break
+        closed *= 1.0 - np.exp(-dist[goal])
+        v = goal
+        cut = 0
+        while v != src:
+            s = hop[v]
+            if s >= 0 and not (on >> s) & 1:
+                cut |= 1 << s
+            v = via[v]
+        if closed == 0.0 or cut == 0:
+            break
+        usable &= ~cut
+    return 1.0 - closed
+
+
+@_jit
 def heuristic(pos, known, on, g, memo):
     """Memo entry of a configuration, or a terminal value, or an admissible lower bound."""
     key = (pos, known, on)
@@ -152,20 +210,21 @@ def heuristic(pos, known, on, g, memo):
     opt_usable = on | (all_mask & ~known & possible)
     key_dist(pos, opt_usable, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
     d_opt = dist[goal]
+    # Terminals are recomputed, never memoised: they were two thirds of the memo (8.7 M of
+    # 12.9 M entries on test07_11) and cost two early-stopping Dijkstras on the key graph.
     if d_opt == INF:
-        r = (0.0, True, 0.0, STOP)
-        memo[key] = r
-        return r
+        return (0.0, True, 0.0, STOP)
     key_dist(pos, on, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
     d_pess = dist[goal]
     if d_pess <= d_opt * (1.0 + REL_TOL):
-        r = (d_pess, True, 1.0, COMMIT)
-        memo[key] = r
-        return r
+        return (d_pess, True, 1.0, COMMIT)
     if mode == MODE_A:
         r = (0.0, False, 0.0, 0)  # an agent may strand itself behind a one-way connection for free
     elif d_pess < INF:
         r = (d_opt, False, 0.0, 0)
+    elif mode == MODE_TRAP_FREE:  # every solvable world costs at least d_opt
+        p_solvable = key_disjoint_reliability(pos, opt_usable, on, C, ap, aj, asw, lp, dist, done, goal)
+        r = (d_opt * p_solvable, False, 0.0, 0)
     else:
         r = (
             d_opt * key_reliability(pos, opt_usable, on, C, ap, aj, asw, lp, dist, done, goal),
@@ -413,6 +472,7 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
     ck = np.empty(size, dtype=np.int64)
     co = np.empty(size, dtype=np.int64)
     clb = np.empty(size)
+    cps = np.empty(size)  # a child's P(success) if it is a terminal (its bound is its value), else -1
     pending = INF
     while True:
         ci = -1
@@ -432,11 +492,13 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
             qs, kn, ons = _outcomes(inc[u] & ~known, known, on, p, bits)
             lbsum = 0.0
             for i in range(qs.size):
-                lb = heuristic(u, kn[i], ons[i], g, memo)[0]
+                h = heuristic(u, kn[i], ons[i], g, memo)
+                lb = h[0]
                 cq[lo + i] = qs[i]
                 ck[lo + i] = kn[i]
                 co[lo + i] = ons[i]
                 clb[lo + i] = lb
+                cps[lo + i] = h[2] if h[1] else -1.0
                 lbsum += qs[i] * lb
             fill_end[ci] = lo + qs.size
             cand_lb[ci] = max(cand_lb[ci], du + lbsum)
@@ -453,6 +515,10 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
         for oj in range(hi - lo):
             i = lo + corder[oj]
             rest = total - cq[i] * clb[i]
+            if cps[i] >= 0.0:  # exact already (a terminal): what solve would return at once
+                total = rest + cq[i] * clb[i]  # (the same float operations as below)
+                ps += cq[i] * cps[i]
+                continue
             r = solve(u, ck[i], co[i], (limit - du - rest) / cq[i], g, memo, stats, clb[i], pmemo)
             if stats[2]:
                 return r
