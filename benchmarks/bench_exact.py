@@ -203,8 +203,9 @@ def cmd_ctp(a: argparse.Namespace) -> None:
 def cmd_ctp_base(a: argparse.Namespace) -> None:
     """Each instance planned by the ``--base`` checkout and by this one, alternately, in one run:
     expansions, CPU seconds of the plan (median of ``--repeat``; CPU, not wall clock, because
-    the machine is shared: the time limit is on the wall clock) and peak RSS side by side.  The
-    values must agree bit for bit (the search is exact either way); a difference stops it."""
+    the machine is shared) and peak RSS side by side.  The values must agree to 1e-12 relative
+    (the same optimum; another search order may round the sums of the expectations otherwise
+    in the last bits: column ``same bits``); a larger difference stops the benchmark."""
     for size in a.sets:
         files = sorted(CTP.glob(f"test0?_{size}.graph"))
         rows = []
@@ -215,7 +216,7 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
             why_b = LAST_FAILURE[0]
             r = measure("ctp", str(f), "exact", a.repeat, a.limit, None, str(ROOT))
             why_r = LAST_FAILURE[0]
-            if b is not None and r is not None and b["value"] != r["value"]:
+            if b and r and abs(b["value"] - r["value"]) > 1e-12 * max(1.0, b["value"]):
                 raise SystemExit(f"{f.name}: values differ: base {b['value']!r}, new {r['value']!r}")
             for name, x in (("base", b), ("new", r)):
                 if x is not None:
@@ -227,6 +228,7 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
             row += [f"{b['cpu_seconds']:.2f}" if b else why_b, f"{r['cpu_seconds']:.2f}" if r else why_r]
             row += [f"{b['cpu_seconds'] / r['cpu_seconds']:.1f}x" if b and r else ""]
             row += [f"{b['rss_mb']:.0f}" if b else "", f"{r['rss_mb']:.0f}" if r else ""]
+            row += [("yes" if b["value"] == r["value"] else "no") if b and r else ""]
             rows.append(row)
             print("  " + " | ".join(row), file=sys.stderr, flush=True)
         print(f"### {size}-vertex set, base {a.base} against this checkout, repeat={a.repeat}\n")
@@ -238,7 +240,7 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
                 print(f"median {statistics.median(t):.2f} CPU s, slowest {max(t):.2f},", end=" ")
                 print(f"peak RSS {max(m):.0f} MB\n")
         head = ["instance", "switches", "A_opt", "expanded base", "expanded new", "CPU s base", "CPU s new"]
-        table(rows, [*head, "speed-up", "RSS MB base", "RSS MB new"])
+        table(rows, [*head, "speed-up", "RSS MB base", "RSS MB new", "same bits"])
 
 
 def cmd_grid(a: argparse.Namespace) -> None:
