@@ -208,6 +208,8 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
     in the last bits: column ``same bits``); a larger difference stops the benchmark."""
     for size in a.sets:
         files = sorted(CTP.glob(f"test0?_{size}.graph"))
+        if a.instances:
+            files = [f for f in files if f.stem in a.instances]
         rows = []
         times: dict[str, list[float]] = {"base": [], "new": []}
         rss: dict[str, list[float]] = {"base": [], "new": []}
@@ -292,6 +294,7 @@ def main() -> None:
     c.add_argument("--base", default=None, help="a checkout of another version, run side by side")
     c.add_argument("--base-limit", type=float, default=None, help="the base's time limit (default --limit)")
     c.add_argument("--cpu", action="store_true", help="limits on CPU seconds (a shared machine)")
+    c.add_argument("--instances", nargs="+", default=None, help="with --base: only these (e.g. test07_11)")
     c.set_defaults(func=cmd_ctp)
     g = sub.add_parser("grid")
     g.add_argument("--widths", nargs="+", type=int, default=[100])
