@@ -25,7 +25,7 @@ import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, cast
 
-from planner_svc.errors import InvalidRequest
+from planner_svc.errors import MissingExtra
 from planner_svc.messages import Event, Output
 from planner_svc.record.scene import SCENE_SCHEMA, SCENE_TOPIC, SceneBuilder, scene_schema_bytes
 from planner_svc.record.sink import EventSink
@@ -48,7 +48,7 @@ def _sdk() -> Any:
     try:
         import foxglove
     except ImportError:
-        raise InvalidRequest(
+        raise MissingExtra(
             "--foxglove-port needs the Foxglove SDK: pip install 'planner-svc[foxglove]'"
         ) from None
     return foxglove
@@ -56,7 +56,7 @@ def _sdk() -> Any:
 
 class LiveScene:
     """Serve the scene live on ``127.0.0.1:port`` (0: a free port, see :attr:`port`); module
-    doc.  Raises :class:`InvalidRequest` without the SDK, ``OSError`` if the port is taken."""
+    doc.  Raises :class:`MissingExtra` without the SDK, ``OSError`` if the port is taken."""
 
     def __init__(self, port: int, inner: EventSink | None = None) -> None:
         fg = _sdk()
