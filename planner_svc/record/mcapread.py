@@ -361,10 +361,15 @@ class McapRecords:
         ``op``: the cut record's opcode (``OP_DATA_END`` when the data end was read already)."""
         if finished:
             raise BadRecord(f"{why} at byte {pos}: it runs past the data section, which ends at byte {end}")
-        if op in (OP_CHUNK, OP_MESSAGE_INDEX, OP_DATA_END) or self._chunks:
+        if op == OP_CHUNK or self._chunks:
             raise BadRecord(
                 f"{why} at byte {pos} of {end}: a chunked (compacted) file without its footer is"
                 " a finished file cut short, not a killed writer's"
+            )
+        if op in (OP_MESSAGE_INDEX, OP_DATA_END):
+            raise BadRecord(
+                f"{why} at byte {pos} of {end}: a file cut after its data section ended (in its"
+                " summary) is a finished file cut short, not a killed writer's"
             )
         self.position = pos
         self.problem = f"{why} at byte {pos} of {end}"

@@ -215,3 +215,17 @@ def test_foreign_future_and_mangled_records(tmp_path: Path, capsys: pytest.Captu
             c = main([cmd, "--no-progress", str(bad)] if cmd != "export" else [cmd, str(bad)])
             _out, err = capsys.readouterr()
             assert c == 2 and err.startswith("error [recording_invalid]: ") and "byte" in err, (cmd, err)
+
+
+def test_a_file_cut_in_its_summary_is_called_what_it_is(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An unchunked finished file cut after its data end record (inside the summary) is refused
+    as a finished file cut short, and not described as a chunked (compacted) one."""
+    rec = record(fleet_run(), tmp_path / "rec", compact=False)
+    (target,) = rec.paths
+    data = target.read_bytes()
+    (data_end,) = [(pos, end) for pos, op, end in records(data) if op == 0x0F]
+    target.write_bytes(data[: data_end[1] + 5])  # into the first record of the summary
+    code, _out, err = verdict(target, capsys)
+    assert code == 2 and "cut after its data section ended" in err and "chunked" not in err, err
