@@ -76,7 +76,7 @@ def _serve(port: int, prefix: str, record: list[str]) -> subprocess.Popen[bytes]
 
 
 def _connect(port: int) -> zenoh.Session:
-    end = time.monotonic() + 30
+    end = time.monotonic() + 180  # (a service compiling its kernels in a cold cache, under load)
     while True:
         try:
             return zenoh.open(make_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
