@@ -197,6 +197,8 @@ def flooder(
 
     def count(code: str | None) -> None:
         if code is not None:
+            if code not in ALLOWED:  # say which flood it was: each runs on a thread named after it
+                code = f"{code} ({threading.current_thread().name})"
             with phase.lock:
                 codes[code] += 1
 
