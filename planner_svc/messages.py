@@ -535,11 +535,19 @@ class PlanFinished(_Record, frozen=True, tag="plan_finished"):
     """Engine event: planning job ``job`` has finished (its result is recomputed on replay:
     planning is a pure function of the job).  ``cancelled``: the runner stopped it before it
     finished (only a job the engine no longer wants, :meth:`Engine.wanted`): it has no result,
-    and replay does not run it."""
+    and replay does not run it.  ``waited_ms`` > 0: the job *expired*: someone waited for it
+    (its reason was ``assign``, ``next`` or ``answer``) and it had not started after
+    ``waited_ms`` milliseconds, more than the service's ``max_wait_ms`` (``serve
+    --max-queue-wait``).  It never runs (neither does replay); the engine answers the requests
+    waiting for it ``limit_exceeded`` naming ``max_queue_wait`` and both values, and ends the task
+    if the job was its first plan (the agent assigns again).  A recording made before this field
+    existed has no expired job."""
 
     time_ns: int
     job: int
     cancelled: bool = False
+    waited_ms: int = 0
+    max_wait_ms: int = 0
 
 
 SCHEDULING_LIMITS = ("max_queued_jobs", "max_jobs_per_agent")

@@ -277,6 +277,8 @@ def describe_event(seq: int, ev: Event) -> str:
     if isinstance(ev, Refused):
         rid = "" if ev.rid is None else f", rid {ev.rid}"
         return f"event {seq} ({type(ev.request).__name__} from {ev.agent!r} refused at {ev.limit}{rid})"
+    if isinstance(ev, PlanFinished) and ev.waited_ms:
+        return f"event {seq} (planning job {ev.job} expired after waiting {ev.waited_ms} ms)"
     if isinstance(ev, PlanFinished):
         return f"event {seq} (planning job {ev.job} finished)"
     if isinstance(ev, MapLoaded):

@@ -53,6 +53,8 @@ def summarize(rec: Recording, progress: Progress | None = None) -> dict[str, Any
         elif isinstance(ev, Refused):  # a request refused at a scheduling bound
             agents.add(ev.agent)
             events[f"refused:{ev.limit}"] += 1
+        elif isinstance(ev, PlanFinished) and ev.waited_ms:  # a job that expired in the queue
+            events["expired:max_queue_wait"] += 1
         elif isinstance(ev, PlanFinished):
             events["plan_finished"] += 1
         elif isinstance(ev, MapLoaded):

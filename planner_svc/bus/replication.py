@@ -447,8 +447,8 @@ class Replication:
         """A follower plans a finished job of the log in place, but off the engine lock and
         with a cancel flag (so that close() is not held up by it); ``None``: not a job to run.
         (Only the applier thread changes a follower's engine, so the job cannot go away.)"""
-        if not isinstance(event, PlanFinished) or event.cancelled:
-            return None
+        if not isinstance(event, PlanFinished) or event.cancelled or event.waited_ms:
+            return None  # (a cancelled or expired job never ran)
         job = self.host.engine.jobs.get(event.job)
         if job is None:
             return None

@@ -80,6 +80,7 @@ from planner_svc.errors import (
 )
 from planner_svc.fleet.engine import Engine
 from planner_svc.fleet.jobs import JobResult, PlanJob
+from planner_svc.fleet.plans import WAITED_FOR
 from planner_svc.messages import (
     NEXT_DECODER,
     REPORT_DECODER,
@@ -146,6 +147,10 @@ class ServiceLimits:
       every 0.37 s with 0.1; a 50 us one stays fresh to within 0.5 ms).
     - ``stop_timeout``: seconds :meth:`PlannerService.close` waits for running jobs after it
       asked them to stop; a job still running then is abandoned (it is a daemon thread).
+    - ``max_queue_wait``: seconds a job someone waits for (a fresh assign, a next, a decision
+      to answer) may wait to start; then it expires, and ``PlanFinished(waited_ms=...)`` is
+      applied: its requests get ``limit_exceeded`` instead of a client's timeout (0: no bound;
+      the default is below :class:`~planner_svc.bus.client.PlannerClient`'s 30 s timeout).
     """
 
     max_queued_jobs: int = 256
@@ -155,6 +160,7 @@ class ServiceLimits:
     max_queued_voi: int = 8
     status_share: float = 0.1
     stop_timeout: float = 5.0
+    max_queue_wait: float = 20.0
 
     def check(self) -> ServiceLimits:
         """Raise :class:`InvalidRequest` for a bound that cannot work; returns ``self``."""
@@ -169,6 +175,8 @@ class ServiceLimits:
                 raise InvalidRequest(f"{name} must be at least 1")
         if not (0 < self.status_share <= 1 and 0 <= self.stop_timeout <= 3600):
             raise InvalidRequest("need 0 < status_share <= 1 and 0 <= stop_timeout <= 3600")
+        if not 0 <= self.max_queue_wait <= 86_400:
+            raise InvalidRequest("need 0 <= max_queue_wait <= 86400 seconds")
         return self
 
 
@@ -228,6 +236,7 @@ class PlannerService:
         self._sched = Scheduler(self.limits.max_queued_jobs, self.limits.max_jobs_per_agent)
         self._work = threading.Condition(self._lock)
         self._queued_jobs: dict[int, PlanJob] = {}
+        self._queued_at: dict[int, float] = {}  # monotonic time each queued job was queued
         self._flags: dict[int, CancelFlag] = {}  # running jobs' cancels
         self._cancelled: set[int] = set()  # running jobs whose cancelled PlanFinished was applied
         self._working = False
@@ -336,6 +345,8 @@ class PlannerService:
             self._workers.append(w)
         self._voi_worker = threading.Thread(target=self._voi_loop, name="planner-voi", daemon=True)
         self._voi_worker.start()
+        if self.limits.max_queue_wait > 0:
+            threading.Thread(target=self._expiry_loop, name="planner-expiry", daemon=True).start()
 
     def _serve_agents(self) -> None:
         """Declare the agents' queryables, unless :meth:`close` has begun."""
@@ -381,6 +392,7 @@ class PlannerService:
             self._working = False
             for j in self._sched.drain():
                 self._queued_jobs.pop(j, None)
+                self._queued_at.pop(j, None)
             for flag in self._flags.values():
                 flag.set()
             self._work.notify_all()
@@ -509,11 +521,45 @@ class PlannerService:
                 return
             for j in removed:
                 self._queued_jobs.pop(j, None)
+                self._queued_at.pop(j, None)
             for j in running:
                 self._flags[j].set()
                 self._cancelled.add(j)
             for j in sorted((*removed, *running)):
                 self._apply(PlanFinished(self.clock(), j, cancelled=True))
+
+    def _expiry_loop(self) -> None:
+        """Expire the jobs someone waits for that have not started within ``max_queue_wait``
+        (:class:`ServiceLimits`), a few times per bound, until the service stops."""
+        bound = self.limits.max_queue_wait
+        while not self._stop.wait(min(1.0, bound / 4)):
+            with self._lock:
+                if self._state is not Lifecycle.SERVING or not self.role.answers_agents:
+                    continue
+                try:
+                    self._expire(time.monotonic(), bound)
+                except Exception:  # a bug: keep the service alive, and say so
+                    log.exception("expiring queued jobs failed")
+            self._outbox.flush()
+
+    def _expire(self, now: float, bound: float) -> None:
+        """Apply ``PlanFinished(waited_ms=...)`` for every job queued longer than ``bound``
+        seconds that someone waits for (lock held); background replans wait as long as needed."""
+        late = {
+            j: now - t
+            for j, t in self._queued_at.items()
+            if now - t > bound and j in self._queued_jobs and self._queued_jobs[j].reason in WAITED_FOR
+        }
+        if not late:
+            return
+        removed, _ = self._sched.reap(lambda j: j not in late)
+        bound_ms = round(bound * 1000)
+        for j in removed:
+            self._queued_jobs.pop(j, None)
+            self._queued_at.pop(j, None)
+            waited = max(bound_ms + 1, int(late[j] * 1000))
+            self._apply(PlanFinished(self.clock(), j, waited_ms=waited, max_wait_ms=bound_ms))
+        self._reap()
 
     def _start_jobs(self, jobs: list[PlanJob]) -> None:
         """Queue ``jobs`` (announced earlier: a promotion or a resume runs them again)."""
@@ -529,6 +575,7 @@ class PlannerService:
             return  # stopping: its waiting requests are answered by close()
         self._sched.push(job.job, job.agent, map_id, job.reason)
         self._queued_jobs[job.job] = job
+        self._queued_at[job.job] = time.monotonic()
         self._work.notify()
 
     def _dispatch(self, o: Output, data: bytes | None = None) -> None:
@@ -562,6 +609,7 @@ class PlannerService:
                 if ticket is None:
                     return
                 job = self._queued_jobs.pop(ticket.job)
+                self._queued_at.pop(ticket.job, None)
                 flag = self._flags[ticket.job] = CancelFlag()
             t0 = time.monotonic()
             result = self._run(job, flag)

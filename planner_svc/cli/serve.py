@@ -364,6 +364,13 @@ def _limit_args(ap: argparse.ArgumentParser) -> None:
         default=d.stop_timeout,
         help=f"seconds a stop waits for running jobs after cancelling them (default {d.stop_timeout})",
     )
+    g.add_argument(
+        "--max-queue-wait",
+        type=float,
+        default=d.max_queue_wait,
+        help="seconds a job someone waits for may wait to start; then its requests get"
+        f" limit_exceeded (0: no bound; default {d.max_queue_wait})",
+    )
 
 
 def _limits(args: argparse.Namespace) -> ServiceLimits:
@@ -375,6 +382,7 @@ def _limits(args: argparse.Namespace) -> ServiceLimits:
         max_queued_voi=args.max_queued_voi,
         status_share=args.status_share,
         stop_timeout=args.stop_timeout,
+        max_queue_wait=args.max_queue_wait,
     ).check()
 
 

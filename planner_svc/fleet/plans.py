@@ -27,7 +27,7 @@ here: the engine never trusts the runner with its state.
 
 from __future__ import annotations
 
-from planner_svc.errors import Cancelled, InternalError, PlannerError
+from planner_svc.errors import Cancelled, InternalError, LimitExceeded, PlannerError
 from planner_svc.fleet.context import Context
 from planner_svc.fleet.decisions import Decisions
 from planner_svc.fleet.jobs import JobReason, JobResult, PlanJob, summarize
@@ -39,6 +39,9 @@ from planner_svc.fleet.states import Trigger
 from planner_svc.fleet.validity import outcome_fits
 from planner_svc.messages import PlanDone, PlanFinished, PlanUpdate
 from planner_svc.planning.base import Decision, Plan, Task
+
+WAITED_FOR = frozenset({"assign", "next", "answer"})
+"""Job reasons somebody waits for: only these jobs can expire (``PlanFinished.waited_ms``)."""
 
 
 class Plans:
@@ -104,6 +107,14 @@ class Plans:
         out = ctx.out
         if ev.job not in ctx.jobs:
             raise InternalError(f"plan_finished for job {ev.job}, which is not running")
+        if ev.waited_ms > 0:
+            if not 0 < ev.max_wait_ms < ev.waited_ms or ctx.jobs[ev.job].reason not in WAITED_FOR:
+                raise InternalError(
+                    f"plan_finished expires job {ev.job} ({ctx.jobs[ev.job].reason}), which no bound"
+                    f" explains: waited {ev.waited_ms} ms, max_queue_wait {ev.max_wait_ms} ms"
+                )
+            self._expired(ctx.jobs.pop(ev.job), ev)
+            return
         if ev.cancelled:
             if not self.wanted(ev.job):
                 self._cancelled(ctx.jobs.pop(ev.job))
@@ -157,9 +168,31 @@ class Plans:
             cached=False,
         )
 
+    def _expired(self, job: PlanJob, ev: PlanFinished) -> None:
+        """A job someone waited for that had not started within the service's
+        ``max_queue_wait`` (:class:`~planner_svc.messages.PlanFinished` with ``waited_ms``):
+        never run.  Its waiting requests get ``limit_exceeded``; a plan job's task ends (the
+        agent assigns again), a decide job's task goes on (the agent asks again)."""
+        ctx = self._ctx
+        exc = LimitExceeded(
+            "max_queue_wait", ev.waited_ms, ev.max_wait_ms, "milliseconds a planning job waited to start"
+        )
+        self._report_unrun(job, f"expired: {exc.message}")
+        task = ctx.tasks.get(job.agent)
+        if task is None or task.task_id != job.task_id or task.job != job.job:
+            return  # (the task moved on: nobody waits for this job)
+        task.job = None
+        if job.kind == "plan" and not task.state.terminal:
+            ctx.step(task, Trigger.CANCEL)
+            ctx.ended.append(task)
+        self._queue.refuse(task, exc)
+
     def _cancelled(self, job: PlanJob) -> None:
         """A job its runner stopped (not wanted any more): nothing run, nothing cached."""
-        why = "cancelled: its result was no longer wanted (the task moved on)"
+        self._report_unrun(job, "cancelled: its result was no longer wanted (the task moved on)")
+
+    def _report_unrun(self, job: PlanJob, why: str) -> None:
+        """``PlanDone(used=False)`` for a job that never ran (cancelled or expired)."""
         g = job.task.graph
         origin = g.vertex_ids[job.task.start if job.config is None else job.config.pos]
         s = summarize(

@@ -269,3 +269,46 @@ def test_liveliness_tokens_over_the_bound_are_counted_not_tracked(prefix: str) -
     finally:
         _close(svc, ss, agents, rec)
     assert len(st.live_agents) == 2 and st.live_ignored == 3, st
+
+
+def test_a_job_that_waits_past_max_queue_wait_is_refused_before_a_client_times_out(
+    prefix: str, tmp_path: Path, polling: type[_Polling]
+) -> None:
+    """With one worker busy on a 4 s plan, another agent's fresh assign cannot start; after
+    ``max_queue_wait`` (1 s) it expires: the agent gets ``limit_exceeded`` naming the bound at
+    once (without the bound it would wait for the running plan), the expiry is a recorded
+    ``PlanFinished(waited_ms=...)``, the job never runs, and the recording replays exactly."""
+    polling.SECONDS = 4.0
+    svc, ss, agents, rec = _serve(prefix, tmp_path, 1, ServiceLimits(max_queue_wait=1.0))
+    try:
+        heavy = _assign_async(agents, prefix, "h", AssignTask("office", "lobby", "lab", planner="polling"))
+        until = time.monotonic() + 5
+        while status(agents, prefix=prefix).running_jobs == 0 and time.monotonic() < until:
+            time.sleep(0.01)
+        t0 = time.perf_counter()
+        late = _answer(
+            _assign_async(agents, prefix, "w", AssignTask("office2", "lobby", "lab", planner="polling"))
+        )
+        waited = time.perf_counter() - t0
+        st = status(agents, prefix=prefix)
+        first = _answer(heavy)
+        # the agent assigns again once the worker is free, and is planned
+        again = _answer(
+            _assign_async(agents, prefix, "w", AssignTask("office2", "lobby", "lab", planner="polling"))
+        )
+    finally:
+        _close(svc, ss, agents, rec)
+    assert isinstance(late, PlannerError) and late.code == "limit_exceeded", late
+    assert "max_queue_wait" in late.message and "> 1000" in late.message, late.message
+    assert 1.0 < waited < 3.0, waited  # the bound plus at most one expiry tick, not the 4 s plan
+    assert st.running_jobs == 1 and st.queued_jobs == 0
+    assert isinstance(first, TaskAssigned) and isinstance(again, TaskAssigned)
+    # the expired job never ran; the re-assign is the plan h's job cached (office2 is office)
+    assert len(polling.started) == 1
+    (recording,) = open_recordings([tmp_path])
+    expired = [
+        e.event for e in recording.entries() if isinstance(e.event, PlanFinished) and e.event.waited_ms
+    ]
+    assert len(expired) == 1 and expired[0].max_wait_ms == 1000 and expired[0].waited_ms > 1000
+    report = check(recording)
+    assert report.ok, "\n".join(report.lines())
