@@ -45,6 +45,10 @@ def test_every_service_bound_is_a_serve_flag_and_a_readme_row() -> None:
         ("--max-queued-voi", "0"),
         ("--status-share", "0"),
         ("--stop-timeout", "-1"),
+        ("--max-queue-wait", "-1"),
+        ("--max-queue-wait", "nan"),
+        ("--max-queue-wait", "inf"),
+        ("--max-queue-wait", "86401"),
     ],
 )
 def test_a_bound_that_cannot_work_is_a_typed_error(
