@@ -31,6 +31,20 @@ refusals are :class:`~planner_svc.errors.LimitExceeded`; the service records eac
 Superseded jobs are not queued behind the new one: :meth:`Scheduler.reap` removes every
 queued job the engine no longer wants and names the running ones to stop.
 
+**Preemption** (:meth:`Scheduler.preemption`): a running job can still hold every worker for
+as long as its budget allows.  When an urgent job is due, every worker is busy, and a running
+job on *another* map has run at least ``after`` seconds while its map, counting that running
+time, has used more work than the due job's map, the due job may run *now* on an express
+lane in place of that job (the *victim*: background before urgent, then the one that has run
+longest, then the lowest job id); :meth:`pop_due` takes it, and :meth:`finish` of the express
+job names the victim to resume.  At most ``max_preempted`` express jobs run at once (at the
+bound a due job waits for a worker, as without preemption), a job is a victim at most once at
+a time, and an express job may itself be a victim.  Agents of the *same* map never preempt
+each other (40 agents with one hard plan each on one map look alike before they run: letting
+them preempt would fill the express lanes with their plans); the caller decides what pausing
+means (:mod:`.preempt`).  This is the only time-dependent decision, and it changes when a job
+runs, never what it computes.
+
 Memory: a ticket per queued or running job, and a tag per map and agent with work queued or
 running, or used recently (idle keys at or behind the virtual time are forgotten, and at most
 :data:`IDLE_TAGS` idle keys are kept).
@@ -39,7 +53,7 @@ running, or used recently (idle keys at or behind the virtual time are forgotten
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from planner_svc.errors import InternalError, LimitExceeded
@@ -69,6 +83,15 @@ class Ticket:
     map: str
     urgent: bool
     seq: int
+
+
+@dataclass(frozen=True, slots=True)
+class Preemption:
+    """An urgent job due now (``due``, still queued: take it with :meth:`Scheduler.pop_due`)
+    and the running job whose worker it takes (``victim``)."""
+
+    due: Ticket
+    victim: int
 
 
 class _Tags:
@@ -108,8 +131,11 @@ class _Tags:
             self._forget()
 
     def _forget(self) -> None:
+        """Down to 7/8 of :data:`IDLE_TAGS` idle keys, the least used first: one sort per
+        ``IDLE_TAGS // 8`` keys that go idle, not one per event (that was a sort of 4,096 keys
+        under the engine lock on every job's end once that many agents had been seen)."""
         idle = sorted((u, k) for k, u in self.used.items() if k not in self.busy)
-        for _, k in idle[: len(idle) - IDLE_TAGS]:
+        for _, k in idle[: len(idle) - (IDLE_TAGS - IDLE_TAGS // 8)]:
             del self.used[k]
 
     def order(self, key: str) -> tuple[float, int, str]:
@@ -136,6 +162,9 @@ class Scheduler:
         self._agents = _Tags()
         self._seq = 0
         self.refused = 0
+        self._express: dict[int, int | None] = {}  # express job -> its victim (None: it ended)
+        self._victims: dict[int, int] = {}  # victim -> the express job that preempted it
+        self.preempted = 0
 
     # ------------------------------------------------------------------ bounds
 
@@ -172,31 +201,112 @@ class Scheduler:
 
     def pop(self) -> Ticket | None:
         """The next job to run (module doc), now counted as running; ``None``: nothing waits."""
-        for urgent in (True, False):
+        t = self._next(False)
+        if t is not None:
+            self._take(t)
+        return t
+
+    def _next(self, urgent_only: bool) -> Ticket | None:
+        for urgent in (True,) if urgent_only else (True, False):
             maps = self._queues[urgent]
             if not maps:
                 continue
             m = min(maps, key=self._maps.order)
             agents = maps[m]
             a = min(agents, key=self._agents.order)
-            t = agents[a].popleft()
-            if not agents[a]:
-                del agents[a]
-                if not agents:
-                    del maps[m]
-            del self._queued[t.job]
-            self._running[t.job] = t
-            self._maps.served(m)
-            self._agents.served(a)
-            return t
+            return agents[a][0]
         return None
 
-    def finish(self, job: int, cost: float) -> None:
-        """Job ``job`` (running) has returned after ``cost`` seconds of work."""
+    def _take(self, t: Ticket) -> None:
+        agents = self._queues[t.urgent][t.map]
+        q = agents[t.agent]
+        if q[0] is not t:
+            raise InternalError(f"job {t.job} is not at the head of its queue")
+        q.popleft()
+        if not q:
+            del agents[t.agent]
+            if not agents:
+                del self._queues[t.urgent][t.map]
+        del self._queued[t.job]
+        self._running[t.job] = t
+        self._maps.served(t.map)
+        self._agents.served(t.agent)
+
+    # ------------------------------------------------------------------ preemption
+
+    def preemption(
+        self, ran: Mapping[int, float], after: float, workers: int, max_preempted: int
+    ) -> Preemption | float | None:
+        """Whether an urgent job should take a running job's worker now (module doc).
+
+        ``ran``: seconds each running job has run (paused time not counted; a job missing has
+        run 0 s); ``workers``: the pool's workers (express jobs are not counted among them).
+        Returns the :class:`Preemption`, or the seconds after which one could become due if
+        nothing else happens (ask again then), or ``None`` (nothing can become due without an
+        event: no urgent job waits, a worker is free, or ``max_preempted`` express jobs run)."""
+        if max_preempted < 1 or len(self._express) >= max_preempted:
+            return None
+        if len(self._running) - len(self._express) < workers:
+            return None  # a worker is free (or about to take the job)
+        due = self._next(True)
+        if due is None:
+            return None
+        due_used = self._maps.order(due.map)[0]
+        best: tuple[bool, float, int] | None = None
+        soonest: float | None = None
+        for j, t in self._running.items():
+            if j in self._victims or t.map == due.map:
+                continue
+            r = max(ran.get(j, 0.0), 0.0)
+            if r < after:
+                soonest = after - r if soonest is None else min(soonest, after - r)
+            elif self._maps.order(t.map)[0] + r > due_used:
+                key = (not t.urgent, r, -j)
+                if best is None or key > best:
+                    best = key
+        if best is None:
+            return soonest
+        return Preemption(due, -best[2])
+
+    def pop_due(self, p: Preemption) -> Ticket:
+        """Run ``p.due`` now as an express job in place of ``p.victim`` (:meth:`preemption`,
+        under the same lock: nothing changed in between)."""
+        if p.due.job not in self._queued or p.victim not in self._running or p.victim in self._victims:
+            raise InternalError(f"preemption of job {p.victim} by job {p.due.job} is stale")
+        self._take(p.due)
+        self._express[p.due.job] = p.victim
+        self._victims[p.victim] = p.due.job
+        self.preempted += 1
+        return p.due
+
+    def could_preempt_for(self, map_id: str) -> bool:
+        """Whether a job of ``map_id`` could ever preempt a running job (one runs on another
+        map): the service wakes its express lanes only then."""
+        return any(t.map != map_id for t in self._running.values())
+
+    @property
+    def express(self) -> int:
+        """Express jobs running (at most ``max_preempted``)."""
+        return len(self._express)
+
+    def preempted_by(self, victim: int) -> int | None:
+        """The express job running in ``victim``'s place, if any."""
+        return self._victims.get(victim)
+
+    def finish(self, job: int, cost: float) -> int | None:
+        """Job ``job`` (running) has returned after ``cost`` seconds of work.  Returns the job
+        to resume if ``job`` ran in a preempted job's place and that job still runs."""
         t = self._running.pop(job, None)
         if t is None:
             raise InternalError(f"job {job} is not running")
         self._release(t, max(cost, 0.0), True)
+        by = self._victims.pop(job, None)
+        if by is not None:
+            self._express[by] = None  # (its express job runs on; nothing to resume after it)
+        victim = self._express.pop(job, None)
+        if victim is not None:
+            del self._victims[victim]
+        return victim
 
     def reap(self, wanted: Callable[[int], bool]) -> tuple[list[int], list[int]]:
         """Remove every queued job for which ``wanted(job)`` is false; returns ``(removed,
