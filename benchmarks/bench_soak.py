@@ -658,7 +658,9 @@ def ab_soak(
     cmd = [sys.executable, *entry, "serve", "--mode", "client", "--connect", ep]
     cmd += ["--prefix", PREFIX, "--map", f"hard={hard}", "--no-record"]
     cmd += [] if args.workers is None else ["--workers", str(args.workers)]
-    cmd += [] if kind is None else ["--workers-kind", kind]
+    if kind is not None:  # "KIND" or "KIND-nopreempt" (this tree with --max-preempted 0)
+        base, _, variant = kind.partition("-")
+        cmd += ["--workers-kind", base] + (["--max-preempted", "0"] if variant == "nopreempt" else [])
     cmd += list(args.serve_arg)
     env = dict(os.environ, PYTHONPATH=str(root))
     if probe is not None:
@@ -777,8 +779,9 @@ def print_ab(windows: list[Window], title: str) -> dict[str, float]:
             for q in (0.5, 0.99):
                 key = f"next p{int(q * 100)} {a}/{b}"
                 ratios.setdefault(key, []).append(pct(by[a].nxt, q) / pct(by[b].nxt, q))
-            key = f"assign p50 {a}/{b}"
-            ratios.setdefault(key, []).append(pct(by[a].assign, 0.5) / pct(by[b].assign, 0.5))
+            for q in (0.5, 0.99):
+                key = f"assign p{int(q * 100)} {a}/{b}"
+                ratios.setdefault(key, []).append(pct(by[a].assign, q) / pct(by[b].assign, q))
     print("| ratio | per cycle | median |")
     print("|---|---|---|")
     medians = {}
@@ -818,6 +821,12 @@ def ab_main(args: argparse.Namespace) -> int:
                 statistics.median(pct(w.nxt, q) * 1e3 for w in ws if w.kind == wk) for _, _, ws in results
             ]
             print(f"| {wk} next p{int(q * 100)} ms | " + " | ".join(f"{v:.2f}" for v in vals) + " |")
+    for wk in WINDOW_KINDS:
+        for q in (0.5, 0.99):
+            vals = [
+                statistics.median(pct(w.assign, q) * 1e3 for w in ws if w.kind == wk) for _, _, ws in results
+            ]
+            print(f"| {wk} fresh assign p{int(q * 100)} ms | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
     if args.json:
         Path(args.json).write_text(json.dumps({t: m for t, m, _ in results}, indent=1) + "\n")
     return 0
@@ -860,7 +869,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--kinds",
         default="thread,process",
-        help="--ab: this tree's --workers-kind values to run (default both)",
+        help="--ab: this tree's --workers-kind values to run (default both); KIND-nopreempt runs"
+        " KIND with --max-preempted 0 (no preemption)",
     )
     ap.add_argument("--flood-child", metavar="ENDPOINT", help=argparse.SUPPRESS)
     return ap

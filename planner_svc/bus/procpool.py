@@ -27,7 +27,11 @@ process and blocks on its pipe, without the GIL, while the process plans):
 - **stop**: :meth:`ProcessPool.close` asks idle processes to exit and kills those still running
   (:meth:`PlannerService.close` calls it after ``stop_timeout``): a job that ignores its flag
   cannot keep the service from stopping, and nothing is left behind;
-- a process that dies (killed, out of memory) fails its job with ``internal`` and is replaced.
+- a process that dies (killed, out of memory) fails its job with ``internal`` and is replaced;
+- **pause** (preemption, :mod:`.preempt`): :meth:`ProcessPool.pause` stops the process that
+  runs a job with ``SIGSTOP`` and :meth:`ProcessPool.resume` continues it with ``SIGCONT``; the
+  job computes exactly what it would have (it is only not scheduled meanwhile), a process is
+  continued before it takes another job, and :meth:`close` kills stopped processes as well.
 
 The processes are started with ``spawn`` (the service has zenoh's threads running: ``fork``
 would copy their locks), niced by :data:`~.workers.WORKER_NICE`, and each loads the compiled
@@ -42,6 +46,7 @@ import logging
 import multiprocessing
 import multiprocessing.connection
 import os
+import signal
 import threading
 from collections import OrderedDict
 from multiprocessing.sharedctypes import RawArray
@@ -130,6 +135,17 @@ class _Proc:
         self.proc.start()
         child.close()
         self.maps: OrderedDict[str, None] = OrderedDict()
+        self.paused = False
+
+    def signal(self, sig: int) -> bool:
+        pid = self.proc.pid
+        if pid is None:
+            return False
+        try:
+            os.kill(pid, sig)
+        except OSError:
+            return False
+        return True
 
     def kill(self) -> None:
         with contextlib.suppress(Exception):
@@ -156,6 +172,7 @@ class ProcessPool:
         self._closed = False
         self.restarts = 0
         self.unshippable = 0
+        self._by_job: dict[int, _Proc] = {}  # running job -> its process
 
     def start(self) -> ProcessPool:
         """Spawn the processes (each warms its kernels), and load the kernels that take plans
@@ -179,6 +196,7 @@ class ProcessPool:
                 return Cancelled("the planner service is stopping")
             p = self._idle.pop() if self._idle else _Proc(self._ctx, self.nice)
             self._busy.add(p)
+            self._by_job[job.job] = p
         graph = job.task.graph
         ok = False
         try:
@@ -214,6 +232,10 @@ class ProcessPool:
             flag.array = flag.array.copy()  # (the job's flag keeps its value, off the shared byte)
             with self._lock:
                 self._busy.discard(p)
+                if self._by_job.get(job.job) is p:
+                    del self._by_job[job.job]
+                if p.paused:  # (stopped after it answered: it must run before its next job)
+                    p.paused = not p.signal(signal.SIGCONT)
                 if ok and not self._closed:
                     self._idle.append(p)
                 else:
@@ -227,6 +249,26 @@ class ProcessPool:
             return job.run(flag)
         result: JobResult = shipping.loads(out, graphs)
         return result
+
+    def pause(self, job: int) -> bool:
+        """Stop the process running ``job`` (``SIGSTOP``); ``False`` if no process runs it or it
+        is paused already."""
+        with self._lock:
+            p = self._by_job.get(job)
+            if p is None or p.paused or self._closed:
+                return False
+            p.paused = p.signal(signal.SIGSTOP)
+            return p.paused
+
+    def resume(self, job: int) -> bool:
+        """Continue the process running ``job`` (``SIGCONT``) if it was paused."""
+        with self._lock:
+            p = self._by_job.get(job)
+            if p is None or not p.paused:
+                return False
+            p.signal(signal.SIGCONT)
+            p.paused = False
+            return True
 
     def close(self) -> None:
         """Stop every process: idle ones are asked to exit, running ones killed (their jobs

@@ -114,12 +114,13 @@ from planner_svc.record.sink import EventSink, PlainRecorder, as_sink
 from .agentauth import AgentAuthority
 from .keys import DEFAULT_PREFIX, Keys
 from .outbox import Outbox
+from .preempt import PREEMPT_AFTER, RunTimes
 from .procpool import process_pool
 from .reads import Reads
 from .replica import EventLog
 from .replication import MAX_AHEAD, ReplicaKeys, Replication, undeclare
 from .roles import Lifecycle, LifecycleTrigger, Role, step_lifecycle
-from .scheduler import Scheduler, refusal
+from .scheduler import Preemption, Scheduler, refusal
 from .signing import ReplySigner
 from .workers import lower_priority
 
@@ -151,6 +152,10 @@ class ServiceLimits:
       to answer) may wait to start; then it expires, and ``PlanFinished(waited_ms=...)`` is
       applied: its requests get ``limit_exceeded`` instead of a client's timeout (0: no bound;
       the default is below :class:`~planner_svc.bus.client.PlannerClient`'s 30 s timeout).
+    - ``preempt_after``: seconds a running job keeps its worker before a due urgent job of
+      another map may run in its place (:mod:`.preempt`).
+    - ``max_preempted``: express jobs running at once in preempted jobs' places (``None``: one
+      per worker; 0: no preemption).
     """
 
     max_queued_jobs: int = 256
@@ -161,6 +166,8 @@ class ServiceLimits:
     status_share: float = 0.1
     stop_timeout: float = 5.0
     max_queue_wait: float = 20.0
+    preempt_after: float = PREEMPT_AFTER
+    max_preempted: int | None = None
 
     def check(self) -> ServiceLimits:
         """Raise :class:`InvalidRequest` for a bound that cannot work; returns ``self``."""
@@ -177,6 +184,10 @@ class ServiceLimits:
             raise InvalidRequest("need 0 < status_share <= 1 and 0 <= stop_timeout <= 3600")
         if not 0 <= self.max_queue_wait <= 86_400:
             raise InvalidRequest("need 0 <= max_queue_wait <= 86400 seconds")
+        if not (0 <= self.preempt_after <= 3600) or (
+            self.max_preempted is not None and self.max_preempted < 0
+        ):
+            raise InvalidRequest("need 0 <= preempt_after <= 3600 and max_preempted >= 0")
         return self
 
 
@@ -242,6 +253,11 @@ class PlannerService:
         self._working = False
         self._abandoned = False
         self._workers: list[threading.Thread] = []
+        # preemption (preempt.py): express lanes, run times, paused jobs (under self._lock)
+        mp = self.limits.max_preempted
+        self.max_preempted = workers if mp is None else mp
+        self._express = threading.Condition(self._lock)
+        self._times = RunTimes()
         self._voi: queue.Queue[Callable[[], None] | None] = queue.Queue(self.limits.max_queued_voi)
         self._voi_worker: threading.Thread | None = None
         self._state = Lifecycle.NEW
@@ -343,6 +359,10 @@ class PlannerService:
             w = threading.Thread(target=self._work_loop, name=f"planner-job-{i}", daemon=True)
             w.start()
             self._workers.append(w)
+        for i in range(self.max_preempted):  # (preempt.py)
+            w = threading.Thread(target=self._express_loop, name=f"planner-express-{i}", daemon=True)
+            w.start()
+            self._workers.append(w)
         self._voi_worker = threading.Thread(target=self._voi_loop, name="planner-voi", daemon=True)
         self._voi_worker.start()
         if self.limits.max_queue_wait > 0:
@@ -393,9 +413,11 @@ class PlannerService:
             for j in self._sched.drain():
                 self._queued_jobs.pop(j, None)
                 self._queued_at.pop(j, None)
-            for flag in self._flags.values():
+            for j, flag in self._flags.items():
                 flag.set()
+                self._resume(j)  # (a paused job must run to see its flag, or be killed)
             self._work.notify_all()
+            self._express.notify_all()
         with contextlib.suppress(queue.Full):
             self._voi.put_nowait(None)
         for w in (*self._workers, self._voi_worker):
@@ -524,6 +546,7 @@ class PlannerService:
                 self._queued_at.pop(j, None)
             for j in running:
                 self._flags[j].set()
+                self._resume(j)  # (a paused job sees its flag only when it runs)
                 self._cancelled.add(j)
             for j in sorted((*removed, *running)):
                 self._apply(PlanFinished(self.clock(), j, cancelled=True))
@@ -577,6 +600,8 @@ class PlannerService:
         self._queued_jobs[job.job] = job
         self._queued_at[job.job] = time.monotonic()
         self._work.notify()
+        if self.max_preempted and self._sched.could_preempt_for(map_id):
+            self._express.notify_all()
 
     def _dispatch(self, o: Output, data: bytes | None = None) -> None:
         """Act on one output (``data``: a reply's answer, encoded already; lock held)."""
@@ -611,30 +636,79 @@ class PlannerService:
                 job = self._queued_jobs.pop(ticket.job)
                 self._queued_at.pop(ticket.job, None)
                 flag = self._flags[ticket.job] = CancelFlag()
-            t0 = time.monotonic()
+                self._times.start(ticket.job, time.monotonic())
+                if self.max_preempted and self._sched.queued:
+                    self._express.notify_all()  # (what waits may preempt this job after a slice)
             result = self._run(job, flag)
-            cost = time.monotonic() - t0
-            with self._lock:
-                self._sched.finish(ticket.job, cost)
-                del self._flags[ticket.job]
-                if ticket.job in self._cancelled:
-                    self._cancelled.discard(ticket.job)
-                    continue
-                if (
-                    not self.role.answers_agents
-                    or self._abandoned
-                    or (self._state is not Lifecycle.SERVING and isinstance(result, Cancelled))
-                ):
-                    continue  # stopped by close(): announced, never finished (a resume runs it again)
-                try:
-                    self._apply(PlanFinished(self.clock(), ticket.job), result)
-                    self._reap()
-                except Exception:  # a bug: keep the worker and the service alive, and say so
-                    log.exception("planning job %s failed", ticket.job)
+            self._job_done(ticket.job, result)
             self._outbox.flush()
 
-    def _run(self, job: PlanJob, flag: CancelFlag) -> JobResult:
-        if self._pool is not None and job.kind == "plan":
+    def _express_loop(self) -> None:
+        """An express lane (:mod:`.preempt`): wait until the scheduler says an urgent job is
+        due while every worker is busy, pause the victim where possible, run the due job here
+        (in place), resume the victim."""
+        lower_priority()
+        while True:
+            with self._lock:
+                pre: Preemption | None = None
+                while self._working:
+                    now = time.monotonic()
+                    got = self._sched.preemption(
+                        self._times.ran(now), self.limits.preempt_after, self.workers, self.max_preempted
+                    )
+                    if isinstance(got, Preemption):
+                        pre = got
+                        break
+                    self._express.wait(got)
+                if pre is None:
+                    return
+                ticket = self._sched.pop_due(pre)
+                job = self._queued_jobs.pop(ticket.job)
+                self._queued_at.pop(ticket.job, None)  # (running now: it can no longer expire)
+                flag = self._flags[ticket.job] = CancelFlag()
+                self._times.start(ticket.job, now)
+                if self._pool is not None and self._pool.pause(pre.victim):
+                    self._times.pause(pre.victim, now)
+                log.debug("job %s runs in job %s's place", ticket.job, pre.victim)
+            result = self._run(job, flag, in_place=True)
+            self._job_done(ticket.job, result)
+            self._outbox.flush()
+
+    def _resume(self, job: int) -> None:
+        """Let a paused job run again (lock held; nothing if it is not paused)."""
+        if self._times.paused(job):
+            self._times.resume(job, time.monotonic())
+            if self._pool is not None:
+                self._pool.resume(job)
+
+    def _job_done(self, job: int, result: JobResult) -> None:
+        """A job returned (a worker's or an express lane's): charge it, resume the job it ran
+        in place of, apply its result unless it was cancelled meanwhile or the service stops."""
+        with self._lock:
+            lanes = self._sched.express
+            victim = self._sched.finish(job, self._times.end(job, time.monotonic()))
+            if victim is not None:
+                self._resume(victim)
+            if self._sched.express < lanes:
+                self._express.notify_all()  # (an express lane is free again)
+            del self._flags[job]
+            if job in self._cancelled:
+                self._cancelled.discard(job)
+                return
+            if (
+                not self.role.answers_agents
+                or self._abandoned
+                or (self._state is not Lifecycle.SERVING and isinstance(result, Cancelled))
+            ):
+                return  # stopped by close(): announced, never finished (a resume runs it again)
+            try:
+                self._apply(PlanFinished(self.clock(), job), result)
+                self._reap()
+            except Exception:  # a bug: keep the worker and the service alive, and say so
+                log.exception("planning job %s failed", job)
+
+    def _run(self, job: PlanJob, flag: CancelFlag, in_place: bool = False) -> JobResult:
+        if self._pool is not None and job.kind == "plan" and not in_place:
             return self._pool.run(job, flag)  # (procpool.py)
         if job.needs_exclusive:  # the core holds no lock: the adapter owns the concurrency
             with self._deciding:

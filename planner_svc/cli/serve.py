@@ -371,6 +371,20 @@ def _limit_args(ap: argparse.ArgumentParser) -> None:
         help="seconds a job someone waits for may wait to start; then its requests get"
         f" limit_exceeded (0: no bound; default {d.max_queue_wait})",
     )
+    g.add_argument(
+        "--preempt-after",
+        type=float,
+        default=d.preempt_after,
+        help="seconds a running job keeps its worker before a waited-for job of another map may"
+        f" run in its place (default {d.preempt_after}; README 'Scheduling')",
+    )
+    g.add_argument(
+        "--max-preempted",
+        type=int,
+        default=None,
+        help="express jobs running at once in preempted jobs' places (default: one per worker;"
+        " 0: no preemption)",
+    )
 
 
 def _limits(args: argparse.Namespace) -> ServiceLimits:
@@ -383,6 +397,8 @@ def _limits(args: argparse.Namespace) -> ServiceLimits:
         status_share=args.status_share,
         stop_timeout=args.stop_timeout,
         max_queue_wait=args.max_queue_wait,
+        preempt_after=args.preempt_after,
+        max_preempted=args.max_preempted,
     ).check()
 
 

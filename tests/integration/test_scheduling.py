@@ -277,9 +277,11 @@ def test_a_job_that_waits_past_max_queue_wait_is_refused_before_a_client_times_o
     """With one worker busy on a 4 s plan, another agent's fresh assign cannot start; after
     ``max_queue_wait`` (1 s) it expires: the agent gets ``limit_exceeded`` naming the bound at
     once (without the bound it would wait for the running plan), the expiry is a recorded
-    ``PlanFinished(waited_ms=...)``, the job never runs, and the recording replays exactly."""
+    ``PlanFinished(waited_ms=...)``, the job never runs, and the recording replays exactly.
+    Preemption is off: with it, this assign of another map would run at once on an express lane
+    (``tests/integration/test_preempt.py`` has a job expire while the express lane is taken)."""
     polling.SECONDS = 4.0
-    svc, ss, agents, rec = _serve(prefix, tmp_path, 1, ServiceLimits(max_queue_wait=1.0))
+    svc, ss, agents, rec = _serve(prefix, tmp_path, 1, ServiceLimits(max_queue_wait=1.0, max_preempted=0))
     try:
         heavy = _assign_async(agents, prefix, "h", AssignTask("office", "lobby", "lab", planner="polling"))
         until = time.monotonic() + 5
