@@ -85,6 +85,12 @@ class Ticket:
     seq: int
 
 
+EPSILON = 1e-3
+"""Seconds past the instant a running job's map has used as much as a due job's map after which
+:meth:`Scheduler.preemption` asks again (at equality the fair order does not favour the due
+job yet)."""
+
+
 @dataclass(frozen=True, slots=True)
 class Preemption:
     """An urgent job due now (``due``, still queued: take it with :meth:`Scheduler.pop_due`)
@@ -258,12 +264,16 @@ class Scheduler:
             if j in self._victims or t.map == due.map:
                 continue
             r = max(ran.get(j, 0.0), 0.0)
-            if r < after:
-                soonest = after - r if soonest is None else min(soonest, after - r)
-            elif self._maps.order(t.map)[0] + r > due_used:
+            short = self._maps.order(t.map)[0] + r - due_used  # <= 0: its map has used less
+            if r >= after and short > 0:
                 key = (not t.urgent, r, -j)
                 if best is None or key > best:
                     best = key
+                continue
+            # when it could be a victim if nothing else happens: once it has run a slice and
+            # (as it runs on) its map has used more than the due job's (a hair past equality)
+            wait = max(after - r, EPSILON - short)
+            soonest = wait if soonest is None else min(soonest, wait)
         if best is None:
             return soonest
         return Preemption(due, -best[2])

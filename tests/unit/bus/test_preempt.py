@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from planner_svc.bus.preempt import RunTimes
-from planner_svc.bus.scheduler import Preemption, Scheduler
+from planner_svc.bus.scheduler import EPSILON, Preemption, Scheduler
 from planner_svc.errors import InternalError
 
 AFTER = 0.05
@@ -107,8 +107,11 @@ def test_a_map_that_used_more_than_the_running_one_does_not_preempt_it() -> None
     s.push(3, "b", "light", "assign")
     t = s.pop()
     assert t is not None and t.job == 3  # the light map goes first (fair order)
-    # now "busy"'s job is due and "light"'s runs: light used 0 + 0.2 s < busy's 10 s
-    assert s.preemption({3: 0.2}, AFTER, workers=1, max_preempted=1) is None
+    # now "busy"'s job is due and "light"'s runs: light used 0 + 0.2 s < busy's 10 s; if
+    # nothing else happens, light will have used more once it has run 9.8 s more: ask again then
+    got = s.preemption({3: 0.2}, AFTER, workers=1, max_preempted=1)
+    assert got == pytest.approx(10.0 - 0.2 + EPSILON)
+    assert s.preemption({3: 10.0}, AFTER, workers=1, max_preempted=1) == pytest.approx(EPSILON)
     # after 10.5 s of running, light has used more than busy: busy's job may run in its place
     got = s.preemption({3: 10.5}, AFTER, workers=1, max_preempted=1)
     assert isinstance(got, Preemption) and got.due.job == 2 and got.victim == 3
