@@ -49,6 +49,10 @@ def test_every_service_bound_is_a_serve_flag_and_a_readme_row() -> None:
         ("--max-queue-wait", "nan"),
         ("--max-queue-wait", "inf"),
         ("--max-queue-wait", "86401"),
+        ("--preempt-after", "-1"),
+        ("--preempt-after", "nan"),
+        ("--preempt-after", "3601"),
+        ("--max-preempted", "-1"),
     ],
 )
 def test_a_bound_that_cannot_work_is_a_typed_error(
