@@ -11,6 +11,11 @@ instances are worse by more than 2 s.e., and the median and slowest seconds per 
 ``hindsight`` row is the clairvoyant lower bound on the same worlds (the mean shortest
 start-goal distance with every switch known: no policy can do better in any world), and
 ``closed`` is the share of the optimistic policy's gap to that bound a planner closes.
+``configs`` counts the distinct configurations a planner decided over all episodes of the set
+(the evaluation decides each once: every planner here is a deterministic function of the
+configuration and its seed) and ``dec s`` their total seconds: the cost of the measurement.
+``vs 1st`` is a row's paired difference to the set's first UCTO row (same worlds), with its
+standard error: how two variants compare, without the optimistic policy's noise in between.
 
 Sets: ``20`` and ``50`` are the public AAAI-10 sets (``testKK_20_T`` / ``testKK_50_T``);
 ``sN`` the public small-graphs set of ``N`` vertices (``testKK_N``); ``dN`` is ten generated
@@ -98,6 +103,23 @@ def run(spec: str, inst: Instance, worlds: object, seed: int) -> Run:
     return Run([r.cost for r in results], cache.seconds, plan.planner)
 
 
+def paired(runs: list[Run], ref: list[Run]) -> tuple[float, float, int]:
+    """The paired difference ``runs - ref`` summed over the instances (the same worlds, in the
+    same order), its standard error (instances are independent: variances add) and how many
+    instances are worse than ``ref`` by more than 2 s.e."""
+    diff = 0.0
+    var = 0.0
+    worse = 0
+    for x, b in zip(runs, ref, strict=True):
+        d = [p - q for p, q in zip(x.costs, b.costs, strict=True)]
+        m = statistics.fmean(d)
+        v_i = statistics.variance(d) / len(d) if len(d) > 1 else 0.0
+        diff += m
+        var += v_i
+        worse += m > 2 * math.sqrt(v_i) and m > 0
+    return diff, math.sqrt(var), worse
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sets", nargs="+", default=["20", "50"])
@@ -107,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--worlds", choices=["solvable", "prior"], default="solvable")
     ap.add_argument("--instances", type=int, default=10, help="the first N instances of each set")
+    ap.add_argument("--base-only", action="store_true", help="only the optimistic and hindsight rows")
     args = ap.parse_args(argv)
     variants = args.planner or ["ucto", "ucto:guard=0"]
     cond = ",condition=solvable" if args.worlds == "solvable" else ""
@@ -117,7 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     header = f"{'set':<5} {'planner':<44} {'sum':>9} {'diff':>9} {'+- se':>7} {'z':>6} {'worse':>5}"
-    header += f" {'med s/dec':>9} {'max s/dec':>9} {'closed':>6}"
+    header += f" {'med s/dec':>9} {'max s/dec':>9} {'closed':>6} {'configs':>7} {'dec s':>7}"
+    header += f" {'vs 1st':>8} {'+- se':>7}"
     for name in args.sets:
         insts = instances(name)[: args.instances]
         eps = [sample_episodes(i, args.episodes, args.seed, args.worlds) for i in insts]
@@ -128,35 +152,34 @@ def main(argv: list[str] | None = None) -> int:
         med = statistics.median(secs)
         top = max(secs)
         blank = f"{'':>9} {'':>7} {'':>6} {'':>5}"
-        print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {blank} {med:9.4f} {top:9.4f}")
+        cost = f"{'':>6} {len(secs):7d} {math.fsum(secs):7.0f}"
+        print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {blank} {med:9.4f} {top:9.4f} {cost}")
         hind = [[clairvoyant(i, w) for w in e.worlds] for i, e in zip(insts, eps, strict=True)]
         hind_sum = math.fsum(statistics.fmean(h) for h in hind)
         gap = base_sum - hind_sum
         label = "hindsight (clairvoyant lower bound)"
         print(f"{name:<5} {label:<44} {hind_sum:9.1f} {hind_sum - base_sum:+9.1f}", flush=True)
-        for r in args.rollouts:
+        first: list[Run] | None = None
+        for r in [] if args.base_only else args.rollouts:
             for v in variants:
                 spec = f"{v}{':' if ':' not in v else ','}rollouts={r}{cond}"
                 runs = [run(spec, i, e, args.seed) for i, e in zip(insts, eps, strict=True)]
                 total = math.fsum(statistics.fmean(x.costs) for x in runs)
-                diff = 0.0
-                var = 0.0
-                worse = 0
-                for x, b in zip(runs, base, strict=True):
-                    d = [p - q for p, q in zip(x.costs, b.costs, strict=True)]
-                    m = statistics.fmean(d)
-                    v_i = statistics.variance(d) / len(d) if len(d) > 1 else 0.0
-                    diff += m
-                    var += v_i
-                    worse += m > 2 * math.sqrt(v_i) and m > 0
-                se = math.sqrt(var)
+                diff, se, worse = paired(runs, base)
                 z = diff / se if se > 0 else 0.0
                 secs = [s for x in runs for s in x.seconds]
                 med = statistics.median(secs) if secs else 0.0
                 top = max(secs) if secs else 0.0
                 row = f"{name:<5} {spec:<44} {total:9.1f} {diff:+9.1f} {se:7.1f} {z:+6.1f} {worse:5d}"
                 closed = f"{-diff / gap:6.1%}" if gap > 0 else ""
-                print(f"{row} {med:9.4f} {top:9.4f} {closed}", flush=True)
+                cost = f"{len(secs):7d} {math.fsum(secs):7.0f}"
+                if first is None:
+                    first = runs
+                    vs = ""
+                else:  # paired on the same worlds against the first variant's row
+                    d1, s1, _ = paired(runs, first)
+                    vs = f" {d1:+8.1f} {s1:7.1f}"
+                print(f"{row} {med:9.4f} {top:9.4f} {closed:>6} {cost}{vs}", flush=True)
     return 0
 
 

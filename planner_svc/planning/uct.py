@@ -32,8 +32,9 @@ Pairing matters: an earlier version compared the tree's own returns of the two a
 from different worlds), whose world-to-world variance hid most real improvements (at 250 rollouts
 on the AAAI-20 set it gave up a third of UCTO's gain over the optimistic policy). The test runs
 only when the tree disagrees with the base, and costs up to two optimistic episodes per sampled
-world. It is off with biased rollouts (their base is another policy) and under the safe objective
-on maps with traps (whose base is the safe optimistic policy).
+world. It is off under the safe objective on maps with traps (whose base is the safe optimistic
+policy), and with biased rollouts unless ``guard_biased`` is set (their rollout policy is another
+one; the test still compares against the optimistic policy, the base the contract names).
 
 The root of ``plan``'s tree (``announce=0``) is the uncontrolled initial configuration: its
 children are the start's outcomes, so
@@ -571,7 +572,10 @@ class UCTPlanner:
     ``mean`` (classic UCT) or ``bellman`` (partial Bellman backups); ``objective`` is ``safe``
     (default) or ``A`` (see the module docstring); ``guard`` (default 2, ``0`` turns it off) is
     the margin in standard errors by which the tree's action must beat the base policy's, kept in
-    full up to ``guard_full`` rollouts per decision and decaying beyond (:meth:`guard_at`)."""
+    full up to ``guard_full`` rollouts per decision and decaying beyond (:meth:`guard_at`).
+    With ``rollout_bias > 0`` the guard is off unless ``guard_biased`` is true; then the biased
+    tree's choice must beat the (unbiased) optimistic policy's action in the same paired test:
+    the test's continuations are optimistic episodes whatever the tree rolls out."""
 
     name = "ucto"
 
@@ -588,6 +592,7 @@ class UCTPlanner:
         announce: int = 0,
         guard: float = 2.0,
         guard_full: int = GUARD_FULL,
+        guard_biased: bool = False,
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
@@ -598,6 +603,9 @@ class UCTPlanner:
         if isinstance(guard_full, bool) or not isinstance(guard_full, int) or guard_full < 0:
             raise InvalidRequest(f"guard_full must be an integer >= 0, got {guard_full!r}")
         self.guard_full = guard_full
+        if not isinstance(guard_biased, bool):
+            raise InvalidRequest(f"guard_biased must be true or false, got {guard_biased!r}")
+        self.guard_biased = guard_biased
         if isinstance(announce, bool) or not isinstance(announce, int) or announce < 0:
             raise InvalidRequest(f"announce must be an integer >= 0, got {announce!r}")
         self.announce = announce
@@ -636,7 +644,7 @@ class UCTPlanner:
             self.widen,
             self.rollout_bias,
             self.objective,
-            self.guard_at(r) if self.rollout_bias == 0.0 else 0.0,
+            self.guard_at(r) if self.rollout_bias == 0.0 or self.guard_biased else 0.0,
         )
 
     def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:

@@ -90,3 +90,21 @@ def test_the_guard_keeps_its_full_margin_at_small_budgets_and_decays_beyond() ->
 def test_a_bad_guard_full_is_refused(bad: object) -> None:
     with pytest.raises(InvalidRequest, match="guard_full"):
         get_planner("ucto", guard_full=bad)
+
+
+@pytest.mark.parametrize("rollouts", [4, 16])
+def test_biased_ucto_with_guard_biased_is_never_worse_than_the_optimistic_policy(rollouts: int) -> None:
+    """Biased rollouts (``rollout_bias``) make the tree roll out another policy; ``guard_biased``
+    puts the paired test against the optimistic policy back, so the contract above holds again."""
+    worse = _worse_maps(rollouts, rollout_bias=1, guard_biased=True)
+    assert not worse, f"(seed, ucto, optimistic) where biased guarded UCTO is worse: {worse}"
+
+
+def test_the_guard_is_off_with_biased_rollouts_unless_guard_biased() -> None:
+    graph = load_map(EXAMPLES / "test00_8.graph")
+    task = Task(graph, graph.index["1"], graph.index["8"])
+    assert get_planner("ucto", rollout_bias=1).policy(task, 1000).guard == 0.0  # type: ignore[attr-defined]
+    on = get_planner("ucto", rollout_bias=1, guard_biased=True).policy(task, 1000)  # type: ignore[attr-defined]
+    assert on.guard == 1.0
+    with pytest.raises(InvalidRequest, match="guard_biased"):
+        get_planner("ucto", guard_biased=1)
