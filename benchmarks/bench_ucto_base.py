@@ -13,7 +13,9 @@ start-goal distance with every switch known: no policy can do better in any worl
 ``closed`` is the share of the optimistic policy's gap to that bound a planner closes.
 ``configs`` counts the distinct configurations a planner decided over all episodes of the set
 (the evaluation decides each once: every planner here is a deterministic function of the
-configuration and its seed) and ``dec s`` their total seconds: the cost of the measurement.
+configuration and its seed) and ``dec s`` their total (wall) seconds: the cost of the
+measurement; ``cpu s`` is the row's process CPU time (plans and evaluation), which a loaded
+machine does not inflate.
 ``vs 1st`` is a row's paired difference to the set's first UCTO row (same worlds), with its
 standard error: how two variants compare, without the optimistic policy's noise in between.
 
@@ -35,10 +37,12 @@ from __future__ import annotations
 
 import argparse
 import heapq
+import json
 import math
 import os
 import statistics
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,6 +76,7 @@ class Run:
     costs: list[float]
     seconds: list[float]
     answered_by: str
+    cpu: float  # process CPU seconds of the plan and the evaluation (wall time inflates under load)
 
 
 def clairvoyant(inst: Instance, world: int) -> float:
@@ -95,12 +100,13 @@ def clairvoyant(inst: Instance, world: int) -> float:
 
 
 def run(spec: str, inst: Instance, worlds: object, seed: int) -> Run:
+    t0 = time.process_time()
     planner = planner_from_spec(spec, seed=mix_seed("planner", seed, spec, inst.name))
     plan = planner.plan(inst.task)
     if isinstance(plan, BudgetExceeded):
         raise SystemExit(f"error [budget]: {spec} exceeded its budget on {inst.name}")
     results, cache = evaluate_policy_on(inst, plan, worlds)  # type: ignore[arg-type]
-    return Run([r.cost for r in results], cache.seconds, plan.planner)
+    return Run([r.cost for r in results], cache.seconds, plan.planner, time.process_time() - t0)
 
 
 def paired(runs: list[Run], ref: list[Run]) -> tuple[float, float, int]:
@@ -130,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worlds", choices=["solvable", "prior"], default="solvable")
     ap.add_argument("--instances", type=int, default=10, help="the first N instances of each set")
     ap.add_argument("--base-only", action="store_true", help="only the optimistic and hindsight rows")
+    ap.add_argument("--costs", type=Path, help="write every row's per-world costs here (JSON), to pair runs")
     args = ap.parse_args(argv)
     variants = args.planner or ["ucto", "ucto:guard=0"]
     cond = ",condition=solvable" if args.worlds == "solvable" else ""
@@ -141,18 +148,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     header = f"{'set':<5} {'planner':<44} {'sum':>9} {'diff':>9} {'+- se':>7} {'z':>6} {'worse':>5}"
     header += f" {'med s/dec':>9} {'max s/dec':>9} {'closed':>6} {'configs':>7} {'dec s':>7}"
-    header += f" {'vs 1st':>8} {'+- se':>7}"
+    header += f" {'cpu s':>7} {'vs 1st':>8} {'+- se':>7}"
+    saved: dict[str, list[list[float]]] = {}
     for name in args.sets:
         insts = instances(name)[: args.instances]
         eps = [sample_episodes(i, args.episodes, args.seed, args.worlds) for i in insts]
         base = [run("optimistic", i, e, args.seed) for i, e in zip(insts, eps, strict=True)]
+        saved[f"{name} optimistic"] = [b.costs for b in base]
         base_sum = math.fsum(statistics.fmean(b.costs) for b in base)
         print(header)
         secs = [s for b in base for s in b.seconds]
         med = statistics.median(secs)
         top = max(secs)
         blank = f"{'':>9} {'':>7} {'':>6} {'':>5}"
-        cost = f"{'':>6} {len(secs):7d} {math.fsum(secs):7.0f}"
+        cost = f"{'':>6} {len(secs):7d} {math.fsum(secs):7.0f} {math.fsum(b.cpu for b in base):7.0f}"
         print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {blank} {med:9.4f} {top:9.4f} {cost}")
         hind = [[clairvoyant(i, w) for w in e.worlds] for i, e in zip(insts, eps, strict=True)]
         hind_sum = math.fsum(statistics.fmean(h) for h in hind)
@@ -164,6 +173,9 @@ def main(argv: list[str] | None = None) -> int:
             for v in variants:
                 spec = f"{v}{':' if ':' not in v else ','}rollouts={r}{cond}"
                 runs = [run(spec, i, e, args.seed) for i, e in zip(insts, eps, strict=True)]
+                saved[f"{name} {spec}"] = [x.costs for x in runs]
+                if args.costs:
+                    args.costs.write_text(json.dumps(saved))
                 total = math.fsum(statistics.fmean(x.costs) for x in runs)
                 diff, se, worse = paired(runs, base)
                 z = diff / se if se > 0 else 0.0
@@ -172,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                 top = max(secs) if secs else 0.0
                 row = f"{name:<5} {spec:<44} {total:9.1f} {diff:+9.1f} {se:7.1f} {z:+6.1f} {worse:5d}"
                 closed = f"{-diff / gap:6.1%}" if gap > 0 else ""
-                cost = f"{len(secs):7d} {math.fsum(secs):7.0f}"
+                cost = f"{len(secs):7d} {math.fsum(secs):7.0f} {math.fsum(x.cpu for x in runs):7.0f}"
                 if first is None:
                     first = runs
                     vs = ""

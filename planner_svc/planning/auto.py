@@ -4,10 +4,11 @@
 configurations (``plan``'s ``budget`` argument overrides it).  If it finishes, the answer is the
 exact plan (``planner == "exact"``, ``optimal`` True).  Otherwise the fallback planner (UCTO by
 default, the best approximate planner on the CTP benchmarks) plans the task with ``rollouts``
-per decision (clamped by the budget: ``min(rollouts, budget)``, so no option can make a job
-exceed it), and its plan is returned (``planner`` names it, ``optimal`` False).  The answer's
-``planner`` field therefore always names the planner that produced it, never ``auto``.
-``states_expanded`` counts the exact attempt's expansions plus the fallback's work.
+(default :data:`FALLBACK_ROLLOUTS`) per decision (clamped by the budget: ``min(rollouts,
+budget)``, so no option can make a job exceed it), and its plan is returned (``planner`` names
+it, ``optimal`` False).  The answer's ``planner`` field therefore always names the planner that
+produced it, never ``auto``.  ``states_expanded`` counts the exact attempt's expansions plus the
+fallback's work.
 
 ``objective`` (``safe``, the default, or ``A``) goes to both: the exact planner is
 ``get_planner("exact", objective=objective)`` and the fallback plans for the same objective.
@@ -28,6 +29,12 @@ from planner_svc.planning.rollout import check_condition, check_objective, check
 from planner_svc.planning.uct import UCTPlanner
 
 FALLBACKS = ("ucto", "oro", "hop", "optimistic")
+FALLBACK_ROLLOUTS = 1000
+"""The fallback's work per decision, chosen from measurement (README, "Approximate planners"):
+guarded UCTO at 1000 rollouts was on no public instance worse than the optimistic policy by 2
+standard errors (AAAI-20 and AAAI-50, objective C; the 10-vertex set is answered by the exact
+planner), and 2000-4000 rollouts measured no better within their noise while taking two to four
+times as long per decision (1000: median 0.35 s on the 50-vertex set under load)."""
 
 
 class AutoPlanner:
@@ -38,7 +45,7 @@ class AutoPlanner:
         seed: int = 0,
         exact_budget: int = 200_000,
         fallback: str = "ucto",
-        rollouts: int = 2000,
+        rollouts: int = FALLBACK_ROLLOUTS,
         condition: str = "none",
         objective: str = "safe",
         exact: Planner | None = None,

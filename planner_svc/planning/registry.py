@@ -109,7 +109,7 @@ def _auto(
     seed: int = 0,
     exact_budget: int = 200_000,
     fallback: str = "ucto",
-    rollouts: int = 2000,
+    rollouts: int = 1000,  # auto.FALLBACK_ROLLOUTS (measured; auto.py)
     condition: str = "none",
     objective: str = "safe",
 ) -> Planner:

@@ -108,3 +108,12 @@ def test_the_guard_is_off_with_biased_rollouts_unless_guard_biased() -> None:
     assert on.guard == 1.0
     with pytest.raises(InvalidRequest, match="guard_biased"):
         get_planner("ucto", guard_biased=1)
+
+
+def test_auto_falls_back_to_guarded_ucto_at_the_measured_budget() -> None:
+    """The fallback's default budget (README, "Approximate planners": 1000 rollouts, chosen from
+    the paired measurements on the public sets) is what the plan says answered."""
+    graph = load_map(EXAMPLES / "test00_8.graph")
+    task = Task(graph, graph.index["1"], graph.index["8"])
+    out = get_planner("auto", objective="A", exact_budget=1).plan(task)
+    assert isinstance(out, Plan) and out.planner == "ucto" and out.answered_by == "ucto:rollouts=1000"
