@@ -126,6 +126,21 @@ def paired(runs: list[Run], ref: list[Run]) -> tuple[float, float, int]:
     return diff, math.sqrt(var), worse
 
 
+def pair_files(a: Path, b: Path) -> int:
+    """Print every row of ``a`` against every row of ``b`` with the same set, paired world by world
+    (the two runs must have drawn the same worlds: same ``--seed``, ``--episodes``, ``--worlds``)."""
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    for ka, ca in ra.items():
+        for kb, cb in rb.items():
+            if ka == kb or ka.split()[0] != kb.split()[0]:
+                continue
+            if [len(x) for x in ca] != [len(x) for x in cb]:
+                raise SystemExit("error [invalid_request]: the two runs did not sample the same episodes")
+            d, se, worse = paired([Run(x, [], "", 0.0) for x in ca], [Run(x, [], "", 0.0) for x in cb])
+            print(f"{ka}  -  {kb}: {d:+.1f} +- {se:.1f} (instances worse by 2 s.e.: {worse})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sets", nargs="+", default=["20", "50"])
@@ -137,7 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instances", type=int, default=10, help="the first N instances of each set")
     ap.add_argument("--base-only", action="store_true", help="only the optimistic and hindsight rows")
     ap.add_argument("--costs", type=Path, help="write every row's per-world costs here (JSON), to pair runs")
+    ap.add_argument("--pair", nargs=2, type=Path, metavar="JSON", help="pair the rows of two --costs files")
     args = ap.parse_args(argv)
+    if args.pair:
+        return pair_files(*args.pair)
     variants = args.planner or ["ucto", "ucto:guard=0"]
     cond = ",condition=solvable" if args.worlds == "solvable" else ""
     print(
