@@ -93,7 +93,7 @@ class Plan:
     rollouts N`` (Monte Carlo over sampled worlds of the policy itself); ``std_error`` and
     ``p_std_error`` are the standard errors of the two (0 where not sampled).  ``answered_by``:
     where a planner delegates (``auto``), the spec of the planner and per-decision work that
-    answered (``exact:budget=200000``, ``ucto:rollouts=2000``); empty otherwise.
+    answered (``exact:budget=200000``, ``ucto:rollouts=1000``); empty otherwise.
     """
 
     task: Task
