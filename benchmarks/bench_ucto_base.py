@@ -11,6 +11,9 @@ instances are worse by more than 2 s.e., and the median and slowest seconds per 
 ``hindsight`` row is the clairvoyant lower bound on the same worlds (the mean shortest
 start-goal distance with every switch known: no policy can do better in any world), and
 ``closed`` is the share of the optimistic policy's gap to that bound a planner closes.
+``+-`` after ``sum`` is the sum's own standard error (over the sampled worlds; with a target
+such as 1500 it says how far off a row is), ``diff`` the paired difference to the optimistic
+policy with its standard error.
 ``configs`` counts the distinct configurations a planner decided over all episodes of the set
 (the evaluation decides each once: every planner here is a deterministic function of the
 configuration and its seed) and ``dec s`` their total (wall) seconds: the cost of the
@@ -126,6 +129,11 @@ def paired(runs: list[Run], ref: list[Run]) -> tuple[float, float, int]:
     return diff, math.sqrt(var), worse
 
 
+def sum_se(costs: list[list[float]]) -> float:
+    """The standard error of a row's sum over the instances (the sum of independent means)."""
+    return math.sqrt(math.fsum(statistics.variance(c) / len(c) for c in costs if len(c) > 1))
+
+
 def pair_files(a: Path, b: Path) -> int:
     """Print every row of ``a`` against every row of ``b`` with the same set, paired world by world
     (the two runs must have drawn the same worlds: same ``--seed``, ``--episodes``, ``--worlds``)."""
@@ -164,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         "paired on the same worlds, summed over the instances",
         flush=True,
     )
-    header = f"{'set':<5} {'planner':<44} {'sum':>9} {'diff':>9} {'+- se':>7} {'z':>6} {'worse':>5}"
+    header = f"{'set':<5} {'planner':<44} {'sum':>9} {'+-':>5}"
+    header += f" {'diff':>9} {'+- se':>7} {'z':>6} {'worse':>5}"
     header += f" {'med s/dec':>9} {'max s/dec':>9} {'closed':>6} {'configs':>7} {'dec s':>7}"
     header += f" {'cpu s':>7} {'vs 1st':>8} {'+- se':>7}"
     saved: dict[str, list[list[float]]] = {}
@@ -180,12 +189,14 @@ def main(argv: list[str] | None = None) -> int:
         top = max(secs)
         blank = f"{'':>9} {'':>7} {'':>6} {'':>5}"
         cost = f"{'':>6} {len(secs):7d} {math.fsum(secs):7.0f} {math.fsum(b.cpu for b in base):7.0f}"
-        print(f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {blank} {med:9.4f} {top:9.4f} {cost}")
+        lead = f"{name:<5} {'optimistic':<44} {base_sum:9.1f} {sum_se([b.costs for b in base]):5.1f}"
+        print(f"{lead} {blank} {med:9.4f} {top:9.4f} {cost}")
         hind = [[clairvoyant(i, w) for w in e.worlds] for i, e in zip(insts, eps, strict=True)]
         hind_sum = math.fsum(statistics.fmean(h) for h in hind)
         gap = base_sum - hind_sum
         label = "hindsight (clairvoyant lower bound)"
-        print(f"{name:<5} {label:<44} {hind_sum:9.1f} {hind_sum - base_sum:+9.1f}", flush=True)
+        lead = f"{name:<5} {label:<44} {hind_sum:9.1f} {sum_se(hind):5.1f}"
+        print(f"{lead} {hind_sum - base_sum:+9.1f}", flush=True)
         first: list[Run] | None = None
         for r in [] if args.base_only else args.rollouts:
             for v in variants:
@@ -200,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
                 secs = [s for x in runs for s in x.seconds]
                 med = statistics.median(secs) if secs else 0.0
                 top = max(secs) if secs else 0.0
-                row = f"{name:<5} {spec:<44} {total:9.1f} {diff:+9.1f} {se:7.1f} {z:+6.1f} {worse:5d}"
+                row = f"{name:<5} {spec:<44} {total:9.1f} {sum_se([x.costs for x in runs]):5.1f}"
+                row += f" {diff:+9.1f} {se:7.1f} {z:+6.1f} {worse:5d}"
                 closed = f"{-diff / gap:6.1%}" if gap > 0 else ""
                 cost = f"{len(secs):7d} {math.fsum(secs):7.0f} {math.fsum(x.cpu for x in runs):7.0f}"
                 if first is None:
