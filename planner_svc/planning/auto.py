@@ -32,9 +32,10 @@ FALLBACKS = ("ucto", "oro", "hop", "optimistic")
 FALLBACK_ROLLOUTS = 1000
 """The fallback's work per decision, chosen from measurement (README, "Approximate planners"):
 guarded UCTO at 1000 rollouts was on no public instance worse than the optimistic policy by 2
-standard errors (AAAI-20 and AAAI-50, objective C; the 10-vertex set is answered by the exact
-planner), and 2000-4000 rollouts measured no better within their noise while taking two to four
-times as long per decision (1000: median 0.35 s on the 50-vertex set under load)."""
+standard errors (AAAI-20 and AAAI-50, objective C; on the 10-vertex set, objective A, the exact
+attempt answers five of the ten and ``auto`` was worse on none), and 2000-4000 rollouts
+measured no better within their noise while taking two to four times as long per decision
+(1000: median 0.35 s on the 50-vertex set under load)."""
 
 
 class AutoPlanner:
