@@ -322,6 +322,44 @@ class PySolver:
             usable &= ~cut
         return 1.0 - closed
 
+    def _frontier(self, pos: int, known: int, on: int) -> float:
+        """:func:`kernels.key_frontier`: the distance to the nearest key with unknown switches."""
+        kg = self.kg
+        dist = kg.shortest(pos, on, known)[0]
+        d = INF
+        for u in range(kg.n):
+            if u != pos and kg.incident[u] & ~known and dist[u] < d:
+                d = dist[u]
+        return 0.0 if d == INF else d
+
+    def _last_switch(self, pos: int, known: int, on: int, s_bit: int, d_pess: float) -> Entry:
+        """:func:`kernels.last_switch`: the exact entry of a configuration with one unknown switch."""
+        kg = self.kg
+        q_open = kg.p_open[s_bit.bit_length() - 1]
+        q_closed = 1.0 - q_open
+        best, best_ps, best_act = (d_pess, 1.0, COMMIT) if d_pess < INF else (INF, 0.0, STOP)
+        to_u = kg.shortest(pos, on, known)[0]
+        for u in range(kg.n):
+            du = to_u[u]
+            if du == INF or not kg.incident[u] & s_bit:
+                continue
+            total = 0.0
+            ps = 0.0
+            if q_closed > 0.0:
+                v = kg.shortest(u, on)[0][kg.goal]
+                if v < INF:
+                    total += q_closed * v
+                    ps += q_closed
+            if q_open > 0.0:
+                v = kg.shortest(u, on | s_bit)[0][kg.goal]
+                if v < INF:
+                    total += q_open * v
+                    ps += q_open
+            val = du + total
+            if best == INF or val < best - REL_TOL * max(1.0, abs(best)):
+                best, best_ps, best_act = val, ps, u
+        return (best, True, best_ps, best_act)
+
     def heuristic(self, pos: int, known: int, on: int) -> Entry:
         key = (pos, known, on)
         e = self.memo.get(key)
@@ -334,14 +372,19 @@ class PySolver:
             e = (0.0, True, 0.0, STOP)
         else:
             d_pess = kg.shortest(pos, on)[0][kg.goal]
+            unknown = self.all_mask & ~known
             if d_pess <= d_opt * (1.0 + REL_TOL):
                 e = (d_pess, True, 1.0, COMMIT)
+            elif unknown != 0 and (unknown & (unknown - 1)) == 0:
+                e = self._last_switch(pos, known, on, unknown, d_pess)
             elif not self.safe:
                 e = (0.0, False, 0.0, 0)
             elif d_pess < INF:
                 e = (d_opt, False, 0.0, 0)
             else:
-                e = (d_opt * self._disjoint_reliability(pos, opt_usable, on), False, 0.0, 0)
+                p_solvable = self._disjoint_reliability(pos, opt_usable, on)
+                d_first = self._frontier(pos, known, on)
+                e = (d_first + p_solvable * (d_opt - d_first), False, 0.0, 0)
         self.memo[key] = e
         return e
 

@@ -218,13 +218,17 @@ def heuristic(pos, known, on, g, memo):
     d_pess = dist[goal]
     if d_pess <= d_opt * (1.0 + REL_TOL):
         return (d_pess, True, 1.0, COMMIT)
+    unknown = all_mask & ~known & possible
+    if mode != MODE_SAFE and unknown != 0 and (unknown & (unknown - 1)) == 0:
+        return last_switch(pos, known, on, unknown, d_pess, g)
     if mode == MODE_A:
         r = (0.0, False, 0.0, 0)  # an agent may strand itself behind a one-way connection for free
     elif d_pess < INF:
         r = (d_opt, False, 0.0, 0)
-    elif mode == MODE_TRAP_FREE:  # every solvable world costs at least d_opt
+    elif mode == MODE_TRAP_FREE:  # solvable worlds cost at least d_opt, the others d_first
         p_solvable = key_disjoint_reliability(pos, opt_usable, on, C, ap, aj, asw, lp, dist, done, goal)
-        r = (d_opt * p_solvable, False, 0.0, 0)
+        d_first = key_frontier(pos, known, on, C, ap, aj, aw, asw, dist, done, inc)
+        r = (d_first + p_solvable * (d_opt - d_first), False, 0.0, 0)
     else:
         r = (
             d_opt * key_reliability(pos, opt_usable, on, C, ap, aj, asw, lp, dist, done, goal),
@@ -233,6 +237,85 @@ def heuristic(pos, known, on, g, memo):
             0,
         )
     return r  # bounds are cheap to recompute; storing them for every child would cost memory
+
+
+@_jit
+def key_frontier(src, known, on, C, ap, aj, aw, asw, dist, done, inc):
+    """The distance from ``src`` to the nearest key with unknown incident switches, through
+    certain segments and known-open switches, not passing such a key: what the first move of
+    any explore action costs at least (``d_opt`` if no such key is reachable, which the search
+    never asks: a non-terminal configuration without a pessimistic path always has one)."""
+    n = C.shape[0]
+    for i in range(n):
+        dist[i] = INF
+        done[i] = False
+    dist[src] = 0.0
+    for _ in range(n):
+        u = nearest(dist, done, n)
+        if u < 0:
+            break
+        du = dist[u]
+        if u != src and (inc[u] & ~known) != 0:
+            return du
+        done[u] = True
+        for j in range(n):
+            nd = du + C[u, j]
+            if nd < dist[j]:
+                dist[j] = nd
+        for e in range(ap[u], ap[u + 1]):
+            if (on >> asw[e]) & 1:
+                j = aj[e]
+                nd = du + aw[e]
+                if nd < dist[j]:
+                    dist[j] = nd
+    return 0.0
+
+
+@_jit
+def last_switch(pos, known, on, s_bit, d_pess, g):
+    """The exact entry of a non-terminal configuration with one unknown switch ``s_bit``: its
+    only actions are *commit* (``d_pess``, if finite) and exploring a key that observes the
+    switch, whose two outcomes are both terminals (nothing is left unknown).  The value and
+    the decision are :func:`solve`'s (commit unless an explore action is better by more than
+    ``REL_TOL`` relative; among explore actions the first in map order of the best), found
+    without expanding: these configurations were 40 % of the expansions on test00_9.
+    """
+    C, ap, aj, aw, asw, p, _lp, inc, goal = g[:9]
+    dist, done = g[10], g[11]
+    n = C.shape[0]
+    s = 0
+    while not (s_bit >> s) & 1:
+        s += 1
+    q_open = p[s]
+    q_closed = 1.0 - q_open
+    if d_pess < INF:
+        best, best_ps, best_act = d_pess, 1.0, COMMIT
+    else:
+        best, best_ps, best_act = INF, 0.0, STOP
+    to_u = np.empty(n)
+    key_dist(pos, on, C, ap, aj, aw, asw, to_u, done, -1, inc, known)
+    for u in range(n):
+        du = to_u[u]
+        if du == INF or (inc[u] & s_bit) == 0:
+            continue
+        total = 0.0
+        ps = 0.0
+        if q_closed > 0.0:
+            key_dist(u, on, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+            v = dist[goal]
+            if v < INF:
+                total += q_closed * v
+                ps += q_closed
+        if q_open > 0.0:
+            key_dist(u, on | s_bit, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+            v = dist[goal]
+            if v < INF:
+                total += q_open * v
+                ps += q_open
+        val = du + total
+        if best == INF or val < best - REL_TOL * max(1.0, abs(best)):
+            best, best_ps, best_act = val, ps, u
+    return (best, True, best_ps, best_act)
 
 
 @_jit

@@ -200,7 +200,7 @@ def test_the_twin_answers_as_the_compiled_search_bit_for_bit() -> None:
             assert twin.jit is False
             full = compiled.plan(task)
             assert _answer(twin.plan(task)) == _answer(full), case.dump()
-            if full.states_expanded > 2:
+            if full.states_expanded >= 2:  # (most random tasks now need one or two expansions)
                 budget = full.states_expanded // 2
                 a, b = twin.plan(task, budget), compiled.plan(task, budget)
                 assert isinstance(b, BudgetExceeded)
