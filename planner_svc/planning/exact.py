@@ -328,7 +328,7 @@ class PySolver:
         dist = kg.shortest(pos, on, known)[0]
         d = INF
         for u in range(kg.n):
-            if u != pos and kg.incident[u] & ~known and dist[u] < d:
+            if kg.incident[u] & ~known and dist[u] < d:
                 d = dist[u]
         return 0.0 if d == INF else d
 
@@ -490,25 +490,12 @@ class JitSolver:
         else:
             mode = kernels.MODE_TRAP_FREE if safe else kernels.MODE_A
             self.possible = (1 << k) - 1
-        ap = [0]
-        aj: list[int] = []
-        aw: list[float] = []
-        asw: list[int] = []
-        for row in kg.switch_adj:
-            for j, w, s in row:
-                aj.append(j)
-                aw.append(w)
-                asw.append(s)
-            ap.append(len(aj))
         p = np.asarray(kg.p_open, dtype=np.float64).reshape(k)
         with np.errstate(divide="ignore"):
             lp = -np.log(p) if k else np.empty(0)
         self.g = (
             np.ascontiguousarray(kg.certain_matrix),
-            np.asarray(ap, dtype=np.int64),
-            np.asarray(aj, dtype=np.int64),
-            np.asarray(aw, dtype=np.float64),
-            np.asarray(asw, dtype=np.int64),
+            *self._arcs(kg.certain, kg.switch_adj),
             p,
             lp,
             np.asarray(kg.incident, dtype=np.int64),
@@ -526,27 +513,44 @@ class JitSolver:
         self.stats = np.array([0, -1 if budget is None else budget, 0], dtype=np.int64)
 
     @staticmethod
-    def _reverse(kg: KeyGraph) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The key graph with every connection reversed (distances *to* a key)."""
+    def _arcs(
+        certain: list[list[float]], switch_adj: tuple[tuple[tuple[int, float, int], ...], ...]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The key graph's arcs in CSR form (``ptr``, ``to``, ``weight``, ``switch``): per key,
+        first its direct certain segments (switch ``-1``) in key order, then its switch arcs.
+        The kernels relax them in this order, which is the order of the dense matrix row
+        followed by the switches that they replace (a row of a CTP key graph is all ``inf``):
+        the same float operations on every reachable entry, so the same distances and paths."""
         import numpy as np
 
         ap = [0]
         aj: list[int] = []
         aw: list[float] = []
         asw: list[int] = []
-        for row in kg.switch_radj:
+        for i, row in enumerate(switch_adj):
+            for j, w in enumerate(certain[i]):
+                if j != i and w < INF:  # (a key's segment to itself never shortens anything)
+                    aj.append(j)
+                    aw.append(w)
+                    asw.append(-1)
             for j, w, s in row:
                 aj.append(j)
                 aw.append(w)
                 asw.append(s)
             ap.append(len(aj))
         return (
-            np.ascontiguousarray(kg.certain_matrix.T),
             np.asarray(ap, dtype=np.int64),
             np.asarray(aj, dtype=np.int64),
             np.asarray(aw, dtype=np.float64),
             np.asarray(asw, dtype=np.int64),
         )
+
+    @classmethod
+    def _reverse(cls, kg: KeyGraph) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The key graph with every connection reversed (distances *to* a key)."""
+        import numpy as np
+
+        return (np.ascontiguousarray(kg.certain_matrix.T), *cls._arcs(kg.certain_rev, kg.switch_radj))
 
     @property
     def expanded(self) -> int:

@@ -100,12 +100,9 @@ def key_dist(src, usable, C, ap, aj, aw, asw, dist, done, target, inc, known):
         done[u] = True
         if known >= 0 and u != src and (inc[u] & ~known) != 0:
             continue
-        for j in range(n):
-            nd = du + C[u, j]
-            if nd < dist[j]:
-                dist[j] = nd
-        for e in range(ap[u], ap[u + 1]):
-            if (usable >> asw[e]) & 1:
+        for e in range(ap[u], ap[u + 1]):  # certain segments first (switch -1), then switches
+            s = asw[e]
+            if s < 0 or (usable >> s) & 1:
                 j = aj[e]
                 nd = du + aw[e]
                 if nd < dist[j]:
@@ -126,12 +123,13 @@ def key_reliability(src, usable, on, C, ap, aj, asw, lp, dist, done, goal):
         if u < 0 or u == goal:
             break
         done[u] = True
-        for j in range(n):
-            if C[u, j] < INF and du < dist[j]:
-                dist[j] = du
         for e in range(ap[u], ap[u + 1]):
             s = asw[e]
-            if (usable >> s) & 1:
+            if s < 0:
+                j = aj[e]
+                if du < dist[j]:
+                    dist[j] = du
+            elif (usable >> s) & 1:
                 j = aj[e]
                 nd = du + (0.0 if (on >> s) & 1 else lp[s])
                 if nd < dist[j]:
@@ -169,14 +167,15 @@ def key_disjoint_reliability(src, usable, on, C, ap, aj, asw, lp, dist, done, go
             if u < 0 or u == goal:
                 break
             done[u] = True
-            for j in range(n):
-                if C[u, j] < INF and du < dist[j]:
-                    dist[j] = du
-                    via[j] = u
-                    hop[j] = -1
             for e in range(ap[u], ap[u + 1]):
                 s = asw[e]
-                if (usable >> s) & 1:
+                if s < 0:
+                    j = aj[e]
+                    if du < dist[j]:
+                        dist[j] = du
+                        via[j] = u
+                        hop[j] = -1
+                elif (usable >> s) & 1:
                     j = aj[e]
                     nd = du + (0.0 if (on >> s) & 1 else lp[s])
                     if nd < dist[j]:
@@ -255,15 +254,12 @@ def key_frontier(src, known, on, C, ap, aj, aw, asw, dist, done, inc):
         if u < 0:
             break
         du = dist[u]
-        if u != src and (inc[u] & ~known) != 0:
+        if (inc[u] & ~known) != 0:  # (``src`` itself, in a configuration not yet observed: 0)
             return du
         done[u] = True
-        for j in range(n):
-            nd = du + C[u, j]
-            if nd < dist[j]:
-                dist[j] = nd
         for e in range(ap[u], ap[u + 1]):
-            if (on >> asw[e]) & 1:
+            s = asw[e]
+            if s < 0 or (on >> s) & 1:
                 j = aj[e]
                 nd = du + aw[e]
                 if nd < dist[j]:
@@ -368,14 +364,9 @@ def p_upper(pos, known, on, g):
         u = stack[top]
         if u == goal:
             return 1.0
-        for j in range(n):
-            if C[u, j] < INF and not seen[j]:
-                seen[j] = True
-                stack[top] = j
-                top += 1
         for e in range(ap[u], ap[u + 1]):
             s = asw[e]
-            if (on >> s) & 1:
+            if s < 0 or (on >> s) & 1:
                 j = aj[e]
                 if not seen[j]:
                     seen[j] = True
