@@ -268,6 +268,8 @@ class PySolver:
         self.possible = self.all_mask  # objective A: every unknown switch may be open
         self.memo: dict[tuple[int, int, int], Entry] = {}
         self.logp = [(-math.log(p) if p > 0 else INF) for p in kg.p_open]
+        self.closed: set[tuple[int, int, int]] = set()  # entries found by _last_switch
+        self.counted: set[tuple[int, int, int]] = set()  # those counted as an expansion
 
     def set_stop(self, stop: CancelFlag | None) -> None:
         """The cancel flag the following searches poll at every expansion (``None``: none)."""
@@ -377,6 +379,7 @@ class PySolver:
                 e = (d_pess, True, 1.0, COMMIT)
             elif unknown != 0 and (unknown & (unknown - 1)) == 0:
                 e = self._last_switch(pos, known, on, unknown, d_pess)
+                self.closed.add(key)
             elif not self.safe:
                 e = (0.0, False, 0.0, 0)
             elif d_pess < INF:
@@ -404,8 +407,18 @@ class PySolver:
                 out.append((q, known | unk, on | add))
         return out
 
-    def solve(self, pos: int, known: int, on: int, bound: float) -> Entry:
+    def solve(self, pos: int, known: int, on: int, bound: float, top: bool = True) -> Entry:
         e = self.heuristic(pos, known, on)
+        key = (pos, known, on)
+        if top and key in self.closed and key not in self.counted:
+            # a configuration asked for itself (not a child) and solved in closed form counts
+            # one expansion, once: as :func:`kernels.solve` does when it memoises it
+            if self.budget is not None and self.expanded >= self.budget:
+                raise _Budget
+            check_stop(self.stop, "exact search")
+            self.expanded += 1
+            self.counted.add(key)
+            return e
         if e[1] or e[0] >= bound:
             return e
         if self.budget is not None and self.expanded >= self.budget:
@@ -448,7 +461,7 @@ class PySolver:
             for i in sorted(range(len(children)), key=lambda i: -children[i][0]):
                 q, k, o, _ = children[i]
                 rest = total - q * lbs[i]
-                r = self.solve(u, k, o, (limit - du - rest) / q)
+                r = self.solve(u, k, o, (limit - du - rest) / q, False)
                 total = rest + q * r[0]
                 lbs[i] = r[0]
                 if not r[1]:

@@ -268,6 +268,22 @@ def key_frontier(src, known, on, C, ap, aj, aw, asw, dist, done, inc):
 
 
 @_jit
+def _closed_form(pos, known, on, g):
+    """Whether :func:`heuristic` answers ``(pos, known, on)`` by :func:`last_switch` (one
+    unknown switch, not a terminal)."""
+    C, ap, aj, aw, asw, _p, _lp, inc, goal, all_mask, dist, done, mode = g[:13]
+    unknown = all_mask & ~known & g[18]
+    if mode == MODE_SAFE or unknown == 0 or (unknown & (unknown - 1)) != 0:
+        return False
+    key_dist(pos, on | unknown, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+    d_opt = dist[goal]
+    if d_opt == INF:
+        return False
+    key_dist(pos, on, C, ap, aj, aw, asw, dist, done, goal, inc, -1)
+    return not dist[goal] <= d_opt * (1.0 + REL_TOL)
+
+
+@_jit
 def last_switch(pos, known, on, s_bit, d_pess, g):
     """The exact entry of a non-terminal configuration with one unknown switch ``s_bit``: its
     only actions are *commit* (``d_pess``, if finite) and exploring a key that observes the
@@ -483,6 +499,20 @@ def solve(pos, known, on, bound, g, memo, stats, hint, pmemo):
         e = (hint, False, 0.0, 0)
     else:
         e = heuristic(pos, known, on, g, memo)
+        if e[1] and _closed_form(pos, known, on, g):
+            # asked for itself (a child's closed form is used inside its parent's expansion):
+            # one expansion, memoised, as the Python twin counts it
+            if stats[2]:
+                return e
+            if stats[1] >= 0 and stats[0] >= stats[1]:
+                stats[2] = 1
+                return e
+            if g[19][0] != 0:
+                stats[2] = STOPPED
+                return e
+            stats[0] += 1
+            memo[key] = e
+            return e
     if e[1] or e[0] >= bound:
         return e
     if stats[2]:

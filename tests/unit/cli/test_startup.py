@@ -279,14 +279,15 @@ def test_plan_of_a_small_map_imports_no_numba_and_prints_the_compiled_answer(
 
 
 def test_plan_beyond_the_quick_attempt_uses_the_kernels_and_the_same_answer() -> None:
-    """test00_8 needs 3508 expansions (3729 before the disjoint-paths bound of issue 19), more
-    than the Python attempt's 500: compiled, and the
+    """test00_8 needs 1712 expansions (3729 before the disjoint-paths bound of issue 19, 3508
+    before item 6's closed form and first-move bound), more than the Python attempt's 500:
+    compiled, and the
     expansions reported are the compiled search's alone (as without the attempt)."""
     path = EXAMPLES / "test00_8.graph"
     meta, report = _plan_cli([str(path)])
     assert meta["rc"] == 0 and "numba" in meta["heavy"]  # type: ignore[operator]
     assert report == _compiled_report(path, "1", "8", None)
-    assert report["states_expanded"] == 3508
+    assert report["states_expanded"] == 1712 > 500
 
 
 def test_a_budget_below_the_quick_attempt_is_the_compiled_budget_outcome() -> None:
