@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-CTP = ROOT.parent / "shared" / "benchmarks" / "ctp"
+CTP = ROOT.parent / "shared" / "benchmarks" / "ctp"  # (--ctp: elsewhere, e.g. a worktree's)
 
 
 def one(args: argparse.Namespace) -> None:
@@ -175,7 +175,7 @@ def cmd_ctp(a: argparse.Namespace) -> None:
         rows = []
         times = []
         solved = 0
-        files = sorted(CTP.glob(f"test0?_{size}.graph"))
+        files = sorted(Path(a.ctp).glob(f"test0?_{size}.graph"))
         for f in files:
             r = measure("ctp", str(f), "exact", a.repeat, a.limit, None)
             if r is None:
@@ -207,7 +207,7 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
     (the same optimum; another search order may round the sums of the expectations otherwise
     in the last bits: column ``same bits``); a larger difference stops the benchmark."""
     for size in a.sets:
-        files = sorted(CTP.glob(f"test0?_{size}.graph"))
+        files = sorted(Path(a.ctp).glob(f"test0?_{size}.graph"))
         if a.instances:
             files = [f for f in files if f.stem in a.instances]
         rows = []
@@ -228,7 +228,8 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
             row = [f.name, "" if v is None else str(v["switches"]), "" if v is None else f"{v['value']:.4f}"]
             row += [str(b["expanded"]) if b else "", str(r["expanded"]) if r else ""]
             row += [f"{b['cpu_seconds']:.2f}" if b else why_b, f"{r['cpu_seconds']:.2f}" if r else why_r]
-            row += [f"{b['cpu_seconds'] / r['cpu_seconds']:.1f}x" if b and r else ""]
+            fast = b and r and r["cpu_seconds"] > 0  # (a 5-vertex plan can take 0.00 CPU s)
+            row += [f"{b['cpu_seconds'] / r['cpu_seconds']:.1f}x" if fast else ""]
             row += [f"{b['rss_mb']:.0f}" if b else "", f"{r['rss_mb']:.0f}" if r else ""]
             row += [("yes" if b["value"] == r["value"] else "no") if b and r else ""]
             rows.append(row)
@@ -295,6 +296,7 @@ def main() -> None:
     c.add_argument("--base-limit", type=float, default=None, help="the base's time limit (default --limit)")
     c.add_argument("--cpu", action="store_true", help="limits on CPU seconds (a shared machine)")
     c.add_argument("--instances", nargs="+", default=None, help="with --base: only these (e.g. test07_11)")
+    c.add_argument("--ctp", default=str(CTP), help="the directory of the public instances")
     c.set_defaults(func=cmd_ctp)
     g = sub.add_parser("grid")
     g.add_argument("--widths", nargs="+", type=int, default=[100])
