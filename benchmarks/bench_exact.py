@@ -85,7 +85,7 @@ def one(args: argparse.Namespace) -> None:
 
 MEM_GB = [4.0]  # address-space cap of every measured child process (--mem-gb)
 CPU_LIMIT = [0.0]  # with --cpu: the limit is on the plan's CPU seconds, not the wall clock
-COMPILE_CPU = 300  # CPU seconds a child may spend before the plan (compiling the kernels)
+COMPILE_CPU = [300]  # CPU seconds a child may spend before the plan (compiling the kernels)
 
 
 def _cap_memory() -> None:  # pragma: no cover - runs in the child before exec
@@ -94,7 +94,7 @@ def _cap_memory() -> None:  # pragma: no cover - runs in the child before exec
     cap = int(MEM_GB[0] * 2**30)
     resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     if CPU_LIMIT[0] > 0:
-        cpu = int(CPU_LIMIT[0]) + COMPILE_CPU
+        cpu = int(CPU_LIMIT[0]) + COMPILE_CPU[0]
         resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
 
 
@@ -110,7 +110,7 @@ def run(
         cmd += ["--root", root]
     cpu = CPU_LIMIT[0] > 0
     unit = "CPU s" if cpu else "s"
-    wall = 20 * limit + 2 * COMPILE_CPU if cpu else limit + 15
+    wall = 20 * limit + 2 * COMPILE_CPU[0] if cpu else limit + 15
     try:
         res = subprocess.run(
             cmd, capture_output=True, text=True, timeout=wall, check=False, preexec_fn=_cap_memory
@@ -171,32 +171,41 @@ def cmd_ctp(a: argparse.Namespace) -> None:
     if a.base:
         cmd_ctp_base(a)
         return
+    cpu = CPU_LIMIT[0] > 0  # --cpu: the limit and the summary on the plan's CPU seconds
     for size in a.sets:
         rows = []
         times = []
         solved = 0
         files = sorted(Path(a.ctp).glob(f"test0?_{size}.graph"))
+        if a.instances:
+            files = [f for f in files if f.stem in a.instances]
         for f in files:
             r = measure("ctp", str(f), "exact", a.repeat, a.limit, None)
             if r is None:
-                rows.append([f.name, "", "", f"> {a.limit:.0f} s", "", "", ""])
+                rows.append([f.name, "", "", LAST_FAILURE[0], "", "", "", *([""] if cpu else [])])
+                print("  " + " | ".join(rows[-1]), file=sys.stderr, flush=True)
                 continue
             solved += 1
-            times.append(r["seconds"])
+            times.append(r["cpu_seconds" if cpu else "seconds"])
             row = [f.name, str(r["vertices"]), str(r["switches"]), f"{r['value']:.4f}", str(r["expanded"])]
-            row += [f"{r['seconds']:.3f}", f"{r['rss_mb']:.0f}"]
+            row += [f"{r['seconds']:.3f}", *([f"{r['cpu_seconds']:.2f}"] if cpu else [])]
+            row += [f"{r['rss_mb']:.0f}"]
             if a.baseline:
                 b = measure("ctp", str(f), "dp", 1, a.limit * 50, None)
                 if b is not None:
                     row += [f"{b['seconds']:.2f}", f"{b['seconds'] / r['seconds']:.0f}x"]
                     assert abs(b["value"] - r["value"]) <= 1e-9 * max(1.0, abs(r["value"])), (f, b, r)
             rows.append(row)
-        head = ["instance", "V", "switches", "A_opt", "expanded", "seconds (median)", "peak RSS MB"]
+            print("  " + " | ".join(row), file=sys.stderr, flush=True)
+        head = ["instance", "V", "switches", "A_opt", "expanded", "seconds (median)"]
+        head += [*(["CPU s (median)"] if cpu else []), "peak RSS MB"]
         if a.baseline:
             head += ["full DP s", "speed-up"]
-        print(f"### {size}-vertex set: {solved}/{len(files)} solved within {a.limit:.0f} s")
+        unit = "CPU s" if cpu else "s"
+        print(f"### {size}-vertex set: {solved}/{len(files)} solved within {a.limit:.0f} {unit}")
         if times:
-            print(f"median {statistics.median(times):.3f} s, slowest {max(times):.3f} s, repeat={a.repeat}\n")
+            med = statistics.median(times)
+            print(f"median {med:.3f} {unit}, slowest {max(times):.3f}, repeat={a.repeat}\n")
         table(rows, head)
 
 
@@ -233,6 +242,8 @@ def cmd_ctp_base(a: argparse.Namespace) -> None:
             row += [f"{b['rss_mb']:.0f}" if b else "", f"{r['rss_mb']:.0f}" if r else ""]
             row += [("yes" if b["value"] == r["value"] else "no") if b and r else ""]
             rows.append(row)
+            if b and r and b["value"] != r["value"]:  # the two values in full (what "no" means)
+                row[-1] += f" ({b['value']!r} / {r['value']!r})"
             print("  " + " | ".join(row), file=sys.stderr, flush=True)
         print(f"### {size}-vertex set, base {a.base} against this checkout, repeat={a.repeat}\n")
         for name in ("base", "new"):
@@ -295,7 +306,10 @@ def main() -> None:
     c.add_argument("--base", default=None, help="a checkout of another version, run side by side")
     c.add_argument("--base-limit", type=float, default=None, help="the base's time limit (default --limit)")
     c.add_argument("--cpu", action="store_true", help="limits on CPU seconds (a shared machine)")
-    c.add_argument("--instances", nargs="+", default=None, help="with --base: only these (e.g. test07_11)")
+    c.add_argument(
+        "--compile-cpu", type=float, default=300.0, help="with --cpu: CPU s allowed before the plan"
+    )
+    c.add_argument("--instances", nargs="+", default=None, help="only these (e.g. test07_11)")
     c.add_argument("--ctp", default=str(CTP), help="the directory of the public instances")
     c.set_defaults(func=cmd_ctp)
     g = sub.add_parser("grid")
@@ -312,6 +326,7 @@ def main() -> None:
     a = ap.parse_args()
     MEM_GB[0] = a.mem_gb
     if getattr(a, "cpu", False):
+        COMPILE_CPU[0] = int(a.compile_cpu)  # (kernels already compiled in the cache: a few s)
         CPU_LIMIT[0] = max(a.limit, a.base_limit or 0.0)
     if a.one:
         one(a)
