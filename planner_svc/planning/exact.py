@@ -23,11 +23,16 @@ depth-first branch and bound over it, in the style of AO* with caching:
 
 1. **Lower bounds** ``h``: 0 at bad terminals, the value at good terminals, ``SD_opt`` when a
    pessimistic path exists (every world is then solvable and costs at least ``SD_opt``), else
-   ``SD_opt * (1 - prod(1 - P(path i open)))`` over switch-disjoint paths found greedily, most
-   reliable first (independent events, so a lower bound on ``P(solvable)``; every solvable
-   world costs at least ``SD_opt``).  Admissible (``h <= V``) on trap-free maps
-   (:func:`trap_free`); elsewhere ``h = 0``.  (Before issue 19 only the most reliable path
-   counted; test07_11 needed 4.5 M expansions with it.)
+   ``d_first + P_lb * (SD_opt - d_first)``: ``P_lb = 1 - prod(1 - P(path i open))`` over
+   switch-disjoint paths found greedily, most reliable first (independent events, so a lower
+   bound on ``P(solvable)``; every solvable world costs at least ``SD_opt``), and ``d_first``
+   the distance to the nearest key with unknown switches (every world, the unsolvable ones
+   too, pays at least that first move; 0 where the position itself is unobserved).
+   Admissible (``h <= V``) on trap-free maps (:func:`trap_free`); elsewhere ``h = 0``.
+   (Before issue 19 only the most reliable path counted and ``d_first`` was 0: test07_11
+   needed 4.5 M expansions, 1.36 M since.)  A non-terminal configuration with **one unknown
+   switch** is solved in closed form (:func:`kernels.last_switch`: both outcomes of every
+   explore action are terminals), without an expansion unless it is asked for itself.
 2. **Upper bounds**: the commit value ``SD_pess``, then the best action found so far.
 3. **Pruning**: actions are tried in order of their lower bound ``cost + sum q*h(child)``; one
    whose bound is not below the best value so far (or the caller's bound) is never expanded.
