@@ -74,31 +74,50 @@ DEFAULT_LIMITS = MapLimits()
 LIMIT_FIELDS = tuple(f.name for f in fields(MapLimits))
 
 _ESCAPE = re.compile(rb"\\.", re.DOTALL)
-_STRING = re.compile(rb'"[^"]*"')
-_NOT_SPECIAL = bytes(sorted(set(range(256)) - set(b'[]{}"')))
+_NOT_SPECIAL = bytes(sorted(set(range(256)) - set(b'[]{}":')))
+_CHUNK = 1 << 22
+
+
+def json_scan(data: bytes) -> tuple[int, int]:
+    """``(depth, members)`` of JSON ``data``: the largest nesting depth of ``[``/``{`` and the
+    number of ``:`` (in valid JSON, object members), both outside strings.
+
+    A byte scan in C and numpy, in bounded memory: escapes are dropped (only if there is a
+    backslash), then every byte but brackets, colons and quotes; what is left is read in chunks
+    of 4 MiB, a byte being inside a string when an odd number of quotes comes before it (a
+    running parity, carried from chunk to chunk with the depth).  No JSON object is built.  For
+    malformed JSON (an unterminated string) the depth bounds the one a decoder reaches before
+    it fails.
+    """
+    text = _ESCAPE.sub(b"", data) if b"\\" in data else data
+    rest = text.translate(None, _NOT_SPECIAL)
+    del text
+    if not rest:
+        return 0, 0
+    import numpy as np  # only for payloads with brackets: the CLI's start-up does not pay for it
+
+    depth = best = members = 0
+    odd = 0
+    for k in range(0, len(rest), _CHUNK):
+        a = np.frombuffer(rest, dtype=np.uint8, count=min(_CHUNK, len(rest) - k), offset=k)
+        quote = a == 0x22
+        inside = (np.cumsum(quote, dtype=np.uint8) + odd) & 1  # (the parity survives the wrap)
+        odd = int(inside[-1])
+        out = (inside == 0) & ~quote
+        step = ((a == 0x5B) | (a == 0x7B)).astype(np.int8) - ((a == 0x5D) | (a == 0x7D))
+        step[~out] = 0
+        run = np.cumsum(step, dtype=np.int64) + depth
+        best = max(best, int(run.max()))
+        depth = int(run[-1])
+        members += int(np.count_nonzero((a == 0x3A) & out))
+    return max(0, best), members
 
 
 def json_depth(data: bytes) -> int:
-    """The largest nesting depth of ``[``/``{`` in JSON ``data``, outside strings.
-
-    A byte scan in C (``bytes.translate``, regular expressions, a numpy prefix sum): escapes
-    are dropped (only if there is a backslash), then every byte but brackets and quotes, then
-    the strings (now short); no JSON object is built.  For malformed JSON (an unterminated
-    string) the result bounds the depth a decoder reaches before it fails.
-    """
+    """The largest nesting depth of ``[``/``{`` in JSON ``data``, outside strings (:func:`json_scan`)."""
     if b"[" not in data and b"{" not in data:
         return 0
-    text = _ESCAPE.sub(b"", data) if b"\\" in data else data
-    brackets = _STRING.sub(b"", text.translate(None, _NOT_SPECIAL)).replace(b'"', b"")
-    del text
-    if not brackets:
-        return 0
-    import numpy as np  # only for payloads with brackets: the CLI's start-up does not pay for it
-
-    a = np.frombuffer(brackets, dtype=np.uint8)
-    step = (a == 0x5B) | (a == 0x7B)
-    depth = np.cumsum(step.astype(np.int32) * 2 - 1, dtype=np.int32)  # < 2**31 brackets
-    return max(0, int(depth.max()))
+    return json_scan(data)[0]
 
 
 def check_json(

@@ -46,7 +46,8 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from planner_svc.errors import LimitExceeded, MapError, Problem
-from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, check_json
+from planner_svc.model.leandecode import DECLINED, decode_json, decode_yaml
+from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, json_scan
 from planner_svc.model.spec import MAP_FORMAT, Edge, Lane, MapSpec, Switch, Vertex
 from planner_svc.names import bad_label
 
@@ -292,7 +293,13 @@ def decode_document(data: bytes, suffix: str, source: str, limits: MapLimits = D
     what = "YAML" if is_yaml else "JSON"
     limits.check("max_map_bytes", len(data), source)
     if not is_yaml:
-        check_json(data, limits, source, None)
+        depth, members = json_scan(data)
+        limits.check("max_json_depth", depth, source)
+        doc = decode_json(data, members)  # the lean decoder; the exact one below if it declines
+        if doc is not DECLINED:
+            if b"\\u" in data:
+                _raise_surrogates(doc, source)
+            return doc
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -309,6 +316,9 @@ def decode_document(data: bytes, suffix: str, source: str, limits: MapLimits = D
         return obj
 
     if is_yaml:
+        doc = decode_yaml(text, _yaml_loader())
+        if doc is not DECLINED:
+            return doc
         doc = _decode_yaml(text, dups, source, limits)
     else:
         try:
@@ -321,11 +331,15 @@ def decode_document(data: bytes, suffix: str, source: str, limits: MapLimits = D
         _duplicate_problems(doc, "$", dups, found)
         raise MapError(found, source)
     if not is_yaml and "\\u" in text:  # only an escape can make a lone surrogate
-        bad: list[Problem] = []
-        _surrogate_problems(doc, bad)
-        if bad:
-            raise MapError(bad, source)
+        _raise_surrogates(doc, source)
     return doc
+
+
+def _raise_surrogates(doc: Any, source: str) -> None:
+    bad: list[Problem] = []
+    _surrogate_problems(doc, bad)
+    if bad:
+        raise MapError(bad, source)
 
 
 # ---------------------------------------------------------------------------------------------
