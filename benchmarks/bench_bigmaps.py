@@ -16,7 +16,9 @@ The table gives the median of ``--runs`` runs: wall seconds, CPU seconds of the 
 figure on a shared machine), peak RSS, and bytes per vertex of the load itself (peak minus the
 RSS before loading, over the vertex count).  ``--tree DIR`` loads each map also with the
 ``planner_svc`` package found in ``DIR`` (for example ``git archive main planner_svc | tar -x
--C DIR``), in the next row.
+-C DIR``), in the next row.  Each load is bounded: an address-space limit (``--cap-gb``, default
+6 GiB) and a wall-clock timeout (``--timeout``, default 1800 s); a load over either is shown as
+such in its row and the benchmark goes on with the next one.
 
 Run with ``nice``: ``nice -n 10 .venv/bin/python benchmarks/bench_bigmaps.py [--sizes 100000,1000000]``.
 """
@@ -42,6 +44,8 @@ _FMT = {"json": "json", "yaml": "yaml", "ctp": "ctp", "nav2": "geojson", "rmf": 
 
 CHILD = r"""
 import resource, sys, time
+if int(sys.argv[3]):
+    resource.setrlimit(resource.RLIMIT_AS, (int(sys.argv[3]),) * 2)
 from planner_svc.model.mapfile import load_map
 try:
     from planner_svc.model.limits import MapLimits
@@ -109,15 +113,30 @@ def write_maps(n: int, folder: Path) -> dict[str, Path]:
     return out
 
 
-def measure(path: Path, fmt: str, tree: Path | None = None) -> tuple[float, float, int, int, int]:
-    env = None if tree is None else {**os.environ, "PYTHONPATH": str(tree)}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def measure(
+    path: Path, fmt: str, tree: Path | None = None, cap: int = 0, timeout: float | None = None
+) -> tuple[float, float, int, int, int]:
+    """Load ``path`` in a fresh process with the ``planner_svc`` of ``tree`` (default: this
+    checkout's), under an address-space limit of ``cap`` bytes (0: none), killed after
+    ``timeout`` wall seconds (:class:`subprocess.TimeoutExpired`; ``None``: none).  The child runs in
+    the tree's folder: ``python -c`` puts the working directory first on ``sys.path``, so a
+    child started here would import this checkout whatever ``PYTHONPATH`` says."""
+    where = ROOT if tree is None else tree.resolve()
+    env = {**os.environ, "PYTHONPATH": str(where)}
     r = subprocess.run(
-        [sys.executable, "-c", CHILD, str(path), _FMT[fmt]],
+        [sys.executable, "-c", CHILD, str(path.resolve()), _FMT[fmt], str(cap)],
         capture_output=True,
         text=True,
         check=False,
         env=env,
+        cwd=where,
+        timeout=timeout,
     )
+    if r.returncode != 0 and cap and "MemoryError" in r.stderr:
+        raise MemoryError(f"loading {path} needs more than --cap-gb")
     if r.returncode != 0:
         raise SystemExit(f"loading {path} failed:\n{r.stderr[-3000:]}")
     dt, cpu, peak, before, nv = r.stdout.split()
@@ -137,7 +156,21 @@ def main() -> None:
         type=Path,
         help="also load with the planner_svc of this source tree (an older commit), side by side",
     )
+    ap.add_argument(
+        "--cap-gb",
+        type=float,
+        default=6.0,
+        help="address-space limit of each load (GiB; 0: none): a load over it is shown as such",
+    )
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=1800.0,
+        help="wall seconds a load may take (0: no limit): a load over it is killed and shown as such",
+    )
     args = ap.parse_args()
+    cap = int(args.cap_gb * 2**30)
+    timeout = args.timeout or None
     folder = args.dir or Path(tempfile.mkdtemp(prefix="bigmaps-"))
     folder.mkdir(parents=True, exist_ok=True)
     print(f"maps in {folder}; median of {args.runs} loads, each in a fresh process\n")
@@ -148,14 +181,20 @@ def main() -> None:
         paths = write_maps(n, folder)
         for fmt in args.formats.split(","):
             for tree in trees:
-                runs = [measure(paths[fmt], fmt, tree) for _ in range(args.runs)]
+                code = "this" if tree is None else tree.name
+                try:
+                    runs = [measure(paths[fmt], fmt, tree, cap, timeout) for _ in range(args.runs)]
+                except (MemoryError, subprocess.TimeoutExpired) as exc:
+                    memory = isinstance(exc, MemoryError)
+                    over = f"over the {args.cap_gb:g} GiB cap" if memory else f"over the {timeout:g} s"
+                    print(f"| {code} | {fmt} | {n:,} | | {over} | | | | |", flush=True)
+                    continue
                 dt = statistics.median(r[0] for r in runs)
                 cpu = statistics.median(r[1] for r in runs)
                 peak = statistics.median(r[2] for r in runs)
                 before = statistics.median(r[3] for r in runs)
                 nv = runs[0][4]
                 size = paths[fmt].stat().st_size
-                code = "this" if tree is None else tree.name
                 print(
                     f"| {code} | {fmt} | {nv:,} | {size / 1e6:.1f} | {dt:.2f} | {cpu:.2f} |"
                     f" {peak / 2**20:,.0f} | {before / 2**20:,.0f} | {(peak - before) / nv:,.0f} |",
