@@ -33,6 +33,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -94,22 +95,34 @@ def ctp_text(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_maps(n: int, folder: Path) -> dict[str, Path]:
+def write_maps(n: int, folder: Path, formats: Sequence[str] = FORMATS) -> dict[str, Path]:
+    """The map files of about ``n`` vertices in ``folder``: those of ``formats`` that are
+    missing are written (each to a temporary name, then renamed: a run stopped while writing
+    leaves no truncated map for the next run to load)."""
     from planner_svc.model.export import to_geojson, to_rmf
     from planner_svc.model.mapcheck import validate
 
     out = {f: folder / f"grid{n}{_SUFFIX[f]}" for f in FORMATS}
-    if all(p.exists() for p in out.values()):
+    missing = [f for f in formats if not out[f].exists()]
+    if not missing:
         return out
     doc = grid(n)
     dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-    out["json"].write_text(json.dumps(doc))
-    out["yaml"].write_text(yaml.dump(doc, Dumper=dumper, default_flow_style=None, sort_keys=False))
-    out["ctp"].write_text(ctp_text(doc))
-    spec = validate(doc)
-    out["nav2"].write_text(json.dumps(to_geojson(spec, nav2=True)))
-    rmf = to_rmf(spec)
-    out["rmf"].write_text(yaml.dump(rmf, Dumper=dumper, default_flow_style=None, sort_keys=False))
+    for f in missing:
+        if f == "json":
+            text = json.dumps(doc)
+        elif f == "yaml":
+            text = yaml.dump(doc, Dumper=dumper, default_flow_style=None, sort_keys=False)
+        elif f == "ctp":
+            text = ctp_text(doc)
+        elif f == "nav2":
+            text = json.dumps(to_geojson(validate(doc), nav2=True))
+        else:
+            text = yaml.dump(to_rmf(validate(doc)), Dumper=dumper, default_flow_style=None, sort_keys=False)
+        part = out[f].with_name(out[f].name + ".part")
+        part.write_text(text)
+        part.replace(out[f])
+        del text
     return out
 
 
@@ -178,7 +191,7 @@ def main() -> None:
     print("| code | format | vertices | file MB | load s | CPU s | peak RSS MB | RSS before MB | B/vertex |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        paths = write_maps(n, folder)
+        paths = write_maps(n, folder, args.formats.split(","))
         for fmt in args.formats.split(","):
             for tree in trees:
                 code = "this" if tree is None else tree.name
