@@ -124,6 +124,8 @@ MALFORMED_JSON = [
     b'{"a": "\xff"}',
     b'{"a": 1} x',
     b"[" + b"7" * 5000 + b"]",
+    b"[" + b"7" * 4300 + b", -" + b"7" * 4300 + b"]",  # json.loads: ints at its digit limit
+    b"[1e309, -1e309, 1e-400, 4.9e-324]",  # json.loads: infinity; both: 0.0 and the subnormal
     b'{"a:b": "c:d", "e\\":": 1}',  # colons and quotes inside strings
     b"",
     b"[" * 65 + b"]" * 65,  # one level over max_json_depth
@@ -149,6 +151,10 @@ MALFORMED_YAML = [
     b"a: 2001-13-45\n",  # a bad timestamp
     b"\xef\xbb\xbfa: 1\n",
     b"a:\n  - b: 1\n    b: 2\n",
+    b"a: " + b"7" * 5000 + b"\n",  # over Python's digit limit for int()
+    b"a: " + b"7" * 4300 + b"\nb: !!float 1e400\nc: 1e400\n",
+    b"[" * 1001 + b"]" * 1001,  # over libyaml's nesting limit
+    b"a:\n" + b"".join(b"  " * i + b"b:\n" for i in range(1, 1001)),
 ]
 
 
