@@ -19,7 +19,8 @@ the README's table of limits).  The checks are ordered so that the cheap one com
 - ``max_payload_bytes``: a request an agent sends (assign, next, report).
 
 The defaults fit a 24 GB machine: a map at the vertex bound takes about 2 GB to load as JSON
-and 13-14 GB as a Nav2 GeoJSON graph or an Open-RMF YAML (the README's memory per vertex).
+and about 13 GB as a Nav2 GeoJSON graph; an Open-RMF YAML 6.1 GB and a planner-svc YAML
+1.7 GB since their lean decoding (the README's figures for big maps).
 Pure: no I/O, no state.
 """
 
