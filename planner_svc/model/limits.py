@@ -84,18 +84,47 @@ def json_scan(data: bytes) -> tuple[int, int]:
     number of ``:`` (in valid JSON, object members), both outside strings.
 
     A byte scan in C and numpy, in bounded memory: escapes are dropped (only if there is a
-    backslash), then every byte but brackets, colons and quotes; what is left is read in chunks
-    of 4 MiB, a byte being inside a string when an odd number of quotes comes before it (a
-    running parity, carried from chunk to chunk with the depth).  No JSON object is built.  For
-    malformed JSON (an unterminated string) the depth bounds the one a decoder reaches before
-    it fails.
+    backslash), then every byte but brackets, colons and quotes; what is left is looped over in
+    Python if it is short (no numpy import for a small map), else read in chunks of 4 MiB, a
+    byte being inside a string when an odd number of quotes comes before it (a running parity,
+    carried from chunk to chunk with the depth).  No JSON object is built.  For malformed JSON
+    (an unterminated string) the depth bounds the one a decoder reaches before it fails.
     """
     text = _ESCAPE.sub(b"", data) if b"\\" in data else data
     rest = text.translate(None, _NOT_SPECIAL)
     del text
-    if not rest:
-        return 0, 0
-    import numpy as np  # only for payloads with brackets: the CLI's start-up does not pay for it
+    if len(rest) <= _SMALL_SCAN:
+        return _scan_small(rest)
+    return _scan_chunks(rest)
+
+
+_SMALL_SCAN = 1 << 16
+"""Special bytes below which :func:`json_scan` loops in Python: a small map (the CLI's start-up,
+a request) does not import numpy, and the loop costs well under a millisecond."""
+
+
+def _scan_small(rest: bytes) -> tuple[int, int]:
+    """:func:`json_scan` of the special bytes ``rest`` in a Python loop."""
+    depth = best = members = 0
+    inside = False
+    for b in rest:
+        if b == 0x22:
+            inside = not inside
+        elif inside:
+            continue
+        elif b == 0x5B or b == 0x7B:
+            depth += 1
+            best = max(best, depth)
+        elif b == 0x5D or b == 0x7D:
+            depth -= 1
+        else:  # ':'
+            members += 1
+    return best, members
+
+
+def _scan_chunks(rest: bytes) -> tuple[int, int]:
+    """:func:`json_scan` of the special bytes ``rest`` with numpy, in chunks."""
+    import numpy as np  # only for large payloads: the CLI's start-up does not pay for it
 
     depth = best = members = 0
     odd = 0

@@ -209,7 +209,13 @@ def reference_scan(data: bytes) -> tuple[int, int]:
     return best, members
 
 
-def test_json_scan_agrees_with_a_character_by_character_reading() -> None:
+@pytest.mark.parametrize("small_scan", [1 << 16, -1], ids=["python-loop", "numpy-chunks"])
+def test_json_scan_agrees_with_a_character_by_character_reading(
+    small_scan: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import planner_svc.model.limits as limits
+
+    monkeypatch.setattr(limits, "_SMALL_SCAN", small_scan)  # (both of json_scan's loops)
     rng = random.Random(15)
     alphabet = '[]{}":,\\ab'
     for n in range(3000):
@@ -225,6 +231,7 @@ def test_json_scan_carries_its_state_across_chunks(monkeypatch: pytest.MonkeyPat
     import planner_svc.model.limits as limits
 
     monkeypatch.setattr(limits, "_CHUNK", 3)
+    monkeypatch.setattr(limits, "_SMALL_SCAN", -1)  # (the numpy loop even for short data)
     rng = random.Random(16)
     for _ in range(500):
         data = "".join(rng.choice('[]{}":,\\a') for _ in range(rng.randint(0, 30))).encode()
