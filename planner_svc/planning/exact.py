@@ -339,13 +339,17 @@ class PySolver:
                 d = dist[u]
         return 0.0 if d == INF else d
 
-    def _last_switch(self, pos: int, known: int, on: int, s_bit: int, d_pess: float) -> Entry:
+    def _last_switch(self, pos: int, known: int, on: int, s_bit: int) -> Entry:
         """:func:`kernels.last_switch`: the exact entry of a configuration with one unknown switch."""
         kg = self.kg
         q_open = kg.p_open[s_bit.bit_length() - 1]
         q_closed = 1.0 - q_open
-        best, best_ps, best_act = (d_pess, 1.0, COMMIT) if d_pess < INF else (INF, 0.0, STOP)
+        # commit walks the shortest known-open path that passes no other key observing the
+        # switch (as :meth:`solve` and :meth:`ExactPolicy.decide` do), not the unrestricted
+        # pessimistic one, which may pass such a key (where the agent stops to observe)
         to_u = kg.shortest(pos, on, known)[0]
+        dg = to_u[kg.goal]
+        best, best_ps, best_act = (dg, 1.0, COMMIT) if dg < INF else (INF, 0.0, STOP)
         for u in range(kg.n):
             du = to_u[u]
             if du == INF or not kg.incident[u] & s_bit:
@@ -383,7 +387,7 @@ class PySolver:
             if d_pess <= d_opt * (1.0 + REL_TOL):
                 e = (d_pess, True, 1.0, COMMIT)
             elif unknown != 0 and (unknown & (unknown - 1)) == 0:
-                e = self._last_switch(pos, known, on, unknown, d_pess)
+                e = self._last_switch(pos, known, on, unknown)
                 self.closed.add(key)
             elif not self.safe:
                 e = (0.0, False, 0.0, 0)

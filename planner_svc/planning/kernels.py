@@ -219,7 +219,7 @@ def heuristic(pos, known, on, g, memo):
         return (d_pess, True, 1.0, COMMIT)
     unknown = all_mask & ~known & possible
     if mode != MODE_SAFE and unknown != 0 and (unknown & (unknown - 1)) == 0:
-        return last_switch(pos, known, on, unknown, d_pess, g)
+        return last_switch(pos, known, on, unknown, g)
     if mode == MODE_A:
         r = (0.0, False, 0.0, 0)  # an agent may strand itself behind a one-way connection for free
     elif d_pess < INF:
@@ -284,13 +284,14 @@ def _closed_form(pos, known, on, g):
 
 
 @_jit
-def last_switch(pos, known, on, s_bit, d_pess, g):
+def last_switch(pos, known, on, s_bit, g):
     """The exact entry of a non-terminal configuration with one unknown switch ``s_bit``: its
-    only actions are *commit* (``d_pess``, if finite) and exploring a key that observes the
-    switch, whose two outcomes are both terminals (nothing is left unknown).  The value and
-    the decision are :func:`solve`'s (commit unless an explore action is better by more than
-    ``REL_TOL`` relative; among explore actions the first in map order of the best), found
-    without expanding: these configurations were 40 % of the expansions on test00_9.
+    only actions are *commit* (the known-open path through no key observing it, if finite)
+    and exploring a key that observes the switch, whose two outcomes are both terminals
+    (nothing is left unknown).  The value and the decision are :func:`solve`'s (commit
+    unless an explore action is better by more than ``REL_TOL`` relative; among explore
+    actions the first in map order of the best), found without expanding: these
+    configurations were 40 % of the expansions on test00_9.
     """
     C, ap, aj, aw, asw, p, _lp, inc, goal = g[:9]
     dist, done = g[10], g[11]
@@ -300,12 +301,15 @@ def last_switch(pos, known, on, s_bit, d_pess, g):
         s += 1
     q_open = p[s]
     q_closed = 1.0 - q_open
-    if d_pess < INF:
-        best, best_ps, best_act = d_pess, 1.0, COMMIT
-    else:
-        best, best_ps, best_act = INF, 0.0, STOP
     to_u = np.empty(n)
     key_dist(pos, on, C, ap, aj, aw, asw, to_u, done, -1, inc, known)
+    # commit walks the known-open path through no other key observing the switch, as solve's
+    # commit does (the unrestricted distance may pass one, where the agent would stop to observe)
+    dg = to_u[goal]
+    if dg < INF:
+        best, best_ps, best_act = dg, 1.0, COMMIT
+    else:
+        best, best_ps, best_act = INF, 0.0, STOP
     for u in range(n):
         du = to_u[u]
         if du == INF or (inc[u] & s_bit) == 0:
