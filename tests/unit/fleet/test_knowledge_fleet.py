@@ -177,7 +177,10 @@ def test_an_expired_status_is_forgotten_published_and_replanned_around() -> None
     expires = d.engine.knowledge_snapshot("office").switches[0].expires_ns
     assign(d, "r", "lobby", "lab")
     r1 = act(d, "r", "lobby", obs(yard_gate=True))
-    assert r1.path == ("lobby", "hall_w", "storage") and r1.expected_cost == 60  # the yard is no use
+    # the yard is no use; west through storage and east along the hall both cost 30 to the next
+    # door and 60 in expectation (a tie, which the exact search may break either way)
+    assert r1.path in (("lobby", "hall_w", "storage"), ("lobby", "hall_w", "hall_e"))
+    assert r1.path_cost == 30 and r1.expected_cost == 60
     outs: list[Any] = []
     while d._time < (expires or 0):
         outs = d.load("office", OFFICE.spec)  # any event moves time on
