@@ -242,8 +242,8 @@ def heuristic(pos, known, on, g, memo):
 def key_frontier(src, known, on, C, ap, aj, aw, asw, dist, done, inc):
     """The distance from ``src`` to the nearest key with unknown incident switches, through
     certain segments and known-open switches, not passing such a key: what the first move of
-    any explore action costs at least (``d_opt`` if no such key is reachable, which the search
-    never asks: a non-terminal configuration without a pessimistic path always has one)."""
+    any explore action costs at least (0 if no such key is reachable, which the search never
+    asks: a non-terminal configuration without a pessimistic path always has one)."""
     n = C.shape[0]
     for i in range(n):
         dist[i] = INF

@@ -28,19 +28,9 @@ from planner_svc.messages import (
     TaskAssigned,
     encode,
 )
-from planner_svc.model import load_map
 from planner_svc.record import open_recordings
-from tests.paths import EXAMPLES
-from tests.unit.fleet.test_fleet_cancel import RunCounter
+from tests.unit.fleet.test_fleet_cancel import RunCounter, office
 from tests.unit.record.test_record_writer import record
-
-OFFICE = load_map(EXAMPLES / "office.json")
-
-
-def office() -> SyncDriver:
-    d = SyncDriver(auto_plan=False)
-    d.load("office", OFFICE.spec)
-    return d
 
 
 def expire(d: SyncDriver, job: int, waited_ms: int = 20_001, max_wait_ms: int = 20_000) -> list[object]:
