@@ -337,16 +337,32 @@ def test_a_lagging_follower_applies_everything_it_acknowledged_before_it_leads(p
         for i, c in enumerate(clients):
             c.assign("office", starts[i], "lab", seed=i)
             routes[c.agent] = c.next_action(starts[i], world.observe(starts[i])).path
-        assert r2.log.last < r1.log.last  # r2 is still planning in place
-        before = r1.log.last
-        decided = {a.agent: a.decisions for a in r1.engine.status().agents}
+        # The leader goes on after the last answer: the agents' observations made it replan
+        # others in the background, and each PlanFinished is appended to its log (and applied to
+        # its engine) *before* it is sent to r2 and acknowledged, so its log may hold an entry r2
+        # never saw when it dies; r2 rightly never applies that one (nobody was answered with it).
+        # So the crash comes once r1 is idle: no job left, and (under its lock) no entry in flight;
+        # every entry in its log then had r2's acknowledgement (replica_timeout=30, not refused).
+        end = time.monotonic() + 30
+        while True:
+            with r1._lock:
+                if not r1.engine.jobs:
+                    before = r1.log.last
+                    decided = {a.agent: a.decisions for a in r1.engine.status().agents}
+                    state = encode(r1.engine.status())
+                    break
+            assert time.monotonic() < end, "r1 did not finish its jobs"
+            time.sleep(0.01)
+        assert r2.replication._held() == before  # r2 acknowledged (holds) every entry,
+        assert r2.log.last < before  # but has not applied them all: it is still planning in place
         close_session(r1.session)  # the leader crashes
         end = time.monotonic() + 30
         while r2.role != "leader":
             assert time.monotonic() < end, "r2 did not take over"
             time.sleep(0.01)
-        assert r2.log.last >= before
+        assert r2.log.last == before  # everything it acknowledged, applied; nothing else was sent
         assert {a.agent: a.decisions for a in r2.engine.status().agents} == decided
+        assert encode(r2.engine.status()) == state  # tasks, plans, counters: r1's when it died
         for c in clients:  # each agent goes on from where the old leader sent it
             path = routes[c.agent]
             a = c.next_action(path[1], world.observe(path[1])) if len(path) > 1 else None
