@@ -88,8 +88,10 @@ def _patch() -> None:
 
     def patched_init(self: Any, *a: Any, **k: Any) -> None:
         init(self, *a, **k)
-        self._lock = TimedLock()
-        self._work = threading.Condition(self._lock)
+        old, self._lock = self._lock, TimedLock()
+        for name, attr in list(vars(self).items()):  # every condition on the engine lock: on this one
+            if isinstance(attr, threading.Condition) and attr._lock is old:  # type: ignore[attr-defined]
+                setattr(self, name, threading.Condition(self._lock))
 
     S.PlannerService.__init__ = patched_init  # type: ignore[method-assign]
     for name in ("_on_next", "_on_task", "_on_report"):
