@@ -93,6 +93,14 @@ class Inbox:
         with self.cv:
             return len(self._waiting)
 
+    def clear(self) -> None:
+        """Forget every entry held and refused (a replica that takes the lead: its own log
+        numbers the entries from now on)."""
+        with self.cv:
+            self._waiting.clear()
+            self._offered = 0
+            self.cv.notify_all()
+
     def peek(self, applied: int) -> ReplicaEntry | None:
         """The entry that follows ``applied``, left in place until it is applied (so that what
         a replica holds is always visible, also while it applies); drops older ones (caller

@@ -401,7 +401,9 @@ class Replication:
                 return
             if entry.term > self.term:
                 self.term, self.leader = entry.term, entry.leader
-        self.inbox.put([entry], self.log.last)
+            # held before the state lock is let go: a promotion (under it) then either sees the
+            # entry and applies it before leading, or comes first and the entry is refused above
+            self.inbox.put([entry], self.log.last)
         h._send(q, key, ReplicaInfo(h.service_id, self.role.wire, self.term, entry.seq, self.leader))
 
     def _apply_loop(self) -> None:
@@ -615,26 +617,31 @@ class Replication:
         for s in self._states():
             if s.seq > self.log.last and s.replica != dead:
                 self._fetch(s.replica, self.log.last + 1, s.seq)
-        self._catch_up()
-        with h._declaring:  # close() either comes first (nothing is led) or undeclares after
-            with h._lock, self._electing_state:
-                if h.state is not Lifecycle.SERVING:  # closed while this election ran: lead nothing
-                    return
-                self._step(RoleTrigger.PROMOTE)
-                self.term += 1
-                self.leader = h.service_id
-                self.failovers += dead is not None
-                h._continue_rids(self.max_rid)
-                pending = [h.engine.job(j) for j in sorted(h.engine.jobs)]
-                maps = [
-                    (m, spec)
-                    for m, spec in self.deferred_maps
-                    if m not in h.engine.maps or h.engine.maps[m].graph.spec != spec
-                ]  # (the others came with the log)
-                self.deferred_maps = []
-                reports = self.reports.drain()
-            self.undeclare()
-            h._declare_agents()
+        while True:
+            self._catch_up()
+            with h._declaring:  # close() either comes first (nothing is led) or undeclares after
+                with h._lock, self._electing_state:
+                    if h.state is not Lifecycle.SERVING:  # closed while this election ran: lead nothing
+                        return
+                    if self.inbox.following(self.log.last):  # acknowledged since: apply it first
+                        continue
+                    self._step(RoleTrigger.PROMOTE)
+                    self.term += 1
+                    self.leader = h.service_id
+                    self.failovers += dead is not None
+                    h._continue_rids(self.max_rid)
+                    self.inbox.clear()  # (what is left lies after a gap: the old term's, never led)
+                    pending = [h.engine.job(j) for j in sorted(h.engine.jobs)]
+                    maps = [
+                        (m, spec)
+                        for m, spec in self.deferred_maps
+                        if m not in h.engine.maps or h.engine.maps[m].graph.spec != spec
+                    ]  # (the others came with the log)
+                    self.deferred_maps = []
+                    reports = self.reports.drain()
+                self.undeclare()
+                h._declare_agents()
+            break
         if h.state is not Lifecycle.SERVING:
             return  # closed meanwhile: the jobs, maps and reports are not worth starting
         log.info(

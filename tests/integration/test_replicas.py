@@ -378,6 +378,49 @@ def test_a_lagging_follower_applies_everything_it_acknowledged_before_it_leads(p
         close_session(router)
 
 
+def test_an_entry_acknowledged_while_the_follower_is_being_promoted_is_applied_before_it_leads(
+    prefix: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The old leader's last append is in flight when it dies: it reaches the elected follower
+    after that one caught up and before it took the lead.  The follower acknowledges it, so it
+    must apply it before it leads (the old leader may have answered agents with it); it used to
+    lead without it, the entry stayed in its inbox and was served to peers as part of its log
+    (found by review).  The entry arrives from the test, in the window, as r1 would send it."""
+    with cluster(prefix) as c:
+        r1 = c.replica("r1")
+        r1.load_map("office", OFFICE.spec)
+        r2 = c.replica("r2")
+        until(lambda: same_state(r1, r2))
+        rep = r2.replication
+        real = rep._catch_up
+        acks: list[Any] = []
+
+        def catch_up_then_receive() -> None:
+            real()
+            if acks:
+                return
+            late = ReplicaEntry(
+                r2.log.last + 1, rep.term, "r1", Inbound(1, "ghost", SwitchReport("lab-door", True))
+            )
+            acks.extend(c.agents.get(rep.rkeys.append("r2"), payload=encode(late), timeout=5))
+
+        follow = rep._follow_job
+
+        def slow_follow(event: Any) -> Any:  # applying it takes a while, as a job planned in place does
+            if isinstance(event, Inbound) and event.agent == "ghost":
+                time.sleep(0.5)
+            return follow(event)
+
+        monkeypatch.setattr(rep, "_catch_up", catch_up_then_receive)
+        monkeypatch.setattr(rep, "_follow_job", slow_follow)
+        seq = r1.log.last + 1
+        close_session(r1.session)  # the leader dies; its last entry arrives during the election
+        until(lambda: r2.role == "leader", timeout=30)
+        assert len(acks) == 1 and acks[0].ok is not None  # acknowledged (held) ...
+        assert r2.log.last == seq and r2.log.page(seq)[0].event.agent == "ghost"  # ... and applied
+        assert rep._held() == r2.log.last  # nothing from the old term is held beyond its own log
+
+
 @pytest.mark.parametrize("held", ["_catch_up", "drain"])
 def test_a_replica_closed_while_it_is_being_elected_does_not_serve_agents(
     prefix: str, monkeypatch: pytest.MonkeyPatch, held: str
