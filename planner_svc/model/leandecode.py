@@ -14,6 +14,12 @@ against each other on the bundled, upstream and generated maps and on malformed 
   last win silently, so duplicates are found by counting: the ``:`` outside strings (a byte
   scan in C, :func:`~.limits.json_scan`) must equal the pairs of the decoded objects, else
   the exact decoder runs.
+- **A JSON collection** (:func:`decode_collection`, for a Nav2 GeoJSON route graph): the same
+  document, but its big array (``features``) is kept as the raw JSON text of each element, an
+  :class:`LazyItems` that decodes an element each time it is iterated over.  The importer reads
+  the features a few times, one at a time, so the decoded document (20 objects a feature, 5 times
+  the file) is never held whole.  Every element is decoded once up front (and the members
+  counted, as above), so a document it accepts cannot fail later.
 - **YAML** (:func:`decode_yaml`): libyaml's *events* (``CParser.get_event``) are built into the
   document directly, with the resolver and the safe constructors that the exact path uses, so
   that PyYAML's node graph (a node object and two marks per scalar, 10x the document) is never
@@ -28,6 +34,7 @@ Pure: no I/O.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from typing import Any, Final
 
 import msgspec
@@ -61,6 +68,57 @@ def decode_json(data: bytes, members: int) -> Any:
         return DECLINED
     if _pairs(doc) != members:
         return DECLINED  # a key given twice: the exact decoder says which
+    return doc
+
+
+class LazyItems:
+    """The elements of a JSON array, kept as their raw JSON text and decoded each time they are
+    iterated over (:func:`decode_collection`): a sequence of equal, fresh objects each time."""
+
+    __slots__ = ("_raws",)
+
+    def __init__(self, raws: list[msgspec.Raw]) -> None:
+        self._raws = raws
+
+    def __len__(self) -> int:
+        return len(self._raws)
+
+    def __iter__(self) -> Iterator[Any]:
+        decode = _DECODER.decode
+        for raw in self._raws:
+            yield decode(raw)
+
+    def release(self) -> None:
+        """Drop the raw texts (and so the file's bytes): the owner has read the elements."""
+        self._raws = []
+
+
+_DECODER = msgspec.json.Decoder()
+_TOP = msgspec.json.Decoder(dict[str, msgspec.Raw])
+_ITEMS = msgspec.json.Decoder(list[msgspec.Raw])
+
+
+def decode_collection(data: bytes, members: int, key: str) -> Any:
+    """The document of UTF-8 JSON ``data`` with the array at ``key`` of the top-level object as
+    a :class:`LazyItems`, or :data:`DECLINED` (also when the document is not an object or has no
+    array at ``key``); ``members`` as for :func:`decode_json`."""
+    body = data[3:] if data.startswith(b"\xef\xbb\xbf") else data
+    try:
+        top = _TOP.decode(body)
+        raw = top.get(key)
+        if raw is None or not bytes(memoryview(raw)[:1]).startswith(b"["):
+            return DECLINED
+        raws = _ITEMS.decode(raw)
+        doc = {k: (None if k == key else _DECODER.decode(v)) for k, v in top.items()}
+        del top, raw
+        pairs = _pairs(doc)
+        for item in LazyItems(raws):  # every element once: one that cannot be decoded declines
+            pairs += _pairs(item) if type(item) is dict or type(item) is list else 0
+    except msgspec.MsgspecError:
+        return DECLINED
+    if pairs != members:
+        return DECLINED  # a key given twice: the exact decoder says which
+    doc[key] = LazyItems(raws)
     return doc
 
 

@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from planner_svc.errors import LimitExceeded, MapError, Problem
-from planner_svc.model.leandecode import DECLINED, decode_json, decode_yaml
+from planner_svc.model.leandecode import DECLINED, decode_collection, decode_json, decode_yaml
 from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits, json_scan
 from planner_svc.model.spec import MAP_FORMAT, Edge, Lane, MapSpec, Switch, Vertex
 from planner_svc.names import bad_label
@@ -278,7 +278,9 @@ def _has_surrogate(text: str) -> bool:
     return False
 
 
-def decode_document(data: bytes, suffix: str, source: str, limits: MapLimits = DEFAULT_LIMITS) -> Any:
+def decode_document(
+    data: bytes, suffix: str, source: str, limits: MapLimits = DEFAULT_LIMITS, *, lazy: str | None = None
+) -> Any:
     """Decode JSON or YAML bytes (``suffix`` ``.yaml``/``.yml`` means YAML) into plain Python objects.
 
     Syntax errors (with line and column), ``NaN``/``Infinity`` in JSON, text that is not UTF-8,
@@ -295,6 +297,10 @@ def decode_document(data: bytes, suffix: str, source: str, limits: MapLimits = D
     if not is_yaml:
         depth, members = json_scan(data)
         limits.check("max_json_depth", depth, source)
+        if lazy is not None and b"\\u" not in data:  # (a surrogate check needs the whole document)
+            doc = decode_collection(data, members, lazy)
+            if doc is not DECLINED:
+                return doc
         doc = decode_json(data, members)  # the lean decoder; the exact one below if it declines
         if doc is not DECLINED:
             if b"\\u" in data:

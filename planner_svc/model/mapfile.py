@@ -14,6 +14,7 @@ from typing import Any
 from planner_svc.errors import InvalidRequest, MapError, Problem
 from planner_svc.model.ctp import parse_ctp
 from planner_svc.model.importopts import ImportOptions, parse_sidecar, sidecar_path
+from planner_svc.model.leandecode import LazyItems
 from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapcheck import (
     Arc,
@@ -41,7 +42,7 @@ def detect_neighbour(doc: Any) -> str | None:
     if doc.get("type") == "FeatureCollection":
         feats = doc.get("features")
         rmf_site = "site_name" in doc or "preferred_crs" in doc
-        if isinstance(feats, list):
+        if isinstance(feats, list | LazyItems):
             rmf_site = rmf_site or any(
                 isinstance(f, dict) and str(f.get("feature_type", "")).startswith("rmf_") for f in feats
             )
@@ -118,7 +119,11 @@ def load_spec(
     if fmt == "ctp":
         return parse_ctp(data.decode("utf-8", errors="replace"), source=source, limits=limits)
     if fmt in ("geojson", "rmf"):
-        doc = decode_document(data, ".json" if fmt == "geojson" else ".yaml", source, limits)
+        if fmt == "geojson":  # features read one at a time, never the whole document (nav2.py)
+            doc = decode_document(data, ".json", source, limits, lazy="features")
+        else:
+            doc = decode_document(data, ".yaml", source, limits)
+        del data
         hint = detect_neighbour(doc)
         if hint is not None:
             raise MapError([Problem("$", hint)], source)

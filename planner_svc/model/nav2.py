@@ -42,11 +42,14 @@ every problem of the file at once, at its path (``$.features[12].properties.star
 from __future__ import annotations
 
 import math
+import sys
+from array import array
 from pathlib import Path
 from typing import Any
 
 from planner_svc.errors import MapError, Problem
 from planner_svc.model.importopts import ImportOptions
+from planner_svc.model.leandecode import LazyItems
 from planner_svc.model.limits import DEFAULT_LIMITS, MapLimits
 from planner_svc.model.mapcheck import (
     Arc,
@@ -119,6 +122,11 @@ def parse_geojson(
 
     Raises :class:`MapError` listing every problem, with paths into the GeoJSON document;
     appends to ``warnings`` what Nav2 accepts but planner-svc changes or notes.
+
+    ``doc["features"]`` may be a :class:`~.leandecode.LazyItems` (what :func:`loads` and
+    :func:`~.mapfile.load_spec` decode): the features are read in three passes, one at a time,
+    and nothing is kept of a feature but what the map needs, so the decoded document is never
+    held whole (issue 15 item 6); the lazy features are released after the last pass.
     """
     opts = options or ImportOptions()
     warn: list[Problem] = warnings if warnings is not None else []
@@ -126,11 +134,14 @@ def parse_geojson(
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
         raise MapError([Problem("$", "a Nav2 route graph must be a GeoJSON FeatureCollection")], source)
     features = doc.get("features")
-    if not isinstance(features, list):
+    if not isinstance(features, list | LazyItems):
         raise MapError(
             [Problem("$.features", f"expected an array of features, got {kind(features)}")], source
         )
 
+    # The features are read in three passes, one feature at a time (the loader's features are
+    # decoded again for each pass: the decoded document is never held whole): count, nodes,
+    # then edges (which need every node).  Paths are made for a problem, an origin or an arc.
     points = sum(
         1
         for f in features
@@ -139,29 +150,29 @@ def parse_geojson(
     check_counts(points, len(features) - points, source, limits)  # before anything is built
     transforms = opts.frame_table()
     vertices: list[dict[str, Any]] = []
-    vorigins: dict[str, str] = {}
+    vertex_feature = array("q")  # the feature of each vertex (for remapping a problem's path)
     position: dict[str, tuple[float, float]] = {}
     frame_of: dict[str, str] = {}
-    first_node: dict[str, str] = {}
-    edge_features: list[tuple[str, dict[str, Any]]] = []
+    first_node: dict[str, int] = {}
+    edge_index = array("q")  # the features that are edges, in file order
     for i, f in enumerate(features):
-        path = f"$.features[{i}]"
         if not isinstance(f, dict):
-            problems.append(Problem(path, f"expected a feature object, got {kind(f)}"))
+            problems.append(Problem(f"$.features[{i}]", f"expected a feature object, got {kind(f)}"))
             continue
         geometry, props = f.get("geometry"), f.get("properties")
         if not isinstance(geometry, dict) or not isinstance(geometry.get("type"), str):
-            problems.append(Problem(f"{path}.geometry", "a feature needs a geometry with a type"))
+            problems.append(Problem(f"$.features[{i}].geometry", "a feature needs a geometry with a type"))
             continue
         gtype = geometry["type"]
         if gtype != "Point" and gtype not in _EDGE_TYPES:
             continue  # not part of the graph (Nav2 ignores these too)
         if not isinstance(props, dict):
-            problems.append(Problem(f"{path}.properties", f"a {gtype} feature needs properties"))
+            problems.append(Problem(f"$.features[{i}].properties", f"a {gtype} feature needs properties"))
             continue
         if gtype in _EDGE_TYPES:
-            edge_features.append((path, props))
+            edge_index.append(i)
             continue
+        path = f"$.features[{i}]"
         raw_id = props.get("id")
         vid = _node_id(raw_id)
         if vid is None or (isinstance(raw_id, int) and raw_id < 0):
@@ -177,12 +188,13 @@ def parse_geojson(
             problems.append(
                 Problem(
                     f"{path}.properties.id",
-                    f"duplicate node id {vid} (first at {first_node[vid]}): Nav2 would route every edge"
-                    " to the last one and strand the first",
+                    f"duplicate node id {vid} (first at $.features[{first_node[vid]}]): Nav2 would route"
+                    " every edge to the last one and strand the first",
                 )
             )
             continue
-        first_node[vid] = path
+        vid = sys.intern(vid)  # one string per node id, shared by the edges that name it
+        first_node[vid] = i
         pos = _position(geometry.get("coordinates"))
         if pos is None:
             problems.append(
@@ -210,18 +222,27 @@ def parse_geojson(
             vertex["name"] = props["name"]
         if level is not None:
             vertex["level"] = level
-        vorigins[f"$.vertices[{len(vertices)}]"] = path
+        vertex_feature.append(i)
         vertices.append(vertex)
     if not first_node and not problems:
         problems.append(Problem("$.features", "the graph has no nodes (Point features): Nav2 refuses it"))
-    if not edge_features and not problems:
+    if not edge_index and not problems:
         problems.append(
             Problem("$.features", "the graph has no edges (LineString features): Nav2 refuses it")
         )
 
     arcs: list[Arc] = []
-    first_edge: dict[str, str] = {}
-    for path, props in edge_features:
+    first_edge: dict[str, int] = {}
+    edges_left = iter(edge_index)
+    next_edge = next(edges_left, -1)
+    for i, f in enumerate(features):
+        if i != next_edge:
+            if next_edge < 0:
+                break
+            continue
+        next_edge = next(edges_left, -1)
+        props = f["properties"]
+        path = f"$.features[{i}]"
         raw_id = props.get("id")
         eid = _node_id(raw_id)
         bad = False
@@ -234,12 +255,12 @@ def parse_geojson(
             warn.append(
                 Problem(
                     f"{path}.properties.id",
-                    f"edge id {eid} used again (first at {first_edge[eid]}): Nav2 loads both, and"
-                    f" blocking {eid} there blocks both",
+                    f"edge id {eid} used again (first at $.features[{first_edge[eid]}]): Nav2 loads"
+                    f" both, and blocking {eid} there blocks both",
                 )
             )
         else:
-            first_edge[eid] = path
+            first_edge[eid] = i
         label = f"edge {eid}" if eid is not None else "edge"
         ends: list[str] = []
         for key in ("startid", "endid"):
@@ -251,7 +272,7 @@ def parse_geojson(
             elif nid not in position:
                 bad = True  # the node itself is malformed, and reported
             else:
-                ends.append(nid)
+                ends.append(sys.intern(nid))  # the node's own string
         metadata = props.get("metadata", {})
         if not isinstance(metadata, dict):
             problems.append(Problem(f"{path}.properties.metadata", f"{label}: metadata must be an object"))
@@ -355,7 +376,11 @@ def parse_geojson(
         door = (door_id or eid) if is_door else None
         arcs.append(Arc(ends[0], ends[1], weight, path, p_open, eid, door_id, (eid,), door))
 
+    if isinstance(features, LazyItems):
+        features.release()  # the loader's: its raw features and the file's bytes are not needed now
+    del features, position, frame_of, first_node, first_edge
     pairs = pair_arcs(arcs)
+    del arcs
     unpaired: dict[tuple[str, str], Arc] = {}
     for arc, mate in pairs:
         if mate is None and arc.p_open is not None:
@@ -372,15 +397,16 @@ def parse_geojson(
             else:
                 unpaired.setdefault((arc.source, arc.target), arc)
     edges, switches, origins = connections_document(pairs, warn, problems)
+    del pairs, unpaired
     if problems:
         raise MapError(problems, source)
-    origins.update(vorigins)
     raw: dict[str, Any] = {"vertices": vertices, "edges": edges, "switches": switches}
     if isinstance(doc.get("name"), str):
         raw["name"] = doc["name"]
     try:
         return validate(raw, source, limits)
     except MapError as exc:
+        origins.update({f"$.vertices[{k}]": f"$.features[{i}]" for k, i in enumerate(vertex_feature)})
         raise remap_problems(exc, origins, source) from None
 
 
@@ -394,7 +420,8 @@ def loads(
     """Decode GeoJSON bytes and convert them (see :func:`parse_geojson`)."""
     if isinstance(data, str):
         data = data.encode()
-    doc = decode_document(data, ".json", source, limits)
+    doc = decode_document(data, ".json", source, limits, lazy="features")
+    del data
     return parse_geojson(doc, source, options=options, warnings=warnings, limits=limits)
 
 
