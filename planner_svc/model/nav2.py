@@ -232,7 +232,7 @@ def parse_geojson(
         )
 
     arcs: list[Arc] = []
-    first_edge: dict[str, int] = {}
+    first_edge: dict[str, str] = {}  # (the path string is the arc's too)
     edges_left = iter(edge_index)
     next_edge = next(edges_left, -1)
     for i, f in enumerate(features):
@@ -255,12 +255,12 @@ def parse_geojson(
             warn.append(
                 Problem(
                     f"{path}.properties.id",
-                    f"edge id {eid} used again (first at $.features[{first_edge[eid]}]): Nav2 loads"
-                    f" both, and blocking {eid} there blocks both",
+                    f"edge id {eid} used again (first at {first_edge[eid]}): Nav2 loads both, and"
+                    f" blocking {eid} there blocks both",
                 )
             )
         else:
-            first_edge[eid] = i
+            first_edge[eid] = path
         label = f"edge {eid}" if eid is not None else "edge"
         ends: list[str] = []
         for key in ("startid", "endid"):
