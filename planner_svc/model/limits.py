@@ -18,9 +18,10 @@ the README's table of limits).  The checks are ordered so that the cheap one com
   document is decoded, before the importers build their elements;
 - ``max_payload_bytes``: a request an agent sends (assign, next, report).
 
-The defaults fit a 24 GB machine: a map at the vertex bound takes about 2 GB to load as JSON
-and about 13 GB as a Nav2 GeoJSON graph; an Open-RMF YAML 6.1 GB and a planner-svc YAML
-1.7 GB since their lean decoding (the README's figures for big maps).
+The defaults fit a 24 GB machine: a map at the vertex bound takes about 2 GB to load as JSON,
+3.5 GB as a Nav2 GeoJSON graph since its features are read one at a time (13 GB by the 1e5
+figure before; 3,464 MB measured), an Open-RMF YAML 6.1 GB and a planner-svc YAML 1.7 GB since
+their lean decoding (the README's figures for big maps).
 Pure: no I/O, no state.
 """
 
