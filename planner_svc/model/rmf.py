@@ -328,6 +328,7 @@ def parse_nav_graph(
     pairs = pair_arcs(arcs)
     # (a door on several lane pairs is one switch with several lanes: connections_document)
     edges, switches, corigins = connections_document(pairs, problems=problems)
+    del pending, arcs, pairs  # (else held while validate builds the map: 1 KB a vertex)
     if not vertices and not problems:
         problems.append(Problem("$.levels", "the nav graph has no vertices"))
     if problems:
