@@ -63,13 +63,16 @@ def plan_report(
     progress: Callable[[Callable[[], int]], None] | None = None,
     *,
     quick: bool = True,
+    max_search_bytes: int = 0,
 ) -> dict[str, Any]:
     """Plan and return the report printed by ``plan`` (the ``--json`` object).
 
     ``seconds`` is the planning time alone: kernels are compiled (:mod:`planner_svc._jit`)
     before the clock starts.  ``progress``, if given, receives a probe of the work done so far
     (expansions) that may be read from another thread while the planner runs.  ``quick``: try
-    the Python twin first (:data:`QUICK_EXPANSIONS`); ``seconds`` then counts both attempts."""
+    the Python twin first (:data:`QUICK_EXPANSIONS`); ``seconds`` then counts both attempts.
+    ``max_search_bytes``: the bound on one decision's search tree (``plan --max-search-bytes``;
+    0: none)."""
     from planner_svc.planning.base import Task
 
     task = Task.by_ids(graph, start, goal)
@@ -80,7 +83,7 @@ def plan_report(
         from planner_svc import _jit
         from planner_svc.planning.registry import planner_from_spec
 
-        p = planner_from_spec(planner, seed=seed, objective=objective)
+        p = planner_from_spec(planner, seed=seed, objective=objective, max_search_bytes=max_search_bytes)
         _jit.ensure_compiled(_jit.groups_for(planner), planner=planner)
         t0 = time.perf_counter()
         outcome = p.plan(task, budget) if progress is None else _plan_observed(p, task, budget, progress)
@@ -193,6 +196,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     parse_spec(args.planner)  # a bad spec is refused before the map is read
     from planner_svc.planning.registry import planner_from_spec
 
+    if args.max_search_bytes < 0:
+        from planner_svc.errors import InvalidRequest
+
+        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {args.max_search_bytes}")
     # and before compiling; an option worth more work than --max-budget is limit_exceeded
     planner_from_spec(args.planner, seed=args.seed, objective=args.objective, max_work=args.max_budget)
     graph = _load(args.map, args.format, args)
@@ -236,6 +243,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
                 args.objective,
                 progress=meter.watch if meter.enabled else None,
                 quick=False,
+                max_search_bytes=args.max_search_bytes,
             )
         report["seconds"] = round(report["seconds"] + spent, 6)
     if args.json:
@@ -332,6 +340,15 @@ def plan_parser() -> Parser:
         help="the most work units a planner option may ask for (rollouts, samples, plan_samples,"
         " announce, exact_budget; enumerate_up_to=k counts 2^k): a larger one is refused"
         " (limit_exceeded, exit 2), as serve --max-budget refuses it",
+    )
+    p.add_argument(
+        "--max-search-bytes",
+        type=int,
+        default=EngineConfig().max_search_bytes,
+        metavar="BYTES",
+        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold; a full"
+        " tree goes on searching without storing new nodes (no request is refused for it);"
+        f" 0: no bound (default {EngineConfig().max_search_bytes:,}: 1 GiB)",
     )
     p.add_argument(
         "--max-nodes", type=positive_int, default=40, metavar="N", help="decision nodes of the plan to print"

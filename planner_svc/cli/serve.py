@@ -266,6 +266,15 @@ def serve_parser() -> argparse.ArgumentParser:
         " samples, ...); more is refused (limit_exceeded)",
     )
     ap.add_argument(
+        "--max-search-bytes",
+        type=int,
+        default=EngineConfig().max_search_bytes,
+        metavar="BYTES",
+        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold; a full"
+        " tree goes on searching without storing new nodes (no request is refused for it);"
+        f" 0: no bound (default {EngineConfig().max_search_bytes:,}: 1 GiB)",
+    )
+    ap.add_argument(
         "--objective",
         choices=("safe", "A"),
         default="safe",
@@ -459,6 +468,8 @@ def _serve(argv: list[str]) -> int:
         h.setFormatter(EscapingFormatter("%(levelname)s %(message)s"))
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
+    if args.max_search_bytes < 0:
+        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {args.max_search_bytes}")
     serving_process()  # (bus/workers.py: the GIL's switch interval)
     limits = _limits(args)
     maps = load_maps(args.map, not args.no_examples, args)
@@ -470,6 +481,7 @@ def _serve(argv: list[str]) -> int:
             args.max_budget,
             conflict_policy=args.conflict_policy,
             objective=args.objective,
+            max_search_bytes=args.max_search_bytes,
         )
     )
     signer = None if args.sign_key is None else ReplySigner.from_file(args.sign_key)

@@ -186,6 +186,7 @@ def check_config(c: EngineConfig) -> None:
         ("agent_idle_ns", c.agent_idle_ns, 0),
         ("max_status_agents", c.max_status_agents, 1),
         ("max_agents", c.max_agents, 1),
+        ("max_search_bytes", c.max_search_bytes, 0),
     ):
         if value < low:
             raise InvalidRequest(f"engine configuration: {name} must be at least {low}, not {value}")

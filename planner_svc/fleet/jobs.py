@@ -17,7 +17,7 @@ from planner_svc.errors import InternalError, PlannerError
 from planner_svc.messages import PlanSummary
 from planner_svc.model.knowledge import Config
 from planner_svc.planning.base import BudgetExceeded, CancelFlag, Decision, Plan, Task, decide_with
-from planner_svc.planning.registry import planner_from_spec
+from planner_svc.planning.registry import MAX_SEARCH_BYTES, planner_from_spec
 
 JobKind = Literal["plan", "decide"]
 """``plan``: plan a task; ``decide``: ask a plan's policy for one decision."""
@@ -71,6 +71,10 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
       that have them; recordings made before the field existed replay without them.
     - ``work_limits``: requests over ``max_budget`` are ``limit_exceeded`` (see there);
       recordings made before the field existed replay with ``False``.
+    - ``max_search_bytes``: the bytes one decision's search tree (``ucto``, ``auto``'s ``ucto``
+      fallback) may hold, at most (:func:`~planner_svc.planning.uct.uct_search`: a full tree
+      goes on searching without storing new nodes, so no budget is refused for it); 0: no
+      bound, as in recordings made before the field existed.
     """
 
     default_planner: str = "exact"
@@ -87,13 +91,16 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     semantics: Literal[1, 2] = 2
     action_poses: bool = True
     work_limits: bool = True
+    max_search_bytes: int = MAX_SEARCH_BYTES
 
 
 @dataclass(frozen=True, slots=True)
 class PlanJob:
     """A job: ``kind`` ``plan`` plans ``task`` with the planner spec ``planner`` (seeded with
     ``seed``) within ``budget``; ``kind`` ``decide`` asks ``plan``'s policy for the decision at
-    ``config``.  ``knowledge_version`` is the shared knowledge's version when it was made."""
+    ``config``.  ``knowledge_version`` is the shared knowledge's version when it was made.
+    ``search_bytes``: the planner's bound on one decision's search tree (the engine's
+    ``max_search_bytes``; a decide job's policy has its plan's)."""
 
     job: int
     agent: str
@@ -108,6 +115,7 @@ class PlanJob:
     plan: Plan | None = None
     config: Config | None = None
     objective: Objective = "safe"
+    search_bytes: int = 0
 
     @property
     def needs_exclusive(self) -> bool:
@@ -129,7 +137,9 @@ class PlanJob:
                 if self.plan is None or self.config is None:
                     raise InternalError("a decide job needs a plan and a configuration")
                 return decide_with(self.plan.policy, self.config, stop)
-            planner = planner_from_spec(self.planner, seed=self.seed, objective=self.objective)
+            planner = planner_from_spec(
+                self.planner, seed=self.seed, objective=self.objective, max_search_bytes=self.search_bytes
+            )
             return planner.plan(self.task, self.budget, stop=stop)
         except PlannerError as exc:
             return exc

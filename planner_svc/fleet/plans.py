@@ -97,6 +97,7 @@ class Plans:
             reason=reason,
             knowledge_version=m.knowledge.version,
             objective=task.objective,
+            search_bytes=ctx.config.max_search_bytes,
         )
         ctx.announce(task, job)
 

@@ -26,7 +26,7 @@ from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
 from planner_svc.planning.optimistic import OptimisticPlanner
 from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int, work_cap
-from planner_svc.planning.uct import UCTPlanner
+from planner_svc.planning.uct import UCTPlanner, check_search_bytes
 
 FALLBACKS = ("ucto", "oro", "hop", "optimistic")
 FALLBACK_ROLLOUTS = 1000
@@ -50,10 +50,12 @@ class AutoPlanner:
         condition: str = "none",
         objective: str = "safe",
         exact: Planner | None = None,
+        max_search_bytes: int = 0,
     ) -> None:
         """``exact``: the exact planner to try first (the registry passes
         ``get_planner("exact", objective=objective)``); ``None`` builds that one here, without
-        the registry (which imports this module)."""
+        the registry (which imports this module).  ``max_search_bytes``: the bound on the
+        ``ucto`` fallback's search tree (:class:`~planner_svc.planning.uct.UCTPlanner`; 0: none)."""
         if fallback not in FALLBACKS:
             raise InvalidRequest(f"fallback must be one of {list(FALLBACKS)}, got {fallback!r}")
         self.seed = seed
@@ -62,6 +64,7 @@ class AutoPlanner:
         self.rollouts = check_positive_int("rollouts", rollouts)
         self.condition = check_condition(condition)
         self.objective = check_objective(objective)
+        self.max_search_bytes = check_search_bytes(max_search_bytes)
         if exact is None:  # (what the registry's "exact" is for the objectives checked above)
             exact = ExactPlanner(self.objective)
         self.exact = exact
@@ -69,7 +72,13 @@ class AutoPlanner:
     def _fallback(self) -> Planner:
         obj = self.objective
         if self.fallback == "ucto":
-            return UCTPlanner(self.seed, self.rollouts, condition=self.condition, objective=obj)
+            return UCTPlanner(
+                self.seed,
+                self.rollouts,
+                condition=self.condition,
+                objective=obj,
+                max_search_bytes=self.max_search_bytes,
+            )
         if self.fallback == "oro":
             return RolloutPlanner(self.seed, self.rollouts, self.condition, objective=obj)
         if self.fallback == "hop":

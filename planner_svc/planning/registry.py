@@ -52,6 +52,12 @@ not clamped, when it is worth more than the configured maximum work (``max_work`
 ``EngineConfig.max_budget``, ``serve --max-budget``, ``plan --max-budget``): the error is
 :class:`~planner_svc.errors.LimitExceeded` naming ``max_budget`` and both values
 (:func:`check_work_options`, :data:`WORK_OPTIONS`).
+
+Memory: a planner that builds a search tree per decision (``ucto``, ``auto``'s ``ucto``
+fallback) gets the service's bound on its bytes (``max_search_bytes``:
+``EngineConfig.max_search_bytes``, ``serve --max-search-bytes``, ``plan --max-search-bytes``)
+from :func:`planner_from_spec`; a full tree goes on searching without storing new nodes
+(:func:`planner_svc.planning.uct.uct_search`), so no budget is refused for its memory.
 """
 
 from __future__ import annotations
@@ -112,6 +118,7 @@ def _auto(
     rollouts: int = 1000,  # auto.FALLBACK_ROLLOUTS (measured; auto.py)
     condition: str = "none",
     objective: str = "safe",
+    max_search_bytes: int = 0,
 ) -> Planner:
     from planner_svc.planning.auto import AutoPlanner
 
@@ -123,6 +130,7 @@ def _auto(
         condition,
         objective,
         get_planner("exact", objective=objective),
+        max_search_bytes,
     )
 
 
@@ -238,19 +246,38 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name.strip(), options
 
 
+SEARCH_TREES = ("ucto", "auto")
+"""The planners whose decisions build a search tree, bounded by ``max_search_bytes``."""
+
+MAX_SEARCH_BYTES = 1024**3
+"""The default bound on one decision's search tree (``EngineConfig.max_search_bytes``, ``serve
+--max-search-bytes``, ``plan --max-search-bytes``): 1 GiB."""
+
+
 def planner_from_spec(
-    spec: str, *, seed: int = 0, objective: str | None = None, max_work: int | None = None
+    spec: str,
+    *,
+    seed: int = 0,
+    objective: str | None = None,
+    max_work: int | None = None,
+    max_search_bytes: int = 0,
 ) -> Planner:
     """The planner of ``spec`` (:func:`parse_spec`); an ``objective`` written in the spec wins
     over the task's ``objective``.  ``max_work``: refuse an option worth more work units
-    (:func:`check_work_options`; ``None``: no check, the job's budget still clamps)."""
+    (:func:`check_work_options`; ``None``: no check, the job's budget still clamps).
+    ``max_search_bytes``: the bound on one decision's search tree, for the planners that build
+    one (``ucto``, ``auto``; :data:`SEARCH_TREES`; 0: none): the service's bound, which a spec
+    cannot name (``invalid_request``, as ``seed``)."""
     name, options = parse_spec(spec)
     if max_work is not None:
         check_work_options(name, options, max_work)
-    if "seed" in options:  # the task's seed, given by whoever runs the job: not an option
-        raise InvalidRequest(
-            f"bad options for planner {name!r}: 'seed' is not a planner option (the task's seed is used)"
-        )
+    for key, whose in (("seed", "the task's seed"), ("max_search_bytes", "the service's bound")):
+        if key in options:  # given by whoever runs the job: not an option
+            raise InvalidRequest(
+                f"bad options for planner {name!r}: {key!r} is not a planner option ({whose} is used)"
+            )
     if "objective" in options:  # the spec names its own: the task's does not apply
         objective = options.pop("objective")
+    if name in SEARCH_TREES:
+        options["max_search_bytes"] = max_search_bytes
     return get_planner(name, seed=seed, objective=objective, **options)

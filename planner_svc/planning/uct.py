@@ -47,6 +47,12 @@ With ``condition="solvable"`` only worlds where the goal is reachable are drawn 
 the CTP literature's scoring); the default draws from the prior (objective A).  As the number of
 rollouts grows the choice converges to the optimal one; no finite-rollout guarantee is claimed.
 
+Memory: the tree's arrays grow with the nodes it stores, one per iteration at most.  With
+``max_search_bytes`` (the service's bound, ``EngineConfig.max_search_bytes``) a tree that has
+filled the bound stops growing: later iterations still descend, sample and back up, but a
+configuration seen for the first time is evaluated by its rollout without being stored (the
+usual memory-bounded UCT).  A bound the tree never reaches changes nothing, bit for bit.
+
 Objective ``safe`` (the default) on a map where an agent can strand itself (not trap-free): an
 iteration that ends without the goal in a world where the goal is reachable from the search's
 root is a failure and costs :func:`~planner_svc.planning.rollout.failure_penalty` on top of its
@@ -85,6 +91,12 @@ from planner_svc.planning.rollout import (
     rng_for,
     work_cap,
 )
+
+NODE_BYTES = 10 * 8 - 2 * 7 + 3 * 8
+"""The bytes of one node slot of :func:`uct_search`: 10 node arrays (8 of 8 bytes, 2 of 1) and
+its outcome-child entry (3 arrays of 8)."""
+ACTION_BYTES = 9 * 8 + 1
+"""The bytes of one action slot of :func:`uct_search`: 9 arrays of 8 bytes and one of 1."""
 
 
 @K._jit
@@ -135,6 +147,7 @@ def uct_search(
     penalty: float,
     safe: bool,
     stop: Any,
+    max_bytes: int,
 ) -> tuple[Any, ...]:
     """Run ``len(worlds)`` UCT iterations from ``(root_pos, root_status)`` (observing there first).
 
@@ -158,12 +171,27 @@ def uct_search(
     action; ``node_v`` is the node's value estimate (exact at terminals, up to the
     world-dependent miss of a bad one); ``root_head`` starts the linked list (through
     ``child_next``) of the root's outcome children.  ``stop[0]`` (a cancel flag) is polled
-    before every iteration; once set, the search returns what it has (the caller discards it)."""
+    before every iteration; once set, the search returns what it has (the caller discards it).
+
+    Memory: node and action arrays grow by doubling with the tree built (:data:`NODE_BYTES` per
+    node, :data:`ACTION_BYTES` per action slot).  ``max_bytes > 0`` bounds their capacity, a
+    grow's old array included, to ``max_bytes``; once a new node or its actions would not fit,
+    the tree is *full*: the iterations go on, and a configuration seen for the first time is
+    evaluated (a rollout, or its exact terminal value) without being stored.  The root and its
+    actions are always stored.  The last value returned, ``peak``, is the most bytes the arrays
+    held at once.  Values depend only on the nodes stored: with a bound never reached the search
+    is the unbounded one, bit for bit."""
     iters = worlds.shape[0]
-    cap_nodes = iters + 2
-    # action slots grow on demand (a node has at most n + 1 actions, most far fewer): memory
-    # follows the tree actually built, not iterations x keys
-    cap_acts = min(cap_nodes, 1024) * (n + 1) + 1
+    need_nodes = iters + 2  # (an iteration stores at most one node)
+    # both kinds of slots grow on demand (a node has at most n + 1 actions, most far fewer):
+    # memory follows the tree actually built, not iterations x keys
+    cap_nodes = min(need_nodes, 1024)
+    cap_acts = cap_nodes * (n + 1) + 1
+    if max_bytes > 0 and NODE_BYTES * cap_nodes + ACTION_BYTES * cap_acts > max_bytes:
+        cap_nodes = 2  # the least that holds the root and its actions; growth fills the bound
+        cap_acts = n + 2
+    peak = NODE_BYTES * cap_nodes + ACTION_BYTES * cap_acts
+    full = False
     node_act0 = np.empty(cap_nodes, dtype=np.int64)
     node_nact = np.empty(cap_nodes, dtype=np.int64)
     node_visits = np.empty(cap_nodes, dtype=np.int64)
@@ -227,24 +255,73 @@ def uct_search(
             while c >= 0 and child_code[c] != code:
                 c = child_next[c]
             if c < 0:  # a configuration seen for the first time: create it, then roll out
-                if n_acts + n + 1 > cap_acts:
-                    cap_acts = max(2 * cap_acts, n_acts + n + 1)
-                    act_target = _grow_i8(act_target, cap_acts)
-                    act_cost = _grow_f8(act_cost, cap_acts)
-                    act_n = _grow_i8(act_n, cap_acts)
-                    act_sum = _grow_f8(act_sum, cap_acts)
-                    act_sq = _grow_f8(act_sq, cap_acts)
-                    act_q = _grow_f8(act_q, cap_acts)
-                    act_msum = _grow_f8(act_msum, cap_acts)
-                    act_qm = _grow_f8(act_qm, cap_acts)
-                    act_head = _grow_i8(act_head, cap_acts)
-                    act_commit = _grow_b(act_commit, cap_acts)
-                node = n_nodes
-                n_nodes += 1
                 m, tv = K.actions_at(
                     n, goal, u, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw, status, prune,
                     targets, costs, ho, hp,
                 )  # fmt: skip
+                bad = m < 0 and ho[u] == math.inf
+                if not full and n_nodes == cap_nodes:
+                    want = min(2 * cap_nodes, need_nodes)
+                    grown = NODE_BYTES * want + ACTION_BYTES * cap_acts + 8 * cap_nodes
+                    if max_bytes > 0 and grown > max_bytes:  # the most that fits, if any more
+                        room = max_bytes - ACTION_BYTES * cap_acts - 8 * cap_nodes
+                        want = max(cap_nodes, room // NODE_BYTES)
+                        grown = NODE_BYTES * want + ACTION_BYTES * cap_acts + 8 * cap_nodes
+                    if want > cap_nodes:
+                        peak = max(peak, grown)
+                        node_act0 = _grow_i8(node_act0, want)
+                        node_nact = _grow_i8(node_nact, want)
+                        node_visits = _grow_i8(node_visits, want)
+                        node_sum = _grow_f8(node_sum, want)
+                        node_reach = _grow_i8(node_reach, want)
+                        node_term = _grow_b(node_term, want)
+                        node_tval = _grow_f8(node_tval, want)
+                        node_tm = _grow_f8(node_tm, want)
+                        node_msum = _grow_f8(node_msum, want)
+                        node_bad = _grow_b(node_bad, want)
+                        child_code = _grow_i8(child_code, want)
+                        child_node = _grow_i8(child_node, want)
+                        child_next = _grow_i8(child_next, want)
+                        cap_nodes = want
+                    else:
+                        full = True
+                if not full and n_acts + n + 1 > cap_acts:
+                    want = max(2 * cap_acts, n_acts + n + 1)
+                    grown = NODE_BYTES * cap_nodes + ACTION_BYTES * want + 8 * cap_acts
+                    if max_bytes > 0 and grown > max_bytes:
+                        room = max_bytes - NODE_BYTES * cap_nodes - 8 * cap_acts
+                        want = max(cap_acts, room // ACTION_BYTES)
+                        grown = NODE_BYTES * cap_nodes + ACTION_BYTES * want + 8 * cap_acts
+                    if want > cap_acts:
+                        peak = max(peak, grown)
+                        act_target = _grow_i8(act_target, want)
+                        act_cost = _grow_f8(act_cost, want)
+                        act_n = _grow_i8(act_n, want)
+                        act_sum = _grow_f8(act_sum, want)
+                        act_sq = _grow_f8(act_sq, want)
+                        act_q = _grow_f8(act_q, want)
+                        act_msum = _grow_f8(act_msum, want)
+                        act_qm = _grow_f8(act_qm, want)
+                        act_head = _grow_i8(act_head, want)
+                        act_commit = _grow_b(act_commit, want)
+                        cap_acts = want
+                if not full and n_acts + max(m, 0) > cap_acts:
+                    full = True
+                if full:  # not stored: evaluated as a new leaf would be
+                    if m < 0:
+                        tail = tv
+                        if bad and can_reach:
+                            miss = 1.0
+                    else:
+                        tail, ok = K.optimistic_episode(
+                            n, goal, u, fptr, fto, fw, fsw, rptr, rfrom, rw, rsw, iptr, isw,
+                            status, world, ho, hp, bias, safe,
+                        )  # fmt: skip
+                        if can_reach and not ok:
+                            miss = 1.0
+                    break
+                node = n_nodes
+                n_nodes += 1
                 node_visits[node] = 0
                 node_sum[node] = 0.0
                 node_reach[node] = 1
@@ -252,7 +329,7 @@ def uct_search(
                 node_nact[node] = max(m, 0)
                 node_term[node] = m < 0
                 node_tval[node] = tv
-                node_bad[node] = m < 0 and ho[u] == math.inf
+                node_bad[node] = bad
                 # order the actions by their optimistic lower bound (stable): the optimistic
                 # policy's own action comes first, so a barely visited node follows it
                 for j in range(max(m, 0)):
@@ -378,8 +455,12 @@ def uct_search(
                     accm += node_reach[j] * node_tm[j]
                     tot += node_reach[j]
                     c = child_next[c]
-                act_q[a2] = act_cost[a2] + acc / tot
-                act_qm[a2] = accm / tot
+                if tot > 0:
+                    act_q[a2] = act_cost[a2] + acc / tot
+                    act_qm[a2] = accm / tot
+                else:  # (a full tree stored none of its outcomes: the mean of its returns)
+                    act_q[a2] = act_sum[a2] / act_n[a2]
+                    act_qm[a2] = act_msum[a2] / act_n[a2]
             if d > 0:
                 node = path_node[d]
                 node_visits[node] += 1
@@ -414,6 +495,7 @@ def uct_search(
         node_tm[:n_nodes],
         act_sum[:n_acts],
         act_sq[:n_acts],
+        peak,
     )
 
 
@@ -451,9 +533,13 @@ class UCTPolicy(ActionPolicy):
         rollout_bias: float = 0.0,
         objective: str = "safe",
         guard: float = 0.0,
+        max_search_bytes: int = 0,
     ) -> None:
         super().__init__(arrays, seed, condition, objective)
         self.guard = guard
+        self.max_search_bytes = max_search_bytes
+        self.tree_bytes = 0
+        """The most bytes one search's tree arrays held at once, over this policy's searches."""
         self.penalty = failure_penalty(arrays.graph) if self.safe else 0.0
         self.rollouts = rollouts
         self.c_explore = c_explore
@@ -479,8 +565,10 @@ class UCTPolicy(ActionPolicy):
             a.n, a.goal, a.fptr, a.fto, a.fw, a.fsw, a.rptr, a.rfrom, a.rw, a.rsw, a.iptr, a.isw,
             pos, status, worlds.rows, self.c_explore, self.prune, self.bellman, self.widen,
             self.fmul, self.rmul, reach, self.penalty, self.safe, stop_array(stop),
+            self.max_search_bytes,
         )  # fmt: skip
         check_stop(stop, self.name)
+        self.tree_bytes = max(self.tree_bytes, int(out[16]))
         p_reach = worlds.p_reach
         in_sample = float(reach.mean()) if len(reach) else 0.0
         penalty = self.penalty
@@ -563,6 +651,16 @@ def significantly_better(total: float, squares: float, m: int, z: float) -> bool
     return mean + z * math.sqrt(var / m) < 0.0
 
 
+def check_search_bytes(value: object) -> int:
+    """``value`` if it is an integer >= 0 (a bound in bytes on one search's tree; 0: none),
+    else :class:`~planner_svc.errors.InvalidRequest`."""
+    from planner_svc.errors import InvalidRequest
+
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InvalidRequest(f"max_search_bytes must be an integer >= 0 (0: no bound), got {value!r}")
+    return value
+
+
 BACKUPS = ("mean", "bellman")
 GUARD_FULL = 250  # rollouts per decision up to which the guard keeps its full margin (0: always)
 
@@ -575,7 +673,12 @@ class UCTPlanner:
     full up to ``guard_full`` rollouts per decision and decaying beyond (:meth:`guard_at`).
     With ``rollout_bias > 0`` the guard is off unless ``guard_biased`` is true; then the biased
     tree's choice must beat the (unbiased) optimistic policy's action in the same paired test:
-    the test's continuations are optimistic episodes whatever the tree rolls out."""
+    the test's continuations are optimistic episodes whatever the tree rolls out.
+
+    ``max_search_bytes`` (0: none) bounds each search's tree arrays (:func:`uct_search`): a
+    full tree goes on iterating without storing new nodes.  It is the service's bound
+    (``EngineConfig.max_search_bytes``), not a planner option a spec may name
+    (:func:`~planner_svc.planning.registry.planner_from_spec` refuses it there)."""
 
     name = "ucto"
 
@@ -593,10 +696,12 @@ class UCTPlanner:
         guard: float = 2.0,
         guard_full: int = GUARD_FULL,
         guard_biased: bool = False,
+        max_search_bytes: int = 0,
     ) -> None:
         from planner_svc.errors import InvalidRequest
 
         self.seed = seed
+        self.max_search_bytes = check_search_bytes(max_search_bytes)
         if not (isinstance(guard, int | float) and not isinstance(guard, bool) and 0.0 <= guard <= 10.0):
             raise InvalidRequest(f"guard must be a number in [0, 10], got {guard!r}")
         self.guard = float(guard)
@@ -645,6 +750,7 @@ class UCTPlanner:
             self.rollout_bias,
             self.objective,
             self.guard_at(r) if self.rollout_bias == 0.0 or self.guard_biased else 0.0,
+            self.max_search_bytes,
         )
 
     def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:

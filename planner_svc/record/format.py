@@ -198,6 +198,8 @@ def config_from_json(text: str, sha256: str | None, where: str) -> EngineConfig:
             config = msgspec.structs.replace(config, action_poses=False)
         if '"work_limits"' not in text:  # recorded before work options were refused (issue 15)
             config = msgspec.structs.replace(config, work_limits=False)
+        if '"max_search_bytes"' not in text:  # recorded before search trees were bounded
+            config = msgspec.structs.replace(config, max_search_bytes=0)
     except msgspec.ValidationError as exc:
         if "unknown field" in str(exc).lower():
             raise RecordingTooNew(

@@ -4,6 +4,7 @@ planned; an option at the bound plans.  Real command in a subprocess."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -33,3 +34,23 @@ def test_plan_max_budget_sets_the_bound() -> None:
     assert over.stderr.rstrip().endswith(": 101 > 100")
     at = _plan("--planner", "hop:samples=100", "--max-budget", "100")
     assert at.returncode == 0, (at.stdout, at.stderr)
+
+
+def test_plan_max_search_bytes_is_checked_and_reaches_the_planner() -> None:
+    """A negative bound and a spec naming the bound are ``invalid_request`` (exit 2); the
+    smallest bound plans ``ucto`` (its full tree goes on searching: nothing is refused for
+    memory), and differently."""
+    neg = _plan("--planner", "ucto", "--max-search-bytes", "-1")
+    assert neg.returncode == 2, (neg.stdout, neg.stderr)
+    assert neg.stderr == "error [invalid_request]: --max-search-bytes must be >= 0 (0: no bound), not -1\n"
+    spec = _plan("--planner", "ucto:max_search_bytes=0")
+    assert spec.returncode == 2, (spec.stdout, spec.stderr)
+    assert spec.stderr == (
+        "error [invalid_request]: bad options for planner 'ucto': 'max_search_bytes' is not a planner"
+        " option (the service's bound is used)\n"
+    )
+    small = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", "1", "--json")
+    free = _plan("--planner", "ucto:rollouts=500", "--json")  # (the default bound: never reached here)
+    assert small.returncode == 0 == free.returncode, (small.stderr, free.stderr)
+    # a tree of its root alone (the least it keeps) estimates the plan otherwise: the bound got there
+    assert json.loads(small.stdout)["expected_cost"] != json.loads(free.stdout)["expected_cost"]
