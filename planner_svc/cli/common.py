@@ -97,6 +97,26 @@ def positive_int(text: str) -> int:
     return value
 
 
+def add_max_search_bytes(ap: argparse.ArgumentParser, default: int) -> None:
+    """``--max-search-bytes`` of ``plan`` and ``serve`` (``EngineConfig.max_search_bytes``,
+    ``default``); :func:`check_max_search_bytes` refuses a negative value as a typed error."""
+    ap.add_argument(
+        "--max-search-bytes",
+        type=int,
+        default=default,
+        metavar="BYTES",
+        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold; a full"
+        " tree goes on searching without storing new nodes (no request is refused for it);"
+        f" 0: no bound (default {default:,})",
+    )
+
+
+def check_max_search_bytes(value: int) -> None:
+    """Refuse a negative ``--max-search-bytes`` (``invalid_request``, exit 2)."""
+    if value < 0:
+        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {value}")
+
+
 def require(module: str, extra: str, why: str) -> None:
     """Refuse up front if an optional dependency is missing (``pip install 'planner-svc[EXTRA]'``)."""
     from importlib.util import find_spec

@@ -16,7 +16,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from planner_svc.cli.common import Parser, UsageError, positive_int
+from planner_svc.cli.common import (
+    Parser,
+    UsageError,
+    add_max_search_bytes,
+    check_max_search_bytes,
+    positive_int,
+)
 
 if TYPE_CHECKING:
     from planner_svc.model.ugraph import UGraph
@@ -196,10 +202,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     parse_spec(args.planner)  # a bad spec is refused before the map is read
     from planner_svc.planning.registry import planner_from_spec
 
-    if args.max_search_bytes < 0:
-        from planner_svc.errors import InvalidRequest
-
-        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {args.max_search_bytes}")
+    check_max_search_bytes(args.max_search_bytes)
     # and before compiling; an option worth more work than --max-budget is limit_exceeded
     planner_from_spec(args.planner, seed=args.seed, objective=args.objective, max_work=args.max_budget)
     graph = _load(args.map, args.format, args)
@@ -341,15 +344,7 @@ def plan_parser() -> Parser:
         " announce, exact_budget; enumerate_up_to=k counts 2^k): a larger one is refused"
         " (limit_exceeded, exit 2), as serve --max-budget refuses it",
     )
-    p.add_argument(
-        "--max-search-bytes",
-        type=int,
-        default=EngineConfig().max_search_bytes,
-        metavar="BYTES",
-        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold; a full"
-        " tree goes on searching without storing new nodes (no request is refused for it);"
-        f" 0: no bound (default {EngineConfig().max_search_bytes:,}: 1 GiB)",
-    )
+    add_max_search_bytes(p, EngineConfig().max_search_bytes)
     p.add_argument(
         "--max-nodes", type=positive_int, default=40, metavar="N", help="decision nodes of the plan to print"
     )

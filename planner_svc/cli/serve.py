@@ -62,7 +62,14 @@ from planner_svc.bus.service import PlannerService, ServiceLimits
 from planner_svc.bus.signing import ReplySigner, ReplyVerifier
 from planner_svc.bus.wiring import Serving, serve_until, stop_on_signals
 from planner_svc.bus.workers import default_workers, serving_process
-from planner_svc.cli.common import Parser, example_path, output_dir, run
+from planner_svc.cli.common import (
+    Parser,
+    add_max_search_bytes,
+    check_max_search_bytes,
+    example_path,
+    output_dir,
+    run,
+)
 from planner_svc.cli.maps import add_import_arguments, load_with_options
 from planner_svc.errors import InvalidRequest
 from planner_svc.fleet.engine import Engine
@@ -265,15 +272,7 @@ def serve_parser() -> argparse.ArgumentParser:
         help="the most work units a task may ask for, by its budget or a planner option (rollouts,"
         " samples, ...); more is refused (limit_exceeded)",
     )
-    ap.add_argument(
-        "--max-search-bytes",
-        type=int,
-        default=EngineConfig().max_search_bytes,
-        metavar="BYTES",
-        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold; a full"
-        " tree goes on searching without storing new nodes (no request is refused for it);"
-        f" 0: no bound (default {EngineConfig().max_search_bytes:,}: 1 GiB)",
-    )
+    add_max_search_bytes(ap, EngineConfig().max_search_bytes)
     ap.add_argument(
         "--objective",
         choices=("safe", "A"),
@@ -468,8 +467,7 @@ def _serve(argv: list[str]) -> int:
         h.setFormatter(EscapingFormatter("%(levelname)s %(message)s"))
     if args.workers < 1 or args.budget < 1 or args.max_budget < args.budget:
         raise InvalidRequest("need --workers >= 1 and 1 <= --budget <= --max-budget")
-    if args.max_search_bytes < 0:
-        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {args.max_search_bytes}")
+    check_max_search_bytes(args.max_search_bytes)
     serving_process()  # (bus/workers.py: the GIL's switch interval)
     limits = _limits(args)
     maps = load_maps(args.map, not args.no_examples, args)
