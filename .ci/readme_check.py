@@ -109,7 +109,7 @@ def mask(lines: list[str]) -> list[str]:
     return out
 
 
-def run(step: Step, env: dict[str, str], cwd: Path) -> list[str]:
+def run(step: Step, env: dict[str, str], cwd: Path, log: Path | None = None) -> list[str]:
     """Problems found (empty: the step passed)."""
     t0 = time.monotonic()
     print(f"readme-check: $ {step.command}", flush=True)
@@ -134,8 +134,14 @@ def run(step: Step, env: dict[str, str], cwd: Path) -> list[str]:
             diff = difflib.unified_diff(want, got, "README.md", "printed", lineterm="")
             problems.append("output differs from the README:\n" + "\n".join(diff))
     if problems:
-        tail = "\n".join((r.stdout + r.stderr).splitlines()[-40:])
-        problems.append(f"its output (last 40 lines):\n{tail}")
+        # stdout and stderr apart: pip's warnings on stderr must not hide pytest's summary.
+        out = "\n".join(r.stdout.splitlines()[-40:])
+        err = "\n".join(r.stderr.splitlines()[-12:])
+        problems.append(f"its stdout (last 40 lines):\n{out}\nits stderr (last 12 lines):\n{err}")
+        if log is not None:
+            whole = f"$ {step.command}\n--- stdout\n{r.stdout}\n--- stderr\n{r.stderr}"
+            log.write_text(whole, encoding="utf-8")
+            problems.append(f"its whole output: {log}")
     return [f"{step.where}: `{step.command}`: {p}" for p in problems]
 
 
@@ -163,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     for step in first:
         if args.no_tests:
             step.command = re.sub(r"\s*&&\s*python -m pytest.*$", "", step.command)
-        problems += run(step, env, ROOT)
+        problems += run(step, env, ROOT, scratch / "two-commands.log")
         if problems:
             break
     if not problems:
@@ -171,9 +177,9 @@ def main(argv: list[str] | None = None) -> int:
         work.mkdir()
         for name in ("planner_svc", "tests"):
             (work / name).symlink_to(ROOT / name)
-        for step in steps_of(readme, "A five-minute walkthrough"):
+        for i, step in enumerate(steps_of(readme, "A five-minute walkthrough"), 1):
             step.command = step.command.replace("/tmp/rec", str(scratch / "rec"))
-            problems += run(step, env, work)
+            problems += run(step, env, work, scratch / f"walkthrough-{i}.log")
     for p in problems:
         print(f"\nreadme-check: FAIL {p}", file=sys.stderr)
     print(f"readme-check: {'FAILED' if problems else 'ok'} (scratch: {scratch})", flush=True)
