@@ -192,29 +192,31 @@ def uct_search(
         cap_acts = n + 2
     peak = NODE_BYTES * cap_nodes + ACTION_BYTES * cap_acts
     full = False
-    node_act0 = np.empty(cap_nodes, dtype=np.int64)
-    node_nact = np.empty(cap_nodes, dtype=np.int64)
-    node_visits = np.empty(cap_nodes, dtype=np.int64)
-    node_sum = np.empty(cap_nodes, dtype=np.float64)
-    node_reach = np.empty(cap_nodes, dtype=np.int64)
-    node_term = np.empty(cap_nodes, dtype=np.bool_)
-    node_tval = np.empty(cap_nodes, dtype=np.float64)
+    # zeroed, not empty: an untried action's Q is never read, but the arrays are returned (and
+    # shipped from a planning process), so no slot may hold whatever the allocator left there
+    node_act0 = np.zeros(cap_nodes, dtype=np.int64)
+    node_nact = np.zeros(cap_nodes, dtype=np.int64)
+    node_visits = np.zeros(cap_nodes, dtype=np.int64)
+    node_sum = np.zeros(cap_nodes, dtype=np.float64)
+    node_reach = np.zeros(cap_nodes, dtype=np.int64)
+    node_term = np.zeros(cap_nodes, dtype=np.bool_)
+    node_tval = np.zeros(cap_nodes, dtype=np.float64)
     node_tm = np.zeros(cap_nodes, dtype=np.float64)  # miss part of node_tval
     node_msum = np.zeros(cap_nodes, dtype=np.float64)  # sum of misses over the node's visits
     node_bad = np.zeros(cap_nodes, dtype=np.bool_)
-    act_target = np.empty(cap_acts, dtype=np.int64)
-    act_cost = np.empty(cap_acts, dtype=np.float64)
-    act_n = np.empty(cap_acts, dtype=np.int64)
-    act_sum = np.empty(cap_acts, dtype=np.float64)
+    act_target = np.zeros(cap_acts, dtype=np.int64)
+    act_cost = np.zeros(cap_acts, dtype=np.float64)
+    act_n = np.zeros(cap_acts, dtype=np.int64)
+    act_sum = np.zeros(cap_acts, dtype=np.float64)
     act_sq = np.zeros(cap_acts, dtype=np.float64)  # sum of squared returns
-    act_q = np.empty(cap_acts, dtype=np.float64)
+    act_q = np.zeros(cap_acts, dtype=np.float64)
     act_msum = np.zeros(cap_acts, dtype=np.float64)
     act_qm = np.zeros(cap_acts, dtype=np.float64)  # miss part of act_q
-    act_head = np.empty(cap_acts, dtype=np.int64)
-    act_commit = np.empty(cap_acts, dtype=np.bool_)
-    child_code = np.empty(cap_nodes, dtype=np.int64)
-    child_node = np.empty(cap_nodes, dtype=np.int64)
-    child_next = np.empty(cap_nodes, dtype=np.int64)
+    act_head = np.zeros(cap_acts, dtype=np.int64)
+    act_commit = np.zeros(cap_acts, dtype=np.bool_)
+    child_code = np.zeros(cap_nodes, dtype=np.int64)
+    child_node = np.zeros(cap_nodes, dtype=np.int64)
+    child_next = np.zeros(cap_nodes, dtype=np.int64)
     # action 0 is the virtual "observe where you stand" at the root
     act_target[0] = root_pos
     act_cost[0] = 0.0

@@ -185,7 +185,24 @@ def test_a_full_tree_keeps_the_first_nodes_and_goes_on_iterating(
         assert np.array_equal(held[i], free[i][:acts]), i
     assert 0 <= held[11] < k  # the root's last stored outcome heads its list
     assert held[7][0] == free[7][0] == rollouts  # every iteration backed up through action 0
-    assert all(np.isfinite(held[8])) and all(np.isfinite(held[4]))  # (Bellman of unstored outcomes)
+    tried = held[7] > 0
+    assert all(np.isfinite(held[8][tried])) and all(np.isfinite(held[4]))  # (Bellman of unstored outcomes)
+
+
+def test_a_search_returns_the_same_arrays_whatever_the_allocator_left_in_memory() -> None:
+    """Every slot the search returns is written or zeroed, an untried action's ``Q`` included:
+    the same search run after the heap was filled with NaN-filled blocks of the tree's first
+    sizes returns the same arrays, bit for bit.  (With uninitialised arrays an untried root
+    action's ``Q`` came back NaN after such a heap; CI's full run hit it.)"""
+    free = _search("test00_20_T.graph", 2000, 3, 0)
+    bound = int(free[16]) // 4
+    clean = _search("test00_20_T.graph", 2000, 3, bound)
+    for _ in range(3):
+        junk = [np.full(size, np.nan) for size in range(1, 64) for _ in range(200)]
+        del junk
+        dirty = _search("test00_20_T.graph", 2000, 3, bound)
+        for i, (x, y) in enumerate(zip(clean[:16], dirty[:16], strict=True)):
+            assert np.array_equal(x, y, equal_nan=False), i
 
 
 SMALL_BOUND = 8 * 2**20
