@@ -827,6 +827,22 @@ def ab_main(args: argparse.Namespace) -> int:
                 statistics.median(pct(w.assign, q) * 1e3 for w in ws if w.kind == wk) for _, _, ws in results
             ]
             print(f"| {wk} fresh assign p{int(q * 100)} ms | " + " | ".join(f"{v:.1f}" for v in vals) + " |")
+    # Pooled: every window of a kind as one sample (8 windows of 960 asks: a p99 from 77 asks,
+    # not 10), so one unlucky window moves it less; the per-cycle ratios above cancel drift.
+    print()
+    print("| pooled over windows | " + " | ".join(t for t, _, _ in results) + " |")
+    print("|---|" + "---|" * len(results))
+    pooled = {
+        wk: [[x for w in ws if w.kind == wk for x in w.nxt] for _, _, ws in results] for wk in WINDOW_KINDS
+    }
+    for wk in WINDOW_KINDS:
+        for q in (0.5, 0.99):
+            vals = [pct(xs, q) * 1e3 for xs in pooled[wk]]
+            print(f"| {wk} next p{int(q * 100)} ms | " + " | ".join(f"{v:.2f}" for v in vals) + " |")
+    for a, b in (("loaded", "unloaded"), ("control", "unloaded"), ("loaded", "control")):
+        vals = [pct(x, 0.99) / pct(y, 0.99) for x, y in zip(pooled[a], pooled[b], strict=True)]
+        print(f"| next p99 {a}/{b} | " + " | ".join(f"**{v:.2f}**" for v in vals) + " |")
+    print()
     if args.json:
         Path(args.json).write_text(json.dumps({t: m for t, m, _ in results}, indent=1) + "\n")
     return 0
