@@ -113,8 +113,8 @@ def add_max_search_bytes(ap: argparse.ArgumentParser, default: int) -> None:
 
 def check_max_search_bytes(value: int) -> None:
     """Refuse a ``--max-search-bytes`` the planners refuse
-    (:func:`~planner_svc.planning.registry.check_search_bytes`: ``invalid_request``, exit 2)."""
-    from planner_svc.planning.registry import check_search_bytes
+    (:func:`~planner_svc.planning.uct.check_search_bytes`: ``invalid_request``, exit 2)."""
+    from planner_svc.planning.uct import check_search_bytes
 
     try:
         check_search_bytes(value)

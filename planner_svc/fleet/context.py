@@ -36,7 +36,8 @@ from planner_svc.fleet.records import AgentTask, MapEntry
 from planner_svc.fleet.states import TaskState, Trigger, step
 from planner_svc.messages import StartPlan
 from planner_svc.model.knowledge import Knowledge
-from planner_svc.planning.registry import check_search_bytes, planner_from_spec
+from planner_svc.planning.registry import planner_from_spec
+from planner_svc.planning.uct import check_search_bytes
 
 Replan = Callable[[AgentTask, int, JobReason], None]
 """``replan(task, origin, reason)``: plan ``task`` afresh from vertex ``origin`` (a cached plan

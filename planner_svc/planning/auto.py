@@ -25,9 +25,8 @@ from planner_svc.planning.base import BudgetExceeded, CancelFlag, Plan, Planner,
 from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
 from planner_svc.planning.optimistic import OptimisticPlanner
-from planner_svc.planning.registry import check_search_bytes
 from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int, work_cap
-from planner_svc.planning.uct import UCTPlanner
+from planner_svc.planning.uct import UCTPlanner, check_search_bytes
 
 FALLBACKS = ("ucto", "oro", "hop", "optimistic")
 FALLBACK_ROLLOUTS = 1000

@@ -253,20 +253,6 @@ MAX_SEARCH_BYTES = 1024**3
 """The default bound on one decision's search tree (``EngineConfig.max_search_bytes``, ``serve
 --max-search-bytes``, ``plan --max-search-bytes``): 1 GiB."""
 
-MAX_SEARCH_BYTES_BOUND = 2**63 - 1
-"""The largest ``max_search_bytes``: the search counts bytes in 64-bit integers."""
-
-
-def check_search_bytes(value: object) -> int:
-    """``value`` if it is an integer in ``0..MAX_SEARCH_BYTES_BOUND`` (a bound in bytes on one
-    search's tree; 0: none), else :class:`~planner_svc.errors.InvalidRequest` (a larger one
-    would overflow the compiled search: refused, not an internal error)."""
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEARCH_BYTES_BOUND:
-        raise InvalidRequest(
-            f"max_search_bytes must be an integer in 0..{MAX_SEARCH_BYTES_BOUND} (0: no bound), got {value!r}"
-        )
-    return value
-
 
 def planner_from_spec(
     spec: str,

@@ -76,7 +76,6 @@ import numpy as np
 from planner_svc.planning import kernels_rollout as K
 from planner_svc.planning.base import CancelFlag, Plan, PlanOutcome, Task, check_stop, stop_array
 from planner_svc.planning.kernels_rollout import base_gap as base_gap  # (re-export: it lived here)
-from planner_svc.planning.registry import check_search_bytes
 from planner_svc.planning.rollout import (
     F64,
     I8,
@@ -667,6 +666,23 @@ def significantly_better(total: float, squares: float, m: int, z: float) -> bool
     mean = total / m
     var = max(0.0, squares / m - mean * mean) * m / (m - 1)
     return mean + z * math.sqrt(var / m) < 0.0
+
+
+MAX_SEARCH_BYTES_BOUND = 2**63 - 1
+"""The largest ``max_search_bytes``: the search counts bytes in 64-bit integers."""
+
+
+def check_search_bytes(value: object) -> int:
+    """``value`` if it is an integer in ``0..MAX_SEARCH_BYTES_BOUND`` (a bound in bytes on one
+    search's tree; 0: none), else :class:`~planner_svc.errors.InvalidRequest` (a larger one
+    would overflow the compiled search: refused, not an internal error)."""
+    from planner_svc.errors import InvalidRequest
+
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEARCH_BYTES_BOUND:
+        raise InvalidRequest(
+            f"max_search_bytes must be an integer in 0..{MAX_SEARCH_BYTES_BOUND} (0: no bound), got {value!r}"
+        )
+    return value
 
 
 BACKUPS = ("mean", "bellman")
