@@ -112,14 +112,9 @@ def add_max_search_bytes(ap: argparse.ArgumentParser, default: int) -> None:
 
 
 def check_max_search_bytes(value: int) -> None:
-    """Refuse a ``--max-search-bytes`` the planners refuse
-    (:func:`~planner_svc.planning.uct.check_search_bytes`: ``invalid_request``, exit 2)."""
-    from planner_svc.planning.uct import check_search_bytes
-
-    try:
-        check_search_bytes(value)
-    except InvalidRequest as exc:
-        raise InvalidRequest(f"--max-search-bytes: {exc.message}") from None
+    """Refuse a negative ``--max-search-bytes`` (``invalid_request``, exit 2)."""
+    if value < 0:
+        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {value}")
 
 
 def require(module: str, extra: str, why: str) -> None:

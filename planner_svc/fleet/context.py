@@ -37,7 +37,6 @@ from planner_svc.fleet.states import TaskState, Trigger, step
 from planner_svc.messages import StartPlan
 from planner_svc.model.knowledge import Knowledge
 from planner_svc.planning.registry import planner_from_spec
-from planner_svc.planning.uct import check_search_bytes
 
 Replan = Callable[[AgentTask, int, JobReason], None]
 """``replan(task, origin, reason)``: plan ``task`` afresh from vertex ``origin`` (a cached plan
@@ -187,10 +186,7 @@ def check_config(c: EngineConfig) -> None:
         ("agent_idle_ns", c.agent_idle_ns, 0),
         ("max_status_agents", c.max_status_agents, 1),
         ("max_agents", c.max_agents, 1),
+        ("max_search_bytes", c.max_search_bytes, 0),
     ):
         if value < low:
             raise InvalidRequest(f"engine configuration: {name} must be at least {low}, not {value}")
-    try:
-        check_search_bytes(c.max_search_bytes)
-    except InvalidRequest as exc:
-        raise InvalidRequest(f"engine configuration: {exc.message}") from None

@@ -668,20 +668,13 @@ def significantly_better(total: float, squares: float, m: int, z: float) -> bool
     return mean + z * math.sqrt(var / m) < 0.0
 
 
-MAX_SEARCH_BYTES_BOUND = 2**63 - 1
-"""The largest ``max_search_bytes``: the search counts bytes in 64-bit integers."""
-
-
 def check_search_bytes(value: object) -> int:
-    """``value`` if it is an integer in ``0..MAX_SEARCH_BYTES_BOUND`` (a bound in bytes on one
-    search's tree; 0: none), else :class:`~planner_svc.errors.InvalidRequest` (a larger one
-    would overflow the compiled search: refused, not an internal error)."""
+    """``value`` if it is an integer >= 0 (a bound in bytes on one search's tree; 0: none),
+    else :class:`~planner_svc.errors.InvalidRequest`."""
     from planner_svc.errors import InvalidRequest
 
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEARCH_BYTES_BOUND:
-        raise InvalidRequest(
-            f"max_search_bytes must be an integer in 0..{MAX_SEARCH_BYTES_BOUND} (0: no bound), got {value!r}"
-        )
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise InvalidRequest(f"max_search_bytes must be an integer >= 0 (0: no bound), got {value!r}")
     return value
 
 

@@ -37,19 +37,12 @@ def test_plan_max_budget_sets_the_bound() -> None:
 
 
 def test_plan_max_search_bytes_is_checked_and_reaches_the_planner() -> None:
-    """A bound below 0 or past 64 bits and a spec naming the bound are ``invalid_request``
-    (exit 2; the largest 64-bit bound plans); the
+    """A negative bound and a spec naming the bound are ``invalid_request`` (exit 2); the
     smallest bound plans ``ucto`` (its full tree goes on searching: nothing is refused for
     memory), and differently."""
-    for bad in ("-1", str(2**63), "9" * 30):  # (2**63 and up would overflow the compiled search)
-        r = _plan("--planner", "ucto", "--max-search-bytes", bad)
-        assert r.returncode == 2, (r.stdout, r.stderr)
-        assert r.stderr == (
-            "error [invalid_request]: --max-search-bytes: max_search_bytes must be an integer in"
-            f" 0..{2**63 - 1} (0: no bound), got {bad}\n"
-        )
-    top = _plan("--planner", "ucto:rollouts=200", "--max-search-bytes", str(2**63 - 1))
-    assert top.returncode == 0, (top.stdout, top.stderr)
+    neg = _plan("--planner", "ucto", "--max-search-bytes", "-1")
+    assert neg.returncode == 2, (neg.stdout, neg.stderr)
+    assert neg.stderr == "error [invalid_request]: --max-search-bytes must be >= 0 (0: no bound), not -1\n"
     spec = _plan("--planner", "ucto:max_search_bytes=0")
     assert spec.returncode == 2, (spec.stdout, spec.stderr)
     assert spec.stderr == (

@@ -248,13 +248,10 @@ def test_the_bound_is_the_services_not_a_planner_option() -> None:
     with pytest.raises(InvalidRequest, match="'max_search_bytes' is not a planner option"):
         planner_from_spec("ucto:max_search_bytes=0")
     for name in ("ucto", "auto"):
-        for bad in (-1, 2**63, 10**30):
-            with pytest.raises(InvalidRequest, match=r"max_search_bytes must be an integer in 0\.\."):
-                get_planner(name, max_search_bytes=bad)
-    for bad in (-1, 2**63):
-        with pytest.raises(InvalidRequest, match=f"^engine configuration: max_search_bytes .* got {bad}$"):
-            check_config(EngineConfig(max_search_bytes=bad))
-    check_config(EngineConfig(max_search_bytes=2**63 - 1))
+        with pytest.raises(InvalidRequest, match="max_search_bytes must be an integer >= 0"):
+            get_planner(name, max_search_bytes=-1)
+    with pytest.raises(InvalidRequest, match="max_search_bytes must be at least 0, not -1"):
+        check_config(EngineConfig(max_search_bytes=-1))
     planner = planner_from_spec("auto:exact_budget=1", max_search_bytes=12345)
     assert isinstance(planner, AutoPlanner)
     fallback = planner._fallback()
