@@ -121,19 +121,6 @@ def _grow_b(a: Any, cap: int) -> Any:
 
 
 @K._jit
-def _fit(cap: int, want: int, slot: int, other: int, max_bytes: int) -> tuple[int, int]:
-    """The capacity to grow one kind of tree slot (``slot`` bytes each, ``cap`` now) to, asked
-    ``want``, and the bytes held while an array is copied (the other kind's ``other`` bytes and
-    an old array of 8-byte slots beside the new ones).  ``max_bytes > 0``: the most that fits
-    under it, never below ``cap`` (``cap`` back: no room, the tree is full)."""
-    grown = slot * want + other + 8 * cap
-    if max_bytes > 0 and grown > max_bytes:
-        want = max(cap, (max_bytes - other - 8 * cap) // slot)
-        grown = slot * want + other + 8 * cap
-    return want, grown
-
-
-@K._jit
 def uct_search(
     n: int,
     goal: int,
@@ -276,13 +263,12 @@ def uct_search(
                 )  # fmt: skip
                 bad = m < 0 and ho[u] == math.inf
                 if not full and n_nodes == cap_nodes:
-                    want, grown = _fit(
-                        cap_nodes,
-                        min(2 * cap_nodes, need_nodes),
-                        NODE_BYTES,
-                        ACTION_BYTES * cap_acts,
-                        max_bytes,
-                    )
+                    want = min(2 * cap_nodes, need_nodes)
+                    grown = NODE_BYTES * want + ACTION_BYTES * cap_acts + 8 * cap_nodes
+                    if max_bytes > 0 and grown > max_bytes:  # the most that fits, if any more
+                        room = max_bytes - ACTION_BYTES * cap_acts - 8 * cap_nodes
+                        want = max(cap_nodes, room // NODE_BYTES)
+                        grown = NODE_BYTES * want + ACTION_BYTES * cap_acts + 8 * cap_nodes
                     if want > cap_nodes:
                         peak = max(peak, grown)
                         node_act0 = _grow_i8(node_act0, want)
@@ -302,13 +288,12 @@ def uct_search(
                     else:
                         full = True
                 if not full and n_acts + n + 1 > cap_acts:
-                    want, grown = _fit(
-                        cap_acts,
-                        max(2 * cap_acts, n_acts + n + 1),
-                        ACTION_BYTES,
-                        NODE_BYTES * cap_nodes,
-                        max_bytes,
-                    )
+                    want = max(2 * cap_acts, n_acts + n + 1)
+                    grown = NODE_BYTES * cap_nodes + ACTION_BYTES * want + 8 * cap_acts
+                    if max_bytes > 0 and grown > max_bytes:
+                        room = max_bytes - NODE_BYTES * cap_nodes - 8 * cap_acts
+                        want = max(cap_acts, room // ACTION_BYTES)
+                        grown = NODE_BYTES * cap_nodes + ACTION_BYTES * want + 8 * cap_acts
                     if want > cap_acts:
                         peak = max(peak, grown)
                         act_target = _grow_i8(act_target, want)
