@@ -99,7 +99,7 @@ def positive_int(text: str) -> int:
 
 def add_max_search_bytes(ap: argparse.ArgumentParser, default: int) -> None:
     """``--max-search-bytes`` of ``plan`` and ``serve`` (``EngineConfig.max_search_bytes``,
-    ``default``); :func:`check_max_search_bytes` refuses a negative value as a typed error."""
+    ``default``); :func:`check_max_search_bytes` refuses a value below 0 or above 2**63-1 as a typed error."""
     ap.add_argument(
         "--max-search-bytes",
         type=int,
@@ -112,9 +112,10 @@ def add_max_search_bytes(ap: argparse.ArgumentParser, default: int) -> None:
 
 
 def check_max_search_bytes(value: int) -> None:
-    """Refuse a negative ``--max-search-bytes`` (``invalid_request``, exit 2)."""
-    if value < 0:
-        raise InvalidRequest(f"--max-search-bytes must be >= 0 (0: no bound), not {value}")
+    """Refuse a ``--max-search-bytes`` below 0 or above 2**63-1 (``invalid_request``, exit 2)."""
+    from planner_svc.planning.base import check_search_bytes
+
+    check_search_bytes(value, "--max-search-bytes")
 
 
 def require(module: str, extra: str, why: str) -> None:

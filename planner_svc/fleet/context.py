@@ -36,6 +36,7 @@ from planner_svc.fleet.records import AgentTask, MapEntry
 from planner_svc.fleet.states import TaskState, Trigger, step
 from planner_svc.messages import StartPlan
 from planner_svc.model.knowledge import Knowledge
+from planner_svc.planning.base import check_search_bytes
 from planner_svc.planning.registry import planner_from_spec
 
 Replan = Callable[[AgentTask, int, JobReason], None]
@@ -186,7 +187,7 @@ def check_config(c: EngineConfig) -> None:
         ("agent_idle_ns", c.agent_idle_ns, 0),
         ("max_status_agents", c.max_status_agents, 1),
         ("max_agents", c.max_agents, 1),
-        ("max_search_bytes", c.max_search_bytes, 0),
     ):
         if value < low:
             raise InvalidRequest(f"engine configuration: {name} must be at least {low}, not {value}")
+    check_search_bytes(c.max_search_bytes, "engine configuration: max_search_bytes")

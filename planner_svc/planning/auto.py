@@ -21,12 +21,20 @@ from __future__ import annotations
 import dataclasses
 
 from planner_svc.errors import InvalidRequest
-from planner_svc.planning.base import BudgetExceeded, CancelFlag, Plan, Planner, PlanOutcome, Task
+from planner_svc.planning.base import (
+    BudgetExceeded,
+    CancelFlag,
+    Plan,
+    Planner,
+    PlanOutcome,
+    Task,
+    check_search_bytes,
+)
 from planner_svc.planning.exact import ExactPlanner
 from planner_svc.planning.hindsight import HindsightPlanner, RolloutPlanner
 from planner_svc.planning.optimistic import OptimisticPlanner
 from planner_svc.planning.rollout import check_condition, check_objective, check_positive_int, work_cap
-from planner_svc.planning.uct import UCTPlanner, check_search_bytes
+from planner_svc.planning.uct import UCTPlanner
 
 FALLBACKS = ("ucto", "oro", "hop", "optimistic")
 FALLBACK_ROLLOUTS = 1000

@@ -74,7 +74,15 @@ from typing import Any
 import numpy as np
 
 from planner_svc.planning import kernels_rollout as K
-from planner_svc.planning.base import CancelFlag, Plan, PlanOutcome, Task, check_stop, stop_array
+from planner_svc.planning.base import (
+    CancelFlag,
+    Plan,
+    PlanOutcome,
+    Task,
+    check_search_bytes,
+    check_stop,
+    stop_array,
+)
 from planner_svc.planning.kernels_rollout import base_gap as base_gap  # (re-export: it lived here)
 from planner_svc.planning.rollout import (
     F64,
@@ -651,16 +659,6 @@ def significantly_better(total: float, squares: float, m: int, z: float) -> bool
     mean = total / m
     var = max(0.0, squares / m - mean * mean) * m / (m - 1)
     return mean + z * math.sqrt(var / m) < 0.0
-
-
-def check_search_bytes(value: object) -> int:
-    """``value`` if it is an integer >= 0 (a bound in bytes on one search's tree; 0: none),
-    else :class:`~planner_svc.errors.InvalidRequest`."""
-    from planner_svc.errors import InvalidRequest
-
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise InvalidRequest(f"max_search_bytes must be an integer >= 0 (0: no bound), got {value!r}")
-    return value
 
 
 BACKUPS = ("mean", "bellman")

@@ -54,6 +54,7 @@ def test_every_service_bound_is_a_serve_flag_and_a_readme_row() -> None:
         ("--preempt-after", "3601"),
         ("--max-preempted", "-1"),
         ("--max-search-bytes", "-1"),
+        ("--max-search-bytes", "9223372036854775808"),
     ],
 )
 def test_a_bound_that_cannot_work_is_a_typed_error(

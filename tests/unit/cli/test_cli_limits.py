@@ -37,12 +37,17 @@ def test_plan_max_budget_sets_the_bound() -> None:
 
 
 def test_plan_max_search_bytes_is_checked_and_reaches_the_planner() -> None:
-    """A negative bound and a spec naming the bound are ``invalid_request`` (exit 2); the
-    smallest bound plans ``ucto`` (its full tree goes on searching: nothing is refused for
-    memory), and differently."""
-    neg = _plan("--planner", "ucto", "--max-search-bytes", "-1")
-    assert neg.returncode == 2, (neg.stdout, neg.stderr)
-    assert neg.stderr == "error [invalid_request]: --max-search-bytes must be >= 0 (0: no bound), not -1\n"
+    """A bound below 0 or above 2**63-1 (the compiled search's int64: 10**23 was an ``internal``
+    OverflowError, exit 70) and a spec naming the bound are ``invalid_request`` (exit 2); the
+    largest bound plans as no bound does; the smallest plans ``ucto`` (its full tree goes on
+    searching: nothing is refused for memory), and differently."""
+    for bad in (-1, 2**63, 10**23):
+        r = _plan("--planner", "ucto", "--max-search-bytes", str(bad))
+        assert r.returncode == 2, (bad, r.stdout, r.stderr)
+        assert r.stderr == (
+            "error [invalid_request]: --max-search-bytes must be an integer from 0 (no bound) to"
+            f" 2**63-1 = 9223372036854775807, not {bad}\n"
+        )
     spec = _plan("--planner", "ucto:max_search_bytes=0")
     assert spec.returncode == 2, (spec.stdout, spec.stderr)
     assert spec.stderr == (
@@ -51,6 +56,8 @@ def test_plan_max_search_bytes_is_checked_and_reaches_the_planner() -> None:
     )
     small = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", "1", "--json")
     free = _plan("--planner", "ucto:rollouts=500", "--json")  # (the default bound: never reached here)
-    assert small.returncode == 0 == free.returncode, (small.stderr, free.stderr)
+    top = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", str(2**63 - 1), "--json")
+    assert small.returncode == 0 == free.returncode == top.returncode, (small.stderr, free.stderr, top.stderr)
+    assert json.loads(top.stdout)["expected_cost"] == json.loads(free.stdout)["expected_cost"]
     # a tree of its root alone (the least it keeps) estimates the plan otherwise: the bound got there
     assert json.loads(small.stdout)["expected_cost"] != json.loads(free.stdout)["expected_cost"]

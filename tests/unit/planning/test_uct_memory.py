@@ -247,11 +247,16 @@ def test_a_decision_with_a_small_bound_and_a_large_budget_stays_under_it() -> No
 def test_the_bound_is_the_services_not_a_planner_option() -> None:
     with pytest.raises(InvalidRequest, match="'max_search_bytes' is not a planner option"):
         planner_from_spec("ucto:max_search_bytes=0")
-    for name in ("ucto", "auto"):
-        with pytest.raises(InvalidRequest, match="max_search_bytes must be an integer >= 0"):
-            get_planner(name, max_search_bytes=-1)
-    with pytest.raises(InvalidRequest, match="max_search_bytes must be at least 0, not -1"):
-        check_config(EngineConfig(max_search_bytes=-1))
+    planner_says = r"^max_search_bytes must be an integer from 0 \(no bound\) to 2\*\*63-1"
+    engine_says = r"^engine configuration: max_search_bytes must be an integer from 0"
+    for bad in (-1, 2**63, 10**30, 1.5, True):  # (2**63 overflows the compiled search's int64)
+        for name in ("ucto", "auto"):
+            with pytest.raises(InvalidRequest, match=planner_says):
+                get_planner(name, max_search_bytes=bad)
+        with pytest.raises(InvalidRequest, match=engine_says):
+            check_config(EngineConfig(max_search_bytes=bad))  # type: ignore[arg-type]
+    check_config(EngineConfig(max_search_bytes=2**63 - 1))
+    assert get_planner("ucto", max_search_bytes=2**63 - 1).max_search_bytes == 2**63 - 1  # type: ignore[attr-defined]
     planner = planner_from_spec("auto:exact_budget=1", max_search_bytes=12345)
     assert isinstance(planner, AutoPlanner)
     fallback = planner._fallback()
