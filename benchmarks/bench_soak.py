@@ -571,9 +571,10 @@ def ab_fresh(
 
 def ab_flood_child(args: argparse.Namespace) -> int:
     """``--flood-child ENDPOINT --ab``: hold plans for ``--flood-agents`` agents, re-assigned every
-    0.5 s, with the budget the mode read from stdin says: ``loaded`` 100,000 (the hard map spends
-    it all: the pool is saturated), ``control`` 1 (the same requests, trivial jobs), ``unloaded``
-    none (one budget-1 assign each supersedes what runs, then nothing); ``quit`` ends."""
+    ``--flood-every`` seconds (0: once, when the window starts), with the budget the mode read
+    from stdin says: ``loaded`` 100,000 (the hard map spends it all: the pool is saturated),
+    ``control`` 1 (the same requests, trivial jobs), ``unloaded`` none (one budget-1 assign each
+    supersedes what runs, then nothing); ``quit`` ends."""
     session = zenoh.open(make_config(mode="client", connect=[args.flood_child]))
     mode = ["unloaded"]
     codes: Counter[str] = Counter()
@@ -594,11 +595,12 @@ def ab_flood_child(args: argparse.Namespace) -> int:
             m = mode[0]
             seed += 1
             if m in ("loaded", "control"):
-                send(100_000 if m == "loaded" else 1, seed)
+                if args.flood_every > 0 or m != was:
+                    send(100_000 if m == "loaded" else 1, seed)
             elif was != "unloaded":
                 send(1, seed)
             was = m
-            time.sleep(0.5)
+            time.sleep(args.flood_every or 0.05)
 
     t = threading.Thread(target=loop, daemon=True)
     t.start()
@@ -675,6 +677,7 @@ def ab_soak(
         wait_for_service(sessions[0], prefix=PREFIX, timeout=300)
         fcmd = [sys.executable, str(Path(__file__).resolve()), "--flood-child", ep, "--ab", "1"]
         fcmd += ["--flood-agents", str(args.flood_agents), "--workdir", args.workdir]
+        fcmd += ["--flood-every", str(args.flood_every)]
         flood = subprocess.Popen(fcmd, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         stop = threading.Event()
         asks: list[tuple[float, float]] = []
@@ -879,6 +882,13 @@ def parser() -> argparse.ArgumentParser:
         help="alternate unloaded / control / loaded windows N times, the measured stream unchanged",
     )
     ap.add_argument("--window", type=float, default=15.0, help="--ab: seconds per window (default 15)")
+    ap.add_argument(
+        "--flood-every",
+        type=float,
+        default=0.5,
+        help="--ab: seconds between the flooder's re-assigns of each agent (default 0.5); 0: one"
+        " assign per agent when a window starts, held (the pool saturated by queued plans alone)",
+    )
     ap.add_argument(
         "--settle", type=float, default=3.0, help="--ab: seconds not counted per window (default 3)"
     )
