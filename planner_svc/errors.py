@@ -45,17 +45,34 @@ planning outcome (a bad terminal), reported in the plan; so is a plan's exhauste
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 
 class PlannerError(Exception):
-    """Base class of every error planner-svc raises on purpose."""
+    """Base class of every error planner-svc raises on purpose.
+
+    Every one pickles and unpickles as itself (:meth:`__reduce__`): a planning process returns
+    its job's error to the service as bytes, and a class whose ``__init__`` takes other
+    arguments than its message (:class:`LimitExceeded`, :class:`UnknownVertex`, ...) would not
+    be rebuilt by ``Exception``'s default, which calls ``cls(*args)``."""
 
     code = "error"
 
     def __init__(self, message: str) -> None:
         super().__init__(message)
         self.message = message
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_rebuild, (type(self), self.args, dict(self.__dict__)))
+
+
+def _rebuild(cls: type[PlannerError], args: tuple[Any, ...], state: dict[str, Any]) -> PlannerError:
+    """An unpickled :class:`PlannerError`: its class, message and attributes, without calling
+    the class's ``__init__`` (whose arguments are not kept)."""
+    error = cls.__new__(cls)
+    Exception.__init__(error, *args)
+    error.__dict__.update(state)
+    return error
 
 
 class InputError(PlannerError):

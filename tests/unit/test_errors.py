@@ -123,3 +123,29 @@ def test_one_missing_extra_class_for_every_optional_dependency() -> None:
     assert cliutil.MissingExtra is MissingExtra and viz.MissingExtra is MissingExtra
     with pytest.raises(MissingExtra, match=r"pip install 'planner-svc\[nosuch\]'"):
         cliutil.require("planner_svc_no_such_module", "nosuch", "this check")
+
+
+def _instance(cls: type[errors.PlannerError]) -> errors.PlannerError:
+    """An instance of ``cls`` built with its own constructor's arguments."""
+    made: dict[type[errors.PlannerError], errors.PlannerError] = {
+        errors.MapError: errors.MapError([errors.Problem("$.edges[0]", "bad")], "m.json"),
+        errors.UnknownVertex: errors.UnknownVertex("v9", "start"),
+        errors.UnknownAgent: errors.UnknownAgent("r1"),
+        errors.UnknownMap: errors.UnknownMap("x", ["a", "b"]),
+        errors.UnknownSwitch: errors.UnknownSwitch("s", "office"),
+        errors.LimitExceeded: errors.LimitExceeded("max_search_bytes", 5000, 4096, "sampled worlds"),
+    }
+    return made.get(cls) or cls("a message")
+
+
+@pytest.mark.parametrize("cls", errors.DECLARED, ids=lambda c: c.__name__)
+def test_every_error_pickles_as_itself(cls: type[errors.PlannerError]) -> None:
+    """A planning process sends its job's error to the service pickled (``bus/procpool.py``):
+    ``LimitExceeded(limit, value, bound)`` did not unpickle (``Exception`` rebuilds with
+    ``cls(message)``), so a refused job would have come back as a pool failure."""
+    import pickle
+
+    e = _instance(cls)
+    back = pickle.loads(pickle.dumps(e))
+    assert type(back) is cls and str(back) == str(e) and back.code == e.code
+    assert back.__dict__ == e.__dict__ and back.args == e.args
