@@ -105,7 +105,8 @@ def add_max_search_bytes(ap: argparse.ArgumentParser, default: int) -> None:
         type=int,
         default=default,
         metavar="BYTES",
-        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold; a full"
+        help="the bytes one decision's search tree (ucto, auto's ucto fallback) may hold, and"
+        " separately its sampled worlds (every sampling planner: over it, limit_exceeded); a full"
         " tree goes on searching without storing new nodes (no request is refused for it);"
         f" 0: no bound (default {default:,})",
     )

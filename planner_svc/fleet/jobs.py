@@ -73,8 +73,10 @@ class EngineConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
       recordings made before the field existed replay with ``False``.
     - ``max_search_bytes``: the bytes one decision's search tree (``ucto``, ``auto``'s ``ucto``
       fallback) may hold, at most (:func:`~planner_svc.planning.uct.uct_search`: a full tree
-      goes on searching without storing new nodes, so no budget is refused for it); 0: no
-      bound, as in recordings made before the field existed.
+      goes on searching without storing new nodes, so no budget is refused for it); and,
+      separately, the bytes of the worlds a sampling planner's decision holds at once (one per
+      switch each; over it the job's result is ``limit_exceeded``); 0: no bound, as in
+      recordings made before the field existed.
     """
 
     default_planner: str = "exact"

@@ -51,7 +51,14 @@ import numpy as np
 
 from planner_svc.errors import InvalidRequest
 from planner_svc.planning import kernels_rollout as K
-from planner_svc.planning.base import CancelFlag, PlanOutcome, Task, check_stop, stop_array
+from planner_svc.planning.base import (
+    CancelFlag,
+    PlanOutcome,
+    Task,
+    check_search_bytes,
+    check_stop,
+    stop_array,
+)
 from planner_svc.planning.rollout import (
     F64,
     I8,
@@ -173,8 +180,12 @@ class HindsightPlanner:
         enumerate_up_to: int = 0,
         objective: str = "safe",
         announce: int = 0,
+        max_search_bytes: int = 0,
     ) -> None:
+        """``max_search_bytes``: the bound on the worlds a decision or the announcement
+        samples at once (the service's; :meth:`KeyArrays.check_worlds`; 0: none)."""
         self.seed = seed
+        self.max_search_bytes = check_search_bytes(max_search_bytes)
         if isinstance(announce, bool) or not isinstance(announce, int) or announce < 0:
             raise InvalidRequest(f"announce must be an integer >= 0, got {announce!r}")
         self.announce = announce
@@ -191,7 +202,7 @@ class HindsightPlanner:
 
     def policy(self, task: Task, samples: int | None = None) -> HindsightPolicy | RolloutPolicy:
         return self.policy_class(
-            KeyArrays(task),
+            KeyArrays(task, self.max_search_bytes),
             self.seed,
             samples or self.samples,
             self.condition,
@@ -232,13 +243,14 @@ class RolloutPlanner(HindsightPlanner):
         rollout_bias: float = 0.0,
         objective: str = "safe",
         announce: int = 0,
+        max_search_bytes: int = 0,
     ) -> None:
-        super().__init__(seed, samples, condition, enumerate_up_to, objective, announce)
+        super().__init__(seed, samples, condition, enumerate_up_to, objective, announce, max_search_bytes)
         self.rollout_bias = check_bias(rollout_bias)
 
     def policy(self, task: Task, samples: int | None = None) -> RolloutPolicy:
         return RolloutPolicy(
-            KeyArrays(task),
+            KeyArrays(task, self.max_search_bytes),
             self.seed,
             samples or self.samples,
             self.condition,

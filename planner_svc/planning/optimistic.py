@@ -54,6 +54,7 @@ from planner_svc.planning.base import (
     Plan,
     PlanOutcome,
     Task,
+    check_search_bytes,
     check_stop,
     require_observed,
     stop_array,
@@ -181,15 +182,19 @@ class OptimisticPlanner:
         plan_samples: int = 2000,
         condition: str = "none",
         objective: str = "safe",
+        max_search_bytes: int = 0,
     ) -> None:
+        """``max_search_bytes``: the bound on the worlds a decision or the plan's estimate
+        samples at once (the service's; :meth:`KeyArrays.check_worlds`; 0: none)."""
         self.seed = seed
         self.objective = check_objective(objective)
         self.samples = check_positive_int("samples", samples)
         self.plan_samples = check_positive_int("plan_samples", plan_samples)
         self.condition = check_condition(condition)
+        self.max_search_bytes = check_search_bytes(max_search_bytes)
 
     def policy(self, task: Task) -> OptimisticPolicy:
-        a = KeyArrays(task)
+        a = KeyArrays(task, self.max_search_bytes)
         safe = self.objective == "safe" and not a.trap_free
         return OptimisticPolicy(a, self.seed, self.samples, self.condition, safe)
 

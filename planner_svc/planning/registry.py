@@ -57,7 +57,11 @@ Memory: a planner that builds a search tree per decision (``ucto``, ``auto``'s `
 fallback) gets the service's bound on its bytes (``max_search_bytes``:
 ``EngineConfig.max_search_bytes``, ``serve --max-search-bytes``, ``plan --max-search-bytes``)
 from :func:`planner_from_spec`; a full tree goes on searching without storing new nodes
-(:func:`planner_svc.planning.uct.uct_search`), so no budget is refused for its memory.
+(:func:`planner_svc.planning.uct.uct_search`), so no budget is refused for its memory.  The
+same bound applies, separately, to the worlds every sampling planner (``optimistic``, ``hop``,
+``oro``, ``ucto``, ``auto``) samples or enumerates at once, one byte per switch each: over it
+the decision is refused, ``limit_exceeded`` naming ``max_search_bytes``, before the array
+exists (:meth:`planner_svc.planning.rollout.KeyArrays.check_worlds`).
 """
 
 from __future__ import annotations
@@ -246,8 +250,10 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name.strip(), options
 
 
-SEARCH_TREES = ("ucto", "auto")
-"""The planners whose decisions build a search tree, bounded by ``max_search_bytes``."""
+SEARCH_TREES = ("ucto", "auto", "optimistic", "hop", "oro")
+"""The planners whose decisions hold memory that a request's options scale, bounded by
+``max_search_bytes``: a search tree (``ucto``, ``auto``'s fallback), which stops growing at
+the bound, and sampled or enumerated worlds (every planner here), refused over it."""
 
 MAX_SEARCH_BYTES = 1024**3
 """The default bound on one decision's search tree (``EngineConfig.max_search_bytes``, ``serve
@@ -265,9 +271,10 @@ def planner_from_spec(
     """The planner of ``spec`` (:func:`parse_spec`); an ``objective`` written in the spec wins
     over the task's ``objective``.  ``max_work``: refuse an option worth more work units
     (:func:`check_work_options`; ``None``: no check, the job's budget still clamps).
-    ``max_search_bytes``: the bound on one decision's search tree, for the planners that build
-    one (``ucto``, ``auto``; :data:`SEARCH_TREES`; 0: none): the service's bound, which a spec
-    cannot name (``invalid_request``, as ``seed``)."""
+    ``max_search_bytes``: the bound on one decision's search tree and, separately, on the
+    worlds it samples or enumerates at once, for the planners that hold them
+    (:data:`SEARCH_TREES`; 0: none): the service's bound, which a spec cannot name
+    (``invalid_request``, as ``seed``)."""
     name, options = parse_spec(spec)
     if max_work is not None:
         check_work_options(name, options, max_work)

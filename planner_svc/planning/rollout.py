@@ -35,7 +35,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from planner_svc.errors import InvalidRequest
+from planner_svc.errors import InvalidRequest, LimitExceeded
 from planner_svc.model.knowledge import Config
 from planner_svc.model.ugraph import UGraph
 from planner_svc.planning import kernels_rollout as K
@@ -62,7 +62,16 @@ PLAN_DECISIONS = 64
 """A sampling planner's plan job does at most this many decisions' worth of work: at most
 ``PLAN_DECISIONS * budget`` work units (:func:`plan_by_decisions` asks at most 64 first
 decisions; :func:`plan_by_episodes` stops with :class:`BudgetExceeded` there)."""
-WORLD_CHUNK = 1 << 16  # sampled worlds drawn per round (bounds the float scratch memory)
+WORLD_CHUNK = 1 << 16  # sampled worlds drawn per round, at most (bounds the float scratch memory)
+SCRATCH_BYTES = 1 << 25  # the sampler's scratch per round, at most (32 MiB; 9 bytes per switch)
+
+
+def world_chunk(k: int) -> int:
+    """Worlds drawn per round on a map of ``k`` switches: :data:`WORLD_CHUNK`, fewer where that
+    many rows of floats and flags (9 bytes per switch) would exceed :data:`SCRATCH_BYTES`,
+    never fewer than one.  Any chunking draws the same stream (rows are consecutive)."""
+    return max(1, min(WORLD_CHUNK, SCRATCH_BYTES // (9 * max(k, 1))))
+
 
 I64 = npt.NDArray[np.int64]
 F64 = npt.NDArray[np.float64]
@@ -150,10 +159,13 @@ class Worlds:
 class KeyArrays:
     """The key graph of one task as arrays, plus conversions between Python and kernel data."""
 
-    def __init__(self, task: Task) -> None:
+    def __init__(self, task: Task, max_world_bytes: int = 0) -> None:
+        """``max_world_bytes``: the bound on the worlds one sampling round or enumeration
+        holds (:meth:`check_worlds`; the service's ``max_search_bytes``; 0: none)."""
         graph = task.graph
         kg = KeyGraph(graph, task.start, task.goal)
         self.task = task
+        self.max_world_bytes = max_world_bytes
         self.graph = graph
         self.kg = kg
         self.n = kg.n
@@ -195,6 +207,19 @@ class KeyArrays:
 
     # ---- knowledge and worlds -----------------------------------------------------------------
 
+    def check_worlds(self, rows: int, what: str) -> None:
+        """Refuse to hold ``rows`` worlds (one byte per switch each) over ``max_world_bytes``:
+        :class:`~planner_svc.errors.LimitExceeded` naming ``max_search_bytes``, before the
+        array is allocated (a request's samples times a large map's switches is its memory)."""
+        need = rows * max(self.k, 1)
+        if 0 < self.max_world_bytes < need:
+            raise LimitExceeded(
+                "max_search_bytes",
+                need,
+                self.max_world_bytes,
+                f"{what}: {rows} worlds x {self.k} switch{'es' if self.k != 1 else ''}, one byte each",
+            )
+
     def status(self, known: int, on: int) -> I8:
         """The kernels' status array (-1 unknown, 0 off, 1 on) of knowledge ``(known, on)``."""
         st = np.full(self.k, K.UNKNOWN, dtype=np.int8)
@@ -231,10 +256,12 @@ class KeyArrays:
         first: npt.NDArray[np.int8] | None = None
         want = m
         while True:
+            self.check_worlds(want, "sampled worlds")
             rows = np.empty((want, self.k), dtype=np.int8)
-            for lo in range(0, want, WORLD_CHUNK):  # the same stream as one draw, in less memory
+            step = world_chunk(self.k)
+            for lo in range(0, want, step):  # the same stream as one draw, in less memory
                 check_stop(stop, "sampling worlds")
-                hi = min(want, lo + WORLD_CHUNK)
+                hi = min(want, lo + step)
                 rows[lo:hi] = rng.random((hi - lo, self.k)) < self.p
             rows[:, known] = status[known]
             reach = np.empty(want, dtype=np.bool_)
@@ -270,6 +297,7 @@ class KeyArrays:
         for u in unknown:
             base[u] = 1 if self.p[u] >= 1.0 else 0
         count = 1 << len(free)
+        self.check_worlds(count, "enumerated worlds")
         rows = np.repeat(base[None, :], count, axis=0)
         weights = np.ones(count)
         for j, s in enumerate(free):
@@ -531,7 +559,8 @@ def plan_by_decisions(
         weighted = [(q, Config(task.start, k.known, k.on)) for q, k in outcomes]
     else:
         rng = rng_for("start-outcomes", name, task.start, task.knowledge.known, task.knowledge.on)
-        a = KeyArrays(task)
+        arrays = getattr(policy, "arrays", None)  # (its bound on worlds, if it has one)
+        a = KeyArrays(task, arrays.max_world_bytes if isinstance(arrays, KeyArrays) else 0)
         st = a.status(task.knowledge.known, task.knowledge.on)
         rows = a.sample_worlds(rng, st, 64, a.start, "none").rows
         mask = task.graph.incident[task.start]

@@ -740,7 +740,7 @@ class UCTPlanner:
     def policy(self, task: Task, rollouts: int | None = None) -> UCTPolicy:
         r = rollouts or self.rollouts
         return UCTPolicy(
-            KeyArrays(task),
+            KeyArrays(task, self.max_search_bytes),
             self.seed,
             r,
             self.c_explore,

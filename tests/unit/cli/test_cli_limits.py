@@ -54,7 +54,14 @@ def test_plan_max_search_bytes_is_checked_and_reaches_the_planner() -> None:
         "error [invalid_request]: bad options for planner 'ucto': 'max_search_bytes' is not a planner"
         " option (the service's bound is used)\n"
     )
-    small = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", "1", "--json")
+    # figure 2 has one switch: 500 rollouts sample 500 one-byte worlds, which the bound also covers
+    over = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", "499")
+    assert over.returncode == 2, (over.stdout, over.stderr)
+    assert over.stderr == (
+        "error [limit_exceeded]: max_search_bytes exceeded (sampled worlds: 500 worlds x 1 switch,"
+        " one byte each): 500 > 499\n"
+    )
+    small = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", "500", "--json")
     free = _plan("--planner", "ucto:rollouts=500", "--json")  # (the default bound: never reached here)
     top = _plan("--planner", "ucto:rollouts=500", "--max-search-bytes", str(2**63 - 1), "--json")
     assert small.returncode == 0 == free.returncode == top.returncode, (small.stderr, free.stderr, top.stderr)

@@ -3,7 +3,9 @@ a run and replayed (issue 15): ``planner-replay check`` reruns the plan jobs wit
 bound, and a configuration recorded before the field existed has no bound (0).
 
 The bound here (4 KiB) is reached by ``ucto`` on the office map, so the bounded run's answers
-differ from the unbounded one's (checked first: otherwise the replay test could not fail)."""
+differ from the unbounded one's (checked first: otherwise the replay test could not fail); its
+1,000 rollouts' sampled worlds (one byte per switch each: 4,000 bytes on the office map's 4
+switches) fit under it (over it they would be refused)."""
 
 from __future__ import annotations
 
@@ -24,12 +26,12 @@ from tests.paths import EXAMPLES
 
 OFFICE = load_map(EXAMPLES / "office.json")
 BOUND = 4096
-PLANNER = "ucto:rollouts=3000"
+PLANNER = "ucto:rollouts=1000"
 
 
 def _config(bound: int) -> EngineConfig:
     return EngineConfig(
-        default_planner=PLANNER, default_budget=3000, max_budget=10_000, max_search_bytes=bound
+        default_planner=PLANNER, default_budget=1000, max_budget=10_000, max_search_bytes=bound
     )
 
 

@@ -39,7 +39,7 @@ from planner_svc.model.ugraph import UGraph
 from planner_svc.planning.auto import AutoPlanner
 from planner_svc.planning.base import Plan, Task
 from planner_svc.planning.registry import get_planner, planner_from_spec
-from planner_svc.planning.rollout import WORLD_CHUNK, rng_for
+from planner_svc.planning.rollout import rng_for, world_chunk
 from planner_svc.planning.uct import ACTION_BYTES, NODE_BYTES, UCTPlanner
 from tests.paths import EXAMPLES, ROOT
 
@@ -205,8 +205,9 @@ def test_a_search_returns_the_same_arrays_whatever_the_allocator_left_in_memory(
             assert np.array_equal(x, y, equal_nan=False), i
 
 
-SMALL_BOUND = 8 * 2**20
-"""``max_search_bytes`` of the test below: far under the unbounded tree of its budget."""
+SMALL_BOUND = 12 * 2**20
+"""``max_search_bytes`` of the test below: far under the unbounded tree of its budget, over its
+sampled worlds' 9.8 MB (which the same bound covers, separately: under it they are refused)."""
 BIG_BUDGET = 200_000
 """Unbounded, on ``test00_20_T``: a tree of 118 MiB (the search's own peak) and 144 MiB of peak
 resident growth for the plan and its first decision (measured)."""
@@ -219,14 +220,15 @@ NOISE = 8 * 2**20
 @pytest.mark.skipif(not Path("/proc/self/clear_refs").exists(), reason="needs Linux /proc")
 def test_a_decision_with_a_small_bound_and_a_large_budget_stays_under_it() -> None:
     """``ucto`` on ``test00_20_T`` with a budget whose unbounded tree is 118 MiB and a bound of
-    8 MiB: the plan's and the decision's trees stay under the bound, and the resident growth
-    under it plus what the bound does not cover: the sampled worlds (per iteration a row of one
-    byte per switch, its weight and two reachability flags) and the sampler's scratch (a chunk
-    of at most ``WORLD_CHUNK`` rows of floats and flags), plus :data:`NOISE`."""
+    12 MiB: the plan's and the decision's trees stay under the bound, and the resident growth
+    under it plus the sampled worlds (per iteration a row of one byte per switch, under the
+    same bound, and its weight and two reachability flags) and the sampler's scratch (a round
+    of at most ``world_chunk`` rows of floats and flags), plus :data:`NOISE`."""
     path = EXAMPLES / "test00_20_T.graph"
     g = UGraph(parse_ctp(path.read_text()))
     worlds = BIG_BUDGET * (g.n_switches + 8 + 1 + 1)
-    scratch = min(BIG_BUDGET, WORLD_CHUNK) * g.n_switches * (8 + 1)
+    assert BIG_BUDGET * g.n_switches <= SMALL_BOUND  # (else its worlds are refused)
+    scratch = min(BIG_BUDGET, world_chunk(g.n_switches)) * g.n_switches * (8 + 1)
     spec = "ucto"
     args = [str(TIGHT_ADDRESS_SPACE), str(path), str(BIG_BUDGET), str(SMALL_BOUND), spec]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
