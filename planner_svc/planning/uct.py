@@ -108,6 +108,19 @@ ACTION_BYTES = 9 * 8 + 1
 
 
 @K._jit
+def _fit(cap: int, want: int, slot: int, other: int, max_bytes: int) -> tuple[int, int]:
+    """How far one kind of slot (nodes or actions, ``slot`` bytes each) may grow from ``cap``
+    towards ``want`` under ``max_bytes`` (0: no bound), and the bytes held while it grows: the
+    grown arrays, the other kind's (``other`` bytes) and one old 8-byte array being copied.
+    At the bound, the most that fits, never less than ``cap`` (``want == cap``: no room)."""
+    grown = slot * want + other + 8 * cap
+    if max_bytes > 0 and grown > max_bytes:
+        want = max(cap, (max_bytes - other - 8 * cap) // slot)
+        grown = slot * want + other + 8 * cap
+    return want, grown
+
+
+@K._jit
 def _grow_i8(a: Any, cap: int) -> Any:
     b = np.zeros(cap, dtype=np.int64)
     b[: a.shape[0]] = a
@@ -271,12 +284,13 @@ def uct_search(
                 )  # fmt: skip
                 bad = m < 0 and ho[u] == math.inf
                 if not full and n_nodes == cap_nodes:
-                    want = min(2 * cap_nodes, need_nodes)
-                    grown = NODE_BYTES * want + ACTION_BYTES * cap_acts + 8 * cap_nodes
-                    if max_bytes > 0 and grown > max_bytes:  # the most that fits, if any more
-                        room = max_bytes - ACTION_BYTES * cap_acts - 8 * cap_nodes
-                        want = max(cap_nodes, room // NODE_BYTES)
-                        grown = NODE_BYTES * want + ACTION_BYTES * cap_acts + 8 * cap_nodes
+                    want, grown = _fit(
+                        cap_nodes,
+                        min(2 * cap_nodes, need_nodes),
+                        NODE_BYTES,
+                        ACTION_BYTES * cap_acts,
+                        max_bytes,
+                    )
                     if want > cap_nodes:
                         peak = max(peak, grown)
                         node_act0 = _grow_i8(node_act0, want)
@@ -296,12 +310,13 @@ def uct_search(
                     else:
                         full = True
                 if not full and n_acts + n + 1 > cap_acts:
-                    want = max(2 * cap_acts, n_acts + n + 1)
-                    grown = NODE_BYTES * cap_nodes + ACTION_BYTES * want + 8 * cap_acts
-                    if max_bytes > 0 and grown > max_bytes:
-                        room = max_bytes - NODE_BYTES * cap_nodes - 8 * cap_acts
-                        want = max(cap_acts, room // ACTION_BYTES)
-                        grown = NODE_BYTES * cap_nodes + ACTION_BYTES * want + 8 * cap_acts
+                    want, grown = _fit(
+                        cap_acts,
+                        max(2 * cap_acts, n_acts + n + 1),
+                        ACTION_BYTES,
+                        NODE_BYTES * cap_nodes,
+                        max_bytes,
+                    )
                     if want > cap_acts:
                         peak = max(peak, grown)
                         act_target = _grow_i8(act_target, want)
