@@ -35,11 +35,13 @@ queued job the engine no longer wants and names the running ones to stop.
 as long as its budget allows.  When an urgent job is due, every worker is busy, and a running
 job on *another* map has run at least ``after`` seconds while its map, counting that running
 time, has used more work than the due job's map, the due job may run *now* on an express
-lane in place of that job (the *victim*: background before urgent, then the one that has run
-longest, then the lowest job id); :meth:`pop_due` takes it, and :meth:`finish` of the express
-job names the victim to resume.  At most ``max_preempted`` express jobs run at once (at the
-bound a due job waits for a worker, as without preemption), a job is a victim at most once at
-a time, and an express job may itself be a victim.  Agents of the *same* map never preempt
+lane in place of that job (the due job for a victim: the first urgent job in the fair order
+with the running jobs' time counted, among the maps other than the victim's; the *victim*:
+background before urgent, then the one that has run longest, then the lowest job id);
+:meth:`pop_due` takes it, and :meth:`finish` of the express job names the victim to resume.
+At most ``max_preempted`` express jobs run at once (at the bound a due job waits for a
+worker, as without preemption), a job is a victim at most once at a time, and an express job
+may itself be a victim.  Agents of the *same* map never preempt
 each other (40 agents with one hard plan each on one map look alike before they run: letting
 them preempt would fill the express lanes with their plans); the caller decides what pausing
 means (:mod:`.preempt`).  This is the only time-dependent decision, and it changes when a job
@@ -254,21 +256,22 @@ class Scheduler:
             return None
         if len(self._running) - len(self._express) < workers:
             return None  # a worker is free (or about to take the job)
-        due = self._next(True)
-        if due is None:
-            return None
-        due_used = self._maps.order(due.map)[0]
-        best: tuple[bool, float, int] | None = None
+        firsts = self._first_urgent_maps(ran)
+        best: tuple[tuple[float, int, str], bool, float, int] | None = None
+        due_map = ""
         soonest: float | None = None
         for j, t in self._running.items():
-            if j in self._victims or t.map == due.map:
+            # the due job for this victim: the first urgent map but its own (a map never
+            # preempts itself; the second is first among the others)
+            m = next((key for key, _ in firsts if key != t.map), None)
+            if j in self._victims or m is None:
                 continue
             r = max(ran.get(j, 0.0), 0.0)
-            short = self._maps.order(t.map)[0] + r - due_used  # <= 0: its map has used less
+            short = self._maps.order(t.map)[0] + r - self._maps.order(m)[0]  # <= 0: it used less
             if r >= after and short > 0:
-                key = (not t.urgent, r, -j)
-                if best is None or key > best:
-                    best = key
+                key = (dict(firsts)[m], t.urgent, -r, j)  # the fairest due, then the victim order
+                if best is None or key < best:
+                    best, due_map = key, m
                 continue
             # when it could be a victim if nothing else happens: once it has run a slice and
             # (as it runs on) its map has used more than the due job's (a hair past equality)
@@ -276,7 +279,27 @@ class Scheduler:
             soonest = wait if soonest is None else min(soonest, wait)
         if best is None:
             return soonest
-        return Preemption(due, -best[2])
+        agents = self._queues[True][due_map]
+        return Preemption(agents[min(agents, key=self._agents.order)][0], best[3])
+
+    def _first_urgent_maps(self, ran: Mapping[int, float]) -> list[tuple[str, tuple[float, int, str]]]:
+        """The (at most) two maps with urgent jobs queued that come first in the fair order
+        with the running jobs' time counted (a map's work used plus what its running jobs have
+        run, charged only when they end), each with that order.  Without the running time, a
+        map just served (its tag its last job's cost past the busy map's) came after the busy
+        map's own queued jobs, which cannot preempt their own map: a fresh assign waited for
+        the whole running job (``bench_soak --ab --flood-every 0``: 1-1.4 s)."""
+        running: dict[str, float] = {}
+        for j, t in self._running.items():
+            running[t.map] = running.get(t.map, 0.0) + max(ran.get(j, 0.0), 0.0)
+        firsts: list[tuple[str, tuple[float, int, str]]] = []
+        for key in self._queues[True]:
+            used, n, name = self._maps.order(key)
+            o = (used + running.get(key, 0.0), n, name)
+            firsts.append((key, o))
+            if len(firsts) == 3:
+                firsts.remove(max(firsts, key=lambda x: x[1]))
+        return sorted(firsts, key=lambda x: x[1])
 
     def pop_due(self, p: Preemption) -> Ticket:
         """Run ``p.due`` now as an express job in place of ``p.victim`` (:meth:`preemption`,

@@ -164,3 +164,31 @@ def test_run_times_leave_paused_time_out() -> None:
     assert rt.ran(111.0) == {}
     rt.pause(7, 1.0)  # (not running: nothing)
     assert not rt.paused(7)
+
+
+def test_an_assign_right_after_its_maps_last_job_still_preempts_a_long_running_job() -> None:
+    """The fresh-assign tail behind held hard plans (bench_soak --ab --flood-every 0: p50 about
+    the 50 ms slice, the slowest 1-1.4 s): the good map's first assign preempts the running hard
+    job; its next, a second later while the same job runs on, must too.  Before, the good map's
+    tag (the hard map's virtual time plus its last job's 10 ms) put it behind the hard map's
+    queued jobs, whose running job's 1.5 s were not counted, and the due job was a hard one,
+    which cannot preempt its own map: the assign waited for the running job to end."""
+    s = busy(hard_jobs=40)
+    s.push(100, "good", "small", "assign")
+    got = s.preemption({1: 0.5}, AFTER, workers=1, max_preempted=1)
+    assert isinstance(got, Preemption) and got.due.job == 100 and got.victim == 1
+    s.pop_due(got)
+    assert s.finish(100, 0.01) == 1  # (job 1 resumes)
+    s.push(101, "good", "small", "assign")
+    got = s.preemption({1: 1.5}, AFTER, workers=1, max_preempted=1)
+    assert isinstance(got, Preemption) and got.due.job == 101 and got.victim == 1
+    # ... and fairness still holds: once the running job has run less than the good map's
+    # work beyond it, the good map's assign waits (ask again when the hard map has used more)
+    s2 = busy(hard_jobs=40)
+    s2.push(100, "good", "small", "assign")
+    p = s2.preemption({1: 0.5}, AFTER, workers=1, max_preempted=1)
+    assert isinstance(p, Preemption)
+    s2.pop_due(p)
+    assert s2.finish(100, 2.0) == 1  # a 2 s job of the good map: it has used more than 0.5 s
+    s2.push(101, "good", "small", "assign")
+    assert s2.preemption({1: 0.6}, AFTER, workers=1, max_preempted=1) == pytest.approx(2.0 - 0.6 + EPSILON)
