@@ -12,6 +12,7 @@ the options, not read from the planners."""
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 
 import pytest
 
@@ -23,6 +24,8 @@ from planner_svc.messages import AssignTask, ErrorReply
 from planner_svc.model.mapfile import load_map
 from planner_svc.planning.base import CancelFlag, Plan, Task
 from planner_svc.planning.registry import planner_from_spec
+from planner_svc.record import Recorder, RecordOptions, open_recordings
+from replay.check import check
 from tests.paths import EXAMPLES
 
 MAP = load_map(EXAMPLES / "test00_20_T.graph")
@@ -78,7 +81,7 @@ def test_enumerated_worlds_are_bounded_too() -> None:
     assert at.expected_cost == unbounded.expected_cost
 
 
-def test_the_refusal_reaches_the_agent_from_the_engine_and_from_a_planning_process() -> None:
+def test_the_refusal_reaches_the_agent_from_the_engine_and_from_a_planning_process(tmp_path: Path) -> None:
     """The engine's job gets the bound (``EngineConfig.max_search_bytes``), the assign its typed
     error; the same job run in a planning process comes back as the same error (it is pickled:
     ``LimitExceeded`` did not unpickle before)."""
@@ -89,6 +92,14 @@ def test_the_refusal_reaches_the_agent_from_the_engine_and_from_a_planning_proce
     reply = d.request("r", AssignTask("m", MAP.vertex_ids[0], MAP.vertex_ids[-1], budget=300))
     assert isinstance(reply, ErrorReply) and reply.code == "limit_exceeded", reply
     assert f"max_search_bytes exceeded (sampled worlds: 300 worlds x {K} switches" in reply.message
+    for name, said in (("run", config), ("forged", EngineConfig(default_planner="hop", max_search_bytes=0))):
+        rec = Recorder(tmp_path / name, said, options=RecordOptions())
+        for ev, outs in zip(d.events, d.outputs, strict=True):
+            rec(ev, outs)
+        rec.close()
+        (recording,) = open_recordings([tmp_path / name])
+        report = check(recording)  # replay reruns the job with the recorded bound
+        assert report.ok == (name == "run"), "\n".join(report.lines())  # (unbounded, it plans)
     job = PlanJob(1, "r", 1, TASK, "hop", 0, 300, "assign", 0, search_bytes=need - 1)  # (budget: worlds)
     here = job.run()
     assert isinstance(here, LimitExceeded)
