@@ -63,7 +63,8 @@ class AutoPlanner:
         """``exact``: the exact planner to try first (the registry passes
         ``get_planner("exact", objective=objective)``); ``None`` builds that one here, without
         the registry (which imports this module).  ``max_search_bytes``: the bound on the
-        ``ucto`` fallback's search tree (:class:`~planner_svc.planning.uct.UCTPlanner`; 0: none)."""
+        ``ucto`` fallback's search tree (:class:`~planner_svc.planning.uct.UCTPlanner`) and on
+        every fallback's sampled worlds (0: none)."""
         if fallback not in FALLBACKS:
             raise InvalidRequest(f"fallback must be one of {list(FALLBACKS)}, got {fallback!r}")
         self.seed = seed
@@ -87,11 +88,16 @@ class AutoPlanner:
                 objective=obj,
                 max_search_bytes=self.max_search_bytes,
             )
+        bound = self.max_search_bytes
         if self.fallback == "oro":
-            return RolloutPlanner(self.seed, self.rollouts, self.condition, objective=obj)
+            return RolloutPlanner(
+                self.seed, self.rollouts, self.condition, objective=obj, max_search_bytes=bound
+            )
         if self.fallback == "hop":
-            return HindsightPlanner(self.seed, self.rollouts, self.condition, objective=obj)
-        return OptimisticPlanner(self.seed, condition=self.condition, objective=obj)
+            return HindsightPlanner(
+                self.seed, self.rollouts, self.condition, objective=obj, max_search_bytes=bound
+            )
+        return OptimisticPlanner(self.seed, condition=self.condition, objective=obj, max_search_bytes=bound)
 
     def plan(self, task: Task, budget: int | None = None, *, stop: CancelFlag | None = None) -> PlanOutcome:
         """The exact plan within ``budget`` (default ``exact_budget``) expansions, else the

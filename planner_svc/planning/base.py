@@ -22,20 +22,20 @@ NO_KNOWLEDGE = Knowledge()
 
 DecisionKind = Literal["explore", "goal", "arrived", "unreachable"]
 
-MAX_SEARCH_BYTES = 2**63 - 1
+LARGEST_SEARCH_BYTES = 2**63 - 1
 """The largest bound on one search's tree (``max_search_bytes``): the compiled search counts
 bytes in a signed 64-bit integer."""
 
 
 def check_search_bytes(value: object, name: str = "max_search_bytes") -> int:
-    """``value`` if it is an integer from 0 (no bound) to :data:`MAX_SEARCH_BYTES` (a bound in
+    """``value`` if it is an integer from 0 (no bound) to :data:`LARGEST_SEARCH_BYTES` (a bound in
     bytes on one search's tree), else :class:`~planner_svc.errors.InvalidRequest` naming ``name``.
 
     The one check of the bound, for the planners, the engine's configuration and the CLI flags;
     it lives here, in a module that imports neither numba nor the registry."""
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEARCH_BYTES:
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= LARGEST_SEARCH_BYTES:
         raise InvalidRequest(
-            f"{name} must be an integer from 0 (no bound) to 2**63-1 = {MAX_SEARCH_BYTES}, not {value!r}"
+            f"{name} must be an integer from 0 (no bound) to 2**63-1 = {LARGEST_SEARCH_BYTES}, not {value!r}"
         )
     return value
 

@@ -40,6 +40,9 @@ CASES = [
     ("hop:samples=100,announce=500", 500, False),  # the announcement's episodes
     ("ucto:rollouts=300", 300, True),
     ("auto:exact_budget=1,rollouts=300", 300, True),  # auto's ucto fallback
+    ("auto:exact_budget=1,rollouts=300,fallback=hop", 300, False),  # and its others
+    ("auto:exact_budget=1,rollouts=300,fallback=oro", 300, False),
+    ("auto:exact_budget=1,fallback=optimistic", 2000, False),  # (its plan_samples)
 ]
 
 
