@@ -211,7 +211,7 @@ class KeyArrays:
         """Refuse to hold ``rows`` worlds (one byte per switch each) over ``max_world_bytes``:
         :class:`~planner_svc.errors.LimitExceeded` naming ``max_search_bytes``, before the
         array is allocated (a request's samples times a large map's switches is its memory)."""
-        need = rows * max(self.k, 1)
+        need = rows * self.k  # (a map without switches holds no world bytes)
         if 0 < self.max_world_bytes < need:
             raise LimitExceeded(
                 "max_search_bytes",
