@@ -41,9 +41,9 @@ background before urgent, then the one that has run longest, then the lowest job
 :meth:`pop_due` takes it, and :meth:`finish` of the express job names the victim to resume.
 At most ``max_preempted`` express jobs run at once (at the bound a due job waits for a
 worker, as without preemption), a job is a victim at most once at a time, and an express job
-may itself be a victim.  Agents of the *same* map never preempt
-each other (40 agents with one hard plan each on one map look alike before they run: letting
-them preempt would fill the express lanes with their plans); the caller decides what pausing
+may itself be a victim.  Agents of the *same* map never preempt each other (40 agents with
+one hard plan each on one map look alike before they run: letting them preempt would fill the
+express lanes with their plans); the caller decides what pausing
 means (:mod:`.preempt`).  This is the only time-dependent decision, and it changes when a job
 runs, never what it computes.
 
@@ -209,21 +209,21 @@ class Scheduler:
 
     def pop(self) -> Ticket | None:
         """The next job to run (module doc), now counted as running; ``None``: nothing waits."""
-        t = self._next(False)
+        t = self._next()
         if t is not None:
             self._take(t)
         return t
 
-    def _next(self, urgent_only: bool) -> Ticket | None:
-        for urgent in (True,) if urgent_only else (True, False):
+    def _next(self) -> Ticket | None:
+        for urgent in (True, False):
             maps = self._queues[urgent]
-            if not maps:
-                continue
-            m = min(maps, key=self._maps.order)
-            agents = maps[m]
-            a = min(agents, key=self._agents.order)
-            return agents[a][0]
+            if maps:
+                return self._head(maps[min(maps, key=self._maps.order)])
         return None
+
+    def _head(self, agents: dict[str, deque[Ticket]]) -> Ticket:
+        """The next ticket of one map's queue: its first agent in the fair order's first."""
+        return agents[min(agents, key=self._agents.order)][0]
 
     def _take(self, t: Ticket) -> None:
         agents = self._queues[t.urgent][t.map]
@@ -257,6 +257,7 @@ class Scheduler:
         if len(self._running) - len(self._express) < workers:
             return None  # a worker is free (or about to take the job)
         firsts = self._first_urgent_maps(ran)
+        order_of = dict(firsts)
         best: tuple[tuple[float, int, str], bool, float, int] | None = None
         due_map = ""
         soonest: float | None = None
@@ -269,7 +270,7 @@ class Scheduler:
             r = max(ran.get(j, 0.0), 0.0)
             short = self._maps.order(t.map)[0] + r - self._maps.order(m)[0]  # <= 0: it used less
             if r >= after and short > 0:
-                key = (dict(firsts)[m], t.urgent, -r, j)  # the fairest due, then the victim order
+                key = (order_of[m], t.urgent, -r, j)  # the fairest due, then the victim order
                 if best is None or key < best:
                     best, due_map = key, m
                 continue
@@ -279,8 +280,7 @@ class Scheduler:
             soonest = wait if soonest is None else min(soonest, wait)
         if best is None:
             return soonest
-        agents = self._queues[True][due_map]
-        return Preemption(agents[min(agents, key=self._agents.order)][0], best[3])
+        return Preemption(self._head(self._queues[True][due_map]), best[3])
 
     def _first_urgent_maps(self, ran: Mapping[int, float]) -> list[tuple[str, tuple[float, int, str]]]:
         """The (at most) two maps with urgent jobs queued that come first in the fair order
